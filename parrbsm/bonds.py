@@ -1,0 +1,117 @@
+"""Bond stage: interface forces lambda = k delta of bonded blocks, with finite rotations.
+
+For Gauss point g of the bond between blocks a and b (arms r_a0, r_b0 in the reference frame):
+    delta = (x_b + R(theta_b) r_b0) - (x_a + R(theta_a) r_a0)   (the two material points that
+                                                                 coincided at the start)
+    n = R(phi) n_0, t = R(phi) t_0,  phi = (theta_a + theta_b) / 2   (interface frame)
+    delta_n = delta . n (opening > 0),  delta_s = delta . t
+    lambda = k_n delta_n n + k_s delta_s t                          (the paper's lambda = k delta)
+    W = w/2 (k_n delta_n^2 + k_s delta_s^2),  w = thickness * L / 2
+The forces are the exact gradient of W (the paper's - oint N_d^T t dGamma on each block):
+    F_a = +w lambda, F_b = -w lambda, M_a = r_a x w lambda, M_b = -r_b x w lambda,
+    plus -w (k_n - k_s) delta_n delta_s / 2 on each block from the rotating frame,
+so a rigid motion of any size gives no force and the undamped energy balance stays exact.
+"""
+
+import numpy as np
+from numba import njit
+
+
+@njit(cache=True)
+def bond_forces(q, la, lb, normal, arm_a, arm_b, weight, kn, ks, contrib, traction):
+    """Writes each bond's force and moment on a (contrib[2k]) and on b (contrib[2k+1]) and the
+    tractions (sigma, tau) at its two Gauss points; returns the spring energy."""
+    energy = 0.0
+    for k in range(la.size):
+        a, b = la[k], lb[k]
+        ca, sa = np.cos(q[2, a]), np.sin(q[2, a])
+        cb, sb = np.cos(q[2, b]), np.sin(q[2, b])
+        phi = 0.5 * (q[2, a] + q[2, b])
+        cp, sp = np.cos(phi), np.sin(phi)
+        nx = cp * normal[k, 0] - sp * normal[k, 1]
+        ny = sp * normal[k, 0] + cp * normal[k, 1]
+        tx, ty = -ny, nx
+        w = weight[k]
+        fax = 0.0
+        fay = 0.0
+        ma = 0.0
+        mb = 0.0
+        for g in range(2):
+            rax = ca * arm_a[k, g, 0] - sa * arm_a[k, g, 1]
+            ray = sa * arm_a[k, g, 0] + ca * arm_a[k, g, 1]
+            rbx = cb * arm_b[k, g, 0] - sb * arm_b[k, g, 1]
+            rby = sb * arm_b[k, g, 0] + cb * arm_b[k, g, 1]
+            dx = (q[0, b] + rbx) - (q[0, a] + rax)
+            dy = (q[1, b] + rby) - (q[1, a] + ray)
+            dn = dx * nx + dy * ny
+            ds = dx * tx + dy * ty
+            sig = kn[k] * dn
+            tau = ks[k] * ds
+            traction[k, g, 0] = sig
+            traction[k, g, 1] = tau
+            lx = w * (sig * nx + tau * tx)
+            ly = w * (sig * ny + tau * ty)
+            frame = -0.5 * w * (kn[k] - ks[k]) * dn * ds
+            fax += lx
+            fay += ly
+            ma += rax * ly - ray * lx + frame
+            mb += -(rbx * ly - rby * lx) + frame
+            energy += 0.5 * w * (sig * dn + tau * ds)
+        contrib[2 * k, 0] = fax
+        contrib[2 * k, 1] = fay
+        contrib[2 * k, 2] = ma
+        contrib[2 * k + 1, 0] = -fax
+        contrib[2 * k + 1, 1] = -fay
+        contrib[2 * k + 1, 2] = mb
+    return energy
+
+
+@njit(cache=True)
+def assemble_forces(f, contrib, ptr, slot):
+    """f_i += sum of the interface contributions of block i, in global bond order (ptr/slot
+    are sorted by global bond id), so the sum is the same whatever the rank count."""
+    for i in range(ptr.size - 1):
+        fx = f[0, i]
+        fy = f[1, i]
+        m = f[2, i]
+        for k in range(ptr[i], ptr[i + 1]):
+            s = slot[k]
+            fx += contrib[s, 0]
+            fy += contrib[s, 1]
+            m += contrib[s, 2]
+        f[0, i] = fx
+        f[1, i] = fy
+        f[2, i] = m
+
+
+class BondStage:
+    name = "bonds"
+
+    def __init__(self, dom):
+        self.dom = dom
+
+    def describe(self):
+        d = self.dom
+        return f"bonds: lambda = k delta on {d.bonds_local} interfaces, 2 Gauss points each"
+
+    def __call__(self, ctx):
+        d = self.dom
+        ctx.ledger[1] = bond_forces(d.q, d.bond_a, d.bond_b, d.bond_normal, d.bond_arm_a, d.bond_arm_b,
+                                    d.bond_weight, d.bond_kn, d.bond_ks, d.contrib, d.traction)
+
+
+class AssemblyStage:
+    name = "assembly"
+
+    def __init__(self, dom, reset=False):
+        self.dom = dom
+        self.reset = reset  # no external stage wrote f this step
+
+    def describe(self):
+        return "assembly: sum interface forces per block in global bond order"
+
+    def __call__(self, ctx):
+        d = self.dom
+        if self.reset:
+            d.f.fill(0.0)
+        assemble_forces(d.f, d.contrib, d.csr_ptr, d.csr_slot)

@@ -1,0 +1,80 @@
+"""Checks stage: the energy balance and blow-up detection, every step, collectively.
+
+Balance (leapfrog, exact for a linear system with constant loads):
+    E_k^n + E_s^n - (E_k^0 + E_s^0) - (W_ext^n + W_damp^n + W_bc^n) = error^n
+The run is stopped as unstable (exit 3) when any state is non-finite, when |error| exceeds
+`energy_tolerance` of the largest energy seen, or when 1/2 v^{n-1/2} M v^{n-1/2} + E_s exceeds
+`growth_factor` times the energy put in (E^0 + work of loads and supports): a diverging leapfrog
+mode keeps the modified energy balanced but not the plain one.
+"""
+
+import math
+
+import numpy as np
+
+
+class StabilityCheck:
+    name = "checks"
+
+    def __init__(self, comm, dom, tolerance, growth, snapshot_every=20):
+        self.comm = comm
+        self.dom = dom
+        self.tolerance = tolerance
+        self.growth = growth
+        self.snapshot_every = snapshot_every
+        self.local = np.zeros(6)
+        self.total = np.zeros(6)
+        self.e0 = None
+        self.scale = 0.0
+        self.supplied = 0.0
+        self.max_error = 0.0
+        self.values = None
+        self.good = None  # (step, time, q, v) of the last checked state
+
+    def describe(self):
+        return (f"checks: energy balance (tolerance {self.tolerance:g}), growth x{self.growth:g}, "
+                "non-finite state")
+
+    def __call__(self, ctx):
+        from mpi4py import MPI
+        loc = self.local
+        loc[0], loc[1], loc[2] = ctx.ledger[0], ctx.ledger[1], ctx.ledger[2]
+        loc[3], loc[4], loc[5] = ctx.work[0], ctx.work[1], ctx.work[2]
+        if self.comm.size > 1:
+            self.comm.Allreduce(loc, self.total, op=MPI.SUM)
+            tot = self.total
+        else:
+            tot = loc
+        ek, es, ekp, wext, wd, wbc = tot
+        if self.e0 is None:
+            self.e0 = ek + es
+        err = ek + es - self.e0 - (wext + wd + wbc)
+        self.values = (ek, es, wext, wd, wbc, err)
+        self.scale = max(self.scale, abs(ek + es), abs(wext), abs(wd), abs(wbc), abs(self.e0))
+        self.supplied = max(self.supplied, abs(self.e0) + abs(wext) + abs(wbc))
+        rel = abs(err) / self.scale if self.scale > 0 else 0.0
+        if not math.isfinite(err) or not math.isfinite(ekp):
+            return self._fail(ctx, "the state became non-finite (NaN or Inf)")
+        if rel > self.tolerance:
+            return self._fail(ctx, f"energy balance error {rel:.3g} of the largest energy exceeds the "
+                                   f"tolerance {self.tolerance:g}")
+        if ekp + es > self.growth * self.supplied + 1e-300:
+            return self._fail(ctx, f"energy grew to {ekp + es:.4g} J, {self.growth:g} times more than was "
+                                   f"put in ({self.supplied:.4g} J)")
+        self.max_error = max(self.max_error, rel)
+        if ctx.step % self.snapshot_every == 0:
+            d = self.dom
+            # q, v now hold step n+1; they passed the checks on this step's energies
+            self.good = (ctx.step + 1, ctx.time + ctx.dt, d.q[:, :d.n_own].copy(), d.v.copy())
+
+    def _fail(self, ctx, why):
+        d = self.dom
+        e = 0.5 * (d.mass * d.v * d.v).sum(axis=0)
+        e[~np.isfinite(e)] = np.inf
+        top = np.argsort(-e)[:3]
+        cand = [(float(e[i]), int(d.gid[i])) for i in top]
+        everyone = self.comm.allgather(cand) if self.comm.size > 1 else [cand]
+        flat = sorted((c for part in everyone for c in part), key=lambda c: -c[0])[:3]
+        ctx.failure = (f"instability at step {ctx.step} (t = {ctx.time:.6g} s): {why}; it starts at "
+                       f"block(s) {', '.join(str(g) for _, g in flat)} (largest kinetic energy)",
+                       [g for _, g in flat])

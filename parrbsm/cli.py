@@ -1,0 +1,89 @@
+"""Command line: parrbsm CASE [options]. Exit 0 done, 2 bad input, 3 instability."""
+
+import argparse
+import sys
+
+from .errors import CaseError, InstabilityError
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message):
+        self.print_usage(sys.stderr)
+        print(f"parrbsm: error: command line: {message}", file=sys.stderr)
+        sys.exit(2)
+
+
+def parser():
+    p = _Parser(prog="parrbsm", description="Explicit RBSM/DEM solver for blocky systems "
+                "(run under mpirun -n N for N ranks).")
+    p.add_argument("case", help="a case file (TOML) or the name of a shipped case in cases/")
+    p.add_argument("--out", help="output HDF5 file (default: [output] file, or CASE_NAME.h5)")
+    g = p.add_mutually_exclusive_group()
+    g.add_argument("--end-time", type=float, help="simulated time to run, seconds (overrides the case)")
+    g.add_argument("--steps", type=int, help="number of steps to run (overrides the case)")
+    p.add_argument("--dt", type=float, help="time step in seconds (refused above the stability bound)")
+    p.add_argument("--unsafe-dt", action="store_true",
+                   help="accept --dt above the stability bound (the run is then watched for blow-up)")
+    p.add_argument("--no-output", action="store_true", help="write no output file")
+    p.add_argument("--pipeline", action="store_true", help="print the scene's stage list before running")
+    p.add_argument("--dry-run", action="store_true", help="validate the case, print the pipeline, do not run")
+    p.add_argument("-q", "--quiet", action="store_true", help="no progress bar and no summary line")
+    return p
+
+
+def _positive(name, value):
+    if value is not None and not value > 0:
+        raise CaseError("command line", name, f"must be > 0, got {value}")
+
+
+def main(argv=None):
+    args = parser().parse_args(argv)
+    rank = 0
+    try:
+        _positive("--end-time", args.end_time)
+        _positive("--steps", args.steps)
+        _positive("--dt", args.dt)
+        from .case import find_case, load_case
+        from .solver import run_case, scene_pipeline, world
+        comm = world()
+        rank = comm.rank
+        case = load_case(find_case(args.case))
+        if args.dry_run or args.pipeline:
+            pipe = scene_pipeline(case, comm)
+            if rank == 0:
+                print(f"pipeline of {case['name']} (rank 0 of {comm.size}):\n{pipe}")
+            if args.dry_run:
+                return 0
+        summary = run_case(case, comm, out=False if args.no_output else args.out, end_time=args.end_time,
+                           steps=args.steps, dt=args.dt, quiet=args.quiet, unsafe_dt=args.unsafe_dt)
+        if rank == 0 and not args.quiet:
+            print(summary.line())
+            if summary.output and case.get("reference"):
+                from .reference import check_reference
+                from .results import Results
+                for row in check_reference(case, Results(summary.output)):
+                    print(f"  reference: {row['observable']} = {row['value']:.6g}, expected "
+                          f"{row['expected']:.6g} ({row['error']:+.2%}, tolerance {row['tolerance']:.1%}) "
+                          f"{'ok' if row['ok'] else 'OFF'}")
+        return 0
+    except CaseError as exc:
+        if rank == 0:
+            print(f"parrbsm: error: {exc}", file=sys.stderr)
+        return 2
+    except InstabilityError as exc:
+        if rank == 0:
+            where = f"; last good state saved in {exc.output}" if exc.output else ""
+            print(f"parrbsm: unstable: {exc}{where}", file=sys.stderr)
+        return 3
+    except KeyboardInterrupt:
+        if rank == 0:
+            print("parrbsm: interrupted", file=sys.stderr)
+        return 130
+
+
+def entry():
+    sys.exit(main())
+
+
+if __name__ == "__main__":
+    entry()

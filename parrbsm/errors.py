@@ -1,0 +1,27 @@
+"""Errors the command line turns into exit statuses.
+
+CaseError (exit 2) is bad input: the message names the file, the key and what is allowed.
+InstabilityError (exit 3) is a numerical blow-up caught during the run.
+"""
+
+
+class CaseError(Exception):
+    """Bad input: a case file, a mesh or a command-line value."""
+
+    def __init__(self, source, key, message):
+        self.source = str(source)
+        self.key = key
+        self.message = message
+        where = f"{self.source}: " if self.source else ""
+        at = f"[{key}] " if key else ""
+        super().__init__(f"{where}{at}{message}")
+
+
+class InstabilityError(Exception):
+    """The explicit integration blew up; the last good state has been saved."""
+
+    def __init__(self, message, step=None, blocks=(), output=None):
+        self.step = step
+        self.blocks = tuple(blocks)
+        self.output = output
+        super().__init__(message)

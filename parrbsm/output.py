@@ -1,0 +1,202 @@
+"""Run output: one HDF5 file (h5py) and an XDMF file beside it for ParaView.
+
+Both are written under NAME.part and renamed when the run ends, so a killed run never leaves a
+file that looks whole. Layout (nf frames, nb blocks, ni interfaces):
+  /attrs                          case text, version, ranks, dt, dt bound, status
+  /mesh/vertices0, offsets, connectivity    reference polygons (XDMF mixed topology)
+  /blocks/centroid0, mass, material, id
+  /frames/time, step              (nf,)
+  /frames/position (nf, nb, 2), rotation (nf, nb), velocity (nf, nb, 3)  [vx, vy, omega]
+  /frames/vertices (nf, nv, 2)    current polygon vertices (for ParaView)
+  /interfaces/blocks (ni, 2), midpoint, normal, length
+  /frames/traction (nf, ni, 2, 2) [Gauss point, (sigma_n, tau)], /frames/intact (nf, ni)
+  /energy/time, kinetic, spring, external_work, damping_work, boundary_work, balance_error
+  /last_good                      state saved when an instability stopped the run
+Block velocities in a frame are the leapfrog velocities v^{n-1/2} of that frame's step; tractions
+are those of the last force evaluation before the frame.
+"""
+
+import os
+from pathlib import Path
+
+import h5py
+import numpy as np
+
+from . import __version__
+
+ENERGY_FIELDS = ("kinetic", "spring", "external_work", "damping_work", "boundary_work", "balance_error")
+
+
+def _append(ds, value):
+    n = ds.shape[0]
+    ds.resize(n + 1, axis=0)
+    ds[n] = value
+
+
+def current_vertices(model, q):
+    """Vertex positions of every block for kinematics q (3, nb): x = x_c + R(theta)(X - X_c0)."""
+    owner = np.repeat(np.arange(model.nblocks), np.diff(model.offsets))
+    rel = model.vertices - model.centroid[owner]
+    c, s = np.cos(q[2, owner]), np.sin(q[2, owner])
+    return np.stack([q[0, owner] + c * rel[:, 0] - s * rel[:, 1],
+                     q[1, owner] + s * rel[:, 0] + c * rel[:, 1]], axis=1)
+
+
+class ResultsWriter:
+    """Rank 0 writes; the frame data are gathered from all ranks (comm.Gatherv)."""
+
+    def __init__(self, path, model, settings, comm, ranks, meta):
+        self.path = Path(path)
+        self.part = self.path.with_name(self.path.name + ".part")
+        self.model = model
+        self.settings = settings
+        self.frames = 0
+        self.h5 = None
+        if comm.rank != 0:
+            return
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        h5 = self.h5 = h5py.File(self.part, "w")
+        for k, v in meta.items():
+            h5.attrs[k] = v
+        h5.attrs["version"] = __version__
+        h5.attrs["ranks"] = ranks
+        h5.attrs["status"] = "running"
+        m = model
+        g = h5.create_group("mesh")
+        g["vertices0"] = m.vertices
+        g["offsets"] = m.offsets
+        counts = np.diff(m.offsets)
+        conn = np.empty(len(m.vertices) + 2 * m.nblocks, dtype=np.int64)
+        starts = m.offsets[:-1] + 2 * np.arange(m.nblocks)
+        conn[starts] = 3  # XDMF Polygon
+        conn[starts + 1] = counts
+        mask = np.ones(conn.size, dtype=bool)
+        mask[starts] = mask[starts + 1] = False
+        conn[mask] = np.arange(len(m.vertices))
+        g["connectivity"] = conn
+        b = h5.create_group("blocks")
+        b["centroid0"] = m.centroid
+        b["mass"] = m.mass
+        b["material"] = m.material
+        b["id"] = np.arange(m.nblocks)
+        b.attrs["material_names"] = ",".join(m.material_names)
+        fr = h5.create_group("frames")
+        nb = m.nblocks
+        fr.create_dataset("time", (0,), maxshape=(None,), dtype="f8", chunks=(256,))
+        fr.create_dataset("step", (0,), maxshape=(None,), dtype="i8", chunks=(256,))
+        if settings["blocks"]:
+            ch = max(1, min(64, 2 ** 20 // max(nb, 1)))
+            fr.create_dataset("position", (0, nb, 2), maxshape=(None, nb, 2), dtype="f8", chunks=(ch, nb, 2))
+            fr.create_dataset("rotation", (0, nb), maxshape=(None, nb), dtype="f8", chunks=(ch, nb))
+            fr.create_dataset("velocity", (0, nb, 3), maxshape=(None, nb, 3), dtype="f8", chunks=(ch, nb, 3))
+        if settings["vertices"]:
+            nv = len(m.vertices)
+            ch = max(1, min(64, 2 ** 20 // max(nv, 1)))
+            fr.create_dataset("vertices", (0, nv, 2), maxshape=(None, nv, 2), dtype="f8", chunks=(ch, nv, 2))
+        ni = m.bonds.count
+        it = h5.create_group("interfaces")
+        it["blocks"] = np.stack([m.bonds.a, m.bonds.b], axis=1)
+        it["normal"] = m.bonds.normal
+        it["length"] = m.bonds.length
+        it["midpoint"] = m.centroid[m.bonds.a] + m.bonds.arm_a.mean(axis=1)
+        if settings["interfaces"] and ni:
+            ch = max(1, min(64, 2 ** 20 // max(ni, 1)))
+            fr.create_dataset("traction", (0, ni, 2, 2), maxshape=(None, ni, 2, 2), dtype="f8",
+                              chunks=(ch, ni, 2, 2))
+            fr.create_dataset("intact", (0, ni), maxshape=(None, ni), dtype="i1", chunks=(ch, ni))
+        if settings["energies"]:
+            e = h5.create_group("energy")
+            e.create_dataset("time", (0,), maxshape=(None,), dtype="f8", chunks=(1024,))
+            for k in ENERGY_FIELDS:
+                e.create_dataset(k, (0,), maxshape=(None,), dtype="f8", chunks=(1024,))
+
+    def write_frame(self, step, time, q, v, traction):
+        """q, v (3, nb) and traction (ni, 2, 2) in global order; rank 0 only."""
+        fr = self.h5["frames"]
+        _append(fr["time"], time)
+        _append(fr["step"], step)
+        if self.settings["blocks"]:
+            _append(fr["position"], q[:2].T)
+            _append(fr["rotation"], q[2])
+            _append(fr["velocity"], v.T)
+        if self.settings["vertices"]:
+            _append(fr["vertices"], current_vertices(self.model, q))
+        if "traction" in fr:
+            _append(fr["traction"], traction)
+            _append(fr["intact"], np.ones(traction.shape[0], dtype=np.int8))
+        self.frames += 1
+
+    def write_energy(self, time, values):
+        e = self.h5["energy"]
+        _append(e["time"], time)
+        for k, x in zip(ENERGY_FIELDS, values):
+            _append(e[k], x)
+
+    def write_last_good(self, step, time, q, v):
+        g = self.h5.require_group("last_good")
+        for k in list(g):
+            del g[k]
+        g.attrs["step"] = step
+        g.attrs["time"] = time
+        g["position"] = q[:2].T
+        g["rotation"] = q[2]
+        g["velocity"] = v.T
+
+    def close(self, status, **attrs):
+        if self.h5 is None:
+            return
+        self.h5.attrs["status"] = status
+        for k, v in attrs.items():
+            self.h5.attrs[k] = v
+        times = self.h5["frames/time"][()]
+        self.h5.close()
+        self.h5 = None
+        if self.settings["xdmf"] and self.settings["vertices"] and self.frames:
+            xdmf = self.path.with_suffix(".xdmf")
+            tmp = xdmf.with_name(xdmf.name + ".part")
+            tmp.write_text(xdmf_text(self.path.name, self.model, times, self.settings))
+            os.replace(tmp, xdmf)
+        os.replace(self.part, self.path)
+
+
+def _slab(h5name, dataset, frame, frames, shape, comp=None):
+    """XDMF hyperslab picking one frame (and optionally one trailing component) of a dataset."""
+    full = (frames,) + tuple(shape)
+    nd = len(full)
+    start = [frame] + [0] * (nd - 1)
+    count = [1] + list(shape)
+    if comp is not None:
+        start[-1], count[-1] = comp, 1
+    out = count[1:-1] if comp is not None else count[1:]
+    return (f'<DataItem ItemType="HyperSlab" Dimensions="{" ".join(map(str, out))}">'
+            f'<DataItem Dimensions="3 {nd}" Format="XML">{" ".join(map(str, start))} '
+            f'{" ".join(["1"] * nd)} {" ".join(map(str, count))}</DataItem>'
+            f'<DataItem Dimensions="{" ".join(map(str, full))}" NumberType="Float" '
+            f'Precision="8" Format="HDF">{h5name}:/frames/{dataset}</DataItem></DataItem>')
+
+
+def xdmf_text(h5name, model, times, settings):
+    nb, nv = model.nblocks, len(model.vertices)
+    nconn = nv + 2 * nb
+    frames = len(times)
+    grids = []
+    for i, t in enumerate(times):
+        attrs = []
+        if settings["blocks"]:
+            attrs.append(f'<Attribute Name="rotation" Center="Cell">'
+                         f'{_slab(h5name, "rotation", i, frames, (nb,))}</Attribute>')
+            for c, name in enumerate(("vx", "vy", "omega")):
+                attrs.append(f'<Attribute Name="{name}" Center="Cell">'
+                             f'{_slab(h5name, "velocity", i, frames, (nb, 3), comp=c)}</Attribute>')
+        grids.append(
+            f'<Grid Name="frame{i}" GridType="Uniform"><Time Value="{t!r}"/>'
+            f'<Topology TopologyType="Mixed" NumberOfElements="{nb}">'
+            f'<DataItem Dimensions="{nconn}" NumberType="Int" Precision="8" Format="HDF">'
+            f'{h5name}:/mesh/connectivity</DataItem></Topology>'
+            f'<Geometry GeometryType="XY">{_slab(h5name, "vertices", i, frames, (nv, 2))}</Geometry>'
+            f'<Attribute Name="block" Center="Cell"><DataItem Dimensions="{nb}" NumberType="Int" Precision="8" '
+            f'Format="HDF">{h5name}:/blocks/id</DataItem></Attribute>'
+            + "".join(attrs) + "</Grid>")
+    return ('<?xml version="1.0" ?>\n<Xdmf Version="3.0"><Domain>'
+            '<Grid Name="blocks" GridType="Collection" CollectionType="Temporal">\n'
+            + "\n".join(grids) + "\n</Grid></Domain></Xdmf>\n")

@@ -1,0 +1,52 @@
+"""The stage list of a scene, built from only what the scene needs (like YADE's engine list).
+
+    halo-forward -> external -> bonds -> halo-reverse -> assembly -> damping -> integrate -> checks -> output
+
+A stage that the scene does not need is not in the list and allocates nothing: no gravity and no
+loads, no external stage; no damping, no damping stage; one rank, no halo stages.
+"""
+
+from .bonds import AssemblyStage, BondStage
+from .damping import DampingStage
+from .halo import HaloForward, HaloReverse
+from .integrate import IntegrationStage
+from .loads import ExternalForceStage
+
+
+class Pipeline:
+    def __init__(self, stages):
+        self.stages = list(stages)
+
+    @property
+    def names(self):
+        return [s.name for s in self.stages]
+
+    def __iter__(self):
+        return iter(self.stages)
+
+    def __str__(self):
+        return "\n".join(f"{i + 1:2d}. {s.describe()}" for i, s in enumerate(self.stages))
+
+
+def build_pipeline(model, dom, comm, extra=()):
+    case = model.case
+    stages = []
+    if dom.forward_recv or dom.forward_send:
+        stages.append(HaloForward(comm, dom))
+    has_external = model.gravity is not None or model.loads.count > 0
+    if has_external:
+        stages.append(ExternalForceStage(dom, model.gravity, model.functions))
+    if model.bonds.count:
+        stages.append(BondStage(dom))
+    if dom.reverse_send or dom.reverse_recv:
+        stages.append(HaloReverse(comm, dom))
+    if model.bonds.count:
+        stages.append(AssemblyStage(dom, reset=not has_external))
+    damp = case["damping"]
+    if damp["mass"] > 0 or damp["local"] > 0:
+        stage = DampingStage(dom, damp["mass"], damp["local"])
+        stage.reset = not has_external and not model.bonds.count
+        stages.append(stage)
+    stages.append(IntegrationStage(dom, model.functions))
+    stages.extend(extra)
+    return Pipeline(stages)

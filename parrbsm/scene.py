@@ -1,0 +1,234 @@
+"""From a validated case to the global model: blocks, bonds, constraints, loads, initial state.
+
+Every rank builds the same global model from the case (it is deterministic), then keeps only its
+region (domain.py). Global ids are the order of blocks and bonds here.
+"""
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .errors import CaseError
+from .generators import brick_blocks, grid_blocks, voronoi_blocks
+from .interfaces import Bonds, build_bonds, find_shared_edges
+from .meshes import read_mesh_blocks
+from .polygons import check_blocks, polygon_properties
+
+DOF_INDEX = {"x": 0, "y": 1, "rz": 2}
+
+
+class TimeFunction:
+    """Multiplier f(t) of a load or prescribed velocity (constant, ramp, step, sine, table)."""
+
+    def __init__(self, spec):
+        self.spec = spec
+        self.kind = spec["kind"]
+
+    def __call__(self, t):
+        s = self.spec
+        if self.kind == "constant":
+            return 1.0
+        if self.kind == "ramp":
+            return min(t / s["duration"], 1.0)
+        if self.kind == "step":
+            return 1.0 if s["start"] <= t < s["stop"] else 0.0
+        if self.kind == "sine":
+            return math.sin(2.0 * math.pi * s["frequency"] * t + s["phase"])
+        pts = np.asarray(s["points"])
+        return float(np.interp(t, pts[:, 0], pts[:, 1]))
+
+    def __repr__(self):
+        extra = {k: v for k, v in self.spec.items() if k != "kind"}
+        return f"{self.kind}{extra if extra else ''}"
+
+
+@dataclass
+class Loads:
+    """Point loads at material points, each scaled by its time function."""
+    block: np.ndarray    # (nl,) global block id
+    force: np.ndarray    # (nl, 2) N
+    moment: np.ndarray   # (nl,) N m
+    arm: np.ndarray      # (nl, 2) application point relative to the centroid, reference config
+    function: np.ndarray  # (nl,) index into Model.functions
+
+    @property
+    def count(self):
+        return len(self.block)
+
+
+@dataclass
+class Model:
+    case: dict
+    vertices: np.ndarray
+    offsets: np.ndarray
+    area: np.ndarray
+    centroid: np.ndarray
+    mass: np.ndarray        # (3, nb): m, m, I
+    material: np.ndarray    # (nb,) index into material_names
+    material_names: list
+    E: np.ndarray
+    nu: np.ndarray
+    groups: dict
+    bonds: Bonds
+    boundary: object
+    free: np.ndarray        # (3, nb) bool: False where the DOF is fixed or prescribed
+    prescribed_group: np.ndarray  # (nb,) -1 or index of the prescribed_velocity entry
+    prescribed_velocity: np.ndarray  # (3, nb) velocity before its time function
+    gravity: object         # None or (2,) array
+    loads: Loads
+    functions: list = field(default_factory=list)
+    velocity0: np.ndarray = None  # (3, nb)
+
+    @property
+    def nblocks(self):
+        return len(self.area)
+
+    @property
+    def size(self):
+        return float(np.sqrt(np.median(self.area)))
+
+
+def block_geometry(case):
+    g = case["geometry"]
+    src = case["source"]
+    groups = {}
+    try:
+        if g["kind"] == "grid":
+            v, o = grid_blocks(g["origin"], g["size"], g["cells"])
+        elif g["kind"] == "voronoi":
+            v, o = voronoi_blocks(g["origin"], g["size"], g["blocks"], g["seed"], g["relax"])
+        elif g["kind"] == "bricks":
+            v, o = brick_blocks(g["origin"], g["brick"], g["courses"], g["bricks_per_course"])
+        else:
+            v, o, groups = read_mesh_blocks(g["file"], g["scale"], source=src)
+    except RuntimeError as exc:
+        raise CaseError(src, "geometry", str(exc)) from None
+    return np.ascontiguousarray(v, dtype=float), o.astype(np.int64), groups
+
+
+def select_blocks(sel, centroid, groups, source, key):
+    n = len(centroid)
+    if "all" in sel:
+        ids = np.arange(n)
+    elif "box" in sel:
+        x0, y0, x1, y1 = sel["box"]
+        c = centroid
+        ids = np.flatnonzero((c[:, 0] >= x0) & (c[:, 0] <= x1) & (c[:, 1] >= y0) & (c[:, 1] <= y1))
+    elif "ids" in sel:
+        ids = np.unique(np.asarray(sel["ids"], dtype=np.int64))
+        if ids.max() >= n:
+            raise CaseError(source, f"{key}.ids", f"block id {int(ids.max())} does not exist "
+                            f"(the scene has blocks 0..{n - 1})")
+    else:
+        name = sel["group"]
+        if name not in groups:
+            known = ", ".join(sorted(groups)) or "none (only mesh files define groups)"
+            raise CaseError(source, f"{key}.group", f"unknown group {name!r}; groups: {known}")
+        ids = np.asarray(groups[name], dtype=np.int64)
+    if ids.size == 0:
+        raise CaseError(source, key, f"selects no block ({sel})")
+    return ids
+
+
+def _point_in_block(vertices, offsets, point):
+    """Blocks whose polygon contains the point (boundary included)."""
+    owner = np.repeat(np.arange(len(offsets) - 1), np.diff(offsets))
+    nxt = np.arange(len(vertices)) + 1
+    nxt[offsets[1:] - 1] = offsets[:-1]
+    e = vertices[nxt] - vertices
+    r = np.asarray(point) - vertices
+    cross = e[:, 0] * r[:, 1] - e[:, 1] * r[:, 0]
+    scale = np.hypot(e[:, 0], e[:, 1])
+    outside = np.zeros(len(offsets) - 1, dtype=bool)
+    np.logical_or.at(outside, owner, cross < -1e-12 * scale * scale)
+    return np.flatnonzero(~outside)
+
+
+def build_model(case):
+    src = case["source"]
+    vertices, offsets, groups = block_geometry(case)
+    check_blocks(vertices, offsets, src, "geometry")
+    area, centroid, polar = polygon_properties(vertices, offsets)
+    nb = len(area)
+
+    names = list(case["materials"])
+    material = np.full(nb, names.index(case["geometry"]["material"]), dtype=np.int64)
+    for i, reg in enumerate(case["material_regions"]):
+        ids = select_blocks(reg["select"], centroid, groups, src, f"material_region[{i}].select")
+        material[ids] = names.index(reg["material"])
+    E = np.array([case["materials"][m]["E"] for m in names])[material]
+    nu = np.array([case["materials"][m]["nu"] for m in names])[material]
+    rho = np.array([case["materials"][m]["rho"] for m in names])[material]
+    t = case["model"]["thickness"]
+    mass = np.stack([rho * t * area, rho * t * area, rho * t * polar])
+
+    a, b, p, q, boundary = find_shared_edges(vertices, offsets, src)
+    bonds = build_bonds(a, b, p, q, centroid, E, nu, case["model"]["formulation"],
+                        case["model"]["penalty"], t, src)
+
+    free = np.ones((3, nb), dtype=bool)
+    pgroup = np.full(nb, -1, dtype=np.int64)
+    pvel = np.zeros((3, nb))
+    functions = []
+    for i, f in enumerate(case["fixed"]):
+        ids = select_blocks(f["select"], centroid, groups, src, f"fixed[{i}].select")
+        for d in f["dofs"]:
+            free[DOF_INDEX[d], ids] = False
+    for i, pv in enumerate(case["prescribed_velocity"]):
+        ids = select_blocks(pv["select"], centroid, groups, src, f"prescribed_velocity[{i}].select")
+        free[:, ids] = False
+        pgroup[ids] = len(functions)
+        pvel[0, ids], pvel[1, ids], pvel[2, ids] = pv["velocity"][0], pv["velocity"][1], pv["angular"]
+        functions.append(TimeFunction(pv["function"]))
+
+    lb, lf, lm, la, lfn = [], [], [], [], []
+    for i, pl in enumerate(case["point_loads"]):
+        inside = _point_in_block(vertices, offsets, pl["at"])
+        if inside.size == 0:
+            raise CaseError(src, f"point_load[{i}].at", f"point {pl['at']} lies in no block")
+        blk = int(inside[0])
+        lb.append([blk]); lf.append([pl["force"]]); lm.append([pl["moment"]])
+        la.append([np.asarray(pl["at"]) - centroid[blk]]); lfn.append([len(functions)])
+        functions.append(TimeFunction(pl["function"]))
+    for i, el in enumerate(case["edge_loads"]):
+        x0, y0, x1, y1 = el["select"]["box"]
+        mid = 0.5 * (boundary.p + boundary.q)
+        hit = np.flatnonzero((mid[:, 0] >= x0) & (mid[:, 0] <= x1) & (mid[:, 1] >= y0) & (mid[:, 1] <= y1))
+        if hit.size == 0:
+            raise CaseError(src, f"edge_load[{i}].select", f"no boundary edge has its midpoint in box "
+                            f"{el['select']['box']}")
+        L = np.hypot(*(boundary.q[hit] - boundary.p[hit]).T)
+        blk = boundary.block[hit]
+        lb.append(blk); lf.append(np.outer(L * t, el["traction"])); lm.append(np.zeros(hit.size))
+        la.append(mid[hit] - centroid[blk]); lfn.append(np.full(hit.size, len(functions)))
+        functions.append(TimeFunction(el["function"]))
+    if lb:
+        blk = np.concatenate([np.asarray(x, dtype=np.int64) for x in lb])
+        order = np.argsort(blk, kind="stable")  # per block, loads in case-file order
+        loads = Loads(blk[order], np.concatenate([np.asarray(x, float).reshape(-1, 2) for x in lf])[order],
+                      np.concatenate([np.asarray(x, float).ravel() for x in lm])[order],
+                      np.concatenate([np.asarray(x, float).reshape(-1, 2) for x in la])[order],
+                      np.concatenate([np.asarray(x, np.int64).ravel() for x in lfn])[order])
+    else:
+        loads = Loads(np.zeros(0, np.int64), np.zeros((0, 2)), np.zeros(0), np.zeros((0, 2)),
+                      np.zeros(0, np.int64))
+
+    v0 = np.zeros((3, nb))
+    for i, iv in enumerate(case["initial_velocity"]):
+        ids = select_blocks(iv["select"], centroid, groups, src, f"initial_velocity[{i}].select")
+        w = iv["angular"]
+        c = np.asarray(iv["center"]) if iv["center"] is not None else centroid[ids].mean(axis=0)
+        r = centroid[ids] - c
+        v0[0, ids] = iv["velocity"][0] - w * r[:, 1]
+        v0[1, ids] = iv["velocity"][1] + w * r[:, 0]
+        v0[2, ids] = w
+    v0[~free] = 0.0
+
+    gravity = np.asarray(case["gravity"], dtype=float) if case["gravity"] is not None else None
+    if gravity is not None and not gravity.any():
+        gravity = None
+    return Model(case=case, vertices=vertices, offsets=offsets, area=area, centroid=centroid, mass=mass,
+                 material=material, material_names=names, E=E, nu=nu, groups=groups, bonds=bonds,
+                 boundary=boundary, free=free, prescribed_group=pgroup, prescribed_velocity=pvel,
+                 gravity=gravity, loads=loads, functions=functions, velocity0=v0)

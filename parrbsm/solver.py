@@ -1,0 +1,269 @@
+"""Running a case: set-up on every rank, the time loop over the pipeline, output on rank 0."""
+
+import math
+import os
+import time as _time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from .checks import StabilityCheck
+from .domain import Domain
+from .errors import CaseError, InstabilityError
+from .output import ENERGY_FIELDS, ResultsWriter
+from .pipeline import build_pipeline
+from .scene import build_model
+from .timestep import critical_dt, omega_max_bound
+
+_LAUNCH_VARS = ("OMPI_COMM_WORLD_SIZE", "PMI_SIZE", "PMIX_SIZE", "SLURM_NTASKS", "MPI_LOCALNRANKS")
+
+
+def world():
+    """COMM_WORLD, refusing the launcher mismatch where every rank thinks it is alone."""
+    from mpi4py import MPI
+
+    comm = MPI.COMM_WORLD
+    if comm.size == 1:
+        for var in _LAUNCH_VARS:
+            val = os.environ.get(var)
+            if val and val.isdigit() and int(val) > 1 and not (var == "SLURM_NTASKS" and
+                                                                "PMI_RANK" not in os.environ
+                                                                and "OMPI_COMM_WORLD_RANK" not in os.environ):
+                raise CaseError("mpirun", None, f"the launcher started {val} processes ({var}) but MPI "
+                                "sees 1: mpi4py was launched by a different MPI's mpirun; use the mpirun of "
+                                "the environment parrbsm is installed in (see README, 'Cluster MPI')")
+    return comm
+
+
+@dataclass
+class Context:
+    step: int = 0
+    time: float = 0.0
+    dt: float = 0.0
+    first_step: int = 0
+    ledger: np.ndarray = field(default_factory=lambda: np.zeros(3))   # ek, es, ek_plain (local)
+    work: np.ndarray = field(default_factory=lambda: np.zeros(3))     # external, damping, supports
+    failure: object = None
+
+
+@dataclass
+class RunSummary:
+    name: str
+    steps: int
+    dt: float
+    dt_bound: float
+    wall: float
+    blocks: int
+    bonds: int
+    ranks: int
+    balance_error: float
+    output: object
+    status: str
+    energies: tuple = ()
+    pipeline: object = None
+
+    @property
+    def block_steps_per_s(self):
+        return self.blocks * self.steps / self.wall if self.wall > 0 else float("nan")
+
+    def line(self):
+        out = f" -> {self.output}" if self.output else ""
+        return (f"parrbsm {self.name}: {self.status}, {self.steps} steps, dt = {self.dt:.4g} s "
+                f"(bound {self.dt_bound:.4g} s), wall {self.wall:.2f} s, "
+                f"{self.block_steps_per_s:.3g} block-steps/s, {self.blocks} blocks, {self.bonds} bonds, "
+                f"{self.ranks} rank{'s' if self.ranks > 1 else ''}, energy balance error "
+                f"{self.balance_error:.2e}{out}")
+
+
+def choose_dt(case, model, dom, comm, dt_override=None, unsafe=False):
+    """(dt, bound): the automatic dt is safety * bound; a user dt above the bound is refused."""
+    from mpi4py import MPI
+
+    own = dom.gid[:dom.n_own]
+    w_local = omega_max_bound(model, own)
+    w = comm.allreduce(w_local, op=MPI.MAX) if comm.size > 1 else w_local
+    bound = critical_dt(w, case["damping"]["mass"])
+    dt = dt_override if dt_override is not None else case["time"]["dt"]
+    src = case["source"]
+    if dt == "auto":
+        if not math.isfinite(bound):
+            raise CaseError(src, "time.dt", "the scene has no bonds to bound the time step: give dt in seconds")
+        return case["time"]["safety"] * bound, bound
+    if dt > bound and not unsafe:
+        raise CaseError(src, "time.dt", f"dt = {dt:.6g} s exceeds the stability bound {bound:.6g} s "
+                        f"(2/omega_max, omega_max <= {w:.6g} rad/s); use dt <= {bound:.6g} or \"auto\"")
+    return float(dt), bound
+
+
+class Gatherer:
+    """Collects own-block and own-bond arrays onto rank 0 in global order (Gatherv, no pickling)."""
+
+    def __init__(self, comm, dom, model):
+        self.comm = comm
+        self.dom = dom
+        self.nb, self.ni = model.nblocks, model.bonds.count
+        if comm.size > 1:
+            self.bcounts = np.array(comm.allgather(dom.n_own))
+            self.icounts = np.array(comm.allgather(dom.bonds_local))
+            gids = [None] * comm.size
+            gids_all = comm.gather(dom.gid[:dom.n_own], root=0)
+            bids_all = comm.gather(dom.bond_gid, root=0)
+            if comm.rank == 0:
+                self.block_order = np.concatenate(gids_all)
+                self.bond_order = np.concatenate(bids_all)
+
+    def blocks(self, arr):
+        """arr (3, n_own) -> (3, nb) on rank 0 (None elsewhere)."""
+        arr = np.ascontiguousarray(arr[:, :self.dom.n_own])
+        if self.comm.size == 1:
+            return arr
+        send = np.ascontiguousarray(arr.T)
+        recv = np.empty((self.nb, 3)) if self.comm.rank == 0 else None
+        self.comm.Gatherv(send, [recv, self.bcounts * 3] if recv is not None else None, root=0)
+        if self.comm.rank != 0:
+            return None
+        out = np.empty((3, self.nb))
+        out[:, self.block_order] = recv.T
+        return out
+
+    def tractions(self, tr):
+        if self.comm.size == 1:
+            return tr
+        recv = np.empty((self.ni, 2, 2)) if self.comm.rank == 0 else None
+        self.comm.Gatherv(np.ascontiguousarray(tr), [recv, self.icounts * 4] if recv is not None else None,
+                          root=0)
+        if self.comm.rank != 0:
+            return None
+        out = np.empty((self.ni, 2, 2))
+        out[self.bond_order] = recv
+        return out
+
+
+class OutputStage:
+    name = "output"
+
+    def __init__(self, writer, gatherer, dom, check, frame_every, energy_every, energies):
+        self.writer, self.gatherer, self.dom, self.check = writer, gatherer, dom, check
+        self.frame_every, self.energy_every, self.energies = frame_every, energy_every, energies
+
+    def describe(self):
+        parts = [f"frames every {self.frame_every} steps"]
+        if self.energies:
+            parts.append(f"energies every {self.energy_every} steps")
+        return "output: " + ", ".join(parts) + f" -> {self.writer.path.name}"
+
+    def frame(self, step, time):
+        d = self.dom
+        q = self.gatherer.blocks(d.q)
+        v = self.gatherer.blocks(d.v)
+        tr = self.gatherer.tractions(d.traction) if self.gatherer.ni else np.zeros((0, 2, 2))
+        if self.writer.h5 is not None:
+            self.writer.write_frame(step, time, q, v, tr)
+
+    def __call__(self, ctx):
+        if self.energies and ctx.step % self.energy_every == 0 and self.writer.h5 is not None:
+            self.writer.write_energy(ctx.time, self.check.values)
+        if (ctx.step + 1) % self.frame_every == 0:
+            self.frame(ctx.step + 1, ctx.time + ctx.dt)
+
+
+def run_case(case, comm=None, out=None, end_time=None, steps=None, dt=None, quiet=True, unsafe_dt=False,
+             progress=None):
+    """Run a validated case; returns a RunSummary (rank 0 has the full figures)."""
+    comm = comm or world()
+    t_setup = _time.perf_counter()
+    model = build_model(case)
+    dom = Domain(model, comm.rank, comm.size)
+    dt, bound = choose_dt(case, model, dom, comm, dt, unsafe_dt)
+    tm = case["time"]
+    if steps is None and end_time is None:
+        steps, end_time = tm["steps"], tm["end_time"]
+    nsteps = int(steps) if steps is not None else max(1, int(math.ceil(end_time / dt - 1e-9)))
+
+    oc = case["output"]
+    write = out is not False
+    check = StabilityCheck(comm, dom, case["checks"]["energy_tolerance"], case["checks"]["growth_factor"])
+    extra = [check]
+    writer = None
+    if write:
+        path = Path(out) if out else Path(oc["file"] or f"{case['name']}.h5")
+        if oc["every"]:
+            every = oc["every"]
+        elif oc["interval"]:
+            every = max(1, int(round(oc["interval"] / dt)))
+        else:
+            every = max(1, nsteps // 100)
+        energy_every = oc["energy_every"] or max(1, nsteps // 2000)
+        meta = {"case_text": case["text"], "case_name": case["name"], "dt": dt, "dt_bound": bound,
+                "steps_planned": nsteps, "thickness": case["model"]["thickness"]}
+        writer = ResultsWriter(path, model, oc, comm, comm.size, meta)
+        gatherer = Gatherer(comm, dom, model)
+        output = OutputStage(writer, gatherer, dom, check, every, energy_every, oc["energies"])
+        extra.append(output)
+    pipeline = build_pipeline(model, dom, comm, extra)
+
+    ctx = Context(dt=dt)
+    if writer is not None:
+        output.frame(0, 0.0)
+    bar = None
+    if comm.rank == 0 and not quiet:
+        from tqdm import tqdm
+        bar = tqdm(total=nsteps, unit="step", dynamic_ncols=True, leave=False,
+                   bar_format="{l_bar}{bar}| {n_fmt}/{total_fmt} [{elapsed}<{remaining}, {rate_fmt}] {postfix}")
+    stages = list(pipeline)
+    wall0 = _time.perf_counter()
+    last_tick = wall0
+    status = "complete"
+    try:
+        for n in range(nsteps):
+            ctx.step = n
+            ctx.time = n * dt
+            for stage in stages:
+                stage(ctx)
+            if ctx.failure is not None:
+                raise InstabilityError(ctx.failure[0], step=n, blocks=ctx.failure[1])
+            if bar is not None and (n & 63) == 0:
+                now = _time.perf_counter()
+                if now - last_tick > 0.2:
+                    bar.n = n + 1
+                    bar.set_postfix_str(f"t = {ctx.time + dt:.4g} s")
+                    last_tick = now
+        ctx.step = nsteps
+    except InstabilityError as exc:
+        status = "unstable"
+        if writer is not None:
+            good = check.good
+            if good is not None:
+                q = output.gatherer.blocks(good[2])
+                v = output.gatherer.blocks(good[3])
+                if writer.h5 is not None:
+                    writer.write_last_good(good[0], good[1], q, v)
+            writer.close("unstable", failure=str(exc), last_good_step=good[0] if good else -1)
+            exc.output = str(writer.path)
+        if bar is not None:
+            bar.close()
+        raise
+    finally:
+        if bar is not None and status == "complete":
+            bar.n = nsteps
+            bar.close()
+    wall = _time.perf_counter() - wall0
+    if writer is not None:
+        if (nsteps % output.frame_every) != 0:
+            output.frame(nsteps, nsteps * dt)
+        writer.close("complete", wall_time=wall, setup_time=wall0 - t_setup, steps=nsteps,
+                     balance_error=check.max_error)
+    return RunSummary(name=case["name"], steps=nsteps, dt=dt, dt_bound=bound, wall=wall, blocks=model.nblocks,
+                      bonds=model.bonds.count, ranks=comm.size, balance_error=check.max_error,
+                      output=str(writer.path) if writer else None, status=status,
+                      energies=check.values, pipeline=pipeline)
+
+
+def scene_pipeline(case, comm=None, with_output=False):
+    """The pipeline a case would run with (for printing and tests), without running it."""
+    comm = comm or world()
+    model = build_model(case)
+    dom = Domain(model, comm.rank, comm.size)
+    check = StabilityCheck(comm, dom, case["checks"]["energy_tolerance"], case["checks"]["growth_factor"])
+    return build_pipeline(model, dom, comm, [check])

@@ -1,0 +1,90 @@
+"""Critical time step from a guaranteed bound on the highest frequency.
+
+Gershgorin on M^{-1/2} K M^{-1/2} (free DOFs only, rotations included):
+    omega_max^2 <= max_i sum_j |K_ij| / sqrt(M_i M_j)
+with K the bond stiffness in the reference configuration; the diagonal 3x3 block of each block
+is summed exactly before taking absolute values. Then
+    dt_crit = 2 / omega_max * (sqrt(1 + xi^2) - xi),   xi = alpha / (2 omega_max)
+for mass-proportional damping alpha, and dt = safety * dt_crit.
+"""
+
+import math
+
+import numpy as np
+from numba import njit
+
+
+@njit(cache=True)
+def _bond_matrix(k, normal, arm_a, arm_b, weight, kn, ks, K):
+    """6x6 stiffness of bond k in DOFs (u_a, v_a, th_a, u_b, v_b, th_b): sum_g w B^T D B."""
+    for i in range(6):
+        for j in range(6):
+            K[i, j] = 0.0
+    nx, ny = normal[k, 0], normal[k, 1]
+    tx, ty = -ny, nx
+    B = np.empty(6)
+    for g in range(2):
+        rax, ray = arm_a[k, g, 0], arm_a[k, g, 1]
+        rbx, rby = arm_b[k, g, 0], arm_b[k, g, 1]
+        for comp in range(2):
+            ex, ey = (nx, ny) if comp == 0 else (tx, ty)
+            kk = kn[k] if comp == 0 else ks[k]
+            # delta . e as a function of the six DOFs (perp(r) = (-r_y, r_x))
+            B[0], B[1], B[2] = -ex, -ey, -(rax * ey - ray * ex)
+            B[3], B[4], B[5] = ex, ey, rbx * ey - rby * ex
+            for i in range(6):
+                for j in range(6):
+                    K[i, j] += weight[k] * kk * B[i] * B[j]
+
+
+@njit(cache=True)
+def gershgorin_rows(nblocks, a, b, normal, arm_a, arm_b, weight, kn, ks, mass, free):
+    """Upper bound of omega^2 per block (max over its free DOFs); 0 where a block has none."""
+    diag = np.zeros((nblocks, 3, 3))
+    off = np.zeros((nblocks, 3))
+    K = np.empty((6, 6))
+    for k in range(a.size):
+        _bond_matrix(k, normal, arm_a, arm_b, weight, kn, ks, K)
+        ia, ib = a[k], b[k]
+        for i in range(3):
+            for j in range(3):
+                diag[ia, i, j] += K[i, j]
+                diag[ib, i, j] += K[3 + i, 3 + j]
+        for i in range(3):
+            for j in range(3):
+                if free[j, ib]:
+                    off[ia, i] += abs(K[i, 3 + j]) / math.sqrt(mass[i, ia] * mass[j, ib])
+                if free[j, ia]:
+                    off[ib, i] += abs(K[3 + i, j]) / math.sqrt(mass[i, ib] * mass[j, ia])
+    out = np.zeros(nblocks)
+    for n in range(nblocks):
+        best = 0.0
+        for i in range(3):
+            if not free[i, n]:
+                continue
+            s = off[n, i]
+            for j in range(3):
+                if free[j, n]:
+                    s += abs(diag[n, i, j]) / math.sqrt(mass[i, n] * mass[j, n])
+            best = max(best, s)
+        out[n] = best
+    return out
+
+
+def omega_max_bound(model, blocks=None):
+    """Bound on the highest angular frequency over the given blocks (all by default)."""
+    bd = model.bonds
+    if bd.count == 0:
+        return 0.0
+    rows = gershgorin_rows(model.nblocks, bd.a, bd.b, bd.normal, bd.arm_a, bd.arm_b, bd.weight, bd.kn, bd.ks,
+                           np.ascontiguousarray(model.mass), np.ascontiguousarray(model.free))
+    if blocks is not None:
+        rows = rows[blocks]
+    return math.sqrt(rows.max()) if rows.size else 0.0
+
+
+def critical_dt(omega_max, alpha=0.0):
+    if omega_max <= 0.0:
+        return math.inf
+    xi = alpha / (2.0 * omega_max)
+    return 2.0 / omega_max * (math.sqrt(1.0 + xi * xi) - xi)
