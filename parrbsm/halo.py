@@ -46,6 +46,11 @@ class HaloForward:
                          + [comm.Send_init(buf, dest=r, tag=FORWARD_TAG)
                             for (r, _), (_, buf) in zip(sorted(dom.forward_send.items()), self.sends)])
 
+    def close(self):
+        for r in self.requests:
+            r.Free()
+        self.requests = []
+
     def describe(self):
         n = sum(i.size for i, _ in self.recvs)
         return (f"halo-forward: ghost kinematics from {len(self.recvs)} ranks ({n} ghosts), "
@@ -73,6 +78,8 @@ class HaloReverse:
                          for r, (first, n) in sorted(dom.reverse_recv.items())]
         self.requests += [comm.Send_init(buf, dest=r, tag=REVERSE_TAG)
                           for (r, _), (_, buf) in zip(sorted(dom.reverse_send.items()), self.sends)]
+
+    close = HaloForward.close
 
     def describe(self):
         n = sum(c for _, c in self.dom.reverse_recv.values())

@@ -52,6 +52,7 @@ class ResultsWriter:
         self.settings = settings
         self.frames = 0
         self.h5 = None
+        self._energy = []
         if comm.rank != 0:
             return
         self.path.parent.mkdir(parents=True, exist_ok=True)
@@ -127,10 +128,20 @@ class ResultsWriter:
         self.frames += 1
 
     def write_energy(self, time, values):
+        self._energy.append((time,) + tuple(values))
+        if len(self._energy) >= 4096:
+            self._flush_energy()
+
+    def _flush_energy(self):
+        if not self._energy:
+            return
+        rows = np.asarray(self._energy)
         e = self.h5["energy"]
-        _append(e["time"], time)
-        for k, x in zip(ENERGY_FIELDS, values):
-            _append(e[k], x)
+        n = e["time"].shape[0]
+        for col, k in enumerate(("time",) + ENERGY_FIELDS):
+            e[k].resize(n + len(rows), axis=0)
+            e[k][n:] = rows[:, col]
+        self._energy = []
 
     def write_last_good(self, step, time, q, v):
         g = self.h5.require_group("last_good")
@@ -145,6 +156,8 @@ class ResultsWriter:
     def close(self, status, **attrs):
         if self.h5 is None:
             return
+        if "energy" in self.h5:
+            self._flush_energy()
         self.h5.attrs["status"] = status
         for k, v in attrs.items():
             self.h5.attrs[k] = v

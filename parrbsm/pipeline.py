@@ -24,6 +24,12 @@ class Pipeline:
     def __iter__(self):
         return iter(self.stages)
 
+    def close(self):
+        """Release what stages hold outside Python (persistent MPI requests)."""
+        for s in self.stages:
+            if hasattr(s, "close"):
+                s.close()
+
     def __str__(self):
         return "\n".join(f"{i + 1:2d}. {s.describe()}" for i, s in enumerate(self.stages))
 

@@ -55,7 +55,7 @@ def polygon_properties(vertices, offsets):
 @njit(cache=True)
 def polygon_defects(vertices, offsets, rel_tol):
     """Per polygon: 0 valid, 1 too few vertices, 2 zero-length edge, 3 clockwise or zero area,
-    4 not convex (a right turn), 5 self-intersecting (turns add up to more than one revolution)."""
+    4 not convex (a right turn), 5 self-intersecting (the turns do not add up to one revolution)."""
     n = offsets.size - 1
     code = np.zeros(n, dtype=np.int64)
     for b in range(n):
@@ -88,9 +88,9 @@ def polygon_defects(vertices, offsets, rel_tol):
         if code[b] == 2:
             continue
         if area2 <= tol * tol:
-            code[b] = 3
-        elif code[b] == 0 and turning > 2.0 * np.pi + 1e-6:
-            code[b] = 5
+            code[b] = 5 if code[b] == 4 else 3  # a bow-tie turns both ways; a sliver only one way
+        elif abs(turning - 2.0 * np.pi) > 1e-6:
+            code[b] = 5  # a simple polygon turns by exactly one revolution
     return code
 
 

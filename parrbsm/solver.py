@@ -245,6 +245,7 @@ def run_case(case, comm=None, out=None, end_time=None, steps=None, dt=None, quie
             bar.close()
         raise
     finally:
+        pipeline.close()
         if bar is not None and status == "complete":
             bar.n = nsteps
             bar.close()
@@ -266,4 +267,6 @@ def scene_pipeline(case, comm=None, with_output=False):
     model = build_model(case)
     dom = Domain(model, comm.rank, comm.size)
     check = StabilityCheck(comm, dom, case["checks"]["energy_tolerance"], case["checks"]["growth_factor"])
-    return build_pipeline(model, dom, comm, [check])
+    pipe = build_pipeline(model, dom, comm, [check])
+    pipe.close()
+    return pipe

@@ -1,0 +1,109 @@
+"""Bad input gets one clear line naming the file and the key, exit status 2, no traceback."""
+
+import meshio
+import numpy as np
+import pytest
+
+from conftest import BASE, run_cli
+
+
+def _replace(text, old, new):
+    assert old in text
+    return text.replace(old, new)
+
+
+BAD = [
+    ("unknown key", BASE + "\n[model]\nthicknes = 1.0\n", "model.thicknes", "unknown key"),
+    ("wrong type", _replace(BASE, "E = 1.0e9", 'E = "stiff"'), "materials.rock.E", "finite number"),
+    ("missing value", _replace(BASE, "rho = 2500.0", ""), "materials.rock.rho", "missing"),
+    ("E <= 0", _replace(BASE, "E = 1.0e9", "E = 0.0"), "materials.rock.E", "> 0"),
+    ("nu = 0.5", _replace(BASE, "nu = 0.2", "nu = 0.5"), "materials.rock.nu", "nu < 0.5"),
+    ("rho < 0", _replace(BASE, "rho = 2500.0", "rho = -1.0"), "materials.rock.rho", "> 0"),
+    ("bad geometry kind", _replace(BASE, 'kind = "grid"', 'kind = "hexagons"'), "geometry.kind", "one of"),
+    ("zero cells", _replace(BASE, "cells = [4, 2]", "cells = [0, 2]"), "geometry.cells", ">= 1"),
+    ("no run length", _replace(BASE, "steps = 10", ""), "time", "end_time"),
+    ("bad dt", _replace(BASE, "steps = 10", 'steps = 10\ndt = "fast"'), "time.dt", "auto"),
+    ("empty selection", BASE + "\n[[fixed]]\nselect = { box = [5.0, 5.0, 6.0, 6.0] }\n", "fixed[0].select",
+     "selects no block"),
+    ("bad dofs", BASE + "\n[[fixed]]\nselect = { all = true }\ndofs = [\"z\"]\n", "fixed[0].dofs", "drawn from"),
+    ("not TOML", "geometry = [", None, "not valid TOML"),
+    ("unknown group", BASE + "\n[[fixed]]\nselect = { group = \"base\" }\n", "fixed[0].select.group",
+     "unknown group"),
+]
+
+
+@pytest.mark.parametrize("label,text,key,fragment", BAD, ids=[b[0] for b in BAD])
+def test_bad_case_file(tmp_path, label, text, key, fragment):
+    case = tmp_path / "bad.toml"
+    case.write_text(text)
+    r = run_cli(case, "--no-output", cwd=tmp_path)
+    assert r.returncode == 2, r.stderr
+    assert "Traceback" not in r.stderr
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1, r.stderr
+    assert str(case) in lines[0]
+    if key:
+        assert f"[{key}]" in lines[0]
+    assert fragment in lines[0]
+
+
+def _mesh_case(tmp_path, points, cells, name="m.vtk"):
+    meshio.write_points_cells(tmp_path / name, np.asarray(points, float), cells)
+    return BASE.replace('kind = "grid"\nsize = [1.0, 0.5]\ncells = [4, 2]', f'kind = "mesh"\nfile = "{name}"')
+
+
+@pytest.mark.parametrize("label,points,cells,fragment", [
+    ("degenerate", [[0, 0, 0], [1, 0, 0], [2, 0, 0]], [("triangle", [[0, 1, 2]])], "zero area"),
+    ("self-intersecting", [[0, 0, 0], [1, 1, 0], [1, 0, 0], [0, 1, 0]], [("quad", [[0, 1, 2, 3]])],
+     "self-intersecting"),
+    ("pentagram", [[np.cos(a), np.sin(a), 0] for a in np.pi / 2 + 4 * np.pi / 5 * np.arange(5)],
+     [("polygon", [[0, 1, 2, 3, 4]])], "self-intersecting"),
+    ("overlapping", [[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0], [0.5, 0, 0], [1.5, 0, 0], [1.5, 1, 0],
+                     [0.5, 1, 0]], [("quad", [[0, 1, 2, 3], [4, 5, 6, 7]])], "overlap"),
+    ("non-convex", [[0, 0, 0], [2, 0, 0], [2, 2, 0], [1, 0.5, 0], [0, 2, 0]], [("polygon", [[0, 1, 2, 3, 4]])],
+     "not convex"),
+])
+def test_bad_polygons(tmp_path, label, points, cells, fragment):
+    case = tmp_path / "mesh.toml"
+    case.write_text(_mesh_case(tmp_path, points, cells))
+    r = run_cli(case, "--no-output", cwd=tmp_path)
+    assert r.returncode == 2, r.stderr
+    assert "Traceback" not in r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1
+    assert "[geometry]" in r.stderr and fragment in r.stderr
+
+
+def test_missing_mesh_file(tmp_path):
+    case = tmp_path / "mesh.toml"
+    case.write_text(BASE.replace('kind = "grid"\nsize = [1.0, 0.5]\ncells = [4, 2]', 'kind = "mesh"\nfile = "nope.msh"'))
+    r = run_cli(case, cwd=tmp_path)
+    assert r.returncode == 2 and "nope.msh" in r.stderr and "Traceback" not in r.stderr
+
+
+@pytest.mark.parametrize("args,fragment", [
+    (["--steps", "-3"], "--steps"),
+    (["--dt", "0"], "--dt"),
+    (["--bogus"], "unrecognized"),
+    (["--steps", "ten"], "invalid int"),
+])
+def test_bad_command_line(tmp_path, args, fragment):
+    case = tmp_path / "ok.toml"
+    case.write_text(BASE)
+    r = run_cli(case, *args, cwd=tmp_path)
+    assert r.returncode == 2
+    assert "Traceback" not in r.stderr and fragment in r.stderr
+
+
+def test_missing_case_and_unknown_shipped_name(tmp_path):
+    r = run_cli(tmp_path / "absent.toml", cwd=tmp_path)
+    assert r.returncode == 2 and "no such case file" in r.stderr
+    r = run_cli("no_such_case", cwd=tmp_path)
+    assert r.returncode == 2 and "shipped" in r.stderr and "cantilever" in r.stderr
+
+
+def test_dt_above_bound_is_refused_with_the_bound(tmp_path):
+    case = tmp_path / "fast.toml"
+    case.write_text(BASE)
+    r = run_cli(case, "--dt", "1.0", cwd=tmp_path)
+    assert r.returncode == 2
+    assert "[time.dt]" in r.stderr and "exceeds the stability bound" in r.stderr

@@ -1,0 +1,129 @@
+"""Block geometry: exact polygon properties, generators, mesh files and their groups."""
+
+import meshio
+import numpy as np
+import pytest
+from hypothesis import given, settings, strategies as st
+
+from parrbsm.case import parse_case
+from parrbsm.generators import brick_blocks, grid_blocks, voronoi_blocks
+from parrbsm.interfaces import find_shared_edges
+from parrbsm.polygons import polygon_defects, polygon_properties
+from parrbsm.scene import build_model
+from conftest import BASE
+
+
+def _props(poly):
+    v = np.asarray(poly, float)
+    return polygon_properties(v, np.array([0, len(v)], dtype=np.int64))
+
+
+def test_rectangle_is_exact():
+    a, b = 3.0, 0.7
+    area, cen, J = _props([[1, 2], [1 + a, 2], [1 + a, 2 + b], [1, 2 + b]])
+    assert area[0] == pytest.approx(a * b, rel=1e-14)
+    assert cen[0] == pytest.approx([1 + a / 2, 2 + b / 2], rel=1e-14)
+    assert J[0] == pytest.approx(a * b * (a * a + b * b) / 12, rel=1e-13)
+
+
+def test_triangle_is_exact():
+    # right triangle legs a, b: J_c = a b (a^2 + b^2) / 36
+    a, b = 2.0, 1.0
+    area, cen, J = _props([[0, 0], [a, 0], [0, b]])
+    assert area[0] == pytest.approx(a * b / 2)
+    assert cen[0] == pytest.approx([a / 3, b / 3])
+    assert J[0] == pytest.approx(a * b * (a * a + b * b) / 36, rel=1e-13)
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.integers(3, 12), st.integers(0, 10 ** 6), st.floats(-1e3, 1e3), st.floats(-1e3, 1e3))
+def test_random_convex_polygon_against_triangle_fan(n, seed, ox, oy):
+    rng = np.random.default_rng(seed)
+    ang = np.sort(rng.uniform(0, 2 * np.pi, n))
+    if np.diff(np.concatenate([ang, [ang[0] + 2 * np.pi]])).max() > np.pi - 1e-3 or np.diff(ang).min() < 1e-3:
+        return
+    r = rng.uniform(0.5, 2.0)
+    pts = np.stack([ox + r * np.cos(ang), oy + r * np.sin(ang)], axis=1)
+    area, cen, J = _props(pts)
+    # independent: triangle fan from the first vertex, each triangle with its own formulas
+    A = C = 0.0
+    Cx = np.zeros(2)
+    parts = []
+    for k in range(1, n - 1):
+        p0, p1, p2 = pts[0], pts[k], pts[k + 1]
+        d1, d2 = p1 - p0, p2 - p0
+        a = 0.5 * (d1[0] * d2[1] - d1[1] * d2[0])
+        c = (p0 + p1 + p2) / 3
+        # polar moment of a triangle about its centroid: A/18 (|e1|^2 + |e2|^2 + |e3|^2) / 2
+        e = [p1 - p0, p2 - p1, p0 - p2]
+        jc = a * sum(x @ x for x in e) / 36
+        parts.append((a, c, jc))
+        A += a
+        Cx += a * c
+    Cx /= A
+    Jc = sum(jc + a * np.sum((c - Cx) ** 2) for a, c, jc in parts)
+    assert area[0] == pytest.approx(A, rel=1e-10)
+    assert cen[0] == pytest.approx(Cx, rel=1e-9, abs=1e-9 * r)
+    assert J[0] == pytest.approx(Jc, rel=1e-8)
+    assert polygon_defects(pts, np.array([0, n], dtype=np.int64), 1e-9)[0] == 0
+
+
+def test_voronoi_is_reproducible_and_tiles_the_rectangle():
+    v1, o1 = voronoi_blocks([0, 0], [2.0, 1.0], 500, seed=11)
+    v2, o2 = voronoi_blocks([0, 0], [2.0, 1.0], 500, seed=11)
+    v3, _ = voronoi_blocks([0, 0], [2.0, 1.0], 500, seed=12)
+    assert np.array_equal(v1, v2) and np.array_equal(o1, o2)
+    assert not (v1.shape == v3.shape and np.array_equal(v1, v3))
+    area, _, _ = polygon_properties(v1, o1)
+    assert area.sum() == pytest.approx(2.0, rel=1e-12)
+    assert (polygon_defects(v1, o1, 1e-9) == 0).all()
+    assert v1[:, 0].min() == 0.0 and v1[:, 0].max() == 2.0 and v1[:, 1].max() == 1.0
+    a, b, p, q, boundary = find_shared_edges(v1, o1)
+    # every block's perimeter is shared or on the rectangle's boundary, which is 6 m long
+    bl = np.hypot(*(boundary.q - boundary.p).T).sum()
+    assert bl == pytest.approx(6.0, rel=1e-12)
+
+
+def test_grid_and_brick_interfaces():
+    v, o = grid_blocks([0, 0], [4, 2], [4, 2])
+    a, b, *_ = find_shared_edges(v, o)
+    assert len(a) == 3 * 2 + 4 * 1
+    v, o = brick_blocks([0, 0], [0.4, 0.2], 3, 5)
+    a, b, p, q, _ = find_shared_edges(v, o)
+    L = np.hypot(*(q - p).T)
+    # head joints: 4 per even course, 5 per odd course; bed joints: 2 x full wall width
+    head = L[np.isclose(p[:, 0], q[:, 0])].sum()
+    bed = L[np.isclose(p[:, 1], q[:, 1])].sum()
+    assert head == pytest.approx((4 + 5 + 4) * 0.2)
+    assert bed == pytest.approx(2 * 2.0)
+    assert (polygon_defects(v, o, 1e-9) == 0).all()
+
+
+def _mesh_text(name):
+    return BASE.replace('kind = "grid"\nsize = [1.0, 0.5]\ncells = [4, 2]', f'kind = "mesh"\nfile = "{name}"')
+
+
+@pytest.mark.parametrize("fmt,name", [("gmsh22", "plate.msh"), ("vtk", "plate.vtk"), ("vtu", "plate.vtu")])
+def test_mesh_blocks_and_physical_groups(tmp_path, fmt, name):
+    pts = np.array([[0, 0, 0], [1, 0, 0], [2, 0, 0], [0, 1, 0], [1, 1, 0], [2, 1, 0], [1.5, 1.5, 0]], float)
+    cells = [("quad", np.array([[0, 1, 4, 3]])), ("triangle", np.array([[1, 2, 5], [1, 5, 4], [4, 5, 6]]))]
+    tags = [np.array([1]), np.array([2, 2, 2])]
+    mesh = meshio.Mesh(pts, cells, cell_data={"gmsh:physical": tags, "gmsh:geometrical": tags},
+                       field_data={"base": np.array([1, 2]), "top": np.array([2, 2])})
+    meshio.write(tmp_path / name, mesh, file_format=fmt)
+    text = _mesh_text(name) + '\n[[fixed]]\nselect = { group = "%s" }\n' % ("base" if fmt == "gmsh22" else "gmsh:physical=1")
+    case = parse_case(text, str(tmp_path / "m.toml"))
+    model = build_model(case)
+    assert model.nblocks == 4
+    assert model.area.sum() == pytest.approx(2.0 + 0.25)
+    assert model.bonds.count == 3
+    assert (~model.free[:, 0]).all() and model.free[:, 1:].all()
+
+
+def test_vtk_polygons(tmp_path):
+    pts = np.array([[0, 0, 0], [1, 0, 0], [1.5, 0.5, 0], [1, 1, 0], [0, 1, 0], [2, 1, 0]], float)
+    meshio.write(tmp_path / "poly.vtk", meshio.Mesh(pts, [("polygon", np.array([[0, 1, 2, 3, 4]])),
+                                                        ("triangle", np.array([[2, 5, 3]]))]))
+    model = build_model(parse_case(_mesh_text("poly.vtk"), str(tmp_path / "m.toml")))
+    assert model.nblocks == 2 and model.bonds.count == 1
+    assert model.area[0] == pytest.approx(1.25)

@@ -1,0 +1,36 @@
+"""A blow-up is caught within a few steps, exit 3, and the last good state is kept."""
+
+import numpy as np
+import h5py
+
+from parrbsm import open_results
+from conftest import CASES, run_cli
+
+
+def test_forced_dt_above_the_bound_is_stopped(tmp_path):
+    case = CASES / "voronoi_vibration.toml"
+    out = tmp_path / "boom.h5"
+    r = run_cli(case, "--dt", "7e-6", "--unsafe-dt", "--out", out, "-q", cwd=tmp_path)  # bound 4.67e-6
+    assert r.returncode == 3, r.stderr
+    assert "Traceback" not in r.stderr
+    assert "instability at step" in r.stderr and "block(s)" in r.stderr
+    step = int(r.stderr.split("instability at step ")[1].split()[0])
+    assert step < 60  # growth ~ 50x per step from round-off: a few tens of steps
+    res = open_results(out)
+    assert res.status == "unstable"
+    lg = res.last_good
+    assert lg is not None and lg["step"] <= step
+    assert np.isfinite(lg["position"]).all() and np.isfinite(lg["velocity"]).all()
+    # the saved state is not yet blown up: speeds stay of the order of the initial 1 m/s
+    assert np.abs(lg["velocity"][:, :2]).max() < 10.0
+    with h5py.File(out) as h5:
+        assert "failure" in h5.attrs
+
+
+def test_nonfinite_input_cannot_run(tmp_path):
+    # nan cannot even be written as a valid value: the case file is refused
+    p = tmp_path / "nan.toml"
+    p.write_text((CASES / "voronoi_vibration.toml").read_text().replace("velocity = [0.0, 1.0]",
+                                                                       "velocity = [0.0, nan]"))
+    r = run_cli(p, cwd=tmp_path)
+    assert r.returncode == 2 and "initial_velocity[0].velocity" in r.stderr

@@ -1,0 +1,59 @@
+"""Output: HDF5 content and metadata, XDMF for ParaView, written whole or not at all."""
+
+import signal
+import subprocess
+import sys
+import time
+import xml.etree.ElementTree as ET
+
+import h5py
+import numpy as np
+
+from parrbsm import __version__, open_results
+from conftest import CASES, run_cli
+
+
+def test_hdf5_and_xdmf(tmp_path):
+    out = tmp_path / "wall.h5"
+    r = run_cli(CASES / "brick_wall.toml", "--out", out, "--steps", "400", cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    assert "400 steps" in r.stdout and "block-steps/s" in r.stdout and "energy balance error" in r.stdout
+    assert not list(tmp_path.glob("*.part"))
+    with h5py.File(out) as h5:
+        assert h5.attrs["version"] == __version__ and h5.attrs["ranks"] == 1
+        assert "[gravity]" in h5.attrs["case_text"] and h5.attrs["status"] == "complete"
+        nb = h5["blocks/centroid0"].shape[0]
+        nf = h5["frames/time"].shape[0]
+        assert h5["frames/position"].shape == (nf, nb, 2)
+        assert h5["frames/traction"].shape[1:] == (h5["interfaces/blocks"].shape[0], 2, 2)
+        for k in ("kinetic", "spring", "external_work", "damping_work", "balance_error"):
+            assert h5["energy"][k].shape[0] > 10
+    res = open_results(out)
+    assert res.time[0] == 0.0 and res.step[-1] == 400
+    # the wall settles downward under gravity
+    assert (res.displacement[-1, :, 1] <= 1e-12).all()
+    # XDMF: well-formed, one grid per frame, points at the datasets in the HDF5 file
+    root = ET.parse(out.with_suffix(".xdmf")).getroot()
+    grids = root.findall(".//Grid[@GridType='Uniform']")
+    assert len(grids) == len(res.time)
+    items = [d.text.strip() for d in root.iter("DataItem") if d.get("Format") == "HDF"]
+    with h5py.File(out) as h5:
+        for it in set(items):
+            fname, path = it.split(":")
+            assert fname == out.name and path in h5
+    assert res.vertices.shape == (len(res.time), h5py.File(out)["mesh/vertices0"].shape[0], 2)
+
+
+def test_killed_run_leaves_no_file_that_looks_whole(tmp_path):
+    out = tmp_path / "long.h5"
+    p = subprocess.Popen([sys.executable, "-m", "parrbsm", str(CASES / "voronoi_vibration.toml"), "--out",
+                          str(out), "--steps", "100000000", "-q"], cwd=tmp_path)
+    part = tmp_path / "long.h5.part"
+    for _ in range(300):
+        if part.exists():
+            break
+        time.sleep(0.1)
+    time.sleep(1.0)
+    p.send_signal(signal.SIGKILL)
+    p.wait()
+    assert part.exists() and not out.exists() and not out.with_suffix(".xdmf").exists()

@@ -1,0 +1,53 @@
+"""Every shipped case runs and meets the analytic reference written in its case file."""
+
+import numpy as np
+import pytest
+
+from parrbsm import open_results
+from parrbsm.case import load_case
+from parrbsm.reference import check_reference
+from parrbsm.solver import run_case
+from conftest import CASES
+
+SHIPPED = sorted(CASES.glob("*.toml"))
+
+
+@pytest.mark.parametrize("path", SHIPPED, ids=[p.stem for p in SHIPPED])
+def test_shipped_case_meets_its_reference(path, tmp_path):
+    case = load_case(path)
+    assert case["reference"], f"{path.name} has no [reference]"
+    summary = run_case(case, out=tmp_path / f"{path.stem}.h5")
+    assert summary.status == "complete"
+    rows = check_reference(case, open_results(summary.output))
+    assert rows
+    for row in rows:
+        assert row["ok"], row
+
+
+def test_pwave_numbers(tmp_path):
+    """The P-wave case's own figures: front speed within 2%, particle velocity within 3%."""
+    case = load_case(CASES / "pwave_bar.toml")
+    rows = check_reference(case, open_results(run_case(case, out=tmp_path / "p.h5").output))
+    speed, velocity = rows
+    assert abs(speed["error"]) < 0.02 and abs(velocity["error"]) < 0.03
+
+
+def test_rigid_rotation_of_the_whole_assembly_stores_no_spring_energy(tmp_path):
+    """A free Voronoi plate spun as a rigid body through more than a quarter turn stores no spring
+    energy beyond the centrifugal stretch, whose share of the kinetic energy is about
+    rho omega^2 R^2 / E = 2400 * 20^2 * 0.5^2 / 3e10 = 8e-6; a frame that did not follow the
+    rotation would see relative displacements of the block size."""
+    text = (CASES / "voronoi_vibration.toml").read_text()
+    text = text.replace("select = { box = [0.0, 0.0, 0.5, 1.0] }\nvelocity = [0.0, 1.0]",
+                        "select = { all = true }\nvelocity = [2.0, -1.0]\nangular = 20.0\ncenter = [0.5, 0.5]")
+    text = text.replace("steps = 10000", "steps = 20000")
+    from parrbsm.case import parse_case
+    case = parse_case(text, str(tmp_path / "spin.toml"))
+    s = run_case(case, out=tmp_path / "spin.h5")
+    res = open_results(s.output)
+    turned = res.rotation[-1].mean()
+    assert turned > np.pi / 2
+    assert np.ptp(res.rotation[-1]) < 1e-4
+    e = res.energy
+    assert e["spring"].max() < 1e-4 * e["kinetic"].max()
+    assert abs(e["balance_error"]).max() < 1e-6 * e["kinetic"].max()
