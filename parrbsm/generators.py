@@ -60,6 +60,19 @@ def _voronoi_cells(points, origin, size):
     return xy[order], offsets, flat[order]
 
 
+def morton_order(points, bits=16):
+    """Permutation sorting points along a Z-order curve, so that neighbouring blocks get nearby
+    ids and the bond loop reads memory almost sequentially."""
+    lo = points.min(axis=0)
+    span = np.maximum(np.ptp(points, axis=0), 1e-300)
+    ij = np.minimum(((points - lo) / span * (2 ** bits)).astype(np.uint64), 2 ** bits - 1)
+    key = np.zeros(len(points), dtype=np.uint64)
+    for b in range(bits):
+        key |= ((ij[:, 0] >> np.uint64(b)) & np.uint64(1)) << np.uint64(2 * b)
+        key |= ((ij[:, 1] >> np.uint64(b)) & np.uint64(1)) << np.uint64(2 * b + 1)
+    return np.argsort(key, kind="stable")
+
+
 def voronoi_blocks(origin, size, blocks, seed=0, relax=0):
     """A random Voronoi tessellation of the rectangle with `blocks` cells, reproducible from `seed`.
     `relax` Lloyd iterations move each generator to its cell's centroid (more uniform cells)."""
@@ -70,6 +83,7 @@ def voronoi_blocks(origin, size, blocks, seed=0, relax=0):
     for _ in range(relax):
         v, o, _ = _voronoi_cells(pts, origin, size)
         _, pts, _ = polygon_properties(v, o)
+    pts = pts[morton_order(pts)]
     # neighbours index the same Voronoi vertex, so their copies agree bit for bit
     vertices, offsets, _ = _voronoi_cells(pts, origin, size)
     return vertices, offsets

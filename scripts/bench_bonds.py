@@ -1,0 +1,92 @@
+#!/usr/bin/env python
+"""Bond-stage benchmark: a bonded Voronoi lattice of 10^4, 10^5 and 10^6 blocks on 1 and 2 ranks.
+
+Prints wall time per step, bond-updates per second, block-steps per second and the parallel
+efficiency E_2 = t_1 / (2 t_2). Each measurement is its own `mpirun -n N` job (the launcher beside
+this Python); set-up and numba compilation are outside the timed loop.
+
+    python scripts/bench_bonds.py                    # 1e4 1e5 1e6 blocks
+    python scripts/bench_bonds.py --sizes 10000 --ranks 1 2 4
+"""
+
+import argparse
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+CASE = """
+[geometry]
+kind = "voronoi"
+size = [{w}, {w}]
+blocks = {n}
+seed = 1
+
+[materials.rock]
+E = 30.0e9
+nu = 0.2
+rho = 2600.0
+
+[gravity]
+g = [0.0, -9.81]
+
+[[fixed]]
+select = {{ box = [0.0, 0.0, {w}, {fix}] }}
+
+[time]
+steps = {steps}
+"""
+
+
+def worker(n, steps):
+    from parrbsm.case import parse_case
+    from parrbsm.solver import run_case, world
+
+    comm = world()
+    w = (n / 1e4) ** 0.5  # blocks of about 1 cm
+    case = parse_case(CASE.format(n=n, w=w, fix=0.02 * w, steps=steps))
+    run_case(case, comm, out=False, steps=5)  # compile and warm caches
+    best = min((run_case(case, comm, out=False, steps=steps) for _ in range(3)), key=lambda s: s.wall)
+    if comm.rank == 0:
+        print(json.dumps({"blocks": best.blocks, "bonds": best.bonds, "steps": best.steps, "wall": best.wall,
+                          "ranks": comm.size}))
+
+
+def main():
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--sizes", type=float, nargs="+", default=[1e4, 1e5, 1e6])
+    p.add_argument("--ranks", type=int, nargs="+", default=[1, 2])
+    p.add_argument("--steps", type=int, default=0, help="steps per run (default: about 3e7 bond updates); "
+                   "each figure is the best of 3 runs")
+    p.add_argument("--worker", type=int, help=argparse.SUPPRESS)
+    a = p.parse_args()
+    if a.worker:
+        return worker(a.worker, a.steps)
+    mpirun = Path(sys.executable).parent / "mpirun"
+    rows = []
+    print(f"{'blocks':>9} {'bonds':>9} {'ranks':>5} {'steps':>6} {'ms/step':>9} {'bond-upd/s':>11} "
+          f"{'block-st/s':>11} {'efficiency':>10}")
+    for size in a.sizes:
+        n = int(size)
+        steps = a.steps or max(10, int(3e7 / (3 * n)))
+        base = None
+        for r in a.ranks:
+            cmd = [str(mpirun), "-n", str(r), sys.executable, __file__, "--worker", str(n), "--steps", str(steps)]
+            out = subprocess.run(cmd, capture_output=True, text=True)
+            if out.returncode != 0:
+                print(out.stderr, file=sys.stderr)
+                sys.exit(1)
+            row = json.loads(out.stdout.strip().splitlines()[-1])
+            per_step = row["wall"] / row["steps"]
+            base = per_step if r == 1 else base
+            eff = base / (r * per_step) if base else float("nan")
+            row.update(ms_per_step=1e3 * per_step, bond_updates=row["bonds"] / per_step,
+                       block_steps=row["blocks"] / per_step, efficiency=eff)
+            rows.append(row)
+            print(f"{row['blocks']:>9} {row['bonds']:>9} {r:>5} {row['steps']:>6} {row['ms_per_step']:>9.3f} "
+                  f"{row['bond_updates']:>11.3g} {row['block_steps']:>11.3g} {eff:>10.1%}", flush=True)
+    return rows
+
+
+if __name__ == "__main__":
+    main()
