@@ -83,7 +83,7 @@ def choose_dt(case, model, dom, comm, dt_override=None, unsafe=False):
     own = dom.gid[:dom.n_own]
     w_local = omega_max_bound(model, own)
     w = comm.allreduce(w_local, op=MPI.MAX) if comm.size > 1 else w_local
-    bound = critical_dt(w, case["damping"]["mass"])
+    bound = critical_dt(w, case["damping"]["mass"], case["damping"]["local"])
     dt = dt_override if dt_override is not None else case["time"]["dt"]
     src = case["source"]
     if dt == "auto":

@@ -4,8 +4,10 @@ Gershgorin on M^{-1/2} K M^{-1/2} (free DOFs only, rotations included):
     omega_max^2 <= max_i sum_j |K_ij| / sqrt(M_i M_j)
 with K the bond stiffness in the reference configuration; the diagonal 3x3 block of each block
 is summed exactly before taking absolute values. Then
-    dt_crit = 2 / omega_max * (sqrt(1 + xi^2) - xi),   xi = alpha / (2 omega_max)
-for mass-proportional damping alpha, and dt = safety * dt_crit.
+    dt_crit = 2 / (omega_max sqrt(1 + alpha_L)) * (sqrt(1 + xi^2) - xi),   xi = alpha / (2 omega_max)
+for mass-proportional damping alpha and Cundall local damping alpha_L (which raises the restoring
+force to (1 + alpha_L) |F| while a block moves away from equilibrium, i.e. stiffens the system by
+1 + alpha_L for half of each cycle), and dt = safety * dt_crit.
 """
 
 import math
@@ -83,8 +85,8 @@ def omega_max_bound(model, blocks=None):
     return math.sqrt(rows.max()) if rows.size else 0.0
 
 
-def critical_dt(omega_max, alpha=0.0):
+def critical_dt(omega_max, alpha=0.0, alpha_local=0.0):
     if omega_max <= 0.0:
         return math.inf
     xi = alpha / (2.0 * omega_max)
-    return 2.0 / omega_max * (math.sqrt(1.0 + xi * xi) - xi)
+    return 2.0 / (omega_max * math.sqrt(1.0 + alpha_local)) * (math.sqrt(1.0 + xi * xi) - xi)

@@ -1,0 +1,94 @@
+"""Loads and constraints: point load on a bar (static elongation), prescribed velocity, gravity."""
+
+import numpy as np
+import pytest
+
+from parrbsm import open_results
+from parrbsm.case import parse_case
+from parrbsm.solver import run_case
+
+BAR = """
+[geometry]
+kind = "grid"
+size = [2.0, 0.1]
+cells = [20, 1]
+
+[materials.m]
+E = 1.0e9
+nu = 0.0
+rho = 2000.0
+
+[model]
+formulation = "plane_stress"
+thickness = 0.5
+
+[[fixed]]
+select = { ids = [0] }
+"""
+
+
+def _run(text, tmp_path, name="bar"):
+    case = parse_case(text, str(tmp_path / f"{name}.toml"))
+    return case, open_results(run_case(case, out=tmp_path / f"{name}.h5").output)
+
+
+def test_point_load_elongates_a_bar_by_PL_over_EA(tmp_path):
+    text = BAR + """
+[[point_load]]
+at = [1.95, 0.05]
+force = [1000.0, 0.0]
+
+[damping]
+local = 0.8
+
+[time]
+steps = 4000
+"""
+    _, res = _run(text, tmp_path)
+    # springs run between centroids: L = 1.9 m from the fixed block's centroid to the loaded one's
+    expected = 1000.0 * 1.9 / (1.0e9 * 0.1 * 0.5)
+    assert res.displacement[-1, -1, 0] == pytest.approx(expected, rel=1e-3)
+    assert abs(res.displacement[-1, :, 1]).max() < 1e-9 * expected
+
+
+def test_prescribed_velocity_moves_blocks_exactly(tmp_path):
+    text = BAR + """
+[[prescribed_velocity]]
+select = { ids = [19] }
+velocity = [0.01, -0.02]
+angular = 0.0
+function = { kind = "table", points = [[0.0, 0.0], [1.0, 1.0]] }
+
+[time]
+steps = 500
+
+[output]
+every = 500
+"""
+    case, res = _run(text, tmp_path)
+    dt = res.attrs["dt"]
+    t = 500 * dt
+    # v(t) = t * [0.01, -0.02] sampled at mid-steps integrates t^2/2 exactly
+    assert res.displacement[-1, 19] == pytest.approx([0.01 * t * t / 2, -0.02 * t * t / 2], rel=1e-9)
+    assert np.allclose(res.displacement[-1, 0], 0.0)
+    # the pulled bar stretches: the free blocks follow
+    assert res.displacement[-1, 10, 0] > 0
+
+
+def test_gravity_column_reaches_the_static_shortening(tmp_path):
+    text = BAR.replace("size = [2.0, 0.1]\ncells = [20, 1]", "size = [0.1, 2.0]\ncells = [1, 20]") + """
+[gravity]
+g = [0.0, -10.0]
+
+[damping]
+local = 0.8
+
+[time]
+steps = 6000
+"""
+    _, res = _run(text, tmp_path, "column")
+    # top block: sum over the 19 springs of (weight above) / (k) with k = E * A / h per spring
+    m = 2000.0 * 0.1 * 0.1 * 0.5
+    k = 1.0e9 * 0.1 * 0.5 / 0.1
+    expected = -sum(j * m * 10.0 / k for j in range(1, 20))
+    assert res.displacement[-1, -1, 1] == pytest.approx(expected, rel=1e-3)
