@@ -16,7 +16,9 @@ from .pipeline import build_pipeline
 from .scene import build_model
 from .timestep import critical_dt, omega_max_bound
 
-_LAUNCH_VARS = ("OMPI_COMM_WORLD_SIZE", "PMI_SIZE", "PMIX_SIZE", "SLURM_NTASKS", "MPI_LOCALNRANKS")
+# set per process by a launcher (Open MPI's, Hydra/PMI, PMIx); SLURM_NTASKS is not one of them,
+# since a serial step inside a multi-task allocation is legitimate
+_LAUNCH_VARS = ("OMPI_COMM_WORLD_SIZE", "PMI_SIZE", "PMIX_SIZE")
 
 
 def world():
@@ -27,9 +29,7 @@ def world():
     if comm.size == 1:
         for var in _LAUNCH_VARS:
             val = os.environ.get(var)
-            if val and val.isdigit() and int(val) > 1 and not (var == "SLURM_NTASKS" and
-                                                                "PMI_RANK" not in os.environ
-                                                                and "OMPI_COMM_WORLD_RANK" not in os.environ):
+            if val and val.isdigit() and int(val) > 1:
                 raise CaseError("mpirun", None, f"the launcher started {val} processes ({var}) but MPI "
                                 "sees 1: mpi4py was launched by a different MPI's mpirun; use the mpirun of "
                                 "the environment parrbsm is installed in (see README, 'Cluster MPI')")
@@ -106,7 +106,6 @@ class Gatherer:
         if comm.size > 1:
             self.bcounts = np.array(comm.allgather(dom.n_own))
             self.icounts = np.array(comm.allgather(dom.bonds_local))
-            gids = [None] * comm.size
             gids_all = comm.gather(dom.gid[:dom.n_own], root=0)
             bids_all = comm.gather(dom.bond_gid, root=0)
             if comm.rank == 0:
