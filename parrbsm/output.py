@@ -181,7 +181,7 @@ def _slab(h5name, dataset, frame, frames, shape, comp=None):
     if comp is not None:
         start[-1], count[-1] = comp, 1
     out = count[1:-1] if comp is not None else count[1:]
-    return (f'<DataItem ItemType="HyperSlab" Dimensions="{" ".join(map(str, out))}">'
+    return (f'<DataItem ItemType="HyperSlab" Type="HyperSlab" Dimensions="{" ".join(map(str, out))}">'
             f'<DataItem Dimensions="3 {nd}" Format="XML">{" ".join(map(str, start))} '
             f'{" ".join(["1"] * nd)} {" ".join(map(str, count))}</DataItem>'
             f'<DataItem Dimensions="{" ".join(map(str, full))}" NumberType="Float" '
@@ -202,7 +202,7 @@ def xdmf_text(h5name, model, times, settings):
                 attrs.append(f'<Attribute Name="{name}" Center="Cell">'
                              f'{_slab(h5name, "velocity", i, frames, (nb, 3), comp=c)}</Attribute>')
         grids.append(
-            f'<Grid Name="frame{i}" GridType="Uniform"><Time Value="{t!r}"/>'
+            f'<Grid Name="frame{i}" GridType="Uniform"><Time Value="{float(t)!r}"/>'
             f'<Topology TopologyType="Mixed" NumberOfElements="{nb}">'
             f'<DataItem Dimensions="{nconn}" NumberType="Int" Precision="8" Format="HDF">'
             f'{h5name}:/mesh/connectivity</DataItem></Topology>'

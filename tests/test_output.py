@@ -8,6 +8,7 @@ import xml.etree.ElementTree as ET
 
 import h5py
 import numpy as np
+import pytest
 
 from parrbsm import __version__, open_results
 from conftest import CASES, run_cli
@@ -42,6 +43,27 @@ def test_hdf5_and_xdmf(tmp_path):
             fname, path = it.split(":")
             assert fname == out.name and path in h5
     assert res.vertices.shape == (len(res.time), h5py.File(out)["mesh/vertices0"].shape[0], 2)
+    _read_with_vtk(out.with_suffix(".xdmf"), res)
+
+
+def _read_with_vtk(xdmf, res):
+    """VTK's XDMF reader (the one ParaView also ships) sees polygons, frames and block data."""
+    vtk = pytest.importorskip("vtk")
+    from vtk.util.numpy_support import vtk_to_numpy
+    r = vtk.vtkXdmfReader()
+    r.SetFileName(str(xdmf))
+    r.UpdateInformation()
+    times = r.GetOutputInformation(0).Get(vtk.vtkStreamingDemandDrivenPipeline.TIME_STEPS())
+    assert np.allclose(times, res.time)
+    r.UpdateTimeStep(times[-1])
+    grid = r.GetOutputDataObject(0)
+    nb = res.centroid0.shape[0]
+    assert grid.GetNumberOfCells() == nb
+    assert grid.GetCell(0).GetClassName() in ("vtkPolygon", "vtkQuad", "vtkTriangle")
+    pts = vtk_to_numpy(grid.GetPoints().GetData())[:, :2]
+    assert np.allclose(pts, res.vertices[-1])
+    rot = vtk_to_numpy(grid.GetCellData().GetArray("rotation"))
+    assert np.allclose(rot, res.rotation[-1])
 
 
 def test_killed_run_leaves_no_file_that_looks_whole(tmp_path):
