@@ -96,22 +96,25 @@ class BondStage:
 
     def __call__(self, ctx):
         d = self.dom
-        ctx.ledger[1] = bond_forces(d.q, d.bond_a, d.bond_b, d.bond_normal, d.bond_arm_a, d.bond_arm_b,
+        ctx.ledger[1] += bond_forces(d.q, d.bond_a, d.bond_b, d.bond_normal, d.bond_arm_a, d.bond_arm_b,
                                     d.bond_weight, d.bond_kn, d.bond_ks, d.contrib, d.traction)
 
 
 class AssemblyStage:
     name = "assembly"
 
-    def __init__(self, dom, reset=False):
+    def __init__(self, dom, sources, reset=False):
         self.dom = dom
-        self.reset = reset  # no external stage wrote f this step
+        self.sources = sources  # objects with contrib, csr_ptr, csr_slot: bonds first, then contacts
+        self.reset = reset      # no external stage wrote f this step
 
     def describe(self):
-        return "assembly: sum interface forces per block in global bond order"
+        what = " and ".join(getattr(s, "assembly_name", "interface") for s in self.sources)
+        return f"assembly: sum {what} forces per block in global order"
 
     def __call__(self, ctx):
-        d = self.dom
+        f = self.dom.f
         if self.reset:
-            d.f.fill(0.0)
-        assemble_forces(d.f, d.contrib, d.csr_ptr, d.csr_slot)
+            f.fill(0.0)
+        for src in self.sources:
+            assemble_forces(f, src.contrib, src.csr_ptr, src.csr_slot)

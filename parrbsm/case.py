@@ -209,37 +209,63 @@ def _material(c, name):
     rho = c.number("rho", required=True)
     if rho <= 0:
         c.fail("rho", f"density must be > 0 kg/m^3, got {rho:g}")
-    c.done(["E", "nu", "rho"])
-    return {"name": name, "E": E, "nu": nu, "rho": rho}
+    out = {"name": name, "E": E, "nu": nu, "rho": rho,
+           # bond strength (fracture); absent: bonds never break
+           "tensile_strength": c.number("tensile_strength", None, lo=0.0),
+           "cohesion": c.number("cohesion", None, lo=0.0),
+           "friction": c.number("friction", 30.0, lo=0.0, hi=90.0, hi_open=True)}
+    c.done(["E", "nu", "rho", "tensile_strength", "cohesion", "friction"])
+    return out
 
 
-def _geometry(c, source_dir):
-    g = c.sub("geometry", required=True)
+def _contact_properties(c, defaults=None):
+    d = dict(defaults or {"stiffness": "blocks", "kn": None, "ks": None, "penalty": 1.0, "friction": 30.0,
+                          "cohesion": 0.0, "restitution": 1.0})
+    if c.has("stiffness"):
+        d["stiffness"] = c.string("stiffness", choices=("blocks", "joint"))
+    if c.has("kn"):
+        d["kn"] = c.number("kn", lo=0.0, lo_open=True)
+        d["stiffness"] = "joint"
+    if c.has("ks"):
+        d["ks"] = c.number("ks", lo=0.0)
+    d["penalty"] = c.number("penalty", d["penalty"], lo=0.0, lo_open=True)
+    d["friction"] = c.number("friction", d["friction"], lo=0.0, hi=90.0, hi_open=True)
+    d["cohesion"] = c.number("cohesion", d["cohesion"], lo=0.0)
+    d["restitution"] = c.number("restitution", d["restitution"], lo=0.0, hi=1.0, lo_open=True)
+    if d["stiffness"] == "joint" and d["kn"] is None:
+        c.fail("kn", "is missing: stiffness = \"joint\" needs kn (Pa/m, traction per unit overlap)")
+    return d
+
+
+def _geometry(c, source_dir, required=True):
+    g = c.sub("geometry", required=required)
+    if g is None:
+        return {"kind": None, "material": None, "bonded": False}
     kind = g.string("kind", required=True, choices=GEOMETRY_KINDS)
-    out = {"kind": kind, "material": g.string("material", None)}
+    out = {"kind": kind, "material": g.string("material", None), "bonded": g.boolean("bonded", True)}
     if kind in ("grid", "voronoi"):
         out["origin"] = g.vector("origin", default=[0.0, 0.0])
         out["size"] = g.vector("size", required=True, positive=True)
     if kind == "grid":
         out["cells"] = g.int_vector("cells", required=True)
-        allowed = ["kind", "material", "origin", "size", "cells"]
+        allowed = ["kind", "material", "bonded", "origin", "size", "cells"]
     elif kind == "voronoi":
         out["blocks"] = g.integer("blocks", required=True, lo=2)
         out["seed"] = g.integer("seed", 0, lo=0)
         out["relax"] = g.integer("relax", 0, lo=0)
-        allowed = ["kind", "material", "origin", "size", "blocks", "seed", "relax"]
+        allowed = ["kind", "material", "bonded", "origin", "size", "blocks", "seed", "relax"]
     elif kind == "bricks":
         out["origin"] = g.vector("origin", default=[0.0, 0.0])
         out["brick"] = g.vector("brick", required=True, positive=True)
         out["courses"] = g.integer("courses", required=True, lo=1)
         out["bricks_per_course"] = g.integer("bricks_per_course", required=True, lo=1)
-        allowed = ["kind", "material", "origin", "brick", "courses", "bricks_per_course"]
+        allowed = ["kind", "material", "bonded", "origin", "brick", "courses", "bricks_per_course"]
     else:
         name = g.string("file", required=True)
         path = (source_dir / name) if not Path(name).is_absolute() else Path(name)
         out["file"] = str(path)
         out["scale"] = g.number("scale", 1.0, lo=0.0, lo_open=True)
-        allowed = ["kind", "material", "file", "scale"]
+        allowed = ["kind", "material", "bonded", "file", "scale"]
     g.done(allowed)
     return out
 
@@ -265,7 +291,17 @@ def parse_case(text, source="<case>"):
     if not case["name"]:
         case["name"] = Path(source).stem if source != "<case>" else "case"
 
-    case["geometry"] = _geometry(c, source_dir)
+    case["blocks"] = []
+    for i, b in enumerate(c.subs("block")):
+        v = b.raw("vertices")
+        ok = (isinstance(v, list) and len(v) >= 3 and all(isinstance(p, list) and len(p) == 2
+              and all(_is_number(x) and math.isfinite(x) for x in p) for p in v))
+        if not ok:
+            b.fail("vertices", "must be a list of at least 3 [x, y] points, counter-clockwise")
+        case["blocks"].append({"vertices": [[float(x), float(y)] for x, y in v],
+                               "material": b.string("material", None)})
+        b.done(["vertices", "material"])
+    case["geometry"] = _geometry(c, source_dir, required=not case["blocks"])
 
     mats = c.sub("materials", required=True)
     case["materials"] = {}
@@ -275,6 +311,8 @@ def parse_case(text, source="<case>"):
     if not case["materials"]:
         mats.fail(None, "needs at least one material: [materials.NAME] with E, nu, rho")
     default = case["geometry"]["material"]
+    if default is None and case["blocks"] and case["blocks"][0]["material"]:
+        default = case["blocks"][0]["material"]
     if default is None:
         if len(case["materials"]) > 1:
             raise CaseError(source, "geometry.material",
@@ -284,12 +322,55 @@ def parse_case(text, source="<case>"):
         raise CaseError(source, "geometry.material",
                         f"must be one of the materials defined: {', '.join(case['materials'])}; got {default!r}")
     case["geometry"]["material"] = default
+    for i, b in enumerate(case["blocks"]):
+        if b["material"] is None:
+            b["material"] = default
+        elif b["material"] not in case["materials"]:
+            raise CaseError(source, f"block[{i}].material", f"must be one of the materials defined: "
+                            f"{', '.join(case['materials'])}; got {b['material']!r}")
     case["material_regions"] = []
     for r in c.subs("material_region"):
         sel = _selection(r)
         mat = r.string("material", required=True, choices=tuple(case["materials"]))
         r.done(["select", "material"])
         case["material_regions"].append({"select": sel, "material": mat})
+
+    case["joints"] = []
+    for j in c.subs("joint"):
+        present = [k for k in ("line", "polyline", "group") if j.has(k)]
+        if len(present) != 1:
+            j.fail(None, "give exactly one of line = [[x0, y0], [x1, y1]], polyline = [[x, y], ...] or "
+                         "group = \"name\"")
+        kind = present[0]
+        if kind == "group":
+            entry = {"group": j.string("group")}
+        else:
+            pts = j.raw(kind)
+            ok = (isinstance(pts, list) and len(pts) >= 2 and (kind == "polyline" or len(pts) == 2)
+                  and all(isinstance(p, list) and len(p) == 2 and all(_is_number(x) for x in p) for p in pts))
+            if not ok:
+                j.fail(kind, "must be a list of [x, y] points" + (" (two for a line)" if kind == "line" else ""))
+            entry = {"polyline": [[float(x), float(y)] for x, y in pts]}
+        entry["tolerance"] = j.number("tolerance", None, lo=0.0, lo_open=True)
+        j.done(["line", "polyline", "group", "tolerance"])
+        case["joints"].append(entry)
+
+    k = c.sub("contact")
+    case["contact"] = _contact_properties(k) if k is not None else _contact_properties(_Checker(source, {}, "contact"))
+    if k is not None:
+        case["contact"]["margin"] = k.number("margin", None, lo=0.0, lo_open=True)
+        k.done(["stiffness", "kn", "ks", "penalty", "friction", "cohesion", "restitution", "margin"])
+    else:
+        case["contact"]["margin"] = None
+    case["contact_pairs"] = []
+    for i, cp in enumerate(c.subs("contact_pair")):
+        mats = cp.raw("materials")
+        if (not isinstance(mats, list) or len(mats) != 2 or not all(m in case["materials"] for m in mats)):
+            cp.fail("materials", f"must name two materials of {', '.join(case['materials'])}; got {mats!r}")
+        props = _contact_properties(cp, case["contact"])
+        props["materials"] = mats
+        cp.done(["materials", "stiffness", "kn", "ks", "penalty", "friction", "cohesion", "restitution"])
+        case["contact_pairs"].append(props)
 
     m = c.sub("model")
     model = {"thickness": 1.0, "formulation": "plane_strain", "penalty": 1.0}
@@ -397,7 +478,7 @@ def parse_case(text, source="<case>"):
         from .reference import validate_reference
         validate_reference(r)
 
-    c.done(["case", "geometry", "materials", "material_region", "model", "gravity", "fixed",
+    c.done(["case", "geometry", "block", "materials", "material_region", "joint", "contact", "contact_pair", "model", "gravity", "fixed",
             "prescribed_velocity", "point_load", "edge_load", "initial_velocity", "damping",
             "time", "output", "checks", "reference"])
     return case

@@ -1,9 +1,11 @@
 """The stage list of a scene, built from only what the scene needs (like YADE's engine list).
 
-    halo-forward -> external -> bonds -> halo-reverse -> assembly -> damping -> integrate -> checks -> output
+    halo-forward -> external -> bonds -> contacts -> halo-reverse -> assembly -> damping -> integrate
+    -> checks -> output
 
 A stage that the scene does not need is not in the list and allocates nothing: no gravity and no
-loads, no external stage; no damping, no damping stage; one rank, no halo stages.
+loads, no external stage; no damping, no damping stage; one rank, no halo stages; no loose blocks
+and no fracture, no contact stage (and no contact arrays).
 """
 
 from .bonds import AssemblyStage, BondStage
@@ -34,7 +36,7 @@ class Pipeline:
         return "\n".join(f"{i + 1:2d}. {s.describe()}" for i, s in enumerate(self.stages))
 
 
-def build_pipeline(model, dom, comm, extra=()):
+def build_pipeline(model, dom, comm, extra=(), dt=None):
     case = model.case
     stages = []
     if dom.forward_recv or dom.forward_send:
@@ -42,16 +44,24 @@ def build_pipeline(model, dom, comm, extra=()):
     has_external = model.gravity is not None or model.loads.count > 0
     if has_external:
         stages.append(ExternalForceStage(dom, model.gravity, model.functions))
+    sources = []
     if model.bonds.count:
         stages.append(BondStage(dom))
+        sources.append(dom)
+    if model.contacts is not None:
+        from .contacts import ContactStage
+        contact = ContactStage(model, dom, dt)
+        contact.set_bonded(model.bonds.a, model.bonds.b)
+        stages.append(contact)
+        sources.append(contact)
     if dom.reverse_send or dom.reverse_recv:
         stages.append(HaloReverse(comm, dom))
-    if model.bonds.count:
-        stages.append(AssemblyStage(dom, reset=not has_external))
+    if sources:
+        stages.append(AssemblyStage(dom, sources, reset=not has_external))
     damp = case["damping"]
     if damp["mass"] > 0 or damp["local"] > 0:
         stage = DampingStage(dom, damp["mass"], damp["local"])
-        stage.reset = not has_external and not model.bonds.count
+        stage.reset = not has_external and not sources
         stages.append(stage)
     stages.append(IntegrationStage(dom, model.functions))
     stages.extend(extra)

@@ -79,6 +79,9 @@ class Model:
     loads: Loads
     functions: list = field(default_factory=list)
     velocity0: np.ndarray = None  # (3, nb)
+    part: np.ndarray = None       # (nb,) 0 generated part, k the k-th [[block]]
+    strength: object = None       # None, or per-bond (tensile, cohesion, tan phi)
+    contacts: object = None       # None (no loose blocks: no contact stage), or ContactTable
 
     @property
     def nblocks(self):
@@ -90,9 +93,25 @@ class Model:
 
 
 def block_geometry(case):
+    """All blocks: the generated or meshed part first, then the explicit [[block]] polygons.
+    Returns vertices, offsets, groups and the part of each block (0: generated, k: block k-1)."""
+    v, o, groups = _generated_part(case)
+    n0 = len(o) - 1
+    extra = case["blocks"]
+    if extra:
+        ev = [np.asarray(b["vertices"], float) for b in extra]
+        v = np.concatenate([v] + ev)
+        o = np.concatenate([o, o[-1] + np.cumsum([len(e) for e in ev])]).astype(np.int64)
+    part = np.concatenate([np.zeros(n0, np.int64), 1 + np.arange(len(extra), dtype=np.int64)])
+    return np.ascontiguousarray(v, dtype=float), o, groups, part
+
+
+def _generated_part(case):
     g = case["geometry"]
     src = case["source"]
     groups = {}
+    if g["kind"] is None:
+        return np.zeros((0, 2)), np.zeros(1, np.int64), groups
     try:
         if g["kind"] == "grid":
             v, o = grid_blocks(g["origin"], g["size"], g["cells"])
@@ -147,8 +166,8 @@ def _point_in_block(vertices, offsets, point):
 
 def build_model(case):
     src = case["source"]
-    vertices, offsets, groups = block_geometry(case)
-    check_blocks(vertices, offsets, src, "geometry")
+    vertices, offsets, groups, part = block_geometry(case)
+    check_blocks(vertices, offsets, src, "geometry" if not case["blocks"] else "geometry/block")
     area, centroid, polar = polygon_properties(vertices, offsets)
     nb = len(area)
 
@@ -164,8 +183,15 @@ def build_model(case):
     mass = np.stack([rho * t * area, rho * t * area, rho * t * polar])
 
     a, b, p, q, boundary = find_shared_edges(vertices, offsets, src)
+    # bonds join blocks of the generated part only, and not across joints
+    keep = (part[a] == 0) & (part[b] == 0) & bool(case["geometry"]["bonded"])
+    keep &= ~joint_cut(case, groups, a, b, p, q, np.sqrt(np.median(area)))
+    a, b, p, q = a[keep], b[keep], p[keep], q[keep]
     bonds = build_bonds(a, b, p, q, centroid, E, nu, case["model"]["formulation"],
                         case["model"]["penalty"], t, src)
+    strength = bond_strength(case, names, material, bonds)
+    loose = (len(part) > 0 and (part.max() > 0 or not case["geometry"]["bonded"])) or bool(case["joints"]) \
+        or strength is not None
 
     free = np.ones((3, nb), dtype=bool)
     pgroup = np.full(nb, -1, dtype=np.int64)
@@ -231,4 +257,94 @@ def build_model(case):
     return Model(case=case, vertices=vertices, offsets=offsets, area=area, centroid=centroid, mass=mass,
                  material=material, material_names=names, E=E, nu=nu, groups=groups, bonds=bonds,
                  boundary=boundary, free=free, prescribed_group=pgroup, prescribed_velocity=pvel,
-                 gravity=gravity, loads=loads, functions=functions, velocity0=v0)
+                 gravity=gravity, loads=loads, functions=functions, velocity0=v0, part=part,
+                 strength=strength, contacts=contact_table(case, names) if loose else None)
+
+
+def _on_polyline(pts, poly, tol):
+    """True where points lie within tol of the polyline."""
+    pts = np.asarray(pts)
+    best = np.full(len(pts), np.inf)
+    for s0, s1 in zip(poly[:-1], poly[1:]):
+        d = s1 - s0
+        L2 = max(d @ d, 1e-300)
+        u = np.clip(((pts - s0) @ d) / L2, 0.0, 1.0)
+        best = np.minimum(best, np.hypot(*(pts - (s0 + u[:, None] * d)).T))
+    return best <= tol
+
+
+def joint_cut(case, groups, a, b, p, q, size):
+    """Shared edges that lie on a joint: a line or polyline (both end points on it, within the
+    joint's tolerance, default 1e-6 of the block size), or the boundary of a group of blocks."""
+    cut = np.zeros(len(a), dtype=bool)
+    for i, j in enumerate(case["joints"]):
+        if "group" in j:
+            name = j["group"]
+            if name not in groups:
+                known = ", ".join(sorted(groups)) or "none (only mesh files define groups)"
+                raise CaseError(case["source"], f"joint[{i}].group", f"unknown group {name!r}; groups: {known}")
+            inside = np.zeros(int(max(a.max(initial=0), b.max(initial=0))) + 1, dtype=bool)
+            g = np.asarray(groups[name])
+            inside[g[g < len(inside)]] = True
+            cut |= inside[a] != inside[b]
+        else:
+            poly = np.asarray(j["polyline"])
+            tol = j["tolerance"] or 1e-6 * size
+            cut |= _on_polyline(p, poly, tol) & _on_polyline(q, poly, tol)
+    return cut
+
+
+def bond_strength(case, names, material, bonds):
+    """(tensile strength, cohesion, tan(friction)) per bond, the weaker material of the two
+    governing; None when no material has a strength (bonds never break)."""
+    mats = [case["materials"][m] for m in names]
+    if all(m["tensile_strength"] is None and m["cohesion"] is None for m in mats):
+        return None
+    ft = np.array([m["tensile_strength"] if m["tensile_strength"] is not None else np.inf for m in mats])
+    co = np.array([m["cohesion"] if m["cohesion"] is not None else np.inf for m in mats])
+    tp = np.tan(np.radians([m["friction"] for m in mats]))
+    ma, mb = material[bonds.a], material[bonds.b]
+    return (np.minimum(ft[ma], ft[mb]), np.minimum(co[ma], co[mb]), np.minimum(tp[ma], tp[mb]))
+
+
+@dataclass
+class ContactTable:
+    """Contact properties per material pair (nmat x nmat arrays)."""
+    joint: np.ndarray        # bool: stiffness given (kn, ks) rather than from the blocks
+    kn: np.ndarray           # Pa/m
+    ks: np.ndarray
+    penalty: np.ndarray
+    tan_phi: np.ndarray
+    cohesion: np.ndarray     # Pa
+    xi: np.ndarray           # normal damping ratio from the restitution coefficient
+    margin: object
+
+
+def damping_ratio(e):
+    """Viscous damping ratio of a linear spring-dashpot giving restitution e:
+    xi = -ln e / sqrt(pi^2 + ln^2 e)."""
+    le = np.log(e)
+    return -le / np.sqrt(np.pi ** 2 + le * le)
+
+
+def contact_table(case, names):
+    n = len(names)
+    tab = {k: np.zeros((n, n)) for k in ("kn", "ks", "penalty", "tan_phi", "cohesion", "xi")}
+    joint = np.zeros((n, n), dtype=bool)
+
+    def fill(i, j, d):
+        for a, b in ((i, j), (j, i)):
+            joint[a, b] = d["stiffness"] == "joint"
+            tab["kn"][a, b] = d["kn"] or 0.0
+            tab["ks"][a, b] = d["ks"] if d["ks"] is not None else (d["kn"] or 0.0)
+            tab["penalty"][a, b] = d["penalty"]
+            tab["tan_phi"][a, b] = np.tan(np.radians(d["friction"]))
+            tab["cohesion"][a, b] = d["cohesion"]
+            tab["xi"][a, b] = damping_ratio(d["restitution"])
+
+    for i in range(n):
+        for j in range(n):
+            fill(i, j, case["contact"])
+    for cp in case["contact_pairs"]:
+        fill(names.index(cp["materials"][0]), names.index(cp["materials"][1]), cp)
+    return ContactTable(joint=joint, margin=case["contact"]["margin"], **tab)

@@ -81,18 +81,27 @@ def choose_dt(case, model, dom, comm, dt_override=None, unsafe=False):
     from mpi4py import MPI
 
     own = dom.gid[:dom.n_own]
-    w_local = omega_max_bound(model, own)
-    w = comm.allreduce(w_local, op=MPI.MAX) if comm.size > 1 else w_local
+    local = np.array(omega_max_bound(model, own, parts=True))
+    if comm.size > 1:
+        glob = np.empty(3)
+        comm.Allreduce(local, glob, op=MPI.MAX)
+        local = glob
+    w, w_bonds, w_contacts = local
     bound = critical_dt(w, case["damping"]["mass"], case["damping"]["local"])
     dt = dt_override if dt_override is not None else case["time"]["dt"]
     src = case["source"]
     if dt == "auto":
         if not math.isfinite(bound):
-            raise CaseError(src, "time.dt", "the scene has no bonds to bound the time step: give dt in seconds")
+            raise CaseError(src, "time.dt", "nothing in the scene bounds the time step (no bonds, no contacts): "
+                            "give dt in seconds")
         return case["time"]["safety"] * bound, bound
     if dt > bound and not unsafe:
+        why = (f"contact stiffness ([contact] kn/ks or the blocks' E) alone limits it to "
+               f"{critical_dt(w_contacts):.6g} s" if w_contacts >= w_bonds and w_contacts > 0
+               else f"the bonds alone limit it to {critical_dt(w_bonds):.6g} s")
         raise CaseError(src, "time.dt", f"dt = {dt:.6g} s exceeds the stability bound {bound:.6g} s "
-                        f"(2/omega_max, omega_max <= {w:.6g} rad/s); use dt <= {bound:.6g} or \"auto\"")
+                        f"(2/omega_max, omega_max <= {w:.6g} rad/s; {why}); use dt <= {bound:.6g} "
+                        "or \"auto\", or soften the contacts")
     return float(dt), bound
 
 
@@ -200,7 +209,7 @@ def run_case(case, comm=None, out=None, end_time=None, steps=None, dt=None, quie
         gatherer = Gatherer(comm, dom, model)
         output = OutputStage(writer, gatherer, dom, check, every, energy_every, oc["energies"])
         extra.append(output)
-    pipeline = build_pipeline(model, dom, comm, extra)
+    pipeline = build_pipeline(model, dom, comm, extra, dt)
 
     ctx = Context(dt=dt)
     if writer is not None:
@@ -218,6 +227,7 @@ def run_case(case, comm=None, out=None, end_time=None, steps=None, dt=None, quie
         for n in range(nsteps):
             ctx.step = n
             ctx.time = n * dt
+            ctx.ledger[:] = 0.0
             for stage in stages:
                 stage(ctx)
             if ctx.failure is not None:

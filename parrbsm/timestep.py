@@ -73,16 +73,69 @@ def gershgorin_rows(nblocks, a, b, normal, arm_a, arm_b, weight, kn, ks, mass, f
     return out
 
 
-def omega_max_bound(model, blocks=None):
-    """Bound on the highest angular frequency over the given blocks (all by default)."""
+def contact_rows(model):
+    """A priori Gershgorin rows of the contact springs, per block (0 where none can act).
+
+    Assumes at most 2 n_v contacts on a block of n_v vertices (its own vertices on other edges, one
+    foreign vertex per edge), each a normal and a tangential spring K = k t L_c with the stiffest
+    k the block can meet and L_c half the longest edge in the scene. A contact spring along unit e
+    at arms r_i, r_j adds K b b^T, b = (e, r_i x e, -e, -r_j x e), so its row for a DOF of block i
+    is at most K max(1/sqrt(m_i), R_i/sqrt(I_i)) (sqrt2/sqrt(m_i) + R_i/sqrt(I_i) + S_j), with
+    S_j the same sum for the lightest free partner."""
+    tab = model.contacts
+    nb = model.nblocks
+    if tab is None or nb == 0:
+        return np.zeros(nb)
+    from .interfaces import kawai_constants
+    counts = np.diff(model.offsets)
+    owner = np.repeat(np.arange(nb), counts)
+    rel = model.vertices - model.centroid[owner]
+    R = np.zeros(nb)
+    np.maximum.at(R, owner, np.hypot(rel[:, 0], rel[:, 1]))
+    nxt = np.arange(len(model.vertices)) + 1
+    nxt[model.offsets[1:] - 1] = model.offsets[:-1]
+    Lc = 0.5 * np.hypot(*(model.vertices[nxt] - model.vertices).T).max()
+    m, I = model.mass[0], model.mass[2]
+    free = model.free.any(axis=0)
+    S = np.where(free, math.sqrt(2.0) / np.sqrt(m) + R / np.sqrt(I), 0.0)
+    h = 0.5 * np.sqrt(model.area)
+    t = model.case["model"]["thickness"]
+    mat = model.material
+    k = np.zeros(nb)
+    for mi in np.unique(mat):
+        sel = mat == mi
+        kmax = 0.0
+        for mj in np.unique(mat):
+            if tab.joint[mi, mj]:
+                kk = tab.penalty[mi, mj] * (tab.kn[mi, mj] + tab.ks[mi, mj])
+                kmax = max(kmax, kk)
+        k[sel] = kmax
+        blocks = ~np.array([tab.joint[mi, mj] for mj in np.unique(mat)]).all()
+        if blocks:  # stiffness from the blocks: the smallest h in the scene gives the stiffest
+            pen = tab.penalty[mi].max()
+            kn, ks = kawai_constants(model.E.max(), model.nu.max(), h[sel] + h.min(),
+                                     model.case["model"]["formulation"], pen)
+            k[sel] = np.maximum(k[sel], kn + ks)
+    K = k * t * Lc
+    rows = 2 * counts * K * np.maximum(1.0 / np.sqrt(m), R / np.sqrt(I)) * (S + S.max())
+    return np.where(free, rows, 0.0)
+
+
+def omega_max_bound(model, blocks=None, parts=False):
+    """Bound on the highest angular frequency over the given blocks (all by default); with
+    parts=True, also the bound from the bonds alone and from the contacts alone."""
     bd = model.bonds
-    if bd.count == 0:
-        return 0.0
-    rows = gershgorin_rows(model.nblocks, bd.a, bd.b, bd.normal, bd.arm_a, bd.arm_b, bd.weight, bd.kn, bd.ks,
-                           np.ascontiguousarray(model.mass), np.ascontiguousarray(model.free))
+    if bd.count:
+        rows = gershgorin_rows(model.nblocks, bd.a, bd.b, bd.normal, bd.arm_a, bd.arm_b, bd.weight, bd.kn,
+                               bd.ks, np.ascontiguousarray(model.mass), np.ascontiguousarray(model.free))
+    else:
+        rows = np.zeros(model.nblocks)
+    crow = contact_rows(model)
     if blocks is not None:
-        rows = rows[blocks]
-    return math.sqrt(rows.max()) if rows.size else 0.0
+        rows, crow = rows[blocks], crow[blocks]
+    top = lambda r: math.sqrt(r.max()) if r.size else 0.0
+    total = top(rows + crow)
+    return (total, top(rows), top(crow)) if parts else total
 
 
 def critical_dt(omega_max, alpha=0.0, alpha_local=0.0):

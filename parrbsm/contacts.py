@@ -1,0 +1,411 @@
+"""Contact stage: loose blocks touch through vertex-to-edge contacts (Cundall 1971, the paper's
+Figure 2), Coulomb friction, optional normal damping from a restitution coefficient.
+
+Vertex m of block A against edge (b1, b2) of block B, t = (b2 - b1)/L_b, c the contact point on
+the edge (the paper's delta_n, delta_s):
+    delta_n = (y_m - y_c)(x_b2 - x_b1)/L_b - (x_m - x_c)(y_b2 - y_b1)/L_b   (> 0: penetration)
+    delta_s = (x_m - x_c)(x_b2 - x_b1)/L_b + (y_m - y_c)(y_b2 - y_b1)/L_b
+c is the anchor: the foot of m on the edge when the contact formed, carried with B, so delta_s is
+the shear displacement since then (the shear history of the contact). Forces at m:
+    F_n = K_n delta_n - c_n v_n >= 0 (no tension),   F_s = K_s delta_s, |F_s| <= tan(phi) F_n + c L_c t
+and when the cap is reached the anchor slides so that K_s delta_s equals it (Coulomb slip).
+K = k t L_c with k per unit area (Pa/m) and L_c half the vertex's adjacent edge that lies along
+the contact (an edge-to-edge contact is two vertex contacts, one at each end, and carries k t L).
+
+Which edge (the rule that keeps vertex-to-vertex and near-parallel cases well defined, in place of
+corner rounding): a contact keeps its edge while the vertex stays within eps of it and its foot
+on it; a new contact takes the shallowest edge, except that near a corner of B (several edges
+within 1% of the block size of the shallowest) the edge most antiparallel to one of A's edges at
+the vertex wins, so faces meet faces: two aligned blocks touching corner on corner press on
+their common face and are never pushed apart through the edge they only graze.
+"""
+
+import math
+
+import numpy as np
+from numba import njit
+
+
+@njit(cache=True)
+def candidate_pairs(q, radius, margin, active, n):
+    """Pairs (i < j) of the first n blocks whose bounding circles come within margin (cell grid,
+    O(n)); `active[i]` false excludes pairs of two inactive (fixed) blocks."""
+    if n < 2:
+        return np.zeros((0, 2), dtype=np.int64)
+    rmax = 0.0
+    xmin, ymin, xmax, ymax = np.inf, np.inf, -np.inf, -np.inf
+    for i in range(n):
+        rmax = max(rmax, radius[i])
+        xmin, xmax = min(xmin, q[0, i]), max(xmax, q[0, i])
+        ymin, ymax = min(ymin, q[1, i]), max(ymax, q[1, i])
+    cell = 2.0 * rmax + margin
+    nx = int((xmax - xmin) / cell) + 1
+    ny = int((ymax - ymin) / cell) + 1
+    while nx * ny > 4 * n + 16:  # sparse scenes: fewer, larger cells
+        cell *= 2.0
+        nx = int((xmax - xmin) / cell) + 1
+        ny = int((ymax - ymin) / cell) + 1
+    cid = np.empty(n, dtype=np.int64)
+    count = np.zeros(nx * ny + 1, dtype=np.int64)
+    for i in range(n):
+        cx = int((q[0, i] - xmin) / cell)
+        cy = int((q[1, i] - ymin) / cell)
+        cid[i] = cy * nx + cx
+        count[cid[i] + 1] += 1
+    for c in range(nx * ny):
+        count[c + 1] += count[c]
+    order = np.empty(n, dtype=np.int64)
+    fill = count[:-1].copy()
+    for i in range(n):
+        order[fill[cid[i]]] = i
+        fill[cid[i]] += 1
+    out = np.empty((16 * n, 2), dtype=np.int64)
+    k = 0
+    for i in range(n):
+        cx, cy = cid[i] % nx, cid[i] // nx
+        for dy in range(-1, 2):
+            for dx in range(-1, 2):
+                x, y = cx + dx, cy + dy
+                if x < 0 or y < 0 or x >= nx or y >= ny:
+                    continue
+                c = y * nx + x
+                for kk in range(count[c], count[c + 1]):
+                    j = order[kk]
+                    if j <= i or not (active[i] or active[j]):
+                        continue
+                    d = math.hypot(q[0, j] - q[0, i], q[1, j] - q[1, i])
+                    if d < radius[i] + radius[j] + margin:
+                        if k == out.shape[0]:
+                            grown = np.empty((2 * out.shape[0], 2), dtype=np.int64)
+                            grown[:k] = out[:k]
+                            out = grown
+                        out[k, 0] = i
+                        out[k, 1] = j
+                        k += 1
+    return out[:k]
+
+
+@njit(cache=True)
+def _place(q, vrel, voff, blk, buf):
+    """Current vertices of block blk into buf; returns their count."""
+    c, s = math.cos(q[2, blk]), math.sin(q[2, blk])
+    n = voff[blk + 1] - voff[blk]
+    for k in range(n):
+        x, y = vrel[voff[blk] + k, 0], vrel[voff[blk] + k, 1]
+        buf[k, 0] = q[0, blk] + c * x - s * y
+        buf[k, 1] = q[1, blk] + s * x + c * y
+    return n
+
+
+@njit(cache=True)
+def _entry_edge(VA, nA, k, VB, nB, corner):
+    """Edge of B for a new contact of vertex k of A (inside B): the shallowest edge, except that
+    among edges within `corner` of the shallowest the one most antiparallel to an edge of A at the
+    vertex wins (face against face), so a vertex at B's corner is never pushed out through the
+    neighbouring edge it only grazes."""
+    mx, my = VA[k, 0], VA[k, 1]
+    kp = k - 1 if k > 0 else nA - 1
+    kn = k + 1 if k + 1 < nA else 0
+    ax1, ay1 = VA[k, 0] - VA[kp, 0], VA[k, 1] - VA[kp, 1]
+    ax2, ay2 = VA[kn, 0] - VA[k, 0], VA[kn, 1] - VA[k, 1]
+    l1, l2 = math.hypot(ax1, ay1), math.hypot(ax2, ay2)
+    dmin = np.inf
+    for j in range(nB):
+        j1 = j + 1 if j + 1 < nB else 0
+        ex, ey = VB[j1, 0] - VB[j, 0], VB[j1, 1] - VB[j, 1]
+        d = (ex * (my - VB[j, 1]) - ey * (mx - VB[j, 0])) / math.hypot(ex, ey)
+        dmin = min(dmin, d)
+    best, score, bestd = -1, -np.inf, np.inf
+    for j in range(nB):
+        j1 = j + 1 if j + 1 < nB else 0
+        ex, ey = VB[j1, 0] - VB[j, 0], VB[j1, 1] - VB[j, 1]
+        L = math.hypot(ex, ey)
+        d = (ex * (my - VB[j, 1]) - ey * (mx - VB[j, 0])) / L
+        if d > dmin + corner:
+            continue
+        sc = max(-(ax1 * ex + ay1 * ey) / (l1 * L), -(ax2 * ex + ay2 * ey) / (l2 * L))
+        if sc > score + 1e-12 or (abs(sc - score) <= 1e-12 and d < bestd):
+            best, score, bestd = j, sc, d
+    return best
+
+
+@njit(cache=True)
+def contact_forces(q, v, vrel, voff, pa, pb, pslot, hedge, hanchor, hforce, mat, E, nu, hsize, mcon,
+                   joint, kn_t, ks_t, pen, tan_phi, coh, xi, plane_strain, thickness, dt, eps, corner,
+                   contrib, scratch):
+    """Vertex-to-edge contact forces of every candidate pair into contrib[2p] (on a) and
+    contrib[2p + 1] (on b); updates the history (edge, anchor) per vertex slot.
+    Returns (elastic energy, dissipated energy this step, number of active contacts)."""
+    energy = 0.0
+    lost = 0.0
+    active = 0
+    for p in range(pa.size):
+        a, b = pa[p], pb[p]
+        ma, mb = mat[a], mat[b]
+        if joint[ma, mb]:
+            kn = kn_t[ma, mb] * pen[ma, mb]
+            ks = ks_t[ma, mb] * pen[ma, mb]
+        else:
+            h = hsize[a] + hsize[b]
+            Eab = (E[a] * hsize[a] + E[b] * hsize[b]) / h
+            nab = (nu[a] * hsize[a] + nu[b] * hsize[b]) / h
+            if plane_strain:
+                kn = (1.0 - nab) * Eab / ((1.0 + nab) * (1.0 - 2.0 * nab) * h)
+            else:
+                kn = Eab / ((1.0 - nab * nab) * h)
+            ks = Eab / ((1.0 + nab) * h)
+            kn *= pen[ma, mb]
+            ks *= pen[ma, mb]
+        meff = 1.0 / (1.0 / mcon[a] + 1.0 / mcon[b])
+        for r in range(6):
+            contrib[2 * p + r // 3, r % 3] = 0.0
+        na = _place(q, vrel, voff, a, scratch[0])
+        nb = _place(q, vrel, voff, b, scratch[1])
+        slot = pslot[p]
+        for side in range(2):
+            A, B = (a, b) if side == 0 else (b, a)
+            VA = scratch[0] if side == 0 else scratch[1]
+            VB = scratch[1] if side == 0 else scratch[0]
+            nA = na if side == 0 else nb
+            nB = nb if side == 0 else na
+            for k in range(nA):
+                s = slot
+                slot += 1
+                mx, my = VA[k, 0], VA[k, 1]
+                # relative velocity of the material points of A and B at m (v^{n-1/2})
+                vax = v[0, A] - v[2, A] * (my - q[1, A])
+                vay = v[1, A] + v[2, A] * (mx - q[0, A])
+                vbx = v[0, B] - v[2, B] * (my - q[1, B])
+                vby = v[1, B] + v[2, B] * (mx - q[0, B])
+                rvx, rvy = vax - vbx, vay - vby
+                e = hedge[s]
+                if e >= 0:
+                    e1 = e + 1 if e + 1 < nB else 0
+                    ex, ey = VB[e1, 0] - VB[e, 0], VB[e1, 1] - VB[e, 1]
+                    L = math.hypot(ex, ey)
+                    tx, ty = ex / L, ey / L
+                    d = tx * (my - VB[e, 1]) - ty * (mx - VB[e, 0])
+                    u = tx * (mx - VB[e, 0]) + ty * (my - VB[e, 1])
+                    if d <= -eps or u < -eps or u > L + eps:
+                        e = -1
+                if e < 0:
+                    inside = True
+                    for j in range(nB):
+                        j1 = j + 1 if j + 1 < nB else 0
+                        ex, ey = VB[j1, 0] - VB[j, 0], VB[j1, 1] - VB[j, 1]
+                        L = math.hypot(ex, ey)
+                        if (ex * (my - VB[j, 1]) - ey * (mx - VB[j, 0])) / L <= -eps:
+                            inside = False
+                            break
+                    if inside:
+                        e = _entry_edge(VA, nA, k, VB, nB, corner)
+                        if e >= 0:
+                            e1 = e + 1 if e + 1 < nB else 0
+                            ex, ey = VB[e1, 0] - VB[e, 0], VB[e1, 1] - VB[e, 1]
+                            L = math.hypot(ex, ey)
+                            hanchor[s] = ((mx - VB[e, 0]) * ex + (my - VB[e, 1]) * ey) / L
+                hedge[s] = e
+                hforce[s] = 0.0
+                if e < 0:
+                    continue
+                e1 = e + 1 if e + 1 < nB else 0
+                ex, ey = VB[e1, 0] - VB[e, 0], VB[e1, 1] - VB[e, 1]
+                L = math.hypot(ex, ey)
+                tx, ty = ex / L, ey / L
+                cx, cy = VB[e, 0] + hanchor[s] * tx, VB[e, 1] + hanchor[s] * ty
+                dn = (my - cy) * tx - (mx - cx) * ty
+                ds = (mx - cx) * tx + (my - cy) * ty
+                # tributary length: half of the adjacent edge of A that lies along the contact
+                kp = k - 1 if k > 0 else nA - 1
+                kn1 = k + 1 if k + 1 < nA else 0
+                px, py = VA[k, 0] - VA[kp, 0], VA[k, 1] - VA[kp, 1]
+                nx_, ny_ = VA[kn1, 0] - VA[k, 0], VA[kn1, 1] - VA[k, 1]
+                lp, ln = math.hypot(px, py), math.hypot(nx_, ny_)
+                if abs(px * ty - py * tx) / lp <= abs(nx_ * ty - ny_ * tx) / ln:
+                    Lc = 0.5 * lp
+                else:
+                    Lc = 0.5 * ln
+                Kn = kn * thickness * Lc
+                Ks = ks * thickness * Lc
+                vn = rvx * ty - rvy * tx  # along the outward normal (t_y, -t_x): separating > 0
+                fel = Kn * dn if dn > 0.0 else 0.0
+                cn = 2.0 * xi[ma, mb] * math.sqrt(meff * Kn) if xi[ma, mb] > 0.0 else 0.0
+                fn = fel - cn * vn
+                if dn <= 0.0 or fn < 0.0:
+                    fn = max(fn, 0.0) if dn > 0.0 else 0.0
+                fs = Ks * ds
+                cap = tan_phi[ma, mb] * fn + coh[ma, mb] * thickness * Lc
+                if abs(fs) > cap:
+                    fs_new = cap if fs > 0.0 else -cap
+                    ds_new = fs_new / Ks if Ks > 0.0 else 0.0
+                    lost += abs(fs_new * (ds - ds_new))  # friction work over the slip
+                    hanchor[s] += ds - ds_new
+                    fs, ds = fs_new, ds_new
+                lost -= (fn - fel) * vn * dt  # viscous power -c_n v_n^2 < 0
+                if dn > 0.0:
+                    energy += 0.5 * Kn * dn * dn
+                energy += 0.5 * Ks * ds * ds
+                hforce[s] = fn
+                active += 1
+                fx = fn * ty - fs * tx
+                fy = -fn * tx - fs * ty
+                ia = 2 * p + (0 if side == 0 else 1)
+                ib = 2 * p + (1 if side == 0 else 0)
+                contrib[ia, 0] += fx
+                contrib[ia, 1] += fy
+                contrib[ia, 2] += (mx - q[0, A]) * fy - (my - q[1, A]) * fx
+                contrib[ib, 0] -= fx
+                contrib[ib, 1] -= fy
+                contrib[ib, 2] -= (mx - q[0, B]) * fy - (my - q[1, B]) * fx
+    return energy, lost, active
+
+
+@njit(cache=True)
+def max_drift(q, qref, n):
+    """Largest centroid displacement since the last rebuild."""
+    best = 0.0
+    for i in range(n):
+        best = max(best, math.hypot(q[0, i] - qref[0, i], q[1, i] - qref[1, i]))
+    return best
+
+
+@njit(cache=True)
+def max_step(v, n, dt):
+    """Largest distance a centroid moves in one step."""
+    best = 0.0
+    for i in range(n):
+        best = max(best, math.hypot(v[0, i], v[1, i]) * dt)
+    return best
+
+
+class ContactStage:
+    """Broad phase at rebuild steps (a block moved more than margin/2, or a bond broke through),
+    narrow phase and forces every step."""
+    name = "contacts"
+    assembly_name = "contact"
+
+    def __init__(self, model, dom, dt):
+        self.dom = dom
+        tab = model.contacts
+        n = dom.n_local
+        g = dom.gid
+        owner = np.repeat(np.arange(model.nblocks), np.diff(model.offsets))
+        rel = model.vertices - model.centroid[owner]
+        counts = np.diff(model.offsets)[g]
+        self.voff = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
+        self.vrel = np.ascontiguousarray(np.concatenate([rel[model.offsets[i]:model.offsets[i + 1]] for i in g])
+                                         if n else np.zeros((0, 2)))
+        self.radius = np.array([np.hypot(*self.vrel[self.voff[i]:self.voff[i + 1]].T).max() for i in range(n)])
+        self.mat = model.material[g].copy()
+        self.E, self.nu = model.E[g].copy(), model.nu[g].copy()
+        self.hsize = 0.5 * np.sqrt(model.area[g])
+        constrained = (~model.free[:, g]).any(axis=0)
+        self.mcon = np.where(constrained, np.inf, model.mass[0, g])
+        self.active = ~constrained
+        self.tab = tab
+        self.plane_strain = model.case["model"]["formulation"] == "plane_strain"
+        self.thickness = model.case["model"]["thickness"]
+        self.size = model.size
+        self.margin = tab.margin if tab.margin is not None else 0.2 * self.size
+        self.eps = 1e-9 * self.size
+        self.corner = 0.01 * self.size  # "near a corner": within 1% of the block size of two edges
+        self.dt = dt
+        self.scratch = np.zeros((2, int(counts.max()) if n else 1, 2))
+        self.bonded_keys = np.zeros(0, np.int64)
+        self.nglobal = model.nblocks
+        self.pairs = np.zeros((0, 2), np.int64)
+        self.keys = np.zeros(0, np.int64)
+        self.pslot = np.zeros(1, np.int64)
+        self.hedge = np.zeros(0, np.int64)
+        self.hanchor = np.zeros(0)
+        self.hforce = np.zeros(0)
+        self.contrib = np.zeros((0, 3))
+        self.csr_ptr = np.zeros(dom.n_own + 1, np.int64)
+        self.csr_slot = np.zeros(0, np.int64)
+        self.qref = dom.q[:2].copy()
+        self.rebuilds = 0
+        self.count = 0
+        self.need_rebuild = True
+
+    def set_bonded(self, a_gid, b_gid):
+        """Pairs held by intact bonds: no contact between them."""
+        self.bonded_keys = np.sort(a_gid * self.nglobal + b_gid)
+        self.need_rebuild = True
+
+    def describe(self):
+        return (f"contacts: vertex-to-edge, Coulomb friction, broad phase on a cell grid "
+                f"(margin {self.margin:.3g} m, rebuilt when a block moves margin/2)")
+
+    def rebuild(self):
+        d = self.dom
+        pairs = candidate_pairs(d.q, self.radius, self.margin, self.active, d.n_local)
+        g = d.gid
+        lo, hi = np.minimum(g[pairs[:, 0]], g[pairs[:, 1]]), np.maximum(g[pairs[:, 0]], g[pairs[:, 1]])
+        keys = lo * self.nglobal + hi
+        if self.bonded_keys.size:
+            pos = np.minimum(np.searchsorted(self.bonded_keys, keys), self.bonded_keys.size - 1)
+            keep = self.bonded_keys[pos] != keys
+            pairs, keys, lo = pairs[keep], keys[keep], lo[keep]
+        order = np.argsort(keys, kind="stable")
+        keys = keys[order]
+        # a = the block of lower global id
+        first_is_lo = g[pairs[order, 0]] == lo[order]
+        pa = np.where(first_is_lo, pairs[order, 0], pairs[order, 1])
+        pb = np.where(first_is_lo, pairs[order, 1], pairs[order, 0])
+        nslot = np.diff(self.voff)[pa] + np.diff(self.voff)[pb]
+        pslot = np.concatenate([[0], np.cumsum(nslot)]).astype(np.int64)
+        hedge = np.full(pslot[-1], -1, np.int64)
+        hanchor = np.zeros(pslot[-1])
+        hforce = np.zeros(pslot[-1])
+        if self.keys.size and keys.size:
+            pos = np.minimum(np.searchsorted(self.keys, keys), self.keys.size - 1)
+            same = np.flatnonzero(self.keys[pos] == keys)
+            if same.size:
+                old = pos[same]
+                lens = nslot[same]
+                src = np.repeat(self.pslot[old], lens) + _ranges(lens)
+                dst = np.repeat(pslot[same], lens) + _ranges(lens)
+                hedge[dst], hanchor[dst], hforce[dst] = self.hedge[src], self.hanchor[src], self.hforce[src]
+        self.pa, self.pb, self.keys, self.pslot = pa.astype(np.int64), pb.astype(np.int64), keys, pslot
+        self.hedge, self.hanchor, self.hforce = hedge, hanchor, hforce
+        self.contrib = np.zeros((2 * len(pa), 3))
+        # per own block: its pairs ordered by the partner's global id (keys are sorted)
+        blk = np.concatenate([self.pa, self.pb])
+        slot = np.concatenate([2 * np.arange(len(pa)), 2 * np.arange(len(pa)) + 1])
+        partner = np.concatenate([g[self.pb], g[self.pa]])
+        own = blk < d.n_own
+        blk, slot, partner = blk[own], slot[own], partner[own]
+        o = np.lexsort((partner, blk))
+        self.csr_slot = slot[o].astype(np.int64)
+        self.csr_ptr = np.concatenate([[0], np.cumsum(np.bincount(blk, minlength=d.n_own))]).astype(np.int64)
+        self.qref = d.q[:2].copy()
+        self.rebuilds += 1
+        self.need_rebuild = False
+
+    def __call__(self, ctx):
+        d = self.dom
+        step = max_step(d.v, d.n_own, ctx.dt)
+        if step > 0.5 * self.margin:
+            from .errors import InstabilityError
+            raise InstabilityError(f"a block moves {step:.3g} m in one step at t = {ctx.time:.6g} s, more than "
+                                   f"half the contact margin {self.margin:.3g} m: dt is too large for the "
+                                   "velocity (lower dt or raise [contact] margin)", step=ctx.step)
+        if self.need_rebuild or max_drift(d.q, self.qref, d.n_local) > 0.5 * self.margin:
+            self.rebuild()
+        t = self.tab
+        e, lost, n = contact_forces(d.q, d.v, self.vrel, self.voff, self.pa, self.pb, self.pslot, self.hedge,
+                                    self.hanchor, self.hforce, self.mat, self.E, self.nu, self.hsize, self.mcon,
+                                    t.joint, t.kn, t.ks, t.penalty, t.tan_phi, t.cohesion, t.xi,
+                                    self.plane_strain, self.thickness, ctx.dt, self.eps, self.corner, self.contrib,
+                                    self.scratch)
+        ctx.ledger[1] += e
+        ctx.work[1] -= lost
+        self.count = n
+
+
+def _ranges(lens):
+    """Concatenated aranges 0..len-1 for each length."""
+    if lens.size == 0:
+        return np.zeros(0, np.int64)
+    starts = np.cumsum(lens) - lens
+    return np.arange(lens.sum()) - np.repeat(starts, lens)
