@@ -232,6 +232,9 @@ def _contact_properties(c, defaults=None):
     d["friction"] = c.number("friction", d["friction"], lo=0.0, hi=90.0, hi_open=True)
     d["cohesion"] = c.number("cohesion", d["cohesion"], lo=0.0)
     d["restitution"] = c.number("restitution", d["restitution"], lo=0.0, hi=1.0, lo_open=True)
+    if d["restitution"] < 0.136:
+        c.fail("restitution", f"must be >= 0.136: a linear contact dashpot that cannot pull gives no less "
+                              f"(critical damping gives e = exp(-2)); got {d['restitution']:g}")
     if d["stiffness"] == "joint" and d["kn"] is None:
         c.fail("kn", "is missing: stiffness = \"joint\" needs kn (Pa/m, traction per unit overlap)")
     return d

@@ -7,10 +7,13 @@ the edge (the paper's delta_n, delta_s):
     delta_s = (x_m - x_c)(x_b2 - x_b1)/L_b + (y_m - y_c)(y_b2 - y_b1)/L_b
 c is the anchor: the foot of m on the edge when the contact formed, carried with B, so delta_s is
 the shear displacement since then (the shear history of the contact). Forces at m:
-    F_n = K_n delta_n - c_n v_n >= 0 (no tension),   F_s = K_s delta_s, |F_s| <= tan(phi) F_n + c L_c t
+    F_n = K_n delta_n - c_n v_n >= 0 (no tension; the pair's dashpots add up to
+          c = 2 xi sqrt(m_eff K_pair), xi = -ln e / sqrt(pi^2 + ln^2 e) for restitution e),   F_s = K_s delta_s, |F_s| <= tan(phi) F_n + c L_c t
 and when the cap is reached the anchor slides so that K_s delta_s equals it (Coulomb slip).
-K = k t L_c with k per unit area (Pa/m) and L_c half the vertex's adjacent edge that lies along
-the contact (an edge-to-edge contact is two vertex contacts, one at each end, and carries k t L).
+K = k t L_c with k per unit area (Pa/m) and L_c half the overlap of the vertex's adjacent edge
+with the contact edge: an edge-to-edge contact is two vertex contacts, one at each end of the
+overlap, and carries k t L_overlap. Where a vertex of each block sits at the same end (aligned
+faces), only the lower-id block's vertex counts.
 
 Which edge (the rule that keeps vertex-to-vertex and near-parallel cases well defined, in place of
 corner rounding): a contact keeps its edge while the vertex stays within eps of it and its foot
@@ -98,6 +101,27 @@ def _place(q, vrel, voff, blk, buf):
 
 
 @njit(cache=True)
+def _tributary_length(VA, nA, k, VB, e, nB):
+    """Half the overlap, along B's edge e, of the edge of A at vertex k that lies along it (the
+    vertex's share of an edge-to-edge contact; never below a tenth of that edge)."""
+    e1 = e + 1 if e + 1 < nB else 0
+    ex, ey = VB[e1, 0] - VB[e, 0], VB[e1, 1] - VB[e, 1]
+    L = math.hypot(ex, ey)
+    tx, ty = ex / L, ey / L
+    kp = k - 1 if k > 0 else nA - 1
+    kn = k + 1 if k + 1 < nA else 0
+    px, py = VA[kp, 0] - VA[k, 0], VA[kp, 1] - VA[k, 1]
+    qx, qy = VA[kn, 0] - VA[k, 0], VA[kn, 1] - VA[k, 1]
+    lp, lq = math.hypot(px, py), math.hypot(qx, qy)
+    w = kp if abs(px * ty - py * tx) / lp <= abs(qx * ty - qy * tx) / lq else kn
+    lw = lp if w == kp else lq
+    um = (VA[k, 0] - VB[e, 0]) * tx + (VA[k, 1] - VB[e, 1]) * ty
+    uw = (VA[w, 0] - VB[e, 0]) * tx + (VA[w, 1] - VB[e, 1]) * ty
+    overlap = abs(min(max(uw, 0.0), L) - min(max(um, 0.0), L))
+    return max(0.5 * overlap, 0.1 * lw)
+
+
+@njit(cache=True)
 def _entry_edge(VA, nA, k, VB, nB, corner):
     """Edge of B for a new contact of vertex k of A (inside B): the shallowest edge, except that
     among edges within `corner` of the shallowest the one most antiparallel to an edge of A at the
@@ -132,7 +156,7 @@ def _entry_edge(VA, nA, k, VB, nB, corner):
 @njit(cache=True)
 def contact_forces(q, v, vrel, voff, pa, pb, pslot, hedge, hanchor, hforce, mat, E, nu, hsize, mcon,
                    joint, kn_t, ks_t, pen, tan_phi, coh, xi, plane_strain, thickness, dt, eps, corner,
-                   contrib, scratch):
+                   contrib, scratch, work):
     """Vertex-to-edge contact forces of every candidate pair into contrib[2p] (on a) and
     contrib[2p + 1] (on b); updates the history (edge, anchor) per vertex slot.
     Returns (elastic energy, dissipated energy this step, number of active contacts)."""
@@ -156,12 +180,14 @@ def contact_forces(q, v, vrel, voff, pa, pb, pslot, hedge, hanchor, hforce, mat,
             ks = Eab / ((1.0 + nab) * h)
             kn *= pen[ma, mb]
             ks *= pen[ma, mb]
-        meff = 1.0 / (1.0 / mcon[a] + 1.0 / mcon[b])
+        meff = 1.0 / (1.0 / mcon[a] + 1.0 / mcon[b])  # a fixed block has infinite mass
         for r in range(6):
             contrib[2 * p + r // 3, r % 3] = 0.0
         na = _place(q, vrel, voff, a, scratch[0])
         nb = _place(q, vrel, voff, b, scratch[1])
         slot = pslot[p]
+        nc = 0
+        ktot = 0.0
         for side in range(2):
             A, B = (a, b) if side == 0 else (b, a)
             VA = scratch[0] if side == 0 else scratch[1]
@@ -204,6 +230,13 @@ def contact_forces(q, v, vrel, voff, pa, pb, pslot, hedge, hanchor, hforce, mat,
                             ex, ey = VB[e1, 0] - VB[e, 0], VB[e1, 1] - VB[e, 1]
                             L = math.hypot(ex, ey)
                             hanchor[s] = ((mx - VB[e, 0]) * ex + (my - VB[e, 1]) * ey) / L
+                if e >= 0 and side == 1:
+                    # both blocks' vertices at one end of an edge-to-edge contact: keep a's only
+                    s0 = pslot[p]
+                    for kk in range(na):
+                        if hedge[s0 + kk] >= 0 and math.hypot(VB[kk, 0] - mx, VB[kk, 1] - my) <= corner:
+                            e = -1
+                            break
                 hedge[s] = e
                 hforce[s] = 0.0
                 if e < 0:
@@ -212,51 +245,57 @@ def contact_forces(q, v, vrel, voff, pa, pb, pslot, hedge, hanchor, hforce, mat,
                 ex, ey = VB[e1, 0] - VB[e, 0], VB[e1, 1] - VB[e, 1]
                 L = math.hypot(ex, ey)
                 tx, ty = ex / L, ey / L
-                cx, cy = VB[e, 0] + hanchor[s] * tx, VB[e, 1] + hanchor[s] * ty
-                dn = (my - cy) * tx - (mx - cx) * ty
-                ds = (mx - cx) * tx + (my - cy) * ty
-                # tributary length: half of the adjacent edge of A that lies along the contact
-                kp = k - 1 if k > 0 else nA - 1
-                kn1 = k + 1 if k + 1 < nA else 0
-                px, py = VA[k, 0] - VA[kp, 0], VA[k, 1] - VA[kp, 1]
-                nx_, ny_ = VA[kn1, 0] - VA[k, 0], VA[kn1, 1] - VA[k, 1]
-                lp, ln = math.hypot(px, py), math.hypot(nx_, ny_)
-                if abs(px * ty - py * tx) / lp <= abs(nx_ * ty - ny_ * tx) / ln:
-                    Lc = 0.5 * lp
-                else:
-                    Lc = 0.5 * ln
-                Kn = kn * thickness * Lc
-                Ks = ks * thickness * Lc
-                vn = rvx * ty - rvy * tx  # along the outward normal (t_y, -t_x): separating > 0
-                fel = Kn * dn if dn > 0.0 else 0.0
-                cn = 2.0 * xi[ma, mb] * math.sqrt(meff * Kn) if xi[ma, mb] > 0.0 else 0.0
-                fn = fel - cn * vn
-                if dn <= 0.0 or fn < 0.0:
-                    fn = max(fn, 0.0) if dn > 0.0 else 0.0
-                fs = Ks * ds
-                cap = tan_phi[ma, mb] * fn + coh[ma, mb] * thickness * Lc
-                if abs(fs) > cap:
-                    fs_new = cap if fs > 0.0 else -cap
-                    ds_new = fs_new / Ks if Ks > 0.0 else 0.0
-                    lost += abs(fs_new * (ds - ds_new))  # friction work over the slip
-                    hanchor[s] += ds - ds_new
-                    fs, ds = fs_new, ds_new
-                lost -= (fn - fel) * vn * dt  # viscous power -c_n v_n^2 < 0
-                if dn > 0.0:
-                    energy += 0.5 * Kn * dn * dn
-                energy += 0.5 * Ks * ds * ds
-                hforce[s] = fn
-                active += 1
-                fx = fn * ty - fs * tx
-                fy = -fn * tx - fs * ty
-                ia = 2 * p + (0 if side == 0 else 1)
-                ib = 2 * p + (1 if side == 0 else 0)
-                contrib[ia, 0] += fx
-                contrib[ia, 1] += fy
-                contrib[ia, 2] += (mx - q[0, A]) * fy - (my - q[1, A]) * fx
-                contrib[ib, 0] -= fx
-                contrib[ib, 1] -= fy
-                contrib[ib, 2] -= (mx - q[0, B]) * fy - (my - q[1, B]) * fx
+                Lc = _tributary_length(VA, nA, k, VB, e, nB)
+                w = work[nc]
+                w[0], w[1], w[2], w[3] = mx, my, tx, ty
+                w[4] = Lc
+                w[5] = rvx * ty - rvy * tx  # relative velocity along the outward normal: separating > 0
+                w[6] = side
+                w[7] = s
+                ktot += kn * thickness * Lc
+                nc += 1
+        # the pair's dashpots share c = 2 xi sqrt(m_eff K_pair) in proportion to their stiffness
+        cfac = 2.0 * xi[ma, mb] * math.sqrt(meff / ktot) if (nc and xi[ma, mb] > 0.0) else 0.0
+        for c in range(nc):
+            w = work[c]
+            mx, my, tx, ty, Lc, vn = w[0], w[1], w[2], w[3], w[4], w[5]
+            side, s = int(w[6]), int(w[7])
+            A, B = (a, b) if side == 0 else (b, a)
+            e = hedge[s]
+            VB = scratch[1] if side == 0 else scratch[0]
+            cx, cy = VB[e, 0] + hanchor[s] * tx, VB[e, 1] + hanchor[s] * ty
+            dn = (my - cy) * tx - (mx - cx) * ty
+            ds = (mx - cx) * tx + (my - cy) * ty
+            Kn = kn * thickness * Lc
+            Ks = ks * thickness * Lc
+            fel = Kn * dn if dn > 0.0 else 0.0
+            fn = fel - cfac * Kn * vn
+            if dn <= 0.0 or fn < 0.0:
+                fn = max(fn, 0.0) if dn > 0.0 else 0.0
+            fs = Ks * ds
+            cap = tan_phi[ma, mb] * fn + coh[ma, mb] * thickness * Lc
+            if abs(fs) > cap:
+                fs_new = cap if fs > 0.0 else -cap
+                ds_new = fs_new / Ks if Ks > 0.0 else 0.0
+                lost += abs(fs_new * (ds - ds_new))  # friction work over the slip
+                hanchor[s] += ds - ds_new
+                fs, ds = fs_new, ds_new
+            lost -= (fn - fel) * vn * dt  # viscous power -c_n v_n^2 < 0
+            if dn > 0.0:
+                energy += 0.5 * Kn * dn * dn
+            energy += 0.5 * Ks * ds * ds
+            hforce[s] = fn
+            active += 1
+            fx = fn * ty - fs * tx
+            fy = -fn * tx - fs * ty
+            ia = 2 * p + (0 if side == 0 else 1)
+            ib = 2 * p + (1 if side == 0 else 0)
+            contrib[ia, 0] += fx
+            contrib[ia, 1] += fy
+            contrib[ia, 2] += (mx - q[0, A]) * fy - (my - q[1, A]) * fx
+            contrib[ib, 0] -= fx
+            contrib[ib, 1] -= fy
+            contrib[ib, 2] -= (mx - q[0, B]) * fy - (my - q[1, B]) * fx
     return energy, lost, active
 
 
@@ -311,6 +350,7 @@ class ContactStage:
         self.corner = 0.01 * self.size  # "near a corner": within 1% of the block size of two edges
         self.dt = dt
         self.scratch = np.zeros((2, int(counts.max()) if n else 1, 2))
+        self.work = np.zeros((2 * int(counts.max()) if n else 1, 8))
         self.bonded_keys = np.zeros(0, np.int64)
         self.nglobal = model.nblocks
         self.pairs = np.zeros((0, 2), np.int64)
@@ -397,7 +437,7 @@ class ContactStage:
                                     self.hanchor, self.hforce, self.mat, self.E, self.nu, self.hsize, self.mcon,
                                     t.joint, t.kn, t.ks, t.penalty, t.tan_phi, t.cohesion, t.xi,
                                     self.plane_strain, self.thickness, ctx.dt, self.eps, self.corner, self.contrib,
-                                    self.scratch)
+                                    self.scratch, self.work)
         ctx.ledger[1] += e
         ctx.work[1] -= lost
         self.count = n

@@ -320,11 +320,25 @@ class ContactTable:
     margin: object
 
 
+def restitution_of(xi):
+    """Restitution of a linear spring-dashpot contact that cannot pull (it ends when the force
+    k x + c x' reaches zero, before the overlap closes): with omega_d = sqrt(1 - xi^2) and the end
+    time t* = (pi - atan2(2 xi omega_d, 1 - 2 xi^2)) / omega_d (unit omega_0),
+        e = -x'(t*) = -exp(-xi t*) (cos(omega_d t*) - xi / omega_d sin(omega_d t*))."""
+    if xi <= 0.0:
+        return 1.0
+    wd = np.sqrt(1.0 - xi * xi)
+    ts = (np.pi - np.arctan2(2.0 * xi * wd, 1.0 - 2.0 * xi * xi)) / wd
+    return float(-np.exp(-xi * ts) * (np.cos(wd * ts) - xi / wd * np.sin(wd * ts)))
+
+
 def damping_ratio(e):
-    """Viscous damping ratio of a linear spring-dashpot giving restitution e:
-    xi = -ln e / sqrt(pi^2 + ln^2 e)."""
-    le = np.log(e)
-    return -le / np.sqrt(np.pi ** 2 + le * le)
+    """Damping ratio xi that gives restitution e for the no-tension contact (inverts
+    restitution_of; the textbook -ln e / sqrt(pi^2 + ln^2 e) assumes the contact may pull)."""
+    if e >= 1.0:
+        return 0.0
+    from scipy.optimize import brentq
+    return brentq(lambda x: restitution_of(x) - e, 0.0, 0.999999, xtol=1e-14)
 
 
 def contact_table(case, names):
@@ -340,7 +354,7 @@ def contact_table(case, names):
             tab["penalty"][a, b] = d["penalty"]
             tab["tan_phi"][a, b] = np.tan(np.radians(d["friction"]))
             tab["cohesion"][a, b] = d["cohesion"]
-            tab["xi"][a, b] = damping_ratio(d["restitution"])
+            tab["xi"][a, b] = damping_ratio(d["restitution"])  # xi < 1 reaches e down to 0
 
     for i in range(n):
         for j in range(n):
