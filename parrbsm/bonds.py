@@ -118,3 +118,145 @@ class AssemblyStage:
             f.fill(0.0)
         for src in self.sources:
             assemble_forces(f, src.contrib, src.csr_ptr, src.csr_slot)
+
+
+@njit(cache=True)
+def bond_forces_fracture(q, la, lb, normal, arm_a, arm_b, weight, kn, ks, ft, coh, tan_phi, broken, slip,
+                         contrib, traction, events):
+    """bond_forces with failure at the Gauss points (tension positive):
+        tension cut-off  sigma >= f_t,   Mohr-Coulomb  |tau| >= c - sigma tan(phi).
+    A broken Gauss point keeps only a frictional contact: sigma = k_n min(delta_n, 0),
+    |tau| <= -sigma tan(phi) with the slip kept in `slip`; a bond with both points broken is
+    retired (broken = 2 on both) and left to the contact stage. New breaks are written to events
+    (bond, gauss point, mode 1 tension / 2 shear). Returns (spring energy, dissipated energy,
+    number of events, number of bonds retired)."""
+    energy = 0.0
+    lost = 0.0
+    nev = 0
+    retired = 0
+    for k in range(la.size):
+        a, b = la[k], lb[k]
+        if broken[k, 0] == 2:
+            for r in range(3):
+                contrib[2 * k, r] = 0.0
+                contrib[2 * k + 1, r] = 0.0
+            traction[k, 0, 0] = traction[k, 0, 1] = traction[k, 1, 0] = traction[k, 1, 1] = 0.0
+            continue
+        ca, sa = np.cos(q[2, a]), np.sin(q[2, a])
+        cb, sb = np.cos(q[2, b]), np.sin(q[2, b])
+        phi = 0.5 * (q[2, a] + q[2, b])
+        cp, sp = np.cos(phi), np.sin(phi)
+        nx = cp * normal[k, 0] - sp * normal[k, 1]
+        ny = sp * normal[k, 0] + cp * normal[k, 1]
+        tx, ty = -ny, nx
+        w = weight[k]
+        fax = 0.0
+        fay = 0.0
+        ma = 0.0
+        mb = 0.0
+        for g in range(2):
+            rax = ca * arm_a[k, g, 0] - sa * arm_a[k, g, 1]
+            ray = sa * arm_a[k, g, 0] + ca * arm_a[k, g, 1]
+            rbx = cb * arm_b[k, g, 0] - sb * arm_b[k, g, 1]
+            rby = sb * arm_b[k, g, 0] + cb * arm_b[k, g, 1]
+            dx = (q[0, b] + rbx) - (q[0, a] + rax)
+            dy = (q[1, b] + rby) - (q[1, a] + ray)
+            dn = dx * nx + dy * ny
+            ds = dx * tx + dy * ty
+            sig = kn[k] * dn
+            tau = ks[k] * (ds - slip[k, g])
+            if broken[k, g] == 0:
+                mode = 0
+                if sig >= ft[k]:
+                    mode = 1
+                elif abs(tau) >= coh[k] - sig * tan_phi[k]:
+                    mode = 2
+                if mode > 0:
+                    e_before = 0.5 * w * (sig * dn + tau * ds)
+                    broken[k, g] = 1
+                    if nev < events.shape[0]:
+                        events[nev, 0] = k
+                        events[nev, 1] = g
+                        events[nev, 2] = mode
+                    nev += 1
+                    if sig > 0.0:
+                        sig = 0.0
+                    cap = -sig * tan_phi[k]
+                    if abs(tau) > cap:
+                        tau = cap if tau > 0.0 else -cap
+                    slip[k, g] = ds - tau / ks[k] if ks[k] > 0.0 else ds
+                    lost += e_before - 0.5 * w * (sig * dn + tau * tau / ks[k])
+            else:
+                if sig > 0.0:
+                    sig = 0.0
+                cap = -sig * tan_phi[k]
+                if abs(tau) > cap:
+                    tnew = cap if tau > 0.0 else -cap
+                    snew = ds - tnew / ks[k]
+                    lost += w * abs(tnew * (snew - slip[k, g]))
+                    slip[k, g] = snew
+                    tau = tnew
+            traction[k, g, 0] = sig
+            traction[k, g, 1] = tau
+            lx = w * (sig * nx + tau * tx)
+            ly = w * (sig * ny + tau * ty)
+            # rotating-frame term: -1/2 dW/dphi with d(delta_n)/dphi = delta_s, d(delta_s)/dphi = -delta_n
+            dse = ds - slip[k, g]
+            frame = -0.5 * w * (sig * ds - tau * dn)
+            fax += lx
+            fay += ly
+            ma += rax * ly - ray * lx + frame
+            mb += -(rbx * ly - rby * lx) + frame
+            energy += 0.5 * w * (sig * dn + tau * dse)
+        if broken[k, 0] >= 1 and broken[k, 1] >= 1:
+            broken[k, 0] = broken[k, 1] = 2
+            retired += 1
+        contrib[2 * k, 0] = fax
+        contrib[2 * k, 1] = fay
+        contrib[2 * k, 2] = ma
+        contrib[2 * k + 1, 0] = -fax
+        contrib[2 * k + 1, 1] = -fay
+        contrib[2 * k + 1, 2] = mb
+    return energy, lost, nev, retired
+
+
+class FractureBondStage:
+    """The bond stage of a scene whose materials have strengths: bonds break and hand over to
+    contacts; every break is recorded (time, bond, Gauss point, mode)."""
+    name = "bonds"
+
+    def __init__(self, dom, strength, contacts):
+        self.dom = dom
+        ft, coh, tp = strength
+        self.ft, self.coh, self.tan_phi = ft[dom.bond_gid].copy(), coh[dom.bond_gid].copy(), tp[dom.bond_gid].copy()
+        self.broken = np.zeros((dom.bonds_local, 2), dtype=np.int8)
+        self.slip = np.zeros((dom.bonds_local, 2))
+        self.events = np.zeros((max(64, dom.bonds_local // 8), 3), dtype=np.int64)
+        self.breaks = []  # (time, global bond id, gauss point, mode)
+        self.contacts = contacts
+
+    def describe(self):
+        return (f"bonds: lambda = k delta on {self.dom.bonds_local} interfaces, 2 Gauss points each, "
+                "breaking by tension cut-off and Mohr-Coulomb")
+
+    def __call__(self, ctx):
+        d = self.dom
+        e, lost, nev, retired = bond_forces_fracture(
+            d.q, d.bond_a, d.bond_b, d.bond_normal, d.bond_arm_a, d.bond_arm_b, d.bond_weight, d.bond_kn,
+            d.bond_ks, self.ft, self.coh, self.tan_phi, self.broken, self.slip, d.contrib, d.traction,
+            self.events)
+        ctx.ledger[1] += e
+        ctx.work[1] -= lost
+        if nev:
+            if nev > self.events.shape[0]:  # more breaks in one step than the buffer: find them all
+                self.events = np.zeros((2 * nev, 3), dtype=np.int64)
+            for k, g, mode in self.events[:min(nev, self.events.shape[0])]:
+                self.breaks.append((ctx.time, int(d.bond_gid[k]), int(g), int(mode)))
+        if retired and self.contacts is not None:
+            intact = self.broken[:, 0] < 2
+            self.contacts.set_bonded(d.gid[d.bond_a[intact]], d.gid[d.bond_b[intact]])
+
+    @property
+    def intact(self):
+        """Intact Gauss points per local bond (2 whole, 0 retired)."""
+        return (2 - np.minimum(self.broken, 1).sum(axis=1)).astype(np.int8)

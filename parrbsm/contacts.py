@@ -154,7 +154,7 @@ def _entry_edge(VA, nA, k, VB, nB, corner):
 
 
 @njit(cache=True)
-def contact_forces(q, v, vrel, voff, pa, pb, pslot, hedge, hanchor, hforce, mat, E, nu, hsize, mcon,
+def contact_forces(q, v, vrel, voff, pa, pb, pslot, hedge, hanchor, hforce, hshear, hgeom, mat, E, nu, hsize, mcon,
                    joint, kn_t, ks_t, pen, tan_phi, coh, xi, plane_strain, thickness, dt, eps, corner,
                    contrib, scratch, work):
     """Vertex-to-edge contact forces of every candidate pair into contrib[2p] (on a) and
@@ -285,6 +285,8 @@ def contact_forces(q, v, vrel, voff, pa, pb, pslot, hedge, hanchor, hforce, mat,
                 energy += 0.5 * Kn * dn * dn
             energy += 0.5 * Ks * ds * ds
             hforce[s] = fn
+            hshear[s] = fs
+            hgeom[s, 0], hgeom[s, 1], hgeom[s, 2], hgeom[s, 3] = mx, my, ty, -tx
             active += 1
             fx = fn * ty - fs * tx
             fy = -fn * tx - fs * ty
@@ -397,6 +399,8 @@ class ContactStage:
         hedge = np.full(pslot[-1], -1, np.int64)
         hanchor = np.zeros(pslot[-1])
         hforce = np.zeros(pslot[-1])
+        self.hshear = np.zeros(pslot[-1])
+        self.hgeom = np.zeros((pslot[-1], 4))
         if self.keys.size and keys.size:
             pos = np.minimum(np.searchsorted(self.keys, keys), self.keys.size - 1)
             same = np.flatnonzero(self.keys[pos] == keys)
@@ -434,13 +438,31 @@ class ContactStage:
             self.rebuild()
         t = self.tab
         e, lost, n = contact_forces(d.q, d.v, self.vrel, self.voff, self.pa, self.pb, self.pslot, self.hedge,
-                                    self.hanchor, self.hforce, self.mat, self.E, self.nu, self.hsize, self.mcon,
+                                    self.hanchor, self.hforce, self.hshear, self.hgeom, self.mat, self.E, self.nu, self.hsize, self.mcon,
                                     t.joint, t.kn, t.ks, t.penalty, t.tan_phi, t.cohesion, t.xi,
                                     self.plane_strain, self.thickness, ctx.dt, self.eps, self.corner, self.contrib,
                                     self.scratch, self.work)
         ctx.ledger[1] += e
         ctx.work[1] -= lost
         self.count = n
+
+    def snapshot(self):
+        """Active contacts of own pairs: (blocks gid (n, 2), point, outward normal on the vertex's
+        block, normal force, shear force); the vertex belongs to blocks[:, 0]."""
+        d = self.dom
+        if not self.rebuilds:
+            z = np.zeros((0, 2))
+            return np.zeros((0, 2), np.int64), z, z, np.zeros(0), np.zeros(0)
+        act = np.flatnonzero(self.hedge >= 0)
+        pair = np.searchsorted(self.pslot, act, side="right") - 1
+        a, b = self.pa[pair], self.pb[pair]
+        vertex_on_b = (act - self.pslot[pair]) >= np.diff(self.voff)[a]
+        first = np.where(vertex_on_b, b, a)
+        second = np.where(vertex_on_b, a, b)
+        keep = np.minimum(a, b) < d.n_own
+        blocks = np.stack([d.gid[first], d.gid[second]], axis=1)[keep]
+        return (blocks, self.hgeom[act, :2][keep], self.hgeom[act, 2:][keep], self.hforce[act][keep],
+                self.hshear[act][keep])
 
 
 def _ranges(lens):

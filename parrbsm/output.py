@@ -11,6 +11,8 @@ file that looks whole. Layout (nf frames, nb blocks, ni interfaces):
   /interfaces/blocks (ni, 2), midpoint, normal, length
   /frames/traction (nf, ni, 2, 2) [Gauss point, (sigma_n, tau)], /frames/intact (nf, ni)
   /energy/time, kinetic, spring, external_work, damping_work, boundary_work, balance_error
+  /contacts/offset (nf+1), blocks, point, normal, normal_force, shear_force   (contact scenes)
+  /fracture/time, bond, gauss_point, mode (1 tension, 2 shear), point         (fracture scenes)
   /last_good                      state saved when an instability stopped the run
 Block velocities in a frame are the leapfrog velocities v^{n-1/2} of that frame's step; tractions
 are those of the last force evaluation before the frame.
@@ -111,8 +113,9 @@ class ResultsWriter:
             for k in ENERGY_FIELDS:
                 e.create_dataset(k, (0,), maxshape=(None,), dtype="f8", chunks=(1024,))
 
-    def write_frame(self, step, time, q, v, traction):
-        """q, v (3, nb) and traction (ni, 2, 2) in global order; rank 0 only."""
+    def write_frame(self, step, time, q, v, traction, intact=None, contacts=None):
+        """q, v (3, nb), traction (ni, 2, 2) and intact Gauss points (ni,) in global order;
+        contacts (blocks, point, normal, fn, fs) of this frame; rank 0 only."""
         fr = self.h5["frames"]
         _append(fr["time"], time)
         _append(fr["step"], step)
@@ -124,8 +127,35 @@ class ResultsWriter:
             _append(fr["vertices"], current_vertices(self.model, q))
         if "traction" in fr:
             _append(fr["traction"], traction)
-            _append(fr["intact"], np.ones(traction.shape[0], dtype=np.int8))
+            _append(fr["intact"], intact if intact is not None else np.full(traction.shape[0], 2, np.int8))
+        if contacts is not None:
+            c = self.h5.require_group("contacts")
+            if "offset" not in c:
+                c.create_dataset("offset", data=np.zeros(1, np.int64), maxshape=(None,), chunks=(1024,))
+                for name, width, dt in (("blocks", 2, "i8"), ("point", 2, "f8"), ("normal", 2, "f8"),
+                                        ("normal_force", 0, "f8"), ("shear_force", 0, "f8")):
+                    shape, maxshape = ((0, width), (None, width)) if width else ((0,), (None,))
+                    c.create_dataset(name, shape, maxshape=maxshape, dtype=dt, chunks=(4096,) + shape[1:])
+            n0 = c["offset"][-1]
+            n = len(contacts[3])
+            for name, arr in zip(("blocks", "point", "normal", "normal_force", "shear_force"), contacts):
+                c[name].resize(n0 + n, axis=0)
+                c[name][n0:] = arr
+            _append(c["offset"], n0 + n)
         self.frames += 1
+
+    def write_breaks(self, breaks, model):
+        """Bond failures: time, bond, Gauss point, mode (1 tension, 2 shear) and where."""
+        g = self.h5.require_group("fracture")
+        arr = np.array(breaks, dtype=float).reshape(-1, 4)
+        bond = arr[:, 1].astype(np.int64)
+        gp = arr[:, 2].astype(np.int64)
+        g["time"] = arr[:, 0]
+        g["bond"] = bond
+        g["gauss_point"] = gp
+        g["mode"] = arr[:, 3].astype(np.int8)
+        g["point"] = model.centroid[model.bonds.a[bond]] + model.bonds.arm_a[bond, gp] if len(bond) else \
+            np.zeros((0, 2))
 
     def write_energy(self, time, values):
         self._energy.append((time,) + tuple(values))

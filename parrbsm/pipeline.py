@@ -45,13 +45,19 @@ def build_pipeline(model, dom, comm, extra=(), dt=None):
     if has_external:
         stages.append(ExternalForceStage(dom, model.gravity, model.functions))
     sources = []
-    if model.bonds.count:
-        stages.append(BondStage(dom))
-        sources.append(dom)
+    contact = None
     if model.contacts is not None:
         from .contacts import ContactStage
         contact = ContactStage(model, dom, dt)
         contact.set_bonded(model.bonds.a, model.bonds.b)
+    if model.bonds.count:
+        if model.strength is not None:
+            from .bonds import FractureBondStage
+            stages.append(FractureBondStage(dom, model.strength, contact))
+        else:
+            stages.append(BondStage(dom))
+        sources.append(dom)
+    if contact is not None:
         stages.append(contact)
         sources.append(contact)
     if dom.reverse_send or dom.reverse_recv:

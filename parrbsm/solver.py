@@ -135,6 +135,13 @@ class Gatherer:
         out[:, self.block_order] = recv.T
         return out
 
+    def bond_values(self, x):
+        """One value per own bond -> global order on rank 0 (serial: as is)."""
+        if self.comm.size == 1:
+            return x
+        full = self.tractions(np.repeat(x.astype(float)[:, None, None], 2, axis=1).repeat(2, axis=2))
+        return None if full is None else full[:, 0, 0].astype(x.dtype)
+
     def tractions(self, tr):
         if self.comm.size == 1:
             return tr
@@ -161,13 +168,24 @@ class OutputStage:
             parts.append(f"energies every {self.energy_every} steps")
         return "output: " + ", ".join(parts) + f" -> {self.writer.path.name}"
 
+    def bind(self, pipeline):
+        """Find the stages whose state goes into frames (contacts, breaking bonds)."""
+        self.contacts = next((s for s in pipeline if s.name == "contacts"), None)
+        self.fracture = next((s for s in pipeline if hasattr(s, "breaks")), None)
+
+    contacts = fracture = None
+
     def frame(self, step, time):
         d = self.dom
         q = self.gatherer.blocks(d.q)
         v = self.gatherer.blocks(d.v)
         tr = self.gatherer.tractions(d.traction) if self.gatherer.ni else np.zeros((0, 2, 2))
+        intact = None
+        if self.fracture is not None:
+            intact = self.gatherer.bond_values(self.fracture.intact)
+        contacts = self.contacts.snapshot() if self.contacts is not None else None
         if self.writer.h5 is not None:
-            self.writer.write_frame(step, time, q, v, tr)
+            self.writer.write_frame(step, time, q, v, tr, intact, contacts)
 
     def __call__(self, ctx):
         if self.energies and ctx.step % self.energy_every == 0 and self.writer.h5 is not None:
@@ -210,6 +228,11 @@ def run_case(case, comm=None, out=None, end_time=None, steps=None, dt=None, quie
         output = OutputStage(writer, gatherer, dom, check, every, energy_every, oc["energies"])
         extra.append(output)
     pipeline = build_pipeline(model, dom, comm, extra, dt)
+    if writer is not None:
+        output.bind(pipeline)
+    if model.contacts is not None and comm.size > 1:
+        raise CaseError(case["source"], "contact", "scenes with loose blocks or fracture run on one rank "
+                        "for now: contacts across rank boundaries are not implemented yet (run without mpirun)")
 
     ctx = Context(dt=dt)
     if writer is not None:
@@ -262,6 +285,8 @@ def run_case(case, comm=None, out=None, end_time=None, steps=None, dt=None, quie
     if writer is not None:
         if (nsteps % output.frame_every) != 0:
             output.frame(nsteps, nsteps * dt)
+        if output.fracture is not None and writer.h5 is not None:
+            writer.write_breaks(output.fracture.breaks, model)
         writer.close("complete", wall_time=wall, setup_time=wall0 - t_setup, steps=nsteps,
                      balance_error=check.max_error)
     return RunSummary(name=case["name"], steps=nsteps, dt=dt, dt_bound=bound, wall=wall, blocks=model.nblocks,
