@@ -13,11 +13,13 @@ and when the cap is reached the anchor slides so that K_s delta_s equals it (Cou
 K = k t L_c with k per unit area (Pa/m) and L_c half the overlap of the vertex's adjacent edge
 with the contact edge: an edge-to-edge contact is two vertex contacts, one at each end of the
 overlap, and carries k t L_overlap. Where a vertex of each block sits at the same end (aligned
-faces), only the lower-id block's vertex counts.
+faces), each is at the end of the other's edge and the end taper (below) gives each half.
 
 Which edge (the rule that keeps vertex-to-vertex and near-parallel cases well defined, in place of
 corner rounding): a contact keeps its edge while the vertex stays within eps of it and its foot
-on it; a new contact takes the shallowest edge, except that near a corner of B (several edges
+within r = 1% of the block size of the edge's ends, its stiffness tapering linearly from full at
+r inside an end to zero at r outside (half at the end itself), so a vertex passing from an edge to
+the next collinear one, or off a corner, hands its force over continuously; a new contact takes the shallowest edge, except that near a corner of B (several edges
 within 1% of the block size of the shallowest) the edge most antiparallel to one of A's edges at
 the vertex wins, so faces meet faces: two aligned blocks touching corner on corner press on
 their common face and are never pushed apart through the edge they only graze.
@@ -122,17 +124,22 @@ def _tributary_length(VA, nA, k, VB, e, nB):
 
 
 @njit(cache=True)
+def _face_overlap(mx, my, wx, wy, b1x, b1y, tx, ty, L):
+    """Length of the projection of segment m-w onto the edge [0, L] from b1 along t."""
+    um = (mx - b1x) * tx + (my - b1y) * ty
+    uw = (wx - b1x) * tx + (wy - b1y) * ty
+    return abs(min(max(uw, 0.0), L) - min(max(um, 0.0), L))
+
+
+@njit(cache=True)
 def _entry_edge(VA, nA, k, VB, nB, corner):
     """Edge of B for a new contact of vertex k of A (inside B): the shallowest edge, except that
-    among edges within `corner` of the shallowest the one most antiparallel to an edge of A at the
-    vertex wins (face against face), so a vertex at B's corner is never pushed out through the
-    neighbouring edge it only grazes."""
+    among edges within `corner` of the shallowest the one that faces an edge of A at the vertex
+    (antiparallel, weighted by how much of that edge of A lies along it) wins. A vertex at B's
+    corner is thus never pushed out through the neighbouring edge it only grazes."""
     mx, my = VA[k, 0], VA[k, 1]
     kp = k - 1 if k > 0 else nA - 1
     kn = k + 1 if k + 1 < nA else 0
-    ax1, ay1 = VA[k, 0] - VA[kp, 0], VA[k, 1] - VA[kp, 1]
-    ax2, ay2 = VA[kn, 0] - VA[k, 0], VA[kn, 1] - VA[k, 1]
-    l1, l2 = math.hypot(ax1, ay1), math.hypot(ax2, ay2)
     dmin = np.inf
     for j in range(nB):
         j1 = j + 1 if j + 1 < nB else 0
@@ -144,11 +151,21 @@ def _entry_edge(VA, nA, k, VB, nB, corner):
         j1 = j + 1 if j + 1 < nB else 0
         ex, ey = VB[j1, 0] - VB[j, 0], VB[j1, 1] - VB[j, 1]
         L = math.hypot(ex, ey)
-        d = (ex * (my - VB[j, 1]) - ey * (mx - VB[j, 0])) / L
+        tx, ty = ex / L, ey / L
+        d = tx * (my - VB[j, 1]) - ty * (mx - VB[j, 0])
         if d > dmin + corner:
             continue
-        sc = max(-(ax1 * ex + ay1 * ey) / (l1 * L), -(ax2 * ex + ay2 * ey) / (l2 * L))
-        if sc > score + 1e-12 or (abs(sc - score) <= 1e-12 and d < bestd):
+        sc = 0.0
+        for w in (kp, kn):
+            wx, wy = VA[w, 0] - mx, VA[w, 1] - my
+            lw = math.hypot(wx, wy)
+            # A's edge at the vertex runs from m to w; facing means antiparallel to B's edge as
+            # traversed CCW, i.e. (w - m) . t > 0 for the edge ending at m, < 0 for the one starting
+            sign = 1.0 if w == kp else -1.0
+            anti = sign * (wx * tx + wy * ty) / lw
+            if anti > 0.0:
+                sc = max(sc, anti * _face_overlap(mx, my, VA[w, 0], VA[w, 1], VB[j, 0], VB[j, 1], tx, ty, L))
+        if sc > score * (1.0 + 1e-9) + 1e-300 or (abs(sc - score) <= 1e-9 * abs(score) + 1e-300 and d < bestd):
             best, score, bestd = j, sc, d
     return best
 
@@ -212,7 +229,7 @@ def contact_forces(q, v, vrel, voff, pa, pb, pslot, hedge, hanchor, hforce, hshe
                     tx, ty = ex / L, ey / L
                     d = tx * (my - VB[e, 1]) - ty * (mx - VB[e, 0])
                     u = tx * (mx - VB[e, 0]) + ty * (my - VB[e, 1])
-                    if d <= -eps or u < -eps or u > L + eps:
+                    if d <= -eps or u < -corner or u > L + corner:
                         e = -1
                 if e < 0:
                     inside = True
@@ -230,13 +247,6 @@ def contact_forces(q, v, vrel, voff, pa, pb, pslot, hedge, hanchor, hforce, hshe
                             ex, ey = VB[e1, 0] - VB[e, 0], VB[e1, 1] - VB[e, 1]
                             L = math.hypot(ex, ey)
                             hanchor[s] = ((mx - VB[e, 0]) * ex + (my - VB[e, 1]) * ey) / L
-                if e >= 0 and side == 1:
-                    # both blocks' vertices at one end of an edge-to-edge contact: keep a's only
-                    s0 = pslot[p]
-                    for kk in range(na):
-                        if hedge[s0 + kk] >= 0 and math.hypot(VB[kk, 0] - mx, VB[kk, 1] - my) <= corner:
-                            e = -1
-                            break
                 hedge[s] = e
                 hforce[s] = 0.0
                 if e < 0:
@@ -252,10 +262,14 @@ def contact_forces(q, v, vrel, voff, pa, pb, pslot, hedge, hanchor, hforce, hshe
                 w[5] = rvx * ty - rvy * tx  # relative velocity along the outward normal: separating > 0
                 w[6] = side
                 w[7] = s
-                ktot += kn * thickness * Lc
+                # taper over +-corner at the edge's ends: a vertex passing from one edge to the
+                # next (or off a corner) hands over its stiffness continuously, as a rounded corner would
+                u = (mx - VB[e, 0]) * tx + (my - VB[e, 1]) * ty
+                w[4] = Lc * min(1.0, max(0.0, 0.5 + min(u, L - u) / (2.0 * corner)))
+                ktot += kn * thickness * w[4]
                 nc += 1
         # the pair's dashpots share c = 2 xi sqrt(m_eff K_pair) in proportion to their stiffness
-        cfac = 2.0 * xi[ma, mb] * math.sqrt(meff / ktot) if (nc and xi[ma, mb] > 0.0) else 0.0
+        cfac = 2.0 * xi[ma, mb] * math.sqrt(meff / ktot) if (ktot > 0.0 and xi[ma, mb] > 0.0) else 0.0
         for c in range(nc):
             w = work[c]
             mx, my, tx, ty, Lc, vn = w[0], w[1], w[2], w[3], w[4], w[5]
@@ -268,6 +282,8 @@ def contact_forces(q, v, vrel, voff, pa, pb, pslot, hedge, hanchor, hforce, hshe
             ds = (mx - cx) * tx + (my - cy) * ty
             Kn = kn * thickness * Lc
             Ks = ks * thickness * Lc
+            if Kn <= 0.0:
+                continue
             fel = Kn * dn if dn > 0.0 else 0.0
             fn = fel - cfac * Kn * vn
             if dn <= 0.0 or fn < 0.0:
@@ -354,6 +370,7 @@ class ContactStage:
         self.scratch = np.zeros((2, int(counts.max()) if n else 1, 2))
         self.work = np.zeros((2 * int(counts.max()) if n else 1, 8))
         self.bonded_keys = np.zeros(0, np.int64)
+        self.corner_keys = np.zeros(0, np.int64)
         self.nglobal = model.nblocks
         self.pairs = np.zeros((0, 2), np.int64)
         self.keys = np.zeros(0, np.int64)
@@ -370,9 +387,30 @@ class ContactStage:
         self.need_rebuild = True
 
     def set_bonded(self, a_gid, b_gid):
-        """Pairs held by intact bonds: no contact between them."""
+        """Pairs held by intact bonds: no contact between them, nor between two blocks that only
+        share a corner while both are still held by bonds (diagonal neighbours in a lattice)."""
         self.bonded_keys = np.sort(a_gid * self.nglobal + b_gid)
+        self.bonded_count = np.bincount(np.concatenate([a_gid, b_gid]), minlength=self.nglobal)
         self.need_rebuild = True
+
+    def set_corner_pairs(self, model):
+        """Pairs of blocks that share a reference vertex but no bond (gid keys, sorted)."""
+        _, vid = np.unique(model.vertices, axis=0, return_inverse=True)
+        vid = vid.ravel()
+        owner = np.repeat(np.arange(model.nblocks), np.diff(model.offsets))
+        order = np.lexsort((owner, vid))
+        v, o = vid[order], owner[order]
+        starts = np.flatnonzero(np.r_[True, v[1:] != v[:-1]])
+        sizes = np.diff(np.r_[starts, len(v)])
+        keys = []
+        for size in range(2, int(sizes.max(initial=1)) + 1):
+            sel = starts[sizes == size]
+            for i in range(size):
+                for j in range(i + 1, size):
+                    x, y = o[sel + i], o[sel + j]
+                    keys.append(np.minimum(x, y) * self.nglobal + np.maximum(x, y))
+        keys = np.unique(np.concatenate(keys)) if keys else np.zeros(0, np.int64)
+        self.corner_keys = keys[np.isin(keys, self.bonded_keys, invert=True)]
 
     def describe(self):
         return (f"contacts: vertex-to-edge, Coulomb friction, broad phase on a cell grid "
@@ -387,6 +425,10 @@ class ContactStage:
         if self.bonded_keys.size:
             pos = np.minimum(np.searchsorted(self.bonded_keys, keys), self.bonded_keys.size - 1)
             keep = self.bonded_keys[pos] != keys
+            if self.corner_keys.size:
+                pos = np.minimum(np.searchsorted(self.corner_keys, keys), self.corner_keys.size - 1)
+                held = (self.bonded_count[lo] > 0) & (self.bonded_count[keys % self.nglobal] > 0)
+                keep &= ~((self.corner_keys[pos] == keys) & held)
             pairs, keys, lo = pairs[keep], keys[keep], lo[keep]
         order = np.argsort(keys, kind="stable")
         keys = keys[order]

@@ -50,6 +50,8 @@ def build_pipeline(model, dom, comm, extra=(), dt=None):
         from .contacts import ContactStage
         contact = ContactStage(model, dom, dt)
         contact.set_bonded(model.bonds.a, model.bonds.b)
+        if model.bonds.count:
+            contact.set_corner_pairs(model)
     if model.bonds.count:
         if model.strength is not None:
             from .bonds import FractureBondStage

@@ -1,0 +1,224 @@
+"""Loose blocks: vertex-to-edge contact with Coulomb friction, against analytic solutions."""
+
+import math
+
+import numpy as np
+import pytest
+
+from parrbsm import open_results
+from parrbsm.case import parse_case
+from parrbsm.solver import run_case, scene_pipeline
+
+GROUND = "[[block]]\nvertices = [[-5.0, -1.0], [5.0, -1.0], [5.0, 0.0], [-5.0, 0.0]]\n"
+ROCK = """
+[materials.rock]
+E = 1.0e9
+nu = 0.0
+rho = 2000.0
+
+[model]
+formulation = "plane_stress"
+"""
+
+
+def box(x0, y0, w, h):
+    return f"[[block]]\nvertices = [[{x0}, {y0}], [{x0 + w}, {y0}], [{x0 + w}, {y0 + h}], [{x0}, {y0 + h}]]\n"
+
+
+def run(text, tmp_path, name="c"):
+    case = parse_case(text, str(tmp_path / f"{name}.toml"))
+    return case, open_results(run_case(case, out=tmp_path / f"{name}.h5").output)
+
+
+def tilted_gravity(deg):
+    b = math.radians(deg)
+    return f"[gravity]\ng = [{9.81 * math.sin(b)!r}, {-9.81 * math.cos(b)!r}]\n"
+
+
+def test_block_slides_down_a_30_degree_incline(tmp_path):
+    text = (GROUND + box(0.0, 0.0, 1.0, 0.5) + ROCK + "[contact]\nfriction = 20.0\n" + tilted_gravity(30)
+            + "[[fixed]]\nselect = { ids = [0] }\n[time]\nend_time = 1.0\n[output]\ninterval = 0.01\n")
+    _, res = run(text, tmp_path)
+    a = 9.81 * (math.sin(math.radians(30)) - math.cos(math.radians(30)) * math.tan(math.radians(20)))
+    assert res.time[-1] == pytest.approx(1.0, abs=1e-4)
+    s = res.displacement[-1, 1, 0]
+    assert s == pytest.approx(a * res.time[-1] ** 2 / 2, rel=0.01)
+    assert abs(res.displacement[-1, 1, 1]) < 1e-4 and abs(res.rotation[-1, 1]) < 1e-4
+
+
+def test_block_sticks_on_a_15_degree_incline(tmp_path):
+    text = (GROUND + box(0.0, 0.0, 1.0, 0.5) + ROCK + "[contact]\nfriction = 20.0\nrestitution = 0.2\n"
+            + tilted_gravity(15) + "[[fixed]]\nselect = { ids = [0] }\n[time]\nend_time = 1.0\n"
+            "[output]\ninterval = 0.01\n")
+    _, res = run(text, tmp_path)
+    x = res.displacement[:, 1, 0]
+    half = np.searchsorted(res.time, 0.5)
+    assert abs(x[-1] - x[half]) < 1e-6 * 1.0  # drift after settling, block size 1 m
+    assert abs(x[-1]) < 1e-4  # only the elastic shear of the contact
+
+
+COLLIDE = box(0.0, 0.0, 1.0, 1.0) + box(1.1, 0.0, 1.0, 1.0) + ROCK + """
+[[initial_velocity]]
+select = { ids = [0] }
+velocity = [1.0, 0.0]
+[[initial_velocity]]
+select = { ids = [1] }
+velocity = [-1.0, 0.0]
+[time]
+end_time = 0.06
+safety = 0.1
+[output]
+every = 1
+"""
+
+
+def test_head_on_collision_exchanges_velocities(tmp_path):
+    _, res = run(COLLIDE, tmp_path)
+    v = res.velocity[:, :, 0]
+    m = res.mass[0]
+    p = v @ m
+    assert np.abs(p).max() <= 1e-12 * 2 * m[0] * 1.0
+    assert v[-1, 0] == pytest.approx(-1.0, rel=0.005) and v[-1, 1] == pytest.approx(1.0, rel=0.005)
+    # contact: linear spring K = k t L = E/(h_a + h_b) * 1 * 1 with h = 0.5 m, m_eff = m/2
+    K = 1.0e9 / 1.0
+    changing = np.flatnonzero(np.abs(np.diff(v[:, 0])) > 0)
+    duration = res.time[changing[-1] + 1] - res.time[changing[0]]
+    assert duration == pytest.approx(math.pi * math.sqrt(m[0] / 2 / K), rel=0.02)
+    assert abs(res.velocity[-1, :, 1:]).max() < 1e-9  # no spurious rotation or lift
+
+
+def test_restitution_coefficient(tmp_path):
+    _, res = run(COLLIDE.replace("[time]", "[contact]\nrestitution = 0.5\n[time]"), tmp_path)
+    v = res.velocity[-1, :, 0]
+    assert (v[1] - v[0]) / 2.0 == pytest.approx(0.5, rel=0.02)
+
+
+def test_stack_at_rest_carries_the_weight_above(tmp_path):
+    text = GROUND + "".join(box(0.0, 0.5 * k, 1.0, 0.5) for k in range(5)) + ROCK + """
+[contact]
+friction = 30.0
+restitution = 0.2
+[gravity]
+g = [0.0, -9.81]
+[[fixed]]
+select = { ids = [0] }
+[time]
+steps = 100000
+[output]
+every = 10000
+"""
+    _, res = run(text, tmp_path)
+    import h5py
+    with h5py.File(res.path) as h5:
+        c = h5["contacts"]
+        i0, i1 = c["offset"][-2], c["offset"][-1]
+        blocks, fn = c["blocks"][i0:i1], c["normal_force"][i0:i1]
+    m = res.mass[0]
+    for j in range(1, 6):
+        joint = (blocks.min(axis=1) == j - 1) & (blocks.max(axis=1) == j)
+        # on the wide ground: the block's two corners; between aligned blocks: a vertex of either
+        # block at each end, each with half the stiffness (the end taper)
+        assert joint.sum() == (2 if j == 1 else 4)
+        assert fn[joint].sum() == pytest.approx(9.81 * m[j:].sum(), rel=1e-3)
+    drift = np.abs(res.position[-1, 1:] - res.position[1, 1:]).max()
+    assert drift < 1e-9
+
+
+@pytest.mark.parametrize("offset,topples", [(-1.0, False), (1.0, True)])
+def test_tall_block_topples_beyond_atan_b_over_h(tmp_path, offset, topples):
+    tilt = math.degrees(math.atan(0.2 / 1.0)) + offset
+    text = (GROUND + box(0.0, 0.0, 0.2, 1.0) + ROCK + "[contact]\nfriction = 40.0\nrestitution = 0.5\n"
+            + tilted_gravity(tilt) + "[[fixed]]\nselect = { ids = [0] }\n[time]\nend_time = 3.0\n"
+            "[output]\ninterval = 0.05\n")
+    _, res = run(text, tmp_path)
+    turned = abs(res.rotation[-1, 1])
+    if topples:
+        assert turned == pytest.approx(math.pi / 2, abs=0.05)  # lies on its side
+    else:
+        assert turned < 0.01
+
+
+@pytest.mark.parametrize("angle", [0.5, 2.0])
+def test_edge_to_edge_at_small_angles(tmp_path, angle):
+    """Blocks meeting face to face at small angles: momentum kept, energy balanced, they part."""
+    a = math.radians(angle)
+    c, s = math.cos(a), math.sin(a)
+    pts = [[1.6 + c * x - s * y, 0.5 + s * x + c * y] for x, y in ((-0.5, -0.5), (0.5, -0.5), (0.5, 0.5), (-0.5, 0.5))]
+    text = box(0.0, 0.0, 1.0, 1.0) + "[[block]]\nvertices = " + repr(pts) + "\n" + ROCK + COLLIDE.split(ROCK)[1]
+    _, res = run(text, tmp_path)
+    m = res.mass[0]
+    p = (res.velocity[:, :, :2] * m[None, :, None]).sum(axis=1)
+    assert np.abs(p).max() < 1e-9 * m.sum()
+    # they bounce apart; the corner that hits first sets the tilted block spinning, so the
+    # translational rebound is below the elastic 2 m/s
+    assert res.velocity[-1, 1, 0] - res.velocity[-1, 0, 0] > 1.0
+    e = res.energy
+    assert abs(e["balance_error"]).max() < 0.05 * e["kinetic"].max()
+    assert e["kinetic"][-1] <= e["kinetic"][0] * (1 + 1e-6)
+
+
+def test_corner_to_corner_impact(tmp_path):
+    """Two squares meeting exactly corner on corner along their diagonal: momentum is kept, they
+    rebound symmetrically along the diagonal, and no energy is created. The vertex-to-edge model
+    is lossy here (about 18% of the kinetic energy at this stiffness; the balance error stays
+    below 15% of it), so the case allows for it in [checks]."""
+    text = (box(0.0, 0.0, 1.0, 1.0) + box(1.05, 1.05, 1.0, 1.0) + ROCK
+            + COLLIDE.split(ROCK)[1].replace("velocity = [1.0, 0.0]", "velocity = [1.0, 1.0]")
+            .replace("velocity = [-1.0, 0.0]", "velocity = [-1.0, -1.0]").replace("every = 1", "every = 10")
+            + "[checks]\nenergy_tolerance = 0.25\n")
+    _, res = run(text, tmp_path)
+    m = res.mass[0]
+    p = (res.velocity[:, :, :2] * m[None, :, None]).sum(axis=1)
+    assert np.abs(p).max() < 1e-9 * m.sum()
+    v = res.velocity[-1]
+    assert v[0, 0] < -0.5 and v[0, 0] == pytest.approx(v[0, 1], rel=1e-9)  # back along the diagonal
+    assert np.allclose(v[1], -v[0])
+    e = res.energy
+    assert e["kinetic"][-1] <= e["kinetic"][0]
+    assert abs(e["balance_error"]).max() < 0.15 * e["kinetic"].max()
+
+
+def test_bond_breaks_in_tension_at_the_tensile_strength(tmp_path):
+    text = """
+[geometry]
+kind = "grid"
+size = [2.0, 1.0]
+cells = [2, 1]
+[materials.m]
+E = 1.0e9
+nu = 0.0
+rho = 2000.0
+tensile_strength = 1.0e5
+[model]
+formulation = "plane_stress"
+[[fixed]]
+select = { ids = [0] }
+[[prescribed_velocity]]
+select = { ids = [1] }
+velocity = [0.01, 0.0]
+[time]
+end_time = 0.02
+dt = 1.0e-5
+[output]
+every = 10
+"""
+    _, res = run(text, tmp_path)  # no free block bounds dt: it is given
+    import h5py
+    with h5py.File(res.path) as h5:
+        t = h5["fracture/time"][()]
+        mode = h5["fracture/mode"][()]
+    # sigma = k_n * v * t with k_n = E / h, h = 1 m: both Gauss points reach f_t together
+    t_expected = 1.0e5 / (1.0e9 * 0.01)
+    assert len(t) == 2 and (mode == 1).all()
+    dt = res.attrs["dt"]
+    assert abs(t[0] - t_expected) <= 2 * dt
+    assert np.abs(res.traction[-1]).max() == 0.0  # a broken interface carries no tension
+    assert (res.intact[-1] == 0).all()
+
+
+def test_pipeline_has_contacts_only_with_loose_blocks(tmp_path):
+    loose = parse_case(COLLIDE, str(tmp_path / "c.toml"))
+    assert "contacts" in scene_pipeline(loose).names
+    from conftest import CASES
+    from parrbsm.case import load_case
+    assert "contacts" not in scene_pipeline(load_case(CASES / "cantilever.toml")).names
