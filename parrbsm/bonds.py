@@ -121,13 +121,15 @@ class AssemblyStage:
 
 
 @njit(cache=True)
-def bond_forces_fracture(q, la, lb, normal, arm_a, arm_b, weight, kn, ks, ft, coh, tan_phi, broken, slip,
-                         contrib, traction, events):
+def bond_forces_fracture(q, la, lb, normal, arm_a, arm_b, weight, kn, ks, length, ft, coh, tan_phi, broken,
+                         slip, contrib, traction, events):
     """bond_forces with failure at the Gauss points (tension positive):
         tension cut-off  sigma >= f_t,   Mohr-Coulomb  |tau| >= c - sigma tan(phi).
     A broken Gauss point keeps only a frictional contact: sigma = k_n min(delta_n, 0),
     |tau| <= -sigma tan(phi) with the slip kept in `slip`; a bond with both points broken is
-    retired (broken = 2 on both) and left to the contact stage. New breaks are written to events
+    retired (broken = 2 on both) and left to the contact stage once it has opened along its whole
+    length (no force on either side, so the hand-over is continuous) or slid by more than half
+    its length. New breaks are written to events
     (bond, gauss point, mode 1 tension / 2 shear). Returns (spring energy, dissipated energy,
     number of events, number of bonds retired)."""
     energy = 0.0
@@ -154,6 +156,9 @@ def bond_forces_fracture(q, la, lb, normal, arm_a, arm_b, weight, kn, ks, ft, co
         fay = 0.0
         ma = 0.0
         mb = 0.0
+        dn_g0 = 0.0
+        dn_g1 = 0.0
+        slid = 0
         for g in range(2):
             rax = ca * arm_a[k, g, 0] - sa * arm_a[k, g, 1]
             ray = sa * arm_a[k, g, 0] + ca * arm_a[k, g, 1]
@@ -163,6 +168,12 @@ def bond_forces_fracture(q, la, lb, normal, arm_a, arm_b, weight, kn, ks, ft, co
             dy = (q[1, b] + rby) - (q[1, a] + ray)
             dn = dx * nx + dy * ny
             ds = dx * tx + dy * ty
+            if g == 0:
+                dn_g0 = dn
+            else:
+                dn_g1 = dn
+            if abs(ds) > 0.5 * length[k]:
+                slid += 1
             sig = kn[k] * dn
             tau = ks[k] * (ds - slip[k, g])
             if broken[k, g] == 0:
@@ -208,7 +219,10 @@ def bond_forces_fracture(q, la, lb, normal, arm_a, arm_b, weight, kn, ks, ft, co
             ma += rax * ly - ray * lx + frame
             mb += -(rbx * ly - rby * lx) + frame
             energy += 0.5 * w * (sig * dn + tau * dse)
-        if broken[k, 0] >= 1 and broken[k, 1] >= 1:
+        # opening at the edge's ends, extrapolated from the Gauss points at -+L/(2 sqrt 3)
+        mid, half = 0.5 * (dn_g0 + dn_g1), 0.5 * np.sqrt(3.0) * (dn_g1 - dn_g0)
+        opened = mid - abs(half) > 0.0
+        if broken[k, 0] >= 1 and broken[k, 1] >= 1 and (opened or slid > 0):
             broken[k, 0] = broken[k, 1] = 2
             retired += 1
         contrib[2 * k, 0] = fax
@@ -225,8 +239,9 @@ class FractureBondStage:
     contacts; every break is recorded (time, bond, Gauss point, mode)."""
     name = "bonds"
 
-    def __init__(self, dom, strength, contacts):
+    def __init__(self, dom, strength, contacts, length):
         self.dom = dom
+        self.length = length[dom.bond_gid].copy()
         ft, coh, tp = strength
         self.ft, self.coh, self.tan_phi = ft[dom.bond_gid].copy(), coh[dom.bond_gid].copy(), tp[dom.bond_gid].copy()
         self.broken = np.zeros((dom.bonds_local, 2), dtype=np.int8)
@@ -243,8 +258,8 @@ class FractureBondStage:
         d = self.dom
         e, lost, nev, retired = bond_forces_fracture(
             d.q, d.bond_a, d.bond_b, d.bond_normal, d.bond_arm_a, d.bond_arm_b, d.bond_weight, d.bond_kn,
-            d.bond_ks, self.ft, self.coh, self.tan_phi, self.broken, self.slip, d.contrib, d.traction,
-            self.events)
+            d.bond_ks, self.length, self.ft, self.coh, self.tan_phi, self.broken, self.slip, d.contrib,
+            d.traction, self.events)
         ctx.ledger[1] += e
         ctx.work[1] -= lost
         if nev:
@@ -260,3 +275,7 @@ class FractureBondStage:
     def intact(self):
         """Intact Gauss points per local bond (2 whole, 0 retired)."""
         return (2 - np.minimum(self.broken, 1).sum(axis=1)).astype(np.int8)
+
+    @property
+    def retired(self):
+        return self.broken[:, 0] == 2

@@ -55,7 +55,7 @@ def build_pipeline(model, dom, comm, extra=(), dt=None):
     if model.bonds.count:
         if model.strength is not None:
             from .bonds import FractureBondStage
-            stages.append(FractureBondStage(dom, model.strength, contact))
+            stages.append(FractureBondStage(dom, model.strength, contact, model.bonds.length))
         else:
             stages.append(BondStage(dom))
         sources.append(dom)
