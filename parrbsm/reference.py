@@ -11,6 +11,10 @@ kinds:
                         particle velocity sigma_0 / (rho c) behind the front
   energy_balance        undamped run: energy balance error below a tolerance (conservation)
   support_reaction      at rest under gravity: the supports carry the weight of the free blocks
+  sliding_block         block on a slope of angle beta with friction phi (gravity along the slope
+                        frame): s = g (sin beta - cos beta tan phi) t^2 / 2, or rest if tan beta <= tan phi
+  stack_forces          a stack at rest: the contact force at each joint equals the weight above it
+  fracture_zones        bonds break, and only inside the given x-ranges (e.g. impact and supports)
 Each check returns rows (observable, value, expected, relative error, tolerance, ok).
 """
 
@@ -20,7 +24,8 @@ import numpy as np
 
 from .errors import CaseError
 
-KINDS = ("cantilever_static", "cantilever_frequency", "pwave", "energy_balance", "support_reaction")
+KINDS = ("cantilever_static", "cantilever_frequency", "pwave", "energy_balance", "support_reaction",
+         "sliding_block", "stack_forces", "fracture_zones")
 
 
 def validate_reference(r):
@@ -44,6 +49,23 @@ def validate_reference(r):
     elif kind == "support_reaction":
         r.vector("support", n=4, required=True)
         keys += ["support"]
+    elif kind == "sliding_block":
+        r.integer("block", required=True, lo=0)
+        r.number("slope", required=True, lo=0.0, hi=90.0)
+        r.number("friction", required=True, lo=0.0, hi=90.0)
+        r.number("rest_tolerance", 1e-6, lo=0.0, lo_open=True)
+        keys += ["block", "slope", "friction", "rest_tolerance"]
+    elif kind == "stack_forces":
+        ids = r.raw("blocks")
+        if not (isinstance(ids, list) and len(ids) >= 2 and all(isinstance(i, int) for i in ids)):
+            r.fail("blocks", "must list the stack's block ids from the bottom (support) up")
+        keys += ["blocks"]
+    elif kind == "fracture_zones":
+        z = r.raw("zones")
+        if not (isinstance(z, list) and z and all(isinstance(p, list) and len(p) == 2 for p in z)):
+            r.fail("zones", "must be a list of [x_min, x_max] ranges")
+        r.integer("min_breaks", 1, lo=1)
+        keys += ["zones", "min_breaks"]
     r.done(keys)
 
 
@@ -146,4 +168,49 @@ def check_reference(case, res):
         on_support = np.where(sup[b[cross]][:, None], force_on_b, -force_on_b)
         carried = float((on_support @ (g / np.linalg.norm(g))).sum())
         return [_row("weight carried by supports [N]", carried, weight, tol)]
+    if kind == "sliding_block":
+        b = ref["block"]
+        beta, phi = math.radians(ref["slope"]), math.radians(ref["friction"])
+        g = float(np.linalg.norm(case["gravity"]))
+        t = res.time[-1]
+        d = res.displacement[-1, b]
+        if math.tan(beta) <= math.tan(phi):
+            half = int(np.searchsorted(res.time, 0.5 * t))
+            drift = float(np.linalg.norm(res.displacement[-1, b] - res.displacement[half, b]))
+            size = float(np.sqrt(res.mass[0, b] / (_material(case)["rho"] * case["model"]["thickness"])))
+            return [{"observable": "drift over the second half / block size", "value": drift / size,
+                     "expected": 0.0, "error": drift / size, "tolerance": ref["rest_tolerance"],
+                     "ok": drift / size <= ref["rest_tolerance"]}]
+        a = g * (math.sin(beta) - math.cos(beta) * math.tan(phi))
+        return [_row("distance slid [m]", float(np.linalg.norm(d)), a * t * t / 2, tol)]
+    if kind == "stack_forces":
+        import h5py
+        ids = ref["blocks"]
+        with h5py.File(res.path, "r") as h5:
+            c = h5["contacts"]
+            i0, i1 = c["offset"][-2], c["offset"][-1]
+            blocks, fn = c["blocks"][i0:i1], c["normal_force"][i0:i1]
+        g = float(np.linalg.norm(case["gravity"]))
+        rows = []
+        for lower, upper in zip(ids[:-1], ids[1:]):
+            sel = (np.minimum(blocks[:, 0], blocks[:, 1]) == min(lower, upper)) & \
+                  (np.maximum(blocks[:, 0], blocks[:, 1]) == max(lower, upper))
+            above = ids[ids.index(upper):]
+            rows.append(_row(f"contact force {lower}-{upper} [N]", float(fn[sel].sum()),
+                             g * float(res.mass[0, above].sum()), tol))
+        return rows
+    if kind == "fracture_zones":
+        import h5py
+        with h5py.File(res.path, "r") as h5:
+            x = h5["fracture/point"][()][:, 0] if "fracture" in h5 else np.zeros(0)
+        zones = ref["zones"]
+        inside = np.zeros(len(x), dtype=bool)
+        for lo, hi in zones:
+            inside |= (x >= lo) & (x <= hi)
+        per_zone = [int(((x >= lo) & (x <= hi)).sum()) for lo, hi in zones]
+        outside = int((~inside).sum())
+        return [{"observable": "breaks outside the zones", "value": outside, "expected": 0, "error": outside,
+                 "tolerance": 0, "ok": outside == 0},
+                {"observable": f"breaks per zone {per_zone}", "value": min(per_zone), "expected": ref["min_breaks"],
+                 "error": 0.0, "tolerance": 0, "ok": min(per_zone) >= ref["min_breaks"]}]
     raise AssertionError(kind)
