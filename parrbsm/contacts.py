@@ -26,6 +26,7 @@ their common face and are never pushed apart through the edge they only graze.
 """
 
 import math
+import time
 
 import numpy as np
 from numba import njit
@@ -91,91 +92,91 @@ def candidate_pairs(q, radius, margin, active, n):
 
 
 @njit(cache=True)
-def _place(q, vrel, voff, blk, buf):
-    """Current vertices of block blk into buf; returns their count."""
-    c, s = math.cos(q[2, blk]), math.sin(q[2, blk])
-    n = voff[blk + 1] - voff[blk]
-    for k in range(n):
-        x, y = vrel[voff[blk] + k, 0], vrel[voff[blk] + k, 1]
-        buf[k, 0] = q[0, blk] + c * x - s * y
-        buf[k, 1] = q[1, blk] + s * x + c * y
-    return n
+def place_vertices(q, vrel, voff, elen, vcur, tcur, n):
+    """Current vertices of the first n blocks, x = x_c + R(theta) X, and the unit tangent of the
+    edge leaving each vertex (edge lengths never change: the blocks are rigid)."""
+    for b in range(n):
+        c, s = math.cos(q[2, b]), math.sin(q[2, b])
+        o, e = voff[b], voff[b + 1]
+        for k in range(o, e):
+            x, y = vrel[k, 0], vrel[k, 1]
+            vcur[k, 0] = q[0, b] + c * x - s * y
+            vcur[k, 1] = q[1, b] + s * x + c * y
+        for k in range(o, e):
+            k1 = k + 1 if k + 1 < e else o
+            tcur[k, 0] = (vcur[k1, 0] - vcur[k, 0]) / elen[k]
+            tcur[k, 1] = (vcur[k1, 1] - vcur[k, 1]) / elen[k]
 
 
 @njit(cache=True)
-def _tributary_length(VA, nA, k, VB, e, nB):
-    """Half the overlap, along B's edge e, of the edge of A at vertex k that lies along it (the
+def _depth(vcur, tcur, j, mx, my):
+    """Distance of m inside the line of edge j (positive inside a CCW polygon): the paper's
+    delta_n = (y_m - y_b1) t_x - (x_m - x_b1) t_y."""
+    return tcur[j, 0] * (my - vcur[j, 1]) - tcur[j, 1] * (mx - vcur[j, 0])
+
+
+@njit(cache=True)
+def _overlap(vcur, tcur, elen, j, ax, ay, bx, by):
+    """Length of the projection of segment a-b onto edge j."""
+    ua = (ax - vcur[j, 0]) * tcur[j, 0] + (ay - vcur[j, 1]) * tcur[j, 1]
+    ub = (bx - vcur[j, 0]) * tcur[j, 0] + (by - vcur[j, 1]) * tcur[j, 1]
+    L = elen[j]
+    return abs(min(max(ub, 0.0), L) - min(max(ua, 0.0), L))
+
+
+@njit(cache=True)
+def _tributary_length(vcur, tcur, elen, oA, nA, k, j):
+    """Half the overlap, along B's edge j, of the edge of A at vertex k that lies along it (the
     vertex's share of an edge-to-edge contact; never below a tenth of that edge)."""
-    e1 = e + 1 if e + 1 < nB else 0
-    ex, ey = VB[e1, 0] - VB[e, 0], VB[e1, 1] - VB[e, 1]
-    L = math.hypot(ex, ey)
-    tx, ty = ex / L, ey / L
-    kp = k - 1 if k > 0 else nA - 1
-    kn = k + 1 if k + 1 < nA else 0
-    px, py = VA[kp, 0] - VA[k, 0], VA[kp, 1] - VA[k, 1]
-    qx, qy = VA[kn, 0] - VA[k, 0], VA[kn, 1] - VA[k, 1]
-    lp, lq = math.hypot(px, py), math.hypot(qx, qy)
-    w = kp if abs(px * ty - py * tx) / lp <= abs(qx * ty - qy * tx) / lq else kn
-    lw = lp if w == kp else lq
-    um = (VA[k, 0] - VB[e, 0]) * tx + (VA[k, 1] - VB[e, 1]) * ty
-    uw = (VA[w, 0] - VB[e, 0]) * tx + (VA[w, 1] - VB[e, 1]) * ty
-    overlap = abs(min(max(uw, 0.0), L) - min(max(um, 0.0), L))
-    return max(0.5 * overlap, 0.1 * lw)
+    kp = oA + (k - oA - 1) % nA
+    kn = oA + (k - oA + 1) % nA
+    tx, ty = tcur[j, 0], tcur[j, 1]
+    # the edge ending at k runs along -t_prev, the one leaving k along t_k
+    sp = abs(tcur[kp, 0] * ty - tcur[kp, 1] * tx)
+    sn = abs(tcur[k, 0] * ty - tcur[k, 1] * tx)
+    w, lw = (kp, elen[kp]) if sp <= sn else (kn, elen[k])
+    ov = _overlap(vcur, tcur, elen, j, vcur[k, 0], vcur[k, 1], vcur[w, 0], vcur[w, 1])
+    return max(0.5 * ov, 0.1 * lw)
 
 
 @njit(cache=True)
-def _face_overlap(mx, my, wx, wy, b1x, b1y, tx, ty, L):
-    """Length of the projection of segment m-w onto the edge [0, L] from b1 along t."""
-    um = (mx - b1x) * tx + (my - b1y) * ty
-    uw = (wx - b1x) * tx + (wy - b1y) * ty
-    return abs(min(max(uw, 0.0), L) - min(max(um, 0.0), L))
-
-
-@njit(cache=True)
-def _entry_edge(VA, nA, k, VB, nB, corner):
+def _entry_edge(vcur, tcur, elen, oA, nA, k, oB, nB, corner):
     """Edge of B for a new contact of vertex k of A (inside B): the shallowest edge, except that
     among edges within `corner` of the shallowest the one that faces an edge of A at the vertex
     (antiparallel, weighted by how much of that edge of A lies along it) wins. A vertex at B's
     corner is thus never pushed out through the neighbouring edge it only grazes."""
-    mx, my = VA[k, 0], VA[k, 1]
-    kp = k - 1 if k > 0 else nA - 1
-    kn = k + 1 if k + 1 < nA else 0
+    mx, my = vcur[k, 0], vcur[k, 1]
+    kp = oA + (k - oA - 1) % nA
+    kn = oA + (k - oA + 1) % nA
     dmin = np.inf
-    for j in range(nB):
-        j1 = j + 1 if j + 1 < nB else 0
-        ex, ey = VB[j1, 0] - VB[j, 0], VB[j1, 1] - VB[j, 1]
-        d = (ex * (my - VB[j, 1]) - ey * (mx - VB[j, 0])) / math.hypot(ex, ey)
-        dmin = min(dmin, d)
+    for j in range(oB, oB + nB):
+        dmin = min(dmin, _depth(vcur, tcur, j, mx, my))
     best, score, bestd = -1, -np.inf, np.inf
-    for j in range(nB):
-        j1 = j + 1 if j + 1 < nB else 0
-        ex, ey = VB[j1, 0] - VB[j, 0], VB[j1, 1] - VB[j, 1]
-        L = math.hypot(ex, ey)
-        tx, ty = ex / L, ey / L
-        d = tx * (my - VB[j, 1]) - ty * (mx - VB[j, 0])
+    for j in range(oB, oB + nB):
+        d = _depth(vcur, tcur, j, mx, my)
         if d > dmin + corner:
             continue
+        tx, ty = tcur[j, 0], tcur[j, 1]
+        # facing: A's edge into k runs along t_kp, B's edge must run against it (and so for k's own)
         sc = 0.0
-        for w in (kp, kn):
-            wx, wy = VA[w, 0] - mx, VA[w, 1] - my
-            lw = math.hypot(wx, wy)
-            # A's edge at the vertex runs from m to w; facing means antiparallel to B's edge as
-            # traversed CCW, i.e. (w - m) . t > 0 for the edge ending at m, < 0 for the one starting
-            sign = 1.0 if w == kp else -1.0
-            anti = sign * (wx * tx + wy * ty) / lw
-            if anti > 0.0:
-                sc = max(sc, anti * _face_overlap(mx, my, VA[w, 0], VA[w, 1], VB[j, 0], VB[j, 1], tx, ty, L))
+        anti = -(tcur[kp, 0] * tx + tcur[kp, 1] * ty)
+        if anti > 0.0:
+            sc = max(sc, anti * _overlap(vcur, tcur, elen, j, mx, my, vcur[kp, 0], vcur[kp, 1]))
+        anti = -(tcur[k, 0] * tx + tcur[k, 1] * ty)
+        if anti > 0.0:
+            sc = max(sc, anti * _overlap(vcur, tcur, elen, j, mx, my, vcur[kn, 0], vcur[kn, 1]))
         if sc > score * (1.0 + 1e-9) + 1e-300 or (abs(sc - score) <= 1e-9 * abs(score) + 1e-300 and d < bestd):
             best, score, bestd = j, sc, d
     return best
 
 
 @njit(cache=True)
-def contact_forces(q, v, vrel, voff, pa, pb, pslot, hedge, hanchor, hforce, hshear, hgeom, mat, E, nu, hsize, mcon,
-                   joint, kn_t, ks_t, pen, tan_phi, coh, xi, plane_strain, thickness, dt, eps, corner,
-                   contrib, scratch, work):
+def contact_forces(q, v, vcur, tcur, elen, voff, radius, pa, pb, pslot, hedge, hanchor, hforce, hshear, hgeom,
+                   mat, E, nu, hsize, mcon, joint, kn_t, ks_t, pen, tan_phi, coh, xi, plane_strain, thickness,
+                   dt, eps, corner, contrib, work):
     """Vertex-to-edge contact forces of every candidate pair into contrib[2p] (on a) and
-    contrib[2p + 1] (on b); updates the history (edge, anchor) per vertex slot.
+    contrib[2p + 1] (on b); updates the history (edge, anchor) per vertex slot. Edge indices in
+    the history are global vertex indices of the edge's first vertex.
     Returns (elastic energy, dissipated energy this step, number of active contacts)."""
     energy = 0.0
     lost = 0.0
@@ -200,72 +201,52 @@ def contact_forces(q, v, vrel, voff, pa, pb, pslot, hedge, hanchor, hforce, hshe
         meff = 1.0 / (1.0 / mcon[a] + 1.0 / mcon[b])  # a fixed block has infinite mass
         for r in range(6):
             contrib[2 * p + r // 3, r % 3] = 0.0
-        na = _place(q, vrel, voff, a, scratch[0])
-        nb = _place(q, vrel, voff, b, scratch[1])
         slot = pslot[p]
         nc = 0
         ktot = 0.0
         for side in range(2):
             A, B = (a, b) if side == 0 else (b, a)
-            VA = scratch[0] if side == 0 else scratch[1]
-            VB = scratch[1] if side == 0 else scratch[0]
-            nA = na if side == 0 else nb
-            nB = nb if side == 0 else na
-            for k in range(nA):
+            oA, nA = voff[A], voff[A + 1] - voff[A]
+            oB, nB = voff[B], voff[B + 1] - voff[B]
+            reach = radius[B] + eps
+            for k in range(oA, oA + nA):
                 s = slot
                 slot += 1
-                mx, my = VA[k, 0], VA[k, 1]
-                # relative velocity of the material points of A and B at m (v^{n-1/2})
-                vax = v[0, A] - v[2, A] * (my - q[1, A])
-                vay = v[1, A] + v[2, A] * (mx - q[0, A])
-                vbx = v[0, B] - v[2, B] * (my - q[1, B])
-                vby = v[1, B] + v[2, B] * (mx - q[0, B])
-                rvx, rvy = vax - vbx, vay - vby
+                mx, my = vcur[k, 0], vcur[k, 1]
                 e = hedge[s]
                 if e >= 0:
-                    e1 = e + 1 if e + 1 < nB else 0
-                    ex, ey = VB[e1, 0] - VB[e, 0], VB[e1, 1] - VB[e, 1]
-                    L = math.hypot(ex, ey)
-                    tx, ty = ex / L, ey / L
-                    d = tx * (my - VB[e, 1]) - ty * (mx - VB[e, 0])
-                    u = tx * (mx - VB[e, 0]) + ty * (my - VB[e, 1])
-                    if d <= -eps or u < -corner or u > L + corner:
+                    d = _depth(vcur, tcur, e, mx, my)
+                    u = (mx - vcur[e, 0]) * tcur[e, 0] + (my - vcur[e, 1]) * tcur[e, 1]
+                    if d <= -eps or u < -corner or u > elen[e] + corner:
                         e = -1
-                if e < 0:
+                elif (mx - q[0, B]) ** 2 + (my - q[1, B]) ** 2 < reach * reach:
                     inside = True
-                    for j in range(nB):
-                        j1 = j + 1 if j + 1 < nB else 0
-                        ex, ey = VB[j1, 0] - VB[j, 0], VB[j1, 1] - VB[j, 1]
-                        L = math.hypot(ex, ey)
-                        if (ex * (my - VB[j, 1]) - ey * (mx - VB[j, 0])) / L <= -eps:
+                    for j in range(oB, oB + nB):
+                        if _depth(vcur, tcur, j, mx, my) <= -eps:
                             inside = False
                             break
                     if inside:
-                        e = _entry_edge(VA, nA, k, VB, nB, corner)
+                        e = _entry_edge(vcur, tcur, elen, oA, nA, k, oB, nB, corner)
                         if e >= 0:
-                            e1 = e + 1 if e + 1 < nB else 0
-                            ex, ey = VB[e1, 0] - VB[e, 0], VB[e1, 1] - VB[e, 1]
-                            L = math.hypot(ex, ey)
-                            hanchor[s] = ((mx - VB[e, 0]) * ex + (my - VB[e, 1]) * ey) / L
+                            hanchor[s] = (mx - vcur[e, 0]) * tcur[e, 0] + (my - vcur[e, 1]) * tcur[e, 1]
                 hedge[s] = e
                 hforce[s] = 0.0
                 if e < 0:
                     continue
-                e1 = e + 1 if e + 1 < nB else 0
-                ex, ey = VB[e1, 0] - VB[e, 0], VB[e1, 1] - VB[e, 1]
-                L = math.hypot(ex, ey)
-                tx, ty = ex / L, ey / L
-                Lc = _tributary_length(VA, nA, k, VB, e, nB)
+                tx, ty = tcur[e, 0], tcur[e, 1]
+                # relative velocity of the material points of A and B at m (v^{n-1/2})
+                rvx = (v[0, A] - v[2, A] * (my - q[1, A])) - (v[0, B] - v[2, B] * (my - q[1, B]))
+                rvy = (v[1, A] + v[2, A] * (mx - q[0, A])) - (v[1, B] + v[2, B] * (mx - q[0, B]))
+                Lc = _tributary_length(vcur, tcur, elen, oA, nA, k, e)
                 w = work[nc]
                 w[0], w[1], w[2], w[3] = mx, my, tx, ty
-                w[4] = Lc
                 w[5] = rvx * ty - rvy * tx  # relative velocity along the outward normal: separating > 0
                 w[6] = side
                 w[7] = s
                 # taper over +-corner at the edge's ends: a vertex passing from one edge to the
                 # next (or off a corner) hands over its stiffness continuously, as a rounded corner would
-                u = (mx - VB[e, 0]) * tx + (my - VB[e, 1]) * ty
-                w[4] = Lc * min(1.0, max(0.0, 0.5 + min(u, L - u) / (2.0 * corner)))
+                u = (mx - vcur[e, 0]) * tx + (my - vcur[e, 1]) * ty
+                w[4] = Lc * min(1.0, max(0.0, 0.5 + min(u, elen[e] - u) / (2.0 * corner)))
                 ktot += kn * thickness * w[4]
                 nc += 1
         # the pair's dashpots share c = 2 xi sqrt(m_eff K_pair) in proportion to their stiffness
@@ -276,8 +257,7 @@ def contact_forces(q, v, vrel, voff, pa, pb, pslot, hedge, hanchor, hforce, hshe
             side, s = int(w[6]), int(w[7])
             A, B = (a, b) if side == 0 else (b, a)
             e = hedge[s]
-            VB = scratch[1] if side == 0 else scratch[0]
-            cx, cy = VB[e, 0] + hanchor[s] * tx, VB[e, 1] + hanchor[s] * ty
+            cx, cy = vcur[e, 0] + hanchor[s] * tx, vcur[e, 1] + hanchor[s] * ty
             dn = (my - cy) * tx - (mx - cx) * ty
             ds = (mx - cx) * tx + (my - cy) * ty
             Kn = kn * thickness * Lc
@@ -353,6 +333,11 @@ class ContactStage:
         self.vrel = np.ascontiguousarray(np.concatenate([rel[model.offsets[i]:model.offsets[i + 1]] for i in g])
                                          if n else np.zeros((0, 2)))
         self.radius = np.array([np.hypot(*self.vrel[self.voff[i]:self.voff[i + 1]].T).max() for i in range(n)])
+        nxt = np.arange(len(self.vrel)) + 1
+        nxt[self.voff[1:] - 1] = self.voff[:-1]
+        self.elen = np.hypot(*(self.vrel[nxt] - self.vrel).T) if n else np.zeros(0)
+        self.vcur = np.zeros_like(self.vrel)
+        self.tcur = np.zeros_like(self.vrel)
         self.mat = model.material[g].copy()
         self.E, self.nu = model.E[g].copy(), model.nu[g].copy()
         self.hsize = 0.5 * np.sqrt(model.area[g])
@@ -367,7 +352,6 @@ class ContactStage:
         self.eps = 1e-9 * self.size
         self.corner = 0.01 * self.size  # "near a corner": within 1% of the block size of two edges
         self.dt = dt
-        self.scratch = np.zeros((2, int(counts.max()) if n else 1, 2))
         self.work = np.zeros((2 * int(counts.max()) if n else 1, 8))
         self.bonded_keys = np.zeros(0, np.int64)
         self.corner_keys = np.zeros(0, np.int64)
@@ -385,6 +369,8 @@ class ContactStage:
         self.rebuilds = 0
         self.count = 0
         self.need_rebuild = True
+        self.time_detect = 0.0   # wall time in the broad phase (rebuilds)
+        self.time_forces = 0.0   # wall time in the narrow phase and forces
 
     def set_bonded(self, a_gid, b_gid):
         """Pairs held by intact bonds: no contact between them, nor between two blocks that only
@@ -476,17 +462,22 @@ class ContactStage:
             raise InstabilityError(f"a block moves {step:.3g} m in one step at t = {ctx.time:.6g} s, more than "
                                    f"half the contact margin {self.margin:.3g} m: dt is too large for the "
                                    "velocity (lower dt or raise [contact] margin)", step=ctx.step)
+        t0 = time.perf_counter()
         if self.need_rebuild or max_drift(d.q, self.qref, d.n_local) > 0.5 * self.margin:
             self.rebuild()
+        t1 = time.perf_counter()
         t = self.tab
-        e, lost, n = contact_forces(d.q, d.v, self.vrel, self.voff, self.pa, self.pb, self.pslot, self.hedge,
-                                    self.hanchor, self.hforce, self.hshear, self.hgeom, self.mat, self.E, self.nu, self.hsize, self.mcon,
-                                    t.joint, t.kn, t.ks, t.penalty, t.tan_phi, t.cohesion, t.xi,
-                                    self.plane_strain, self.thickness, ctx.dt, self.eps, self.corner, self.contrib,
-                                    self.scratch, self.work)
+        place_vertices(d.q, self.vrel, self.voff, self.elen, self.vcur, self.tcur, d.n_local)
+        e, lost, n = contact_forces(d.q, d.v, self.vcur, self.tcur, self.elen, self.voff, self.radius, self.pa,
+                                    self.pb, self.pslot, self.hedge, self.hanchor, self.hforce, self.hshear,
+                                    self.hgeom, self.mat, self.E, self.nu, self.hsize, self.mcon, t.joint, t.kn,
+                                    t.ks, t.penalty, t.tan_phi, t.cohesion, t.xi, self.plane_strain,
+                                    self.thickness, ctx.dt, self.eps, self.corner, self.contrib, self.work)
         ctx.ledger[1] += e
         ctx.work[1] -= lost
         self.count = n
+        self.time_detect += t1 - t0
+        self.time_forces += time.perf_counter() - t1
 
     def snapshot(self):
         """Active contacts of own pairs: (blocks gid (n, 2), point, outward normal on the vertex's

@@ -222,3 +222,61 @@ def test_pipeline_has_contacts_only_with_loose_blocks(tmp_path):
     from conftest import CASES
     from parrbsm.case import load_case
     assert "contacts" not in scene_pipeline(load_case(CASES / "cantilever.toml")).names
+
+
+JOINTED = """
+[geometry]
+kind = "grid"
+size = [2.0, 1.0]
+cells = [4, 2]
+[materials.m]
+E = 1.0e9
+nu = 0.0
+rho = 2000.0
+[model]
+formulation = "plane_stress"
+[time]
+steps = 10
+"""
+
+
+@pytest.mark.parametrize("joint,cut", [
+    ("line = [[1.0, -1.0], [1.0, 2.0]]", 2),                        # the vertical joint at x = 1
+    ("polyline = [[0.0, 0.5], [1.0, 0.5], [1.0, 1.0]]", 3),         # bed joint to x = 1, then up
+    ("line = [[0.25, 0.0], [0.25, 1.0]]", 0),                       # through block interiors: no edge on it
+])
+def test_joints_remove_the_bonds_along_them(joint, cut):
+    from parrbsm.scene import build_model
+    bonded = build_model(parse_case(JOINTED)).bonds.count
+    m = build_model(parse_case(JOINTED + "[[joint]]\n" + joint + "\n"))
+    assert bonded - m.bonds.count == cut
+    assert (m.contacts is not None)  # a jointed scene has loose faces: the contact stage is on
+
+
+def test_joint_by_mesh_group(tmp_path):
+    import meshio
+    pts = np.array([[x, y, 0.0] for y in (0.0, 1.0) for x in (0.0, 1.0, 2.0, 3.0)])
+    quads = np.array([[0, 1, 5, 4], [1, 2, 6, 5], [2, 3, 7, 6]])
+    meshio.write(tmp_path / "m.msh", meshio.Mesh(pts, [("quad", quads)], cell_data={
+        "gmsh:physical": [np.array([1, 1, 2])], "gmsh:geometrical": [np.array([1, 1, 2])]},
+        field_data={"left": np.array([1, 2]), "right": np.array([2, 2])}), file_format="gmsh22")
+    from parrbsm.scene import build_model
+    text = JOINTED.replace('kind = "grid"\nsize = [2.0, 1.0]\ncells = [4, 2]', 'kind = "mesh"\nfile = "m.msh"')
+    m = build_model(parse_case(text + '[[joint]]\ngroup = "right"\n', str(tmp_path / "c.toml")))
+    assert m.bonds.count == 1  # only the bond inside "left" remains
+
+
+def test_a_block_faster_than_the_margin_per_step_is_an_error(tmp_path):
+    from conftest import run_cli
+    p = tmp_path / "fast.toml"
+    p.write_text(COLLIDE.replace("velocity = [1.0, 0.0]", "velocity = [1.0e5, 0.0]"))
+    r = run_cli(p, "--no-output", cwd=tmp_path)
+    assert r.returncode == 3 and "dt is too large for the velocity" in r.stderr and "Traceback" not in r.stderr
+
+
+def test_user_dt_above_the_contact_bound_is_refused(tmp_path):
+    from conftest import run_cli
+    p = tmp_path / "stiff.toml"
+    p.write_text(COLLIDE.replace("safety = 0.1", "dt = 0.01"))
+    r = run_cli(p, "--no-output", cwd=tmp_path)
+    assert r.returncode == 2 and "contact stiffness" in r.stderr and "[time.dt]" in r.stderr
