@@ -171,7 +171,7 @@ def _entry_edge(vcur, tcur, elen, oA, nA, k, oB, nB, corner):
 
 
 @njit(cache=True)
-def contact_forces(q, v, vcur, tcur, elen, voff, radius, pa, pb, pslot, hedge, hanchor, hforce, hshear, hgeom,
+def contact_forces(q, v, vcur, tcur, elen, voff, radius, pa, pb, pslot, hedge, hanchor, hforce, hshear,
                    mat, E, nu, hsize, mcon, joint, kn_t, ks_t, pen, tan_phi, coh, xi, plane_strain, thickness,
                    dt, eps, corner, contrib, work):
     """Vertex-to-edge contact forces of every candidate pair into contrib[2p] (on a) and
@@ -282,7 +282,6 @@ def contact_forces(q, v, vcur, tcur, elen, voff, radius, pa, pb, pslot, hedge, h
             energy += 0.5 * Ks * ds * ds
             hforce[s] = fn
             hshear[s] = fs
-            hgeom[s, 0], hgeom[s, 1], hgeom[s, 2], hgeom[s, 3] = mx, my, ty, -tx
             active += 1
             fx = fn * ty - fs * tx
             fy = -fn * tx - fs * ty
@@ -428,7 +427,6 @@ class ContactStage:
         hanchor = np.zeros(pslot[-1])
         hforce = np.zeros(pslot[-1])
         self.hshear = np.zeros(pslot[-1])
-        self.hgeom = np.zeros((pslot[-1], 4))
         if self.keys.size and keys.size:
             pos = np.minimum(np.searchsorted(self.keys, keys), self.keys.size - 1)
             same = np.flatnonzero(self.keys[pos] == keys)
@@ -470,7 +468,7 @@ class ContactStage:
         place_vertices(d.q, self.vrel, self.voff, self.elen, self.vcur, self.tcur, d.n_local)
         e, lost, n = contact_forces(d.q, d.v, self.vcur, self.tcur, self.elen, self.voff, self.radius, self.pa,
                                     self.pb, self.pslot, self.hedge, self.hanchor, self.hforce, self.hshear,
-                                    self.hgeom, self.mat, self.E, self.nu, self.hsize, self.mcon, t.joint, t.kn,
+                                    self.mat, self.E, self.nu, self.hsize, self.mcon, t.joint, t.kn,
                                     t.ks, t.penalty, t.tan_phi, t.cohesion, t.xi, self.plane_strain,
                                     self.thickness, ctx.dt, self.eps, self.corner, self.contrib, self.work)
         ctx.ledger[1] += e
@@ -489,13 +487,19 @@ class ContactStage:
         act = np.flatnonzero(self.hedge >= 0)
         pair = np.searchsorted(self.pslot, act, side="right") - 1
         a, b = self.pa[pair], self.pb[pair]
-        vertex_on_b = (act - self.pslot[pair]) >= np.diff(self.voff)[a]
+        k = act - self.pslot[pair]  # slot within the pair: a's vertices, then b's
+        na = np.diff(self.voff)[a]
+        vertex_on_b = k >= na
         first = np.where(vertex_on_b, b, a)
         second = np.where(vertex_on_b, a, b)
+        vertex = self.voff[first] + np.where(vertex_on_b, k - na, k)
+        edge = self.hedge[act]
+        # geometry of the last evaluation (vcur, tcur hold the current step's positions)
+        point = self.vcur[vertex]
+        normal = np.stack([self.tcur[edge, 1], -self.tcur[edge, 0]], axis=1)
         keep = np.minimum(a, b) < d.n_own
         blocks = np.stack([d.gid[first], d.gid[second]], axis=1)[keep]
-        return (blocks, self.hgeom[act, :2][keep], self.hgeom[act, 2:][keep], self.hforce[act][keep],
-                self.hshear[act][keep])
+        return blocks, point[keep], normal[keep], self.hforce[act][keep], self.hshear[act][keep]
 
 
 def _ranges(lens):

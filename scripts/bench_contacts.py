@@ -51,8 +51,8 @@ def worker(n, steps, warm):
     comm = world()
     h = (n / 1e4) ** 0.5  # blocks of about 1 cm, a heap twice as wide as high
     case = parse_case(CASE.format(n=n, w=2 * h, h=h, fix=0.03 * h, steps=steps))
-    # let the heap start collapsing, then time
-    s = run_case(case, comm, out=False, steps=warm + steps)
+    run_case(case, comm, out=False, steps=3)  # compile and warm caches
+    s = run_case(case, comm, out=False, steps=steps)
     c = next(st for st in s.pipeline if st.name == "contacts")
     if comm.rank == 0:
         print(json.dumps({"blocks": s.blocks, "steps": s.steps, "wall": s.wall, "ranks": comm.size,
