@@ -65,11 +65,12 @@ class StabilityCheck:
         if ctx.step % self.snapshot_every == 0:
             d = self.dom
             # q, v now hold step n+1; they passed the checks on this step's energies
-            self.good = (ctx.step + 1, ctx.time + ctx.dt, d.q[:, :d.n_own].copy(), d.v.copy())
+            self.good = (ctx.step + 1, ctx.time + ctx.dt, d.q[:, :d.n_own].copy(), d.v[:, :d.n_own].copy())
 
     def _fail(self, ctx, why):
         d = self.dom
-        e = 0.5 * (d.mass * d.v * d.v).sum(axis=0)
+        v = d.v[:, :d.n_own]
+        e = 0.5 * (d.mass * v * v).sum(axis=0)
         e[~np.isfinite(e)] = np.inf
         top = np.argsort(-e)[:3]
         cand = [(float(e[i]), int(d.gid[i])) for i in top]

@@ -329,9 +329,10 @@ class ContactStage:
         rel = model.vertices - model.centroid[owner]
         counts = np.diff(model.offsets)[g]
         self.voff = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
-        self.vrel = np.ascontiguousarray(np.concatenate([rel[model.offsets[i]:model.offsets[i + 1]] for i in g])
-                                         if n else np.zeros((0, 2)))
-        self.radius = np.array([np.hypot(*self.vrel[self.voff[i]:self.voff[i + 1]].T).max() for i in range(n)])
+        take = np.repeat(model.offsets[g], counts) + _ranges(counts)
+        self.vrel = np.ascontiguousarray(rel[take]) if n else np.zeros((0, 2))
+        r = np.hypot(self.vrel[:, 0], self.vrel[:, 1]) if n else np.zeros(0)
+        self.radius = np.maximum.reduceat(r, self.voff[:-1]) if n else np.zeros(0)
         nxt = np.arange(len(self.vrel)) + 1
         nxt[self.voff[1:] - 1] = self.voff[:-1]
         self.elen = np.hypot(*(self.vrel[nxt] - self.vrel).T) if n else np.zeros(0)
@@ -368,6 +369,8 @@ class ContactStage:
         self.rebuilds = 0
         self.count = 0
         self.need_rebuild = True
+        self.rebuild_next = False  # a bond retired this step: new pairs from the next step on
+        self.distributed = dom.pairs is not None  # pairs come from the decomposition (MPI)
         self.time_detect = 0.0   # wall time in the broad phase (rebuilds)
         self.time_forces = 0.0   # wall time in the narrow phase and forces
 
@@ -376,7 +379,10 @@ class ContactStage:
         share a corner while both are still held by bonds (diagonal neighbours in a lattice)."""
         self.bonded_keys = np.sort(a_gid * self.nglobal + b_gid)
         self.bonded_count = np.bincount(np.concatenate([a_gid, b_gid]), minlength=self.nglobal)
-        self.need_rebuild = True
+        if self.rebuilds:
+            self.rebuild_next = True  # during a step: takes effect at the next step, on any rank count
+        else:
+            self.need_rebuild = True
 
     def set_corner_pairs(self, model):
         """Pairs of blocks that share a reference vertex but no bond (gid keys, sorted)."""
@@ -452,17 +458,27 @@ class ContactStage:
         self.rebuilds += 1
         self.need_rebuild = False
 
+    def too_fast(self, step, ctx):
+        from .errors import InstabilityError
+        return InstabilityError(f"a block moves {step:.3g} m in one step at t = {ctx.time:.6g} s, more than "
+                                f"half the contact margin {self.margin:.3g} m: dt is too large for the "
+                                "velocity (lower dt or raise [contact] margin)", step=ctx.step)
+
+    def due(self):
+        """Rebuild now? (a bond retired last step, or a block drifted margin/2 since the last)."""
+        d = self.dom
+        return self.need_rebuild or max_drift(d.q, self.qref, d.n_own if self.distributed else d.n_local) \
+            > 0.5 * self.margin
+
     def __call__(self, ctx):
         d = self.dom
-        step = max_step(d.v, d.n_own, ctx.dt)
-        if step > 0.5 * self.margin:
-            from .errors import InstabilityError
-            raise InstabilityError(f"a block moves {step:.3g} m in one step at t = {ctx.time:.6g} s, more than "
-                                   f"half the contact margin {self.margin:.3g} m: dt is too large for the "
-                                   "velocity (lower dt or raise [contact] margin)", step=ctx.step)
         t0 = time.perf_counter()
-        if self.need_rebuild or max_drift(d.q, self.qref, d.n_local) > 0.5 * self.margin:
-            self.rebuild()
+        if not self.distributed:  # under MPI the decomposition checks and rebuilds, collectively
+            step = max_step(d.v, d.n_own, ctx.dt)
+            if step > 0.5 * self.margin:
+                raise self.too_fast(step, ctx)
+            if self.due():
+                self.rebuild()
         t1 = time.perf_counter()
         t = self.tab
         place_vertices(d.q, self.vrel, self.voff, self.elen, self.vcur, self.tcur, d.n_local)
@@ -476,6 +492,55 @@ class ContactStage:
         self.count = n
         self.time_detect += t1 - t0
         self.time_forces += time.perf_counter() - t1
+        if self.rebuild_next:
+            self.need_rebuild, self.rebuild_next = True, False
+
+    # -- under MPI: the pairs and their histories move with the decomposition --------------------
+
+    def install(self, history, rebuilds):
+        """Take the pairs of the domain (dom.pairs) and their histories from the global
+        history (keys, nslot, edge within block, anchor, normal force, shear force)."""
+        d = self.dom
+        plan = d.pairs
+        self.pa, self.pb = plan.a.astype(np.int64), plan.b.astype(np.int64)
+        g = d.gid
+        self.keys = g[self.pa] * self.nglobal + g[self.pb]
+        nslot = np.diff(self.voff)[self.pa] + np.diff(self.voff)[self.pb]
+        self.pslot = np.concatenate([[0], np.cumsum(nslot)]).astype(np.int64)
+        n = self.pslot[-1]
+        self.hedge = np.full(n, -1, np.int64)
+        self.hanchor, self.hforce, self.hshear = np.zeros(n), np.zeros(n), np.zeros(n)
+        keys, hslot, hedge, hanchor, hforce, hshear = history
+        if keys.size and self.keys.size:
+            pos = np.minimum(np.searchsorted(keys, self.keys), keys.size - 1)
+            same = np.flatnonzero(keys[pos] == self.keys)
+            if same.size:
+                old = pos[same]
+                lens = nslot[same]
+                src = np.repeat(hslot[old], lens) + _ranges(lens)
+                dst = np.repeat(self.pslot[same], lens) + _ranges(lens)
+                rel = hedge[src]
+                # an edge is kept as its index within the block it belongs to
+                na = np.diff(self.voff)[self.pa[same]]
+                k = _ranges(lens)
+                edge_block = np.where(k < np.repeat(na, lens), np.repeat(self.pb[same], lens),
+                                      np.repeat(self.pa[same], lens))
+                self.hedge[dst] = np.where(rel >= 0, self.voff[edge_block] + rel, -1)
+                self.hanchor[dst], self.hforce[dst], self.hshear[dst] = hanchor[src], hforce[src], hshear[src]
+        self.contrib = plan.contrib
+        self.csr_ptr, self.csr_slot = plan.csr_ptr, plan.csr_slot
+        self.qref = d.q[:2].copy()
+        self.rebuilds = rebuilds
+        self.need_rebuild = False
+
+    def history(self):
+        """This rank's pair histories in the form install() takes (edges relative to blocks)."""
+        nslot = np.diff(self.pslot)
+        na = np.diff(self.voff)[self.pa]
+        k = _ranges(nslot)
+        edge_block = np.where(k < np.repeat(na, nslot), np.repeat(self.pb, nslot), np.repeat(self.pa, nslot))
+        rel = np.where(self.hedge >= 0, self.hedge - self.voff[edge_block], -1)
+        return (self.keys, nslot, rel, self.hanchor, self.hforce, self.hshear)
 
     def snapshot(self):
         """Active contacts of own pairs: (blocks gid (n, 2), point, outward normal on the vertex's

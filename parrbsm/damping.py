@@ -37,6 +37,7 @@ def damping_forces(f, v, mass, alpha, alpha_local, dt, fprev, first):
 
 class DampingStage:
     name = "damping"
+    block_state = ("fprev",)
 
     def __init__(self, dom, alpha, alpha_local):
         self.dom = dom

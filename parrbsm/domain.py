@@ -1,4 +1,4 @@
-"""A rank's region: its own blocks, the ghost blocks its bonds need, and the halo message plan.
+"""A rank's region: its own blocks, the ghost blocks its bonds and contacts need, and the halo plan.
 
 Ownership rules (same on every rank, so each rank derives the whole plan without talking):
   - block i belongs to rank owner[i] (recursive coordinate bisection, weighted by bond count);
@@ -13,30 +13,90 @@ import numpy as np
 from .partition import recursive_bisection
 
 
+class InteractionPlan:
+    """Pairwise interactions (bonds or contacts) between blocks a < b, owned by owner[a].
+
+    Local interaction k writes its force on a to contrib[2k] and on b to contrib[2k+1];
+    interactions owned elsewhere whose b is ours arrive in contrib[2 n_local:], one contiguous run
+    per sending rank, in the order of the global list. The CSR lists, per own block, the slots of
+    its contributions sorted by `order` (global bond id, or partner id for contacts).
+    """
+
+    def __init__(self, a, b, order_a, order_b, owner, rank, size, g2l, n_own):
+        mine = np.flatnonzero(owner[a] == rank)
+        self.index = mine            # positions in the global list (ascending)
+        self.count = len(mine)
+        self.a, self.b = g2l[a[mine]], g2l[b[mine]]
+        self.send = {}               # rank -> contrib slots we send it (b side of our interactions)
+        self.recv = {}               # rank -> (first, count) rows of contrib it fills
+        cross = np.flatnonzero(owner[a] != owner[b])
+        co, cb = owner[a[cross]], owner[b[cross]]
+        for s in range(size):
+            out = cross[(co == rank) & (cb == s)] if s != rank else np.zeros(0, np.int64)
+            if out.size:
+                self.send[s] = 2 * np.searchsorted(mine, out) + 1
+        remote = []
+        first = 2 * len(mine)
+        for s in range(size):
+            inc = cross[(co == s) & (cb == rank)] if s != rank else np.zeros(0, np.int64)
+            if inc.size:
+                self.recv[s] = (first, inc.size)
+                remote.append(inc)
+                first += inc.size
+        remote = np.concatenate(remote) if remote else np.zeros(0, np.int64)
+        self.contrib = np.zeros((first, 3))
+        blk = np.concatenate([g2l[a[mine]], g2l[b[mine]], g2l[b[remote]]])
+        key = np.concatenate([order_a[mine], order_b[mine], order_b[remote]])
+        slot = np.concatenate([2 * np.arange(len(mine)), 2 * np.arange(len(mine)) + 1,
+                               2 * len(mine) + np.arange(len(remote))])
+        keep = (blk >= 0) & (blk < n_own)
+        blk, key, slot = blk[keep], key[keep], slot[keep]
+        o = np.lexsort((key, blk))
+        self.csr_slot = slot[o].astype(np.int64)
+        self.csr_ptr = np.concatenate([[0], np.cumsum(np.bincount(blk, minlength=n_own))]).astype(np.int64)
+
+
+def ghosts_of(a, b, owner, rank):
+    """Far blocks of the interactions this rank owns."""
+    mine = owner[a] == rank
+    far = b[mine]
+    return far[owner[far] != rank]
+
+
 class Domain:
-    def __init__(self, model, rank, size):
+    def __init__(self, model, rank, size, owner=None, state=None, pairs=None):
+        """owner: block -> rank (default: recursive bisection weighted by bond count); state:
+        current global (q, v), each (3, nblocks) (default: the reference state); pairs: contact
+        candidate pairs (a, b) in global ids, a < b, sorted (default: none, the contact stage then
+        finds its own)."""
         self.rank, self.size = rank, size
         nb = model.nblocks
         bonds = model.bonds
-        weight = 1.0 + np.bincount(bonds.a, minlength=nb) + np.bincount(bonds.b, minlength=nb)
-        owner = recursive_bisection(model.centroid, weight, size) if size > 1 else np.zeros(nb, np.int64)
+        if owner is None:
+            weight = 1.0 + np.bincount(bonds.a, minlength=nb) + np.bincount(bonds.b, minlength=nb)
+            owner = recursive_bisection(model.centroid, weight, size) if size > 1 else np.zeros(nb, np.int64)
         self.owner = owner
         own = np.flatnonzero(owner == rank)
-        bond_owner = owner[bonds.a]
-        lbonds = np.flatnonzero(bond_owner == rank)
-        ends = np.concatenate([bonds.a[lbonds], bonds.b[lbonds]])
-        ghosts = np.unique(ends[owner[ends] != rank])
+        pa, pb = pairs if pairs is not None else (np.zeros(0, np.int64), np.zeros(0, np.int64))
+        ghosts = np.unique(np.concatenate([ghosts_of(bonds.a, bonds.b, owner, rank),
+                                           ghosts_of(pa, pb, owner, rank)]))
         ghosts = ghosts[np.lexsort((ghosts, owner[ghosts]))]
-        self.gid = np.concatenate([own, ghosts])
+        self.gid = np.concatenate([own, ghosts]).astype(np.int64)
         self.n_own, self.n_local = len(own), len(own) + len(ghosts)
         g2l = np.full(nb, -1, dtype=np.int64)
         g2l[self.gid] = np.arange(self.n_local)
+        self.g2l = g2l
 
-        # state, structure of arrays: row 0 x, row 1 y, row 2 rotation
-        self.q = np.ascontiguousarray(np.stack([model.centroid[self.gid, 0], model.centroid[self.gid, 1],
-                                                np.zeros(self.n_local)]))
-        self.q0 = self.q[:, :self.n_own].copy()
-        self.v = np.ascontiguousarray(model.velocity0[:, own])
+        # state, structure of arrays: row 0 x, row 1 y, row 2 rotation; ghosts after own blocks
+        if state is None:
+            q = np.stack([model.centroid[:, 0], model.centroid[:, 1], np.zeros(nb)])
+            v = model.velocity0
+        else:
+            q, v = state
+        self.q = np.ascontiguousarray(q[:, self.gid])
+        self.q0 = np.ascontiguousarray(np.stack([model.centroid[own, 0], model.centroid[own, 1],
+                                                 np.zeros(len(own))]))
+        self.v = np.ascontiguousarray(v[:, self.gid])  # ghost velocities serve contact damping
         self.f = np.zeros((3, self.n_own))
         self.mass = np.ascontiguousarray(model.mass[:, own])
         self.free = np.ascontiguousarray(model.free[:, own])
@@ -44,10 +104,12 @@ class Domain:
         self.prescribed_base = np.ascontiguousarray(model.prescribed_velocity[:, own])
 
         # bonds owned here
+        plan = InteractionPlan(bonds.a, bonds.b, np.arange(bonds.count), np.arange(bonds.count), owner, rank,
+                               size, g2l, self.n_own)
+        lbonds = plan.index
         self.bond_gid = lbonds
         self.bonds_local = len(lbonds)
-        self.bond_a = g2l[bonds.a[lbonds]]
-        self.bond_b = g2l[bonds.b[lbonds]]
+        self.bond_a, self.bond_b = plan.a, plan.b
         self.bond_normal = np.ascontiguousarray(bonds.normal[lbonds])
         self.bond_arm_a = np.ascontiguousarray(bonds.arm_a[lbonds])
         self.bond_arm_b = np.ascontiguousarray(bonds.arm_b[lbonds])
@@ -55,6 +117,13 @@ class Domain:
         self.bond_kn = bonds.kn[lbonds].copy()
         self.bond_ks = bonds.ks[lbonds].copy()
         self.traction = np.zeros((len(lbonds), 2, 2))
+        self.contrib, self.csr_ptr, self.csr_slot = plan.contrib, plan.csr_ptr, plan.csr_slot
+        self.reverse_send, self.reverse_recv = plan.send, plan.recv
+
+        # contact pairs owned here (when the decomposition hands them out)
+        self.pairs = None
+        if pairs is not None:
+            self.pairs = InteractionPlan(pa, pb, pb, pa, owner, rank, size, g2l, self.n_own)
 
         # loads on own blocks, in global (block, case order) order
         L = model.loads
@@ -65,46 +134,20 @@ class Domain:
         self.load_arm = np.ascontiguousarray(L.arm[mine])
         self.load_fn = L.function[mine].copy()
 
-        # halo plan: forward (ghost kinematics) and reverse (bond forces on the other side)
-        self.forward_recv = {}   # rank -> local indices of ghosts it sends us
-        self.forward_send = {}   # rank -> local indices of own blocks it needs
-        self.reverse_send = {}   # rank -> contrib slots we send it
-        self.reverse_recv = {}   # rank -> (first, count) rows of contrib it fills
-        cross = np.flatnonzero(owner[bonds.a] != owner[bonds.b])
-        cb_owner, cb_other = owner[bonds.a[cross]], owner[bonds.b[cross]]
+        # forward halo: ghost kinematics from their owners, own blocks to the ranks that need them
+        self.forward_recv = {}
+        self.forward_send = {}
+        needed_by = [(bonds.a, bonds.b), (pa, pb)]
         for s in range(size):
             if s == rank:
                 continue
             gh = ghosts[owner[ghosts] == s]
             if gh.size:
                 self.forward_recv[s] = g2l[gh]
-            need = np.unique(bonds.b[cross[(cb_owner == s) & (cb_other == rank)]])
+            need = np.unique(np.concatenate([ghosts_of(x, y, owner, s) for x, y in needed_by]))
+            need = need[owner[need] == rank]
             if need.size:
                 self.forward_send[s] = g2l[need]
-            out = cross[(cb_owner == rank) & (cb_other == s)]  # ascending global bond id
-            if out.size:
-                self.reverse_send[s] = 2 * np.searchsorted(lbonds, out) + 1
-        remote = []
-        first = 2 * len(lbonds)
-        for s in range(size):
-            inc = cross[(cb_owner == s) & (cb_other == rank)]
-            if s != rank and inc.size:
-                self.reverse_recv[s] = (first, inc.size)
-                remote.append(inc)
-                first += inc.size
-        remote = np.concatenate(remote) if remote else np.zeros(0, np.int64)
-        self.contrib = np.zeros((first, 3))
-
-        # per own block: its interface contributions, sorted by global bond id
-        blk = np.concatenate([g2l[bonds.a[lbonds]], g2l[bonds.b[lbonds]], g2l[bonds.b[remote]]])
-        bid = np.concatenate([lbonds, lbonds, remote])
-        slot = np.concatenate([2 * np.arange(len(lbonds)), 2 * np.arange(len(lbonds)) + 1,
-                               2 * len(lbonds) + np.arange(len(remote))])
-        keep = blk < self.n_own
-        blk, bid, slot = blk[keep], bid[keep], slot[keep]
-        order = np.lexsort((bid, blk))
-        self.csr_slot = slot[order].astype(np.int64)
-        self.csr_ptr = np.concatenate([[0], np.cumsum(np.bincount(blk, minlength=self.n_own))]).astype(np.int64)
 
     @property
     def neighbours(self):

@@ -37,10 +37,12 @@ def pack_rows(src, idx, buf):
 class HaloForward:
     name = "halo-forward"
 
-    def __init__(self, comm, dom):
+    def __init__(self, comm, dom, with_velocity=False):
         self.dom = dom
-        self.sends = [(idx, np.zeros((idx.size, 3))) for _, idx in sorted(dom.forward_send.items())]
-        self.recvs = [(idx, np.zeros((idx.size, 3))) for _, idx in sorted(dom.forward_recv.items())]
+        self.with_velocity = with_velocity  # contacts damp on the relative velocity: ghosts need v
+        w = 6 if with_velocity else 3
+        self.sends = [(idx, np.zeros((idx.size, w))) for _, idx in sorted(dom.forward_send.items())]
+        self.recvs = [(idx, np.zeros((idx.size, w))) for _, idx in sorted(dom.forward_recv.items())]
         self.requests = ([comm.Recv_init(buf, source=r, tag=FORWARD_TAG)
                           for (r, _), (_, buf) in zip(sorted(dom.forward_recv.items()), self.recvs)]
                          + [comm.Send_init(buf, dest=r, tag=FORWARD_TAG)
@@ -53,42 +55,47 @@ class HaloForward:
 
     def describe(self):
         n = sum(i.size for i, _ in self.recvs)
-        return (f"halo-forward: ghost kinematics from {len(self.recvs)} ranks ({n} ghosts), "
+        what = "positions and velocities" if self.with_velocity else "positions"
+        return (f"halo-forward: ghost {what} from {len(self.recvs)} ranks ({n} ghosts), "
                 f"to {len(self.sends)} ranks")
 
     def __call__(self, ctx):
         from mpi4py import MPI
-        q = self.dom.q
+        q, v = self.dom.q, self.dom.v
         for idx, buf in self.sends:
-            pack_columns(q, idx, buf)
+            pack_columns(q, idx, buf[:, :3])
+            if self.with_velocity:
+                pack_columns(v, idx, buf[:, 3:])
         MPI.Prequest.Startall(self.requests)
         MPI.Request.Waitall(self.requests)
         for idx, buf in self.recvs:
-            unpack_columns(buf, idx, q)
+            unpack_columns(buf[:, :3], idx, q)
+            if self.with_velocity:
+                unpack_columns(buf[:, 3:], idx, v)
 
 
 class HaloReverse:
     name = "halo-reverse"
 
-    def __init__(self, comm, dom):
-        self.dom = dom
-        self.sends = [(slots, np.zeros((slots.size, 3))) for _, slots in sorted(dom.reverse_send.items())]
+    def __init__(self, comm, send, recv, contrib, what="interface forces of", tag=REVERSE_TAG):
+        self.send_plan, self.recv_plan, self.contrib, self.what = send, recv, contrib, what
+        self.sends = [(slots, np.zeros((slots.size, 3))) for _, slots in sorted(send.items())]
         # received contributions land straight in their rows of contrib
-        self.requests = [comm.Recv_init(dom.contrib[first:first + n], source=r, tag=REVERSE_TAG)
-                         for r, (first, n) in sorted(dom.reverse_recv.items())]
-        self.requests += [comm.Send_init(buf, dest=r, tag=REVERSE_TAG)
-                          for (r, _), (_, buf) in zip(sorted(dom.reverse_send.items()), self.sends)]
+        self.requests = [comm.Recv_init(contrib[first:first + n], source=r, tag=tag)
+                         for r, (first, n) in sorted(recv.items())]
+        self.requests += [comm.Send_init(buf, dest=r, tag=tag)
+                          for (r, _), (_, buf) in zip(sorted(send.items()), self.sends)]
 
     close = HaloForward.close
 
     def describe(self):
-        n = sum(c for _, c in self.dom.reverse_recv.values())
-        return (f"halo-reverse: interface forces of {n} cross-rank bonds from "
-                f"{len(self.dom.reverse_recv)} ranks, to {len(self.sends)} ranks")
+        n = sum(c for _, c in self.recv_plan.values())
+        return (f"halo-reverse: {self.what} {n} cross-rank interactions from "
+                f"{len(self.recv_plan)} ranks, to {len(self.sends)} ranks")
 
     def __call__(self, ctx):
         from mpi4py import MPI
-        c = self.dom.contrib
+        c = self.contrib
         for slots, buf in self.sends:
             pack_rows(c, slots, buf)
         MPI.Prequest.Startall(self.requests)

@@ -64,21 +64,27 @@ def prescribed_velocities(vpres, base, group, mult):
 class IntegrationStage:
     name = "integrate"
 
-    def __init__(self, dom, functions):
+    def __init__(self, dom, functions, constrained, moving):
+        """constrained / moving: whether any block of the scene is constrained / has a prescribed
+        velocity (scene-wide, so every rank runs the same kernels and carries the same state)."""
         self.dom = dom
-        self.constrained = not dom.free.all()
+        self.constrained = constrained
         self.functions = functions
         if self.constrained:
             self.vpres = np.zeros((3, dom.n_own))
             self.rprev = np.zeros((3, dom.n_own))
             self.mult = np.ones(max(len(functions), 1))
-            self.moving = bool((dom.prescribed_group >= 0).any())
+            self.moving = moving
+
+    @property
+    def block_state(self):
+        return ("rprev",) if self.constrained else ()
 
     def describe(self):
         extra = ""
         if self.constrained:
             nfix = int((~self.dom.free).any(axis=0).sum())
-            extra = f", {nfix} constrained blocks" + (" (prescribed velocity)" if self.moving else "")
+            extra = f", {nfix} constrained blocks here" + (" (prescribed velocity)" if self.moving else "")
         return f"integrate: symplectic Euler (paper's explicit update){extra}"
 
     def __call__(self, ctx):

@@ -45,6 +45,7 @@ def external_forces(f, q, v, mass, gravity, has_gravity, lblock, lforce, lmoment
 
 class ExternalForceStage:
     name = "external"
+    block_state = ("fprev",)  # per own block, carried when blocks change rank
 
     def __init__(self, dom, gravity, functions):
         self.dom = dom

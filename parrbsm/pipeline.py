@@ -10,7 +10,7 @@ and no fracture, no contact stage (and no contact arrays).
 
 from .bonds import AssemblyStage, BondStage
 from .damping import DampingStage
-from .halo import HaloForward, HaloReverse
+from .halo import REVERSE_TAG, HaloForward, HaloReverse
 from .integrate import IntegrationStage
 from .loads import ExternalForceStage
 
@@ -40,7 +40,7 @@ def build_pipeline(model, dom, comm, extra=(), dt=None):
     case = model.case
     stages = []
     if dom.forward_recv or dom.forward_send:
-        stages.append(HaloForward(comm, dom))
+        stages.append(HaloForward(comm, dom, with_velocity=model.contacts is not None))
     has_external = model.gravity is not None or model.loads.count > 0
     if has_external:
         stages.append(ExternalForceStage(dom, model.gravity, model.functions))
@@ -50,7 +50,7 @@ def build_pipeline(model, dom, comm, extra=(), dt=None):
         from .contacts import ContactStage
         contact = ContactStage(model, dom, dt)
         contact.set_bonded(model.bonds.a, model.bonds.b)
-        if model.bonds.count:
+        if model.bonds.count and dom.pairs is None:  # under MPI the decomposition carries them
             contact.set_corner_pairs(model)
     if model.bonds.count:
         if model.strength is not None:
@@ -63,7 +63,10 @@ def build_pipeline(model, dom, comm, extra=(), dt=None):
         stages.append(contact)
         sources.append(contact)
     if dom.reverse_send or dom.reverse_recv:
-        stages.append(HaloReverse(comm, dom))
+        stages.append(HaloReverse(comm, dom.reverse_send, dom.reverse_recv, dom.contrib, "bond forces of"))
+    if dom.pairs is not None and (dom.pairs.send or dom.pairs.recv):
+        stages.append(HaloReverse(comm, dom.pairs.send, dom.pairs.recv, dom.pairs.contrib, "contact forces of",
+                                  tag=REVERSE_TAG + 1))
     if sources:
         stages.append(AssemblyStage(dom, sources, reset=not has_external))
     damp = case["damping"]
@@ -71,6 +74,7 @@ def build_pipeline(model, dom, comm, extra=(), dt=None):
         stage = DampingStage(dom, damp["mass"], damp["local"])
         stage.reset = not has_external and not sources
         stages.append(stage)
-    stages.append(IntegrationStage(dom, model.functions))
+    stages.append(IntegrationStage(dom, model.functions, constrained=not model.free.all(),
+                                   moving=bool((model.prescribed_group >= 0).any())))
     stages.extend(extra)
     return Pipeline(stages)

@@ -12,7 +12,7 @@ from .checks import StabilityCheck
 from .domain import Domain
 from .errors import CaseError, InstabilityError
 from .output import ENERGY_FIELDS, ResultsWriter
-from .pipeline import build_pipeline
+from .pipeline import Pipeline, build_pipeline
 from .scene import build_model
 from .timestep import critical_dt, omega_max_bound
 
@@ -62,6 +62,8 @@ class RunSummary:
     status: str
     energies: tuple = ()
     pipeline: object = None
+    migrations: int = 0
+    rebalances: int = 0
 
     @property
     def block_steps_per_s(self):
@@ -69,11 +71,12 @@ class RunSummary:
 
     def line(self):
         out = f" -> {self.output}" if self.output else ""
+        moved = f", {self.migrations} block migrations" if self.migrations else ""
         return (f"parrbsm {self.name}: {self.status}, {self.steps} steps, dt = {self.dt:.4g} s "
                 f"(bound {self.dt_bound:.4g} s), wall {self.wall:.2f} s, "
                 f"{self.block_steps_per_s:.3g} block-steps/s, {self.blocks} blocks, {self.bonds} bonds, "
                 f"{self.ranks} rank{'s' if self.ranks > 1 else ''}, energy balance error "
-                f"{self.balance_error:.2e}{out}")
+                f"{self.balance_error:.2e}{moved}{out}")
 
 
 def choose_dt(case, model, dom, comm, dt_override=None, unsafe=False):
@@ -135,6 +138,24 @@ class Gatherer:
         out[:, self.block_order] = recv.T
         return out
 
+    def contacts(self, snap):
+        """A contact snapshot (blocks, point, normal, fn, fs) of every rank onto rank 0, sorted by
+        blocks and point so that it reads the same for any rank count."""
+        blocks, point, normal, fn, fs = snap
+        if self.comm.size > 1:
+            local = np.column_stack([blocks.astype(float), point, normal, fn, fs]) if len(fn) else np.zeros((0, 8))
+            counts = np.array(self.comm.allgather(local.size))
+            recv = np.empty(counts.sum()) if self.comm.rank == 0 else None
+            self.comm.Gatherv(np.ascontiguousarray(local).ravel(), [recv, counts] if recv is not None else None,
+                              root=0)
+            if self.comm.rank != 0:
+                return None
+            allc = recv.reshape(-1, 8)
+            blocks, point, normal, fn, fs = (allc[:, :2].astype(np.int64), allc[:, 2:4], allc[:, 4:6],
+                                             allc[:, 6], allc[:, 7])
+        o = np.lexsort((point[:, 1], point[:, 0], blocks[:, 1], blocks[:, 0]))
+        return blocks[o], point[o], normal[o], fn[o], fs[o]
+
     def bond_values(self, x):
         """One value per own bond -> global order on rank 0 (serial: as is)."""
         if self.comm.size == 1:
@@ -183,7 +204,7 @@ class OutputStage:
         intact = None
         if self.fracture is not None:
             intact = self.gatherer.bond_values(self.fracture.intact)
-        contacts = self.contacts.snapshot() if self.contacts is not None else None
+        contacts = self.gatherer.contacts(self.contacts.snapshot()) if self.contacts is not None else None
         if self.writer.h5 is not None:
             self.writer.write_frame(step, time, q, v, tr, intact, contacts)
 
@@ -230,9 +251,20 @@ def run_case(case, comm=None, out=None, end_time=None, steps=None, dt=None, quie
     pipeline = build_pipeline(model, dom, comm, extra, dt)
     if writer is not None:
         output.bind(pipeline)
+    redecomposition = None
     if model.contacts is not None and comm.size > 1:
-        raise CaseError(case["source"], "contact", "scenes with loose blocks or fracture run on one rank "
-                        "for now: contacts across rank boundaries are not implemented yet (run without mpirun)")
+        from .decomposition import Redecomposition
+        redecomposition = Redecomposition(model, comm)
+
+    def rebuild_domain(new):
+        """The pipeline of a new decomposition; the checks and output follow the new domain."""
+        check.dom = new
+        pipe = build_pipeline(model, new, comm, extra, dt)
+        if writer is not None:
+            output.dom = new
+            output.gatherer = Gatherer(comm, new, model)
+            output.bind(pipe)
+        return pipe
 
     ctx = Context(dt=dt)
     if writer is not None:
@@ -251,6 +283,14 @@ def run_case(case, comm=None, out=None, end_time=None, steps=None, dt=None, quie
             ctx.step = n
             ctx.time = n * dt
             ctx.ledger[:] = 0.0
+            if redecomposition is not None:
+                contact = next(st for st in stages if st.name == "contacts")
+                if redecomposition.due(dom, contact, ctx):
+                    pipeline.close()
+                    dom, new_stages = redecomposition.rebuild(dom, stages, lambda d: list(rebuild_domain(d)))
+                    pipeline = Pipeline(new_stages)
+                    stages = new_stages
+                    check.good = (n, ctx.time, dom.q[:, :dom.n_own].copy(), dom.v[:, :dom.n_own].copy())
             for stage in stages:
                 stage(ctx)
             if ctx.failure is not None:
@@ -285,14 +325,20 @@ def run_case(case, comm=None, out=None, end_time=None, steps=None, dt=None, quie
     if writer is not None:
         if (nsteps % output.frame_every) != 0:
             output.frame(nsteps, nsteps * dt)
-        if output.fracture is not None and writer.h5 is not None:
-            writer.write_breaks(output.fracture.breaks, model)
+        if output.fracture is not None:
+            breaks = output.fracture.breaks
+            if comm.size > 1:
+                breaks = [b for part in comm.allgather(breaks) for b in part]
+            if writer.h5 is not None:
+                writer.write_breaks(sorted(breaks), model)
         writer.close("complete", wall_time=wall, setup_time=wall0 - t_setup, steps=nsteps,
                      balance_error=check.max_error)
     return RunSummary(name=case["name"], steps=nsteps, dt=dt, dt_bound=bound, wall=wall, blocks=model.nblocks,
                       bonds=model.bonds.count, ranks=comm.size, balance_error=check.max_error,
                       output=str(writer.path) if writer else None, status=status,
-                      energies=check.values, pipeline=pipeline)
+                      energies=check.values, pipeline=pipeline,
+                      migrations=redecomposition.migrations if redecomposition else 0,
+                      rebalances=redecomposition.rebalances if redecomposition else 0)
 
 
 def scene_pipeline(case, comm=None, with_output=False):

@@ -1,27 +1,37 @@
-"""Contact scenes are refused under several ranks with a clear message (not yet distributed)."""
+"""Contacts across ranks with migrating blocks: bitwise identical for 1, 2, 3 and 4 ranks."""
 
+import h5py
+import numpy as np
 import pytest
 
-from conftest import run_mpi
+from conftest import DATA, run_mpi
 
 pytestmark = pytest.mark.mpi
 
-CASE = """
-[[block]]
-vertices = [[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0]]
-[[block]]
-vertices = [[1.1, 0.0], [2.1, 0.0], [2.1, 1.0], [1.1, 1.0]]
-[materials.rock]
-E = 1.0e9
-rho = 2000.0
-[time]
-steps = 10
-"""
+
+@pytest.fixture(scope="module")
+def walls(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("wall")
+    out = {}
+    for n in (1, 2, 3, 4):
+        path = tmp / f"wall_n{n}.h5"
+        r = run_mpi(n, DATA / "mpi_wall.toml", "--out", path, cwd=tmp)
+        assert r.returncode == 0, r.stderr
+        out[n] = (path, r.stdout)
+    return out
 
 
-def test_contact_scene_under_mpirun_is_refused_clearly(tmp_path):
-    p = tmp_path / "loose.toml"
-    p.write_text(CASE)
-    r = run_mpi(2, p, "--no-output", cwd=tmp_path)
-    assert r.returncode == 2
-    assert "Traceback" not in r.stderr and "one rank" in r.stderr
+@pytest.mark.parametrize("n", [2, 3, 4])
+def test_collapsing_wall_is_bitwise_identical_with_migration(walls, n):
+    path, stdout = walls[n]
+    migrations = int(stdout.split(" block migrations")[0].split(", ")[-1])
+    assert migrations > 0  # blocks did change rank during the run
+    with h5py.File(walls[1][0]) as a, h5py.File(path) as b:
+        assert a["blocks/centroid0"].shape[0] >= 200
+        for k in ("position", "rotation", "velocity"):
+            x, y = a["frames/" + k][()], b["frames/" + k][()]
+            assert np.array_equal(x.view(np.uint64), y.view(np.uint64)), k
+        for k in ("blocks", "normal_force", "shear_force"):
+            assert np.array_equal(a["contacts/" + k][()], b["contacts/" + k][()]), k
+        moved = np.abs(a["frames/position"][-1] - a["blocks/centroid0"][()]).max()
+        assert moved > 0.5  # the wall really collapsed
