@@ -231,6 +231,7 @@ def contact_forces(q, v, vcur, tcur, elen, voff, radius, pa, pb, pslot, hedge, h
                             hanchor[s] = (mx - vcur[e, 0]) * tcur[e, 0] + (my - vcur[e, 1]) * tcur[e, 1]
                 hedge[s] = e
                 hforce[s] = 0.0
+                hshear[s] = 0.0
                 if e < 0:
                     continue
                 tx, ty = tcur[e, 0], tcur[e, 1]
