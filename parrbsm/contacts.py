@@ -171,9 +171,36 @@ def _entry_edge(vcur, tcur, elen, oA, nA, k, oB, nB, corner):
 
 
 @njit(cache=True)
+def pair_springs(pa, pb, mat, E, nu, hsize, mcon, joint, kn_t, ks_t, pen, plane_strain):
+    """Spring constants per unit area (Pa/m) and effective mass of each candidate pair: the joint's
+    k_n, k_s, or Kawai's constants from the two blocks' E, nu and h = h_a + h_b (h = half the
+    square root of the block's area), times the penalty factor; a fixed block has infinite mass."""
+    n = pa.size
+    kn_out, ks_out, meff = np.empty(n), np.empty(n), np.empty(n)
+    for p in range(n):
+        a, b = pa[p], pb[p]
+        ma, mb = mat[a], mat[b]
+        if joint[ma, mb]:
+            kn = kn_t[ma, mb]
+            ks = ks_t[ma, mb]
+        else:
+            h = hsize[a] + hsize[b]
+            Eab = (E[a] * hsize[a] + E[b] * hsize[b]) / h
+            nab = (nu[a] * hsize[a] + nu[b] * hsize[b]) / h
+            if plane_strain:
+                kn = (1.0 - nab) * Eab / ((1.0 + nab) * (1.0 - 2.0 * nab) * h)
+            else:
+                kn = Eab / ((1.0 - nab * nab) * h)
+            ks = Eab / ((1.0 + nab) * h)
+        kn_out[p] = kn * pen[ma, mb]
+        ks_out[p] = ks * pen[ma, mb]
+        meff[p] = 1.0 / (1.0 / mcon[a] + 1.0 / mcon[b])
+    return kn_out, ks_out, meff
+
+
+@njit(cache=True)
 def contact_forces(q, v, vcur, tcur, elen, voff, radius, pa, pb, pslot, hedge, hanchor, hforce, hshear,
-                   mat, E, nu, hsize, mcon, joint, kn_t, ks_t, pen, tan_phi, coh, xi, plane_strain, thickness,
-                   dt, eps, corner, contrib, work):
+                   mat, pkn, pks, pmeff, tan_phi, coh, xi, thickness, dt, eps, corner, contrib, work):
     """Vertex-to-edge contact forces of every candidate pair into contrib[2p] (on a) and
     contrib[2p + 1] (on b); updates the history (edge, anchor) per vertex slot. Edge indices in
     the history are global vertex indices of the edge's first vertex.
@@ -184,21 +211,7 @@ def contact_forces(q, v, vcur, tcur, elen, voff, radius, pa, pb, pslot, hedge, h
     for p in range(pa.size):
         a, b = pa[p], pb[p]
         ma, mb = mat[a], mat[b]
-        if joint[ma, mb]:
-            kn = kn_t[ma, mb] * pen[ma, mb]
-            ks = ks_t[ma, mb] * pen[ma, mb]
-        else:
-            h = hsize[a] + hsize[b]
-            Eab = (E[a] * hsize[a] + E[b] * hsize[b]) / h
-            nab = (nu[a] * hsize[a] + nu[b] * hsize[b]) / h
-            if plane_strain:
-                kn = (1.0 - nab) * Eab / ((1.0 + nab) * (1.0 - 2.0 * nab) * h)
-            else:
-                kn = Eab / ((1.0 - nab * nab) * h)
-            ks = Eab / ((1.0 + nab) * h)
-            kn *= pen[ma, mb]
-            ks *= pen[ma, mb]
-        meff = 1.0 / (1.0 / mcon[a] + 1.0 / mcon[b])  # a fixed block has infinite mass
+        kn, ks, meff = pkn[p], pks[p], pmeff[p]
         for r in range(6):
             contrib[2 * p + r // 3, r % 3] = 0.0
         slot = pslot[p]
@@ -220,16 +233,23 @@ def contact_forces(q, v, vcur, tcur, elen, voff, radius, pa, pb, pslot, hedge, h
                     if d <= -eps or u < -corner or u > elen[e] + corner:
                         e = -1
                 elif (mx - q[0, B]) ** 2 + (my - q[1, B]) ** 2 < reach * reach:
+                    # test the edge that separated them last time first (hedge = -2 - its index)
+                    first = -e - 2 if e <= -2 else 0
+                    if first >= nB:
+                        first = 0
                     inside = True
-                    for j in range(oB, oB + nB):
+                    for jj in range(nB):
+                        j = oB + (first + jj) % nB
                         if _depth(vcur, tcur, j, mx, my) <= -eps:
                             inside = False
+                            e = -2 - (j - oB)
                             break
                     if inside:
                         e = _entry_edge(vcur, tcur, elen, oA, nA, k, oB, nB, corner)
+                        e = e if e >= 0 else -1
                         if e >= 0:
                             hanchor[s] = (mx - vcur[e, 0]) * tcur[e, 0] + (my - vcur[e, 1]) * tcur[e, 1]
-                hedge[s] = e
+                hedge[s] = e  # >= 0: the contact edge; <= -2: the edge that separated them
                 hforce[s] = 0.0
                 hshear[s] = 0.0
                 if e < 0:
@@ -298,12 +318,35 @@ def contact_forces(q, v, vcur, tcur, elen, voff, radius, pa, pb, pslot, hedge, h
 
 
 @njit(cache=True)
-def max_drift(q, qref, n):
-    """Largest centroid displacement since the last rebuild."""
+def max_drift(q, qref, radius, n):
+    """Largest vertex displacement since the last rebuild, bounded by |dx_c| + R |d theta|."""
     best = 0.0
     for i in range(n):
-        best = max(best, math.hypot(q[0, i] - qref[0, i], q[1, i] - qref[1, i]))
+        best = max(best, math.hypot(q[0, i] - qref[0, i], q[1, i] - qref[1, i])
+                   + radius[i] * abs(q[2, i] - qref[2, i]))
     return best
+
+
+@njit(cache=True)
+def boxes_overlap(q, vrel, voff, pairs, margin):
+    """Keep the circle pairs whose axis-aligned boxes (current vertices) come within margin."""
+    n = voff.size - 1
+    box = np.empty((n, 4))
+    for b in range(n):
+        c, s = math.cos(q[2, b]), math.sin(q[2, b])
+        x0, y0, x1, y1 = np.inf, np.inf, -np.inf, -np.inf
+        for k in range(voff[b], voff[b + 1]):
+            x = q[0, b] + c * vrel[k, 0] - s * vrel[k, 1]
+            y = q[1, b] + s * vrel[k, 0] + c * vrel[k, 1]
+            x0, x1 = min(x0, x), max(x1, x)
+            y0, y1 = min(y0, y), max(y1, y)
+        box[b, 0], box[b, 1], box[b, 2], box[b, 3] = x0, y0, x1, y1
+    keep = np.zeros(pairs.shape[0], dtype=np.bool_)
+    for p in range(pairs.shape[0]):
+        i, j = pairs[p, 0], pairs[p, 1]
+        keep[p] = (box[i, 0] <= box[j, 2] + margin and box[j, 0] <= box[i, 2] + margin
+                   and box[i, 1] <= box[j, 3] + margin and box[j, 1] <= box[i, 3] + margin)
+    return keep
 
 
 @njit(cache=True)
@@ -316,7 +359,7 @@ def max_step(v, n, dt):
 
 
 class ContactStage:
-    """Broad phase at rebuild steps (a block moved more than margin/2, or a bond broke through),
+    """Broad phase at rebuild steps (a vertex moved more than margin/2, or a bond broke through),
     narrow phase and forces every step."""
     name = "contacts"
     assembly_name = "contact"
@@ -366,7 +409,7 @@ class ContactStage:
         self.contrib = np.zeros((0, 3))
         self.csr_ptr = np.zeros(dom.n_own + 1, np.int64)
         self.csr_slot = np.zeros(0, np.int64)
-        self.qref = dom.q[:2].copy()
+        self.qref = dom.q[:3].copy()
         self.rebuilds = 0
         self.count = 0
         self.need_rebuild = True
@@ -406,11 +449,12 @@ class ContactStage:
 
     def describe(self):
         return (f"contacts: vertex-to-edge, Coulomb friction, broad phase on a cell grid "
-                f"(margin {self.margin:.3g} m, rebuilt when a block moves margin/2)")
+                f"(margin {self.margin:.3g} m, rebuilt when a vertex moves margin/2)")
 
     def rebuild(self):
         d = self.dom
         pairs = candidate_pairs(d.q, self.radius, self.margin, self.active, d.n_local)
+        pairs = pairs[boxes_overlap(d.q, self.vrel, self.voff, pairs, self.margin)]
         g = d.gid
         lo, hi = np.minimum(g[pairs[:, 0]], g[pairs[:, 1]]), np.maximum(g[pairs[:, 0]], g[pairs[:, 1]])
         keys = lo * self.nglobal + hi
@@ -455,9 +499,15 @@ class ContactStage:
         o = np.lexsort((partner, blk))
         self.csr_slot = slot[o].astype(np.int64)
         self.csr_ptr = np.concatenate([[0], np.cumsum(np.bincount(blk, minlength=d.n_own))]).astype(np.int64)
-        self.qref = d.q[:2].copy()
+        self._springs()
+        self.qref = d.q[:3].copy()
         self.rebuilds += 1
         self.need_rebuild = False
+
+    def _springs(self):
+        t = self.tab
+        self.pkn, self.pks, self.pmeff = pair_springs(self.pa, self.pb, self.mat, self.E, self.nu, self.hsize,
+                                                      self.mcon, t.joint, t.kn, t.ks, t.penalty, self.plane_strain)
 
     def too_fast(self, step, ctx):
         from .errors import InstabilityError
@@ -468,7 +518,7 @@ class ContactStage:
     def due(self):
         """Rebuild now? (a bond retired last step, or a block drifted margin/2 since the last)."""
         d = self.dom
-        return self.need_rebuild or max_drift(d.q, self.qref, d.n_own if self.distributed else d.n_local) \
+        return self.need_rebuild or max_drift(d.q, self.qref, self.radius, d.n_own if self.distributed else d.n_local) \
             > 0.5 * self.margin
 
     def __call__(self, ctx):
@@ -485,8 +535,7 @@ class ContactStage:
         place_vertices(d.q, self.vrel, self.voff, self.elen, self.vcur, self.tcur, d.n_local)
         e, lost, n = contact_forces(d.q, d.v, self.vcur, self.tcur, self.elen, self.voff, self.radius, self.pa,
                                     self.pb, self.pslot, self.hedge, self.hanchor, self.hforce, self.hshear,
-                                    self.mat, self.E, self.nu, self.hsize, self.mcon, t.joint, t.kn,
-                                    t.ks, t.penalty, t.tan_phi, t.cohesion, t.xi, self.plane_strain,
+                                    self.mat, self.pkn, self.pks, self.pmeff, t.tan_phi, t.cohesion, t.xi,
                                     self.thickness, ctx.dt, self.eps, self.corner, self.contrib, self.work)
         ctx.ledger[1] += e
         ctx.work[1] -= lost
@@ -530,7 +579,8 @@ class ContactStage:
                 self.hanchor[dst], self.hforce[dst], self.hshear[dst] = hanchor[src], hforce[src], hshear[src]
         self.contrib = plan.contrib
         self.csr_ptr, self.csr_slot = plan.csr_ptr, plan.csr_slot
-        self.qref = d.q[:2].copy()
+        self._springs()
+        self.qref = d.q[:3].copy()
         self.rebuilds = rebuilds
         self.need_rebuild = False
 

@@ -16,7 +16,7 @@ O(N) per rebuild: fine for workstations and small clusters, not for thousands of
 
 import numpy as np
 
-from .contacts import candidate_pairs, max_drift, max_step
+from .contacts import boxes_overlap, candidate_pairs, max_drift, max_step
 from .domain import Domain
 from .partition import recursive_bisection, region_of
 
@@ -56,16 +56,19 @@ class Redecomposition:
         self.radius = np.zeros(n)
         np.maximum.at(self.radius, owner, np.hypot(rel[:, 0], rel[:, 1]))
         self.active = model.free.all(axis=0)
+        self.vrel = np.ascontiguousarray(rel)
+        self.voff = model.offsets.astype(np.int64)
         self.regions = None
         self.count = 0
         self.rebalances = 0
         self.migrations = 0  # blocks that changed rank
+        self.time = 0.0      # wall time spent re-decomposing
         self.owner = None
 
     def due(self, dom, contact, ctx):
         """Collective: rebuild now? Raises (on every rank) when a block outruns the margin."""
         from mpi4py import MPI
-        local = np.array([max_drift(dom.q, contact.qref, dom.n_own) if contact.rebuilds else np.inf,
+        local = np.array([max_drift(dom.q, contact.qref, contact.radius, dom.n_own) if contact.rebuilds else np.inf,
                           max_step(dom.v, dom.n_own, ctx.dt), float(contact.need_rebuild)])
         glob = np.empty(3)
         self.comm.Allreduce(local, glob, op=MPI.MAX)
@@ -129,7 +132,9 @@ class Redecomposition:
     def pairs(self, q, contact, bonded_keys, bonded_count):
         """Global contact candidate pairs (a < b), sorted, without bonded or corner-held pairs."""
         n = self.model.nblocks
-        pairs = candidate_pairs(np.ascontiguousarray(q), self.radius, contact.margin, self.active, n)
+        q = np.ascontiguousarray(q)
+        pairs = candidate_pairs(q, self.radius, contact.margin, self.active, n)
+        pairs = pairs[boxes_overlap(q, self.vrel, self.voff, pairs, contact.margin)]
         lo, hi = pairs.min(axis=1), pairs.max(axis=1)
         keys = lo * n + hi
         keep = np.ones(len(keys), dtype=bool)
@@ -145,6 +150,14 @@ class Redecomposition:
 
     def rebuild(self, dom, stages, build):
         """Gather, decompose, and build the new domain and stages; returns (dom, stages)."""
+        import time
+        t0 = time.perf_counter()
+        try:
+            return self._rebuild(dom, stages, build)
+        finally:
+            self.time += time.perf_counter() - t0
+
+    def _rebuild(self, dom, stages, build):
         q, v, per_block, bonds, history, old_contact = self.gather(dom, stages)
         owner = self.decompose(q)
         if self.owner is not None:

@@ -64,6 +64,7 @@ class RunSummary:
     pipeline: object = None
     migrations: int = 0
     rebalances: int = 0
+    decomposition_time: float = 0.0
 
     @property
     def block_steps_per_s(self):
@@ -338,7 +339,8 @@ def run_case(case, comm=None, out=None, end_time=None, steps=None, dt=None, quie
                       output=str(writer.path) if writer else None, status=status,
                       energies=check.values, pipeline=pipeline,
                       migrations=redecomposition.migrations if redecomposition else 0,
-                      rebalances=redecomposition.rebalances if redecomposition else 0)
+                      rebalances=redecomposition.rebalances if redecomposition else 0,
+                      decomposition_time=redecomposition.time if redecomposition else 0.0)
 
 
 def scene_pipeline(case, comm=None, with_output=False):

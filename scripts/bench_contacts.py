@@ -45,6 +45,7 @@ steps = {steps}
 
 
 def worker(n, steps, warm):
+    from mpi4py import MPI
     from parrbsm.case import parse_case
     from parrbsm.solver import run_case, world
 
@@ -54,17 +55,19 @@ def worker(n, steps, warm):
     run_case(case, comm, out=False, steps=3)  # compile and warm caches
     s = run_case(case, comm, out=False, steps=steps)
     c = next(st for st in s.pipeline if st.name == "contacts")
+    contacts = comm.allreduce(c.count)
+    forces = comm.allreduce(c.time_forces, op=MPI.MAX)
+    detect = c.time_detect + s.decomposition_time  # broad phase, plus re-decomposition under MPI
     if comm.rank == 0:
         print(json.dumps({"blocks": s.blocks, "steps": s.steps, "wall": s.wall, "ranks": comm.size,
-                          "contacts": c.count, "detect": c.time_detect, "forces": c.time_forces,
-                          "rebuilds": c.rebuilds}))
+                          "contacts": contacts, "detect": detect, "forces": forces, "rebuilds": c.rebuilds}))
 
 
 def main():
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--sizes", type=float, nargs="+", default=[1e4, 1e5])
     p.add_argument("--ranks", type=int, nargs="+", default=[1, 2])
-    p.add_argument("--steps", type=int, default=0, help="steps per run (default: about 2e6 block-steps)")
+    p.add_argument("--steps", type=int, default=0, help="steps per run (default: about 5e6 block-steps)")
     p.add_argument("--worker", type=int, help=argparse.SUPPRESS)
     p.add_argument("--warm", type=int, default=0, help=argparse.SUPPRESS)
     a = p.parse_args()
@@ -75,7 +78,7 @@ def main():
           f"{'block-st/s':>11} {'detect':>7} {'forces':>7} {'efficiency':>10} {'rebuilds':>8}")
     for size in a.sizes:
         n = int(size)
-        steps = a.steps or max(20, int(2e6 / n))
+        steps = a.steps or max(20, int(5e6 / n))
         base = None
         for r in a.ranks:
             cmd = [str(mpirun), "-n", str(r), sys.executable, __file__, "--worker", str(n), "--steps", str(steps)]
