@@ -127,7 +127,7 @@ def _overlap(vcur, tcur, elen, j, ax, ay, bx, by):
 @njit(cache=True)
 def _tributary_length(vcur, tcur, elen, oA, nA, k, j):
     """Half the overlap, along B's edge j, of the edge of A at vertex k that lies along it (the
-    vertex's share of an edge-to-edge contact; never below a tenth of that edge)."""
+    vertex's share of an edge-to-edge contact; never below a tenth of the shorter of the two)."""
     kp = oA + (k - oA - 1) % nA
     kn = oA + (k - oA + 1) % nA
     tx, ty = tcur[j, 0], tcur[j, 1]
@@ -136,7 +136,7 @@ def _tributary_length(vcur, tcur, elen, oA, nA, k, j):
     sn = abs(tcur[k, 0] * ty - tcur[k, 1] * tx)
     w, lw = (kp, elen[kp]) if sp <= sn else (kn, elen[k])
     ov = _overlap(vcur, tcur, elen, j, vcur[k, 0], vcur[k, 1], vcur[w, 0], vcur[w, 1])
-    return max(0.5 * ov, 0.1 * lw)
+    return max(0.5 * ov, 0.1 * min(lw, elen[j]))
 
 
 @njit(cache=True)

@@ -91,7 +91,8 @@ def choose_dt(case, model, dom, comm, dt_override=None, unsafe=False):
         comm.Allreduce(local, glob, op=MPI.MAX)
         local = glob
     w, w_bonds, w_contacts = local
-    bound = critical_dt(w, case["damping"]["mass"], case["damping"]["local"])
+    xi_c = float(model.contacts.xi.max()) if model.contacts is not None else 0.0
+    bound = critical_dt(w, case["damping"]["mass"], case["damping"]["local"], xi_c)
     dt = dt_override if dt_override is not None else case["time"]["dt"]
     src = case["source"]
     if dt == "auto":

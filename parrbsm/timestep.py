@@ -5,7 +5,8 @@ Gershgorin on M^{-1/2} K M^{-1/2} (free DOFs only, rotations included):
 with K the bond stiffness in the reference configuration; the diagonal 3x3 block of each block
 is summed exactly before taking absolute values. Then
     dt_crit = 2 / (omega_max sqrt(1 + alpha_L)) * (sqrt(1 + xi^2) - xi),   xi = alpha / (2 omega_max)
-for mass-proportional damping alpha and Cundall local damping alpha_L (which raises the restoring
+for mass-proportional damping alpha (or the contact dashpots' damping ratio, if larger) and
+Cundall local damping alpha_L (which raises the restoring
 force to (1 + alpha_L) |F| while a block moves away from equilibrium, i.e. stiffens the system by
 1 + alpha_L for half of each cycle), and dt = safety * dt_crit.
 """
@@ -78,7 +79,8 @@ def contact_rows(model):
 
     Assumes at most 2 n_v contacts on a block of n_v vertices (its own vertices on other edges, one
     foreign vertex per edge), each a normal and a tangential spring K = k t L_c with the stiffest
-    k the block can meet and L_c half the longest edge in the scene. A contact spring along unit e
+    k the block can meet and L_c half the block's longest edge (a contact's length is half an
+    overlap along one of the block's edges). A contact spring along unit e
     at arms r_i, r_j adds K b b^T, b = (e, r_i x e, -e, -r_j x e), so its row for a DOF of block i
     is at most K max(1/sqrt(m_i), R_i/sqrt(I_i)) (sqrt2/sqrt(m_i) + R_i/sqrt(I_i) + S_j), with
     S_j the same sum for the lightest free partner."""
@@ -94,7 +96,8 @@ def contact_rows(model):
     np.maximum.at(R, owner, np.hypot(rel[:, 0], rel[:, 1]))
     nxt = np.arange(len(model.vertices)) + 1
     nxt[model.offsets[1:] - 1] = model.offsets[:-1]
-    Lc = 0.5 * np.hypot(*(model.vertices[nxt] - model.vertices).T).max()
+    Lc = np.zeros(nb)  # a contact on block i lies along one of i's edges: L_c <= half its longest
+    np.maximum.at(Lc, owner, 0.5 * np.hypot(*(model.vertices[nxt] - model.vertices).T))
     m, I = model.mass[0], model.mass[2]
     free = model.free.any(axis=0)
     S = np.where(free, math.sqrt(2.0) / np.sqrt(m) + R / np.sqrt(I), 0.0)
@@ -138,8 +141,9 @@ def omega_max_bound(model, blocks=None, parts=False):
     return (total, top(rows), top(crow)) if parts else total
 
 
-def critical_dt(omega_max, alpha=0.0, alpha_local=0.0):
+def critical_dt(omega_max, alpha=0.0, alpha_local=0.0, xi_contact=0.0):
+    """xi_contact: the largest damping ratio of the contact dashpots (restitution < 1)."""
     if omega_max <= 0.0:
         return math.inf
-    xi = alpha / (2.0 * omega_max)
+    xi = max(alpha / (2.0 * omega_max), xi_contact)
     return 2.0 / (omega_max * math.sqrt(1.0 + alpha_local)) * (math.sqrt(1.0 + xi * xi) - xi)

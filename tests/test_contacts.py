@@ -40,7 +40,7 @@ def test_block_slides_down_a_30_degree_incline(tmp_path):
             + "[[fixed]]\nselect = { ids = [0] }\n[time]\nend_time = 1.0\n[output]\ninterval = 0.01\n")
     _, res = run(text, tmp_path)
     a = 9.81 * (math.sin(math.radians(30)) - math.cos(math.radians(30)) * math.tan(math.radians(20)))
-    assert res.time[-1] == pytest.approx(1.0, abs=1e-4)
+    assert abs(res.time[-1] - 1.0) <= res.attrs["dt"]
     s = res.displacement[-1, 1, 0]
     assert s == pytest.approx(a * res.time[-1] ** 2 / 2, rel=0.01)
     assert abs(res.displacement[-1, 1, 1]) < 1e-4 and abs(res.rotation[-1, 1]) < 1e-4
