@@ -221,18 +221,20 @@ def contact_forces(q, v, vcur, tcur, elen, voff, radius, pa, pb, pslot, hedge, h
             A, B = (a, b) if side == 0 else (b, a)
             oA, nA = voff[A], voff[A + 1] - voff[A]
             oB, nB = voff[B], voff[B + 1] - voff[B]
-            reach = radius[B] + eps
+            reach2 = (radius[B] + eps) ** 2
+            qbx, qby = q[0, B], q[1, B]
             for k in range(oA, oA + nA):
                 s = slot
                 slot += 1
                 mx, my = vcur[k, 0], vcur[k, 1]
                 e = hedge[s]
+                was = e
                 if e >= 0:
                     d = _depth(vcur, tcur, e, mx, my)
                     u = (mx - vcur[e, 0]) * tcur[e, 0] + (my - vcur[e, 1]) * tcur[e, 1]
                     if d <= -eps or u < -corner or u > elen[e] + corner:
                         e = -1
-                elif (mx - q[0, B]) ** 2 + (my - q[1, B]) ** 2 < reach * reach:
+                elif (mx - qbx) ** 2 + (my - qby) ** 2 < reach2:
                     # test the edge that separated them last time first (hedge = -2 - its index)
                     first = -e - 2 if e <= -2 else 0
                     if first >= nB:
@@ -249,10 +251,12 @@ def contact_forces(q, v, vcur, tcur, elen, voff, radius, pa, pb, pslot, hedge, h
                         e = e if e >= 0 else -1
                         if e >= 0:
                             hanchor[s] = (mx - vcur[e, 0]) * tcur[e, 0] + (my - vcur[e, 1]) * tcur[e, 1]
-                hedge[s] = e  # >= 0: the contact edge; <= -2: the edge that separated them
-                hforce[s] = 0.0
-                hshear[s] = 0.0
+                if e != was:  # stores only on change: most slots are far apart and stay so
+                    hedge[s] = e  # >= 0: the contact edge; <= -2: the edge that separated them
                 if e < 0:
+                    if was >= 0:
+                        hforce[s] = 0.0
+                        hshear[s] = 0.0
                     continue
                 tx, ty = tcur[e, 0], tcur[e, 1]
                 # relative velocity of the material points of A and B at m (v^{n-1/2})
@@ -284,6 +288,8 @@ def contact_forces(q, v, vcur, tcur, elen, voff, radius, pa, pb, pslot, hedge, h
             Kn = kn * thickness * Lc
             Ks = ks * thickness * Lc
             if Kn <= 0.0:
+                hforce[s] = 0.0
+                hshear[s] = 0.0
                 continue
             fel = Kn * dn if dn > 0.0 else 0.0
             fn = fel - cfac * Kn * vn
