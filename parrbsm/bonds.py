@@ -18,33 +18,58 @@ from numba import njit
 
 
 @njit(cache=True)
+def interface_frame(q, a, b, n0):
+    """Normal n = R(phi) n_0 and tangent t of the interface, phi = (theta_a + theta_b) / 2, and the
+    rotations of both blocks (cos, sin)."""
+    ca, sa = np.cos(q[2, a]), np.sin(q[2, a])
+    cb, sb = np.cos(q[2, b]), np.sin(q[2, b])
+    phi = 0.5 * (q[2, a] + q[2, b])
+    cp, sp = np.cos(phi), np.sin(phi)
+    nx = cp * n0[0] - sp * n0[1]
+    ny = sp * n0[0] + cp * n0[1]
+    return nx, ny, -ny, nx, ca, sa, cb, sb
+
+
+@njit(cache=True)
+def gauss_gap(q, a, b, arm_a, arm_b, ca, sa, cb, sb, nx, ny, tx, ty):
+    """Current arms of the Gauss point on both blocks and the relative displacement of its two
+    material points, delta = (x_b + R_b r_b0) - (x_a + R_a r_a0), as (delta_n, delta_s)."""
+    rax = ca * arm_a[0] - sa * arm_a[1]
+    ray = sa * arm_a[0] + ca * arm_a[1]
+    rbx = cb * arm_b[0] - sb * arm_b[1]
+    rby = sb * arm_b[0] + cb * arm_b[1]
+    dx = (q[0, b] + rbx) - (q[0, a] + rax)
+    dy = (q[1, b] + rby) - (q[1, a] + ray)
+    return rax, ray, rbx, rby, dx * nx + dy * ny, dx * tx + dy * ty
+
+
+@njit(cache=True)
+def store_pair(contrib, k, fax, fay, ma, mb):
+    """Force and moment on a in contrib[2k], the opposite force and b's moment in contrib[2k+1]."""
+    contrib[2 * k, 0] = fax
+    contrib[2 * k, 1] = fay
+    contrib[2 * k, 2] = ma
+    contrib[2 * k + 1, 0] = -fax
+    contrib[2 * k + 1, 1] = -fay
+    contrib[2 * k + 1, 2] = mb
+
+
+@njit(cache=True)
 def bond_forces(q, la, lb, normal, arm_a, arm_b, weight, kn, ks, contrib, traction):
     """Writes each bond's force and moment on a (contrib[2k]) and on b (contrib[2k+1]) and the
     tractions (sigma, tau) at its two Gauss points; returns the spring energy."""
     energy = 0.0
     for k in range(la.size):
         a, b = la[k], lb[k]
-        ca, sa = np.cos(q[2, a]), np.sin(q[2, a])
-        cb, sb = np.cos(q[2, b]), np.sin(q[2, b])
-        phi = 0.5 * (q[2, a] + q[2, b])
-        cp, sp = np.cos(phi), np.sin(phi)
-        nx = cp * normal[k, 0] - sp * normal[k, 1]
-        ny = sp * normal[k, 0] + cp * normal[k, 1]
-        tx, ty = -ny, nx
+        nx, ny, tx, ty, ca, sa, cb, sb = interface_frame(q, a, b, normal[k])
         w = weight[k]
         fax = 0.0
         fay = 0.0
         ma = 0.0
         mb = 0.0
         for g in range(2):
-            rax = ca * arm_a[k, g, 0] - sa * arm_a[k, g, 1]
-            ray = sa * arm_a[k, g, 0] + ca * arm_a[k, g, 1]
-            rbx = cb * arm_b[k, g, 0] - sb * arm_b[k, g, 1]
-            rby = sb * arm_b[k, g, 0] + cb * arm_b[k, g, 1]
-            dx = (q[0, b] + rbx) - (q[0, a] + rax)
-            dy = (q[1, b] + rby) - (q[1, a] + ray)
-            dn = dx * nx + dy * ny
-            ds = dx * tx + dy * ty
+            rax, ray, rbx, rby, dn, ds = gauss_gap(q, a, b, arm_a[k, g], arm_b[k, g], ca, sa, cb, sb,
+                                                   nx, ny, tx, ty)
             sig = kn[k] * dn
             tau = ks[k] * ds
             traction[k, g, 0] = sig
@@ -57,12 +82,7 @@ def bond_forces(q, la, lb, normal, arm_a, arm_b, weight, kn, ks, contrib, tracti
             ma += rax * ly - ray * lx + frame
             mb += -(rbx * ly - rby * lx) + frame
             energy += 0.5 * w * (sig * dn + tau * ds)
-        contrib[2 * k, 0] = fax
-        contrib[2 * k, 1] = fay
-        contrib[2 * k, 2] = ma
-        contrib[2 * k + 1, 0] = -fax
-        contrib[2 * k + 1, 1] = -fay
-        contrib[2 * k + 1, 2] = mb
+        store_pair(contrib, k, fax, fay, ma, mb)
     return energy
 
 
@@ -144,13 +164,7 @@ def bond_forces_fracture(q, la, lb, normal, arm_a, arm_b, weight, kn, ks, length
                 contrib[2 * k + 1, r] = 0.0
             traction[k, 0, 0] = traction[k, 0, 1] = traction[k, 1, 0] = traction[k, 1, 1] = 0.0
             continue
-        ca, sa = np.cos(q[2, a]), np.sin(q[2, a])
-        cb, sb = np.cos(q[2, b]), np.sin(q[2, b])
-        phi = 0.5 * (q[2, a] + q[2, b])
-        cp, sp = np.cos(phi), np.sin(phi)
-        nx = cp * normal[k, 0] - sp * normal[k, 1]
-        ny = sp * normal[k, 0] + cp * normal[k, 1]
-        tx, ty = -ny, nx
+        nx, ny, tx, ty, ca, sa, cb, sb = interface_frame(q, a, b, normal[k])
         w = weight[k]
         fax = 0.0
         fay = 0.0
@@ -160,14 +174,8 @@ def bond_forces_fracture(q, la, lb, normal, arm_a, arm_b, weight, kn, ks, length
         dn_g1 = 0.0
         slid = 0
         for g in range(2):
-            rax = ca * arm_a[k, g, 0] - sa * arm_a[k, g, 1]
-            ray = sa * arm_a[k, g, 0] + ca * arm_a[k, g, 1]
-            rbx = cb * arm_b[k, g, 0] - sb * arm_b[k, g, 1]
-            rby = sb * arm_b[k, g, 0] + cb * arm_b[k, g, 1]
-            dx = (q[0, b] + rbx) - (q[0, a] + rax)
-            dy = (q[1, b] + rby) - (q[1, a] + ray)
-            dn = dx * nx + dy * ny
-            ds = dx * tx + dy * ty
+            rax, ray, rbx, rby, dn, ds = gauss_gap(q, a, b, arm_a[k, g], arm_b[k, g], ca, sa, cb, sb,
+                                                   nx, ny, tx, ty)
             if g == 0:
                 dn_g0 = dn
             else:
@@ -225,12 +233,7 @@ def bond_forces_fracture(q, la, lb, normal, arm_a, arm_b, weight, kn, ks, length
         if broken[k, 0] >= 1 and broken[k, 1] >= 1 and (opened or slid > 0):
             broken[k, 0] = broken[k, 1] = 2
             retired += 1
-        contrib[2 * k, 0] = fax
-        contrib[2 * k, 1] = fay
-        contrib[2 * k, 2] = ma
-        contrib[2 * k + 1, 0] = -fax
-        contrib[2 * k + 1, 1] = -fay
-        contrib[2 * k + 1, 2] = mb
+        store_pair(contrib, k, fax, fay, ma, mb)
     return energy, lost, nev, retired
 
 
