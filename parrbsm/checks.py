@@ -16,7 +16,10 @@ import numpy as np
 class StabilityCheck:
     name = "checks"
 
-    def __init__(self, comm, dom, tolerance, growth, snapshot_every=20):
+    def __init__(self, comm, dom, tolerance, growth, snapshot_every=20, floor=0.0):
+        """floor: an energy below which balance errors are round-off, not instability (a
+        billionth of the scene's characteristic energy, see characteristic_energy)."""
+        self.floor = floor
         self.comm = comm
         self.dom = dom
         self.tolerance = tolerance
@@ -52,7 +55,7 @@ class StabilityCheck:
         self.values = (ek, es, wext, wd, wbc, err)
         self.scale = max(self.scale, abs(ek + es), abs(wext), abs(wd), abs(wbc), abs(self.e0))
         self.supplied = max(self.supplied, abs(self.e0) + abs(wext) + abs(wbc))
-        rel = abs(err) / self.scale if self.scale > 0 else 0.0
+        rel = abs(err) / max(self.scale, self.floor) if max(self.scale, self.floor) > 0 else 0.0
         if not math.isfinite(err) or not math.isfinite(ekp):
             return self._fail(ctx, "the state became non-finite (NaN or Inf)")
         if rel > self.tolerance:
@@ -79,3 +82,16 @@ class StabilityCheck:
         ctx.failure = (f"instability at step {ctx.step} (t = {ctx.time:.6g} s): {why}; it starts at "
                        f"block(s) {', '.join(str(g) for _, g in flat)} (largest kinetic energy)",
                        [g for _, g in flat])
+
+
+def characteristic_energy(model):
+    """Energy scale of a scene known before it runs: initial kinetic energy, plus gravity and
+    loads acting over the scene's size, plus prescribed motion (a billionth of it is the
+    round-off floor of the balance check)."""
+    m = model.mass
+    ek = 0.5 * float((m * model.velocity0 ** 2).sum())
+    span = float(np.ptp(model.vertices, axis=0).max()) if len(model.vertices) else 0.0
+    g = float(np.linalg.norm(model.gravity)) if model.gravity is not None else 0.0
+    loads = float(np.abs(model.loads.force).sum()) if model.loads.count else 0.0
+    moving = float((m * model.prescribed_velocity ** 2).sum())
+    return ek + m[0].sum() * g * span + loads * span + moving

@@ -426,9 +426,9 @@ class ContactStage:
 
     def set_bonded(self, a_gid, b_gid):
         """Pairs held by intact bonds: no contact between them, nor between two blocks that only
-        share a corner while both are still held by bonds (diagonal neighbours in a lattice)."""
+        share a corner while a third block is bonded to both (diagonal neighbours in a lattice)."""
         self.bonded_keys = np.sort(a_gid * self.nglobal + b_gid)
-        self.bonded_count = np.bincount(np.concatenate([a_gid, b_gid]), minlength=self.nglobal)
+        self.bonded_count = bond_graph(a_gid, b_gid, self.nglobal)
         if self.rebuilds:
             self.rebuild_next = True  # during a step: takes effect at the next step, on any rank count
         else:
@@ -469,8 +469,9 @@ class ContactStage:
             keep = self.bonded_keys[pos] != keys
             if self.corner_keys.size:
                 pos = np.minimum(np.searchsorted(self.corner_keys, keys), self.corner_keys.size - 1)
-                held = (self.bonded_count[lo] > 0) & (self.bonded_count[keys % self.nglobal] > 0)
-                keep &= ~((self.corner_keys[pos] == keys) & held)
+                corner = np.flatnonzero(self.corner_keys[pos] == keys)
+                hi = keys[corner] % self.nglobal
+                keep[corner[held_by_a_common_neighbour(self.bonded_count, lo[corner], hi)]] = False
             pairs, keys, lo = pairs[keep], keys[keep], lo[keep]
         order = np.argsort(keys, kind="stable")
         keys = keys[order]
@@ -622,6 +623,22 @@ class ContactStage:
         keep = np.minimum(a, b) < d.n_own
         blocks = np.stack([d.gid[first], d.gid[second]], axis=1)[keep]
         return blocks, point[keep], normal[keep], self.hforce[act][keep], self.hshear[act][keep]
+
+
+def bond_graph(a, b, n):
+    """Sparse adjacency of the intact bonds (symmetric, n x n)."""
+    from scipy.sparse import csr_matrix
+    ones = np.ones(2 * len(a))
+    return csr_matrix((ones, (np.concatenate([a, b]), np.concatenate([b, a]))), shape=(n, n))
+
+
+def held_by_a_common_neighbour(graph, lo, hi):
+    """Corner-sharing pairs that a third block holds together by bonds to both (diagonal
+    neighbours inside a bonded lattice): they stay out of contact. Across a joint no block is
+    bonded to both sides, so corner contacts there count."""
+    if len(lo) == 0:
+        return np.zeros(0, dtype=bool)
+    return np.asarray(graph[lo].multiply(graph[hi]).sum(axis=1)).ravel() > 0
 
 
 def _ranges(lens):

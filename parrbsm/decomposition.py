@@ -16,7 +16,8 @@ O(N) per rebuild: fine for workstations and small clusters, not for thousands of
 
 import numpy as np
 
-from .contacts import boxes_overlap, candidate_pairs, max_drift, max_step
+from .contacts import (boxes_overlap, bond_graph, candidate_pairs, held_by_a_common_neighbour, max_drift,
+                       max_step)
 from .domain import Domain
 from .partition import recursive_bisection, region_of
 
@@ -144,7 +145,8 @@ class Redecomposition:
         ck = contact.corner_keys
         if ck.size:
             pos = np.minimum(np.searchsorted(ck, keys), ck.size - 1)
-            keep &= ~((ck[pos] == keys) & (bonded_count[lo] > 0) & (bonded_count[hi] > 0))
+            corner = np.flatnonzero(ck[pos] == keys)
+            keep[corner[held_by_a_common_neighbour(bonded_count, lo[corner], hi[corner])]] = False
         order = np.argsort(keys[keep], kind="stable")
         return lo[keep][order], hi[keep][order]
 
@@ -170,7 +172,7 @@ class Redecomposition:
             intact = np.ones(model.bonds.count, dtype=bool)
         a, b = model.bonds.a[intact], model.bonds.b[intact]
         bonded_keys = np.sort(a * model.nblocks + b)
-        bonded_count = np.bincount(np.concatenate([a, b]), minlength=model.nblocks)
+        bonded_count = bond_graph(a, b, model.nblocks)
         pa, pb = self.pairs(q, old_contact, bonded_keys, bonded_count)
         new = Domain(model, self.comm.rank, self.comm.size, owner=owner, state=(q, v), pairs=(pa, pb))
         new_stages = build(new)

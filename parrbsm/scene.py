@@ -185,7 +185,7 @@ def build_model(case):
     a, b, p, q, boundary = find_shared_edges(vertices, offsets, src)
     # bonds join blocks of the generated part only, and not across joints
     keep = (part[a] == 0) & (part[b] == 0) & bool(case["geometry"]["bonded"])
-    keep &= ~joint_cut(case, groups, a, b, p, q, np.sqrt(np.median(area)))
+    keep &= ~joint_cut(case, groups, a, b, p, q, np.sqrt(np.median(area)), centroid)
     a, b, p, q = a[keep], b[keep], p[keep], q[keep]
     bonds = build_bonds(a, b, p, q, centroid, E, nu, case["model"]["formulation"],
                         case["model"]["penalty"], t, src)
@@ -273,9 +273,23 @@ def _on_polyline(pts, poly, tol):
     return best <= tol
 
 
-def joint_cut(case, groups, a, b, p, q, size):
-    """Shared edges that lie on a joint: a line or polyline (both end points on it, within the
-    joint's tolerance, default 1e-6 of the block size), or the boundary of a group of blocks."""
+def _crosses_polyline(p0, p1, poly):
+    """True where segment p0-p1 properly crosses the polyline (end points strictly on either side)."""
+    def side(a, b, c):
+        return (b[..., 0] - a[..., 0]) * (c[..., 1] - a[..., 1]) - (b[..., 1] - a[..., 1]) * (c[..., 0] - a[..., 0])
+    hit = np.zeros(len(p0), dtype=bool)
+    for s0, s1 in zip(poly[:-1], poly[1:]):
+        d1, d2 = side(s0, s1, p0), side(s0, s1, p1)
+        d3, d4 = side(p0, p1, s0[None]), side(p0, p1, s1[None])
+        hit |= (d1 * d2 < 0) & (d3 * d4 < 0)
+    return hit
+
+
+def joint_cut(case, groups, a, b, p, q, size, centroid=None):
+    """Bonds across a joint: a line or polyline that separates the two blocks' centroids and runs
+    through their shared edge, or that the shared edge lies on (within the joint's tolerance,
+    default 1e-6 of the block size): on a Voronoi tessellation the joint follows the cells'
+    edges nearest to it, as a rough joint would; or the boundary of a group of blocks."""
     cut = np.zeros(len(a), dtype=bool)
     for i, j in enumerate(case["joints"]):
         if "group" in j:
@@ -291,6 +305,8 @@ def joint_cut(case, groups, a, b, p, q, size):
             poly = np.asarray(j["polyline"])
             tol = j["tolerance"] or 1e-6 * size
             cut |= _on_polyline(p, poly, tol) & _on_polyline(q, poly, tol)
+            if centroid is not None:
+                cut |= _crosses_polyline(centroid[a], centroid[b], poly)
     return cut
 
 

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .checks import StabilityCheck
+from .checks import StabilityCheck, characteristic_energy
 from .domain import Domain
 from .errors import CaseError, InstabilityError
 from .output import ENERGY_FIELDS, ResultsWriter
@@ -232,7 +232,8 @@ def run_case(case, comm=None, out=None, end_time=None, steps=None, dt=None, quie
 
     oc = case["output"]
     write = out is not False
-    check = StabilityCheck(comm, dom, case["checks"]["energy_tolerance"], case["checks"]["growth_factor"])
+    check = StabilityCheck(comm, dom, case["checks"]["energy_tolerance"], case["checks"]["growth_factor"],
+                           floor=1e-9 * characteristic_energy(model))
     extra = [check]
     writer = None
     if write:

@@ -280,3 +280,18 @@ def test_user_dt_above_the_contact_bound_is_refused(tmp_path):
     p.write_text(COLLIDE.replace("safety = 0.1", "dt = 0.01"))
     r = run_cli(p, "--no-output", cwd=tmp_path)
     assert r.returncode == 2 and "contact stiffness" in r.stderr and "[time.dt]" in r.stderr
+
+
+def test_a_joint_through_a_voronoi_mass_follows_the_cells_it_crosses():
+    from parrbsm.scene import build_model
+    text = JOINTED.replace('kind = "grid"\nsize = [2.0, 1.0]\ncells = [4, 2]',
+                           'kind = "voronoi"\nsize = [2.0, 1.0]\nblocks = 80\nseed = 3')
+    whole = build_model(parse_case(text))
+    cut = build_model(parse_case(text + "[[joint]]\nline = [[0.0, 0.2], [2.0, 0.8]]\n"))
+    removed = whole.bonds.count - cut.bonds.count
+    assert removed > 0
+    # the removed bonds are exactly those whose centroid-to-centroid segment crosses the line
+    from parrbsm.scene import _crosses_polyline
+    c = whole.centroid
+    crossing = _crosses_polyline(c[whole.bonds.a], c[whole.bonds.b], np.array([[0.0, 0.2], [2.0, 0.8]]))
+    assert removed == crossing.sum()
