@@ -11,9 +11,8 @@ this Python); set-up and numba compilation are outside the timed loop.
 
 import argparse
 import json
-import subprocess
-import sys
-from pathlib import Path
+
+from mpi_launch import run_worker
 
 CASE = """
 [geometry]
@@ -62,7 +61,6 @@ def main():
     a = p.parse_args()
     if a.worker:
         return worker(a.worker, a.steps)
-    mpirun = Path(sys.executable).parent / "mpirun"
     rows = []
     print(f"{'blocks':>9} {'bonds':>9} {'ranks':>5} {'steps':>6} {'ms/step':>9} {'bond-upd/s':>11} "
           f"{'block-st/s':>11} {'efficiency':>10}")
@@ -71,12 +69,7 @@ def main():
         steps = a.steps or max(10, int(3e7 / (3 * n)))
         base = None
         for r in a.ranks:
-            cmd = [str(mpirun), "-n", str(r), sys.executable, __file__, "--worker", str(n), "--steps", str(steps)]
-            out = subprocess.run(cmd, capture_output=True, text=True)
-            if out.returncode != 0:
-                print(out.stderr, file=sys.stderr)
-                sys.exit(1)
-            row = json.loads(out.stdout.strip().splitlines()[-1])
+            row = run_worker(__file__, r, n, "--steps", steps)
             per_step = row["wall"] / row["steps"]
             base = per_step if r == 1 else base
             eff = base / (r * per_step) if base else float("nan")

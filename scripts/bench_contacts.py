@@ -12,9 +12,8 @@ its own `mpirun -n N` job; set-up and compilation are outside the timed loop.
 
 import argparse
 import json
-import subprocess
-import sys
-from pathlib import Path
+
+from mpi_launch import run_worker
 
 CASE = """
 [geometry]
@@ -44,7 +43,7 @@ steps = {steps}
 """
 
 
-def worker(n, steps, warm):
+def worker(n, steps):
     from mpi4py import MPI
     from parrbsm.case import parse_case
     from parrbsm.solver import run_case, world
@@ -69,11 +68,9 @@ def main():
     p.add_argument("--ranks", type=int, nargs="+", default=[1, 2])
     p.add_argument("--steps", type=int, default=0, help="steps per run (default: about 5e6 block-steps)")
     p.add_argument("--worker", type=int, help=argparse.SUPPRESS)
-    p.add_argument("--warm", type=int, default=0, help=argparse.SUPPRESS)
     a = p.parse_args()
     if a.worker:
-        return worker(a.worker, a.steps, a.warm)
-    mpirun = Path(sys.executable).parent / "mpirun"
+        return worker(a.worker, a.steps)
     print(f"{'blocks':>8} {'ranks':>5} {'steps':>6} {'contacts':>9} {'ms/step':>9} {'contact-upd/s':>13} "
           f"{'block-st/s':>11} {'detect':>7} {'forces':>7} {'efficiency':>10} {'rebuilds':>8}")
     for size in a.sizes:
@@ -81,13 +78,11 @@ def main():
         steps = a.steps or max(20, int(5e6 / n))
         base = None
         for r in a.ranks:
-            cmd = [str(mpirun), "-n", str(r), sys.executable, __file__, "--worker", str(n), "--steps", str(steps)]
-            out = subprocess.run(cmd, capture_output=True, text=True)
-            if out.returncode != 0:
-                msg = out.stderr.strip().splitlines()[-1] if out.stderr.strip() else "failed"
-                print(f"{n:>8} {r:>5}  not run: {msg}")
+            try:
+                row = run_worker(__file__, r, n, "--steps", steps)
+            except RuntimeError as exc:
+                print(f"{n:>8} {r:>5}  not run: {exc}")
                 continue
-            row = json.loads(out.stdout.strip().splitlines()[-1])
             per = row["wall"] / row["steps"]
             base = per if r == 1 else base
             eff = f"{base / (r * per):.1%}" if base else "n/a"
