@@ -278,6 +278,7 @@ def run_case(case, comm=None, out=None, end_time=None, steps=None, dt=None, quie
         bar = tqdm(total=nsteps, unit="step", dynamic_ncols=True, leave=False,
                    bar_format="{l_bar}{bar}| {n_fmt}/{total_fmt} [{elapsed}<{remaining}, {rate_fmt}] {postfix}")
     stages = list(pipeline)
+    contact = next((st for st in stages if st.name == "contacts"), None)
     wall0 = _time.perf_counter()
     last_tick = wall0
     status = "complete"
@@ -286,14 +287,12 @@ def run_case(case, comm=None, out=None, end_time=None, steps=None, dt=None, quie
             ctx.step = n
             ctx.time = n * dt
             ctx.ledger[:] = 0.0
-            if redecomposition is not None:
+            if redecomposition is not None and redecomposition.due(dom, contact, ctx):
+                pipeline.close()
+                dom, stages = redecomposition.rebuild(dom, stages, lambda d: list(rebuild_domain(d)))
+                pipeline = Pipeline(stages)
                 contact = next(st for st in stages if st.name == "contacts")
-                if redecomposition.due(dom, contact, ctx):
-                    pipeline.close()
-                    dom, new_stages = redecomposition.rebuild(dom, stages, lambda d: list(rebuild_domain(d)))
-                    pipeline = Pipeline(new_stages)
-                    stages = new_stages
-                    check.good = (n, ctx.time, dom.q[:, :dom.n_own].copy(), dom.v[:, :dom.n_own].copy())
+                check.good = (n, ctx.time, dom.q[:, :dom.n_own].copy(), dom.v[:, :dom.n_own].copy())
             for stage in stages:
                 stage(ctx)
             if ctx.failure is not None:
