@@ -469,9 +469,13 @@ def parse_case(text, source="<case>"):
     case["output"] = out
 
     k = c.sub("checks")
-    case["checks"] = {"energy_tolerance": 0.05, "growth_factor": 1e3}
+    # contact scenes account friction and dashpot work to first order only: a looser default
+    loose = bool(case["blocks"]) or not case["geometry"]["bonded"] or bool(case["joints"]) or any(
+        m["tensile_strength"] is not None or m["cohesion"] is not None for m in case["materials"].values())
+    tol = 0.15 if loose else 0.05
+    case["checks"] = {"energy_tolerance": tol, "growth_factor": 1e3}
     if k is not None:
-        case["checks"]["energy_tolerance"] = k.number("energy_tolerance", 0.05, lo=0.0, lo_open=True)
+        case["checks"]["energy_tolerance"] = k.number("energy_tolerance", tol, lo=0.0, lo_open=True)
         case["checks"]["growth_factor"] = k.number("growth_factor", 1e3, lo=1.0, lo_open=True)
         k.done(["energy_tolerance", "growth_factor"])
 

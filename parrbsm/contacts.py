@@ -271,7 +271,13 @@ def contact_forces(q, v, vcur, tcur, elen, voff, radius, pa, pb, pslot, hedge, h
                 # taper over +-corner at the edge's ends: a vertex passing from one edge to the
                 # next (or off a corner) hands over its stiffness continuously, as a rounded corner would
                 u = (mx - vcur[e, 0]) * tx + (my - vcur[e, 1]) * ty
-                w[4] = Lc * min(1.0, max(0.0, 0.5 + min(u, elen[e] - u) / (2.0 * corner)))
+                near = min(u, elen[e] - u)
+                taper = 0.5 + near / (2.0 * corner)
+                w[4] = Lc * min(1.0, max(0.0, taper))
+                # d(L_c f)/du inside the taper: the tapered spring's energy is a potential too
+                w[8] = 0.0
+                if 0.0 < taper < 1.0:
+                    w[8] = Lc / (2.0 * corner) if u < elen[e] - u else -Lc / (2.0 * corner)
                 ktot += kn * thickness * w[4]
                 nc += 1
         # the pair's dashpots share c = 2 xi sqrt(m_eff K_pair) in proportion to their stiffness
@@ -310,8 +316,10 @@ def contact_forces(q, v, vcur, tcur, elen, voff, radius, pa, pb, pslot, hedge, h
             hforce[s] = fn
             hshear[s] = fs
             active += 1
-            fx = fn * ty - fs * tx
-            fy = -fn * tx - fs * ty
+            # the taper's own force along the edge, -dW/du: W = (k_n dn^2 + k_s ds^2) t L_c f / 2
+            ft = -0.5 * thickness * (kn * (dn * dn if dn > 0.0 else 0.0) + ks * ds * ds) * w[8]
+            fx = fn * ty - (fs - ft) * tx
+            fy = -fn * tx - (fs - ft) * ty
             ia = 2 * p + (0 if side == 0 else 1)
             ib = 2 * p + (1 if side == 0 else 0)
             contrib[ia, 0] += fx
@@ -402,7 +410,7 @@ class ContactStage:
         self.eps = 1e-9 * self.size
         self.corner = 0.01 * self.size  # "near a corner": within 1% of the block size of two edges
         self.dt = dt
-        self.work = np.zeros((2 * int(counts.max()) if n else 1, 8))
+        self.work = np.zeros((2 * int(counts.max()) if n else 1, 9))
         self.bonded_keys = np.zeros(0, np.int64)
         self.corner_keys = np.zeros(0, np.int64)
         self.nglobal = model.nblocks

@@ -159,13 +159,12 @@ def test_edge_to_edge_at_small_angles(tmp_path, angle):
 
 def test_corner_to_corner_impact(tmp_path):
     """Two squares meeting exactly corner on corner along their diagonal: momentum is kept, they
-    rebound symmetrically along the diagonal, and no energy is created. The vertex-to-edge model
-    is lossy here (about 18% of the kinetic energy at this stiffness; the balance error stays
-    below 15% of it), so the case allows for it in [checks]."""
+    rebound symmetrically along the diagonal, no energy is created, and the energy balance holds:
+    the kinetic energy that does not come back (about 17%) went into friction where the corners
+    slid over each other."""
     text = (box(0.0, 0.0, 1.0, 1.0) + box(1.05, 1.05, 1.0, 1.0) + ROCK
             + COLLIDE.split(ROCK)[1].replace("velocity = [1.0, 0.0]", "velocity = [1.0, 1.0]")
-            .replace("velocity = [-1.0, 0.0]", "velocity = [-1.0, -1.0]").replace("every = 1", "every = 10")
-            + "[checks]\nenergy_tolerance = 0.25\n")
+            .replace("velocity = [-1.0, 0.0]", "velocity = [-1.0, -1.0]").replace("every = 1", "every = 10"))
     _, res = run(text, tmp_path)
     m = res.mass[0]
     p = (res.velocity[:, :, :2] * m[None, :, None]).sum(axis=1)
@@ -175,7 +174,8 @@ def test_corner_to_corner_impact(tmp_path):
     assert np.allclose(v[1], -v[0])
     e = res.energy
     assert e["kinetic"][-1] <= e["kinetic"][0]
-    assert abs(e["balance_error"]).max() < 0.15 * e["kinetic"].max()
+    assert abs(e["balance_error"]).max() < 0.01 * e["kinetic"].max()
+    assert -e["damping_work"][-1] > 0.1 * e["kinetic"][0]  # the loss is friction, accounted for
 
 
 def test_bond_breaks_in_tension_at_the_tensile_strength(tmp_path):
