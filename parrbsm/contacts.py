@@ -259,6 +259,15 @@ def contact_forces(q, v, vcur, tcur, elen, voff, radius, pa, pb, pslot, hedge, h
                         hshear[s] = 0.0
                     continue
                 tx, ty = tcur[e, 0], tcur[e, 1]
+                if coh[ma, mb] == 0.0:
+                    # touching without overlap carries no force: the anchor just follows the vertex
+                    cx, cy = vcur[e, 0] + hanchor[s] * tx, vcur[e, 1] + hanchor[s] * ty
+                    if (my - cy) * tx - (mx - cx) * ty <= 0.0:
+                        hanchor[s] += (mx - cx) * tx + (my - cy) * ty
+                        if was >= 0:
+                            hforce[s] = 0.0
+                            hshear[s] = 0.0
+                        continue
                 # relative velocity of the material points of A and B at m (v^{n-1/2})
                 rvx = (v[0, A] - v[2, A] * (my - q[1, A])) - (v[0, B] - v[2, B] * (my - q[1, B]))
                 rvy = (v[1, A] + v[2, A] * (mx - q[0, A])) - (v[1, B] + v[2, B] * (mx - q[0, B]))
