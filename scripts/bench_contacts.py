@@ -1,8 +1,9 @@
 #!/usr/bin/env python
 """Contact benchmark: a collapsing heap of loose Voronoi blocks (10^4 and 10^5) on a fixed base.
 
-Prints active contacts, wall time per step, contact-updates per second (active vertex-to-edge
-contacts evaluated per second), block-steps per second, the share of time in detection (broad
+Prints active contacts (vertex-to-edge contacts that overlap and carry force; the heap starts as
+a tessellation, so about 11 vertices per block touch without overlap and are tracked at a lower
+cost), wall time per step, contact-updates per second (active contacts evaluated per second), block-steps per second, the share of time in detection (broad
 phase at rebuilds) and in the narrow phase and forces, for each rank count. Each measurement is
 its own `mpirun -n N` job; set-up and compilation are outside the timed loop.
 
@@ -66,7 +67,8 @@ def main():
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--sizes", type=float, nargs="+", default=[1e4, 1e5])
     p.add_argument("--ranks", type=int, nargs="+", default=[1, 2])
-    p.add_argument("--steps", type=int, default=0, help="steps per run (default: about 5e6 block-steps)")
+    p.add_argument("--steps", type=int, default=500, help="steps per run, the same for every size so that each "
+                   "heap is timed at the same stage of its collapse (default 500)")
     p.add_argument("--worker", type=int, help=argparse.SUPPRESS)
     a = p.parse_args()
     if a.worker:
@@ -75,7 +77,7 @@ def main():
           f"{'block-st/s':>11} {'detect':>7} {'forces':>7} {'efficiency':>10} {'rebuilds':>8}")
     for size in a.sizes:
         n = int(size)
-        steps = a.steps or max(20, int(5e6 / n))
+        steps = a.steps
         base = None
         for r in a.ranks:
             try:
