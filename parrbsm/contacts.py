@@ -31,6 +31,8 @@ import time
 import numpy as np
 from numba import njit
 
+from .interfaces import block_edges
+
 
 @njit(cache=True)
 def candidate_pairs(q, radius, margin, active, n):
@@ -400,8 +402,7 @@ class ContactStage:
         self.vrel = np.ascontiguousarray(rel[take]) if n else np.zeros((0, 2))
         r = np.hypot(self.vrel[:, 0], self.vrel[:, 1]) if n else np.zeros(0)
         self.radius = np.maximum.reduceat(r, self.voff[:-1]) if n else np.zeros(0)
-        nxt = np.arange(len(self.vrel)) + 1
-        nxt[self.voff[1:] - 1] = self.voff[:-1]
+        _, _, nxt = block_edges(self.vrel, self.voff)
         self.elen = np.hypot(*(self.vrel[nxt] - self.vrel).T) if n else np.zeros(0)
         self.vcur = np.zeros_like(self.vrel)
         self.tcur = np.zeros_like(self.vrel)

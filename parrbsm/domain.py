@@ -94,8 +94,6 @@ class Domain:
         else:
             q, v = state
         self.q = np.ascontiguousarray(q[:, self.gid])
-        self.q0 = np.ascontiguousarray(np.stack([model.centroid[own, 0], model.centroid[own, 1],
-                                                 np.zeros(len(own))]))
         self.v = np.ascontiguousarray(v[:, self.gid])  # ghost velocities serve contact damping
         self.f = np.zeros((3, self.n_own))
         self.mass = np.ascontiguousarray(model.mass[:, own])
@@ -148,8 +146,3 @@ class Domain:
             need = need[owner[need] == rank]
             if need.size:
                 self.forward_send[s] = g2l[need]
-
-    @property
-    def neighbours(self):
-        return sorted(set(self.forward_recv) | set(self.forward_send)
-                      | set(self.reverse_send) | set(self.reverse_recv))

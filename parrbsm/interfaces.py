@@ -23,6 +23,8 @@ class Edges:
 
 
 def block_edges(vertices, offsets):
+    """(owner block, first vertex, next vertex) of every edge: edge k runs from vertex k to the
+    next one of its polygon, wrapping at the polygon's end."""
     counts = np.diff(offsets)
     owner = np.repeat(np.arange(len(counts)), counts)
     nxt = np.arange(len(vertices)) + 1

@@ -7,6 +7,7 @@ Selections by group: Gmsh physical names (field_data), or an integer cell-data a
 import numpy as np
 
 from .errors import CaseError
+from .interfaces import block_edges
 
 _2D = ("triangle", "quad", "polygon")
 
@@ -52,9 +53,7 @@ def read_mesh_blocks(path, scale=1.0, source=None, key="geometry.file"):
     vertices = pts[flat]
     offsets = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
     # orient every cell counter-clockwise (meshes often come with mixed orientation)
-    owner = np.repeat(np.arange(len(polys)), counts)
-    nxt = np.arange(len(flat)) + 1
-    nxt[offsets[1:] - 1] = offsets[:-1]
+    owner, _, nxt = block_edges(vertices, offsets)
     cross = vertices[:, 0] * vertices[nxt, 1] - vertices[nxt, 0] * vertices[:, 1]
     signed = np.bincount(owner, weights=cross, minlength=len(polys))
     for b in np.flatnonzero(signed < 0):

@@ -11,7 +11,7 @@ import numpy as np
 
 from .errors import CaseError
 from .generators import brick_blocks, grid_blocks, voronoi_blocks
-from .interfaces import Bonds, build_bonds, find_shared_edges
+from .interfaces import Bonds, block_edges, build_bonds, find_shared_edges
 from .meshes import read_mesh_blocks
 from .polygons import check_blocks, polygon_properties
 
@@ -152,9 +152,7 @@ def select_blocks(sel, centroid, groups, source, key):
 
 def _point_in_block(vertices, offsets, point):
     """Blocks whose polygon contains the point (boundary included)."""
-    owner = np.repeat(np.arange(len(offsets) - 1), np.diff(offsets))
-    nxt = np.arange(len(vertices)) + 1
-    nxt[offsets[1:] - 1] = offsets[:-1]
+    owner, _, nxt = block_edges(vertices, offsets)
     e = vertices[nxt] - vertices
     r = np.asarray(point) - vertices
     cross = e[:, 0] * r[:, 1] - e[:, 1] * r[:, 0]

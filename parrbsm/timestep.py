@@ -89,13 +89,12 @@ def contact_rows(model):
     if tab is None or nb == 0:
         return np.zeros(nb)
     from .interfaces import kawai_constants
+    from .interfaces import block_edges
     counts = np.diff(model.offsets)
-    owner = np.repeat(np.arange(nb), counts)
+    owner, _, nxt = block_edges(model.vertices, model.offsets)
     rel = model.vertices - model.centroid[owner]
     R = np.zeros(nb)
     np.maximum.at(R, owner, np.hypot(rel[:, 0], rel[:, 1]))
-    nxt = np.arange(len(model.vertices)) + 1
-    nxt[model.offsets[1:] - 1] = model.offsets[:-1]
     Lc = np.zeros(nb)  # a contact on block i lies along one of i's edges: L_c <= half its longest
     np.maximum.at(Lc, owner, 0.5 * np.hypot(*(model.vertices[nxt] - model.vertices).T))
     m, I = model.mass[0], model.mass[2]
