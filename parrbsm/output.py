@@ -29,12 +29,6 @@ from . import __version__
 ENERGY_FIELDS = ("kinetic", "spring", "external_work", "damping_work", "boundary_work", "balance_error")
 
 
-def _append(ds, value):
-    n = ds.shape[0]
-    ds.resize(n + 1, axis=0)
-    ds[n] = value
-
-
 def current_vertices(model, q):
     """Vertex positions of every block for kinematics q (3, nb): x = x_c + R(theta)(X - X_c0)."""
     owner = np.repeat(np.arange(model.nblocks), np.diff(model.offsets))
@@ -55,6 +49,7 @@ class ResultsWriter:
         self.frames = 0
         self.h5 = None
         self._energy = []
+        self._frames, self._contacts, self._pending_bytes = [], [], 0
         if comm.rank != 0:
             return
         self.path.parent.mkdir(parents=True, exist_ok=True)
@@ -115,20 +110,36 @@ class ResultsWriter:
 
     def write_frame(self, step, time, q, v, traction, intact=None, contacts=None):
         """q, v (3, nb), traction (ni, 2, 2) and intact Gauss points (ni,) in global order;
-        contacts (blocks, point, normal, fn, fs) of this frame; rank 0 only."""
+        contacts (blocks, point, normal, fn, fs) of this frame; rank 0 only. Frames are buffered
+        and appended in batches: one HDF5 resize per dataset and frame cost about 2 ms."""
         fr = self.h5["frames"]
-        _append(fr["time"], time)
-        _append(fr["step"], step)
+        row = {"time": time, "step": step}
         if self.settings["blocks"]:
-            _append(fr["position"], q[:2].T)
-            _append(fr["rotation"], q[2])
-            _append(fr["velocity"], v.T)
+            row.update(position=q[:2].T.copy(), rotation=q[2].copy(), velocity=v.T.copy())
         if self.settings["vertices"]:
-            _append(fr["vertices"], current_vertices(self.model, q))
+            row["vertices"] = current_vertices(self.model, q)
         if "traction" in fr:
-            _append(fr["traction"], traction)
-            _append(fr["intact"], intact if intact is not None else np.full(traction.shape[0], 2, np.int8))
+            row["traction"] = np.array(traction)
+            row["intact"] = intact.copy() if intact is not None else np.full(traction.shape[0], 2, np.int8)
+        self._frames.append(row)
+        self._pending_bytes += sum(np.asarray(x).nbytes for x in row.values())
         if contacts is not None:
+            self._contacts.append([np.array(a) for a in contacts])
+            self._pending_bytes += sum(a.nbytes for a in self._contacts[-1])
+        self.frames += 1
+        if len(self._frames) >= 256 or self._pending_bytes >= 2 ** 24:
+            self._flush_frames()
+
+    def _flush_frames(self):
+        if not self._frames:
+            return
+        fr = self.h5["frames"]
+        for name in self._frames[0]:
+            rows = np.asarray([f[name] for f in self._frames])
+            n = fr[name].shape[0]
+            fr[name].resize(n + len(rows), axis=0)
+            fr[name][n:] = rows
+        if self._contacts:
             c = self.h5.require_group("contacts")
             if "offset" not in c:
                 c.create_dataset("offset", data=np.zeros(1, np.int64), maxshape=(None,), chunks=(1024,))
@@ -137,12 +148,16 @@ class ResultsWriter:
                     shape, maxshape = ((0, width), (None, width)) if width else ((0,), (None,))
                     c.create_dataset(name, shape, maxshape=maxshape, dtype=dt, chunks=(4096,) + shape[1:])
             n0 = c["offset"][-1]
-            n = len(contacts[3])
-            for name, arr in zip(("blocks", "point", "normal", "normal_force", "shear_force"), contacts):
-                c[name].resize(n0 + n, axis=0)
+            counts = np.array([len(f[3]) for f in self._contacts], np.int64)
+            for col, name in enumerate(("blocks", "point", "normal", "normal_force", "shear_force")):
+                arr = np.concatenate([f[col] for f in self._contacts])
+                c[name].resize(n0 + len(arr), axis=0)
                 c[name][n0:] = arr
-            _append(c["offset"], n0 + n)
-        self.frames += 1
+            off = c["offset"]
+            k = off.shape[0]
+            off.resize(k + len(counts), axis=0)
+            off[k:] = n0 + np.cumsum(counts)
+        self._frames, self._contacts, self._pending_bytes = [], [], 0
 
     def write_breaks(self, breaks, model):
         """Bond failures: time, bond, Gauss point, mode (1 tension, 2 shear) and where."""
@@ -186,6 +201,7 @@ class ResultsWriter:
     def close(self, status, **attrs):
         if self.h5 is None:
             return
+        self._flush_frames()
         if "energy" in self.h5:
             self._flush_energy()
         self.h5.attrs["status"] = status
