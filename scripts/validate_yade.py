@@ -70,14 +70,13 @@ def _pct(x, absolute=False):
 def observable_table(r):
     """Markdown rows: observable, parrbsm, YADE, difference, analytic, errors."""
     p, y, ref = r["parrbsm"]["observables"], r["yade"]["observables"], r["analytic"]
-    rows = ["| observable | parrbsm | YADE | parrbsm - YADE (rel.) | analytic | parrbsm error | YADE error |",
+    rows = ["| observable | parrbsm | YADE | parrbsm - YADE | analytic | parrbsm error | YADE error |",
             "|---|---:|---:|---:|---:|---:|---:|"]
     for k in p:
-        if k == "T [s]":
-            continue
         a = ref.get(k)
-        zero = a == 0.0
-        rows.append(f"| {k} | {_fmt(p[k])} | {_fmt(y[k])} | {_pct(_rel(p[k], y[k]))} | {_fmt(a)} | "
+        zero = a == 0.0  # differences and errors of quantities that should vanish are absolute
+        diff = _pct(p[k] - y[k], True) if zero else _pct(_rel(p[k], y[k]))
+        rows.append(f"| {k} | {_fmt(p[k])} | {_fmt(y[k])} | {diff} | {_fmt(a)} | "
                     f"{_pct(_rel(p[k], a), zero)} | {_pct(_rel(y[k], a), zero)} |")
     return rows
 
@@ -179,7 +178,8 @@ def plot_work_precision(case, sweeps, path):
     for ax, (name, pts) in zip(axes[0], sweeps.items()):
         for code, color in (("parrbsm", "C0"), ("YADE", "C3")):
             for kind, marker, ls in (("dt", "o", "-"), ("stiffness", "s", ":")):
-                sel = [p for p in pts if p["code"] == code and p["sweep"] == kind]
+                # a run whose observable never happened (the block did not return in time) has no error
+                sel = [p for p in pts if p["code"] == code and p["sweep"] == kind and math.isfinite(p["error"])]
                 sel.sort(key=lambda p: p["wall"])
                 err = [max(p["error"], 1e-16) for p in sel]
                 ax.loglog([p["wall"] for p in sel], err, marker=marker, ls=ls, color=color,
@@ -201,8 +201,9 @@ def sweep_table(pts):
     rows = ["| code | sweep | Y [Pa] | dt / bound | dt [s] | steps | wall [s] | error |",
             "|---|---|---:|---:|---:|---:|---:|---:|"]
     for p in pts:
+        err = f"{p['error']:.3e}" if math.isfinite(p["error"]) else "not observed within the run"
         rows.append(f"| {p['code']} | {p['sweep']} | {p['young']:.0e} | {p['fraction']:g} | {p['dt']:.3g} | "
-                    f"{p['steps']} | {p['wall']:.3f} | {p['error']:.3e} |")
+                    f"{p['steps']} | {p['wall']:.3f} | {err} |")
     return rows
 
 
@@ -232,6 +233,7 @@ def main(argv=None):
     import parrbsm
 
     write_twins()
+    compare.warm_up()
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     results, sweeps = {}, {}
@@ -272,7 +274,8 @@ def main(argv=None):
         zero = av == 0.0
         frac = mapping.BASE_FRACTION[s["name"].split("_")[0]]
         ep, ey = r["error"]["parrbsm"], r["error"]["yade"]
-        lines.append(f"| {name} | {key} | {_fmt(pv)} | {_fmt(yv)} | {_pct(_rel(pv, yv))} | {_fmt(av)} | "
+        diff = _pct(pv - yv, True) if zero else _pct(_rel(pv, yv))
+        lines.append(f"| {name} | {key} | {_fmt(pv)} | {_fmt(yv)} | {diff} | {_fmt(av)} | "
                      f"{ep:.2e} | {ey:.2e} | {frac:g} | {r['parrbsm']['wall']:.3f} | {r['yade']['wall']:.3f} |")
     lines += ["", "Errors are relative to the analytic value (the sticking block: drift in block sizes; "
               "the stack and the wall: the largest relative error over the joints or courses).", ""]

@@ -92,12 +92,19 @@ def run_parrbsm(case, variant=None, young=mapping.Y, fraction=0.5, small=False, 
             "observables": observables.measure(s, tr), "trajectory": tr, "status": summary.status}
 
 
+def warm_up():
+    """Load parrbsm's numba caches, so that the first timed run does not pay for it."""
+    from parrbsm.case import parse_case
+    from parrbsm.solver import run_case
+    s = mapping.scene("collide")
+    run_case(parse_case(mapping.twin_case(s), "warm-up.toml"), out=False, steps=3)
+
+
 def run_both(case, variant=None, young=mapping.Y, fraction=0.5, small=False):
     s = mapping.scene(case, young=young, small=small, variant=variant)
     y = run_yade(case, variant, young, fraction, small)
     p = run_parrbsm(case, variant, young, fraction, small)
     ref = observables.expected(s, p["observables"])
-    ref_y = observables.expected(s, y["observables"])
-    return {"scene": s, "yade": y, "parrbsm": p, "analytic": ref, "analytic_yade": ref_y,
+    return {"scene": s, "yade": y, "parrbsm": p, "analytic": ref,
             "error": {"parrbsm": observables.case_error(s, p["observables"]),
                       "yade": observables.case_error(s, y["observables"])}}

@@ -78,7 +78,7 @@ def scene(name, young=Y, small=False, variant=None):
         # 1 x 0.5 block on a slope; friction 20 deg: slides at 30 deg, sticks at 15 deg
         angle = {"slide": 30.0, "stick": 15.0}[variant or "slide"]
         return _scene(f"slide_{variant or 'slide'}", [ground, rectangle(0.0, 0.0, 1.0, 0.5)], [0],
-                      tilted_gravity(angle), 0.5 if small else 1.0, 1.0, friction=20.0,
+                      tilted_gravity(angle), 1.0, 1.0, friction=20.0,
                       damping=0.3 if variant == "stick" else 0.0, young=young, record=1.0e-3,
                       slope=angle, block=1)
     if name == "collide":

@@ -37,6 +37,13 @@ def _fit_acceleration(t, x):
     return sol[2]
 
 
+def _at(t, f, when):
+    """f at time `when`, interpolated linearly between the records that bracket it (both codes
+    run past the end time by less than a step, on different step grids)."""
+    k = next(k for k in range(1, len(t)) if t[k] >= when)
+    return f[k - 1] + (f[k] - f[k - 1]) * (when - t[k - 1]) / (t[k] - t[k - 1])
+
+
 def _crossing(t, f):
     """First time f(t) falls through zero (linear interpolation between records), or None."""
     for k in range(1, len(t)):
@@ -78,8 +85,8 @@ def measure(s, tr):
         x = [row[b] - tr["x"][0][b] for row in tr["x"]]
         if name == "slide_slide":
             half = [k for k in range(len(t)) if t[k] >= t[-1] / 2]
-            return {"distance at T [m]": x[-1], "acceleration [m/s^2]": _fit_acceleration([t[k] for k in half], [x[k] for k in half]),
-                    "T [s]": t[-1]}
+            return {"distance at T [m]": _at(t, x, s["end_time"]),
+                    "acceleration [m/s^2]": _fit_acceleration([t[k] for k in half], [x[k] for k in half])}
         half = min(range(len(t)), key=lambda k: abs(t[k] - t[-1] / 2))
         return {"drift over the second half [m]": x[-1] - x[half], "displacement at T [m]": x[-1]}
     if name == "collide":
@@ -125,7 +132,7 @@ def analytic(s):
     if name == "slide_slide":
         b, phi = math.radians(s["slope"]), math.radians(s["friction"])
         a = g * (math.sin(b) - math.cos(b) * math.tan(phi))
-        return {"acceleration [m/s^2]": a, "distance at T [m]": lambda obs: a * obs["T [s]"] ** 2 / 2}
+        return {"acceleration [m/s^2]": a, "distance at T [m]": a * s["end_time"] ** 2 / 2}
     if name == "slide_stick":
         return {"drift over the second half [m]": 0.0}
     if name == "collide":
@@ -145,11 +152,24 @@ def analytic(s):
         n = len(s["blocks"]) - 1
         return {f"joint {j} force [N]": g * sum(m[j:]) for j in range(1, n + 1)}
     if name == "wall":
-        # each course sinks rigidly; joint j (under course j) carries rho g h (n - j) per unit area
+        # each course sinks rigidly: joint j (under course j) carries the weight W_j of courses j and
+        # above over its contact length L_j (the head joints' gaps left out), delta_j = W_j / (kn t L_j)
         kn, _ = parrbsm_contact(s)
         n, h = s["courses"], s["brick_height"]
-        sig = [s["rho"] * g * h * (n - j) for j in range(n)]
-        out = {f"settlement of course {c} [m]": -sum(sig[: c + 1]) / kn for c in range(n)}
+        spans = [[] for _ in range(n + 1)]  # x-intervals of each course's bricks; -1: the ground
+        weight = [0.0] * n
+        for i, poly in enumerate(s["blocks"]):
+            xs = [x for x, _ in poly]
+            c = -1 if i in s["fixed"] else int(round(min(y for _, y in poly) / h))
+            spans[c].append((min(xs), max(xs)))
+            if c >= 0:
+                weight[c] += g * _masses({**s, "blocks": [poly]})[0][0]
+        out, sink = {}, 0.0
+        for j in range(n):
+            below, above = spans[j - 1], spans[j]
+            L = sum(max(0.0, min(b1, a1) - max(b0, a0)) for a0, a1 in above for b0, b1 in below)
+            sink += sum(weight[j:]) / (kn * s["thickness"] * L)
+            out[f"settlement of course {j} [m]"] = -sink
         out["spread within a course [m]"] = 0.0
         out["largest horizontal drift [m]"] = 0.0
         return out
@@ -157,9 +177,9 @@ def analytic(s):
 
 
 def expected(s, obs):
-    """Analytic values for the observables in obs (resolving those that depend on the run)."""
+    """Analytic values of the observables in obs that have one."""
     ref = analytic(s)
-    return {k: (ref[k](obs) if callable(ref[k]) else ref[k]) for k in obs if k in ref}
+    return {k: ref[k] for k in obs if k in ref}
 
 
 # The one observable whose relative error against the analytic value is the case's error in the
