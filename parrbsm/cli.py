@@ -15,7 +15,7 @@ class _Parser(argparse.ArgumentParser):
 
 def parser():
     p = _Parser(prog="parrbsm", description="Explicit RBSM/DEM solver for blocky systems "
-                "(run under mpirun -n N for N ranks).")
+                "(run under mpirun -n N for N ranks). `parrbsm validate [--help]` runs the YADE cross-check.")
     p.add_argument("case", help="a case file (TOML) or the name of a shipped case in cases/")
     p.add_argument("--out", help="output HDF5 file (default: [output] file, or CASE_NAME.h5)")
     g = p.add_mutually_exclusive_group()
@@ -36,7 +36,25 @@ def _positive(name, value):
         raise CaseError("command line", name, f"must be > 0, got {value}")
 
 
+def validate(argv):
+    """`parrbsm validate [...]`: the YADE cross-check, scripts/validate_yade.py of a source checkout."""
+    import importlib.util
+    from pathlib import Path
+    script = Path(__file__).resolve().parents[1] / "scripts" / "validate_yade.py"
+    if not script.exists():
+        print(f"parrbsm: error: command line: validate: {script} not found; the YADE cross-check runs from a "
+              "source checkout (pip install -e .)", file=sys.stderr)
+        return 2
+    spec = importlib.util.spec_from_file_location("validate_yade", script)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod.main(argv, prog="parrbsm validate")
+
+
 def main(argv=None):
+    argv = sys.argv[1:] if argv is None else list(argv)
+    if argv[:1] == ["validate"]:
+        return validate(argv[1:])
     args = parser().parse_args(argv)
     rank = 0
     try:

@@ -215,8 +215,9 @@ def yade_version():
         return "unknown"
 
 
-def main(argv=None):
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[1])
+def main(argv=None, prog=None):
+    ap = argparse.ArgumentParser(prog=prog, description="YADE cross-check: both codes on the cases of "
+                                 "validation/yade, against each other and the analytic solutions; writes REPORT.md")
     ap.add_argument("--cases", nargs="+", choices=list(mapping.RUNS), default=list(mapping.RUNS))
     ap.add_argument("--no-sweep", action="store_true", help="comparison runs only, no error-vs-run-time sweep")
     ap.add_argument("--small", action="store_true", help="the tests' short versions")

@@ -140,3 +140,12 @@ def test_yade_wall_settles():
     for k, v in exp.items():
         if k.startswith("settlement"):
             assert rel(p[k], v) < 0.01 and rel(y[k], v) < 0.01 and rel(p[k], y[k]) < 0.01, k
+
+
+@pytest.mark.yade
+@needs_yade
+def test_parrbsm_validate_writes_the_report(tmp_path):
+    from parrbsm.cli import main
+    assert main(["validate", "--cases", "collide", "--no-sweep", "--small", "--out", str(tmp_path)]) == 0
+    report = (tmp_path / "REPORT.md").read_text()
+    assert "| collide | contact duration [s] |" in report and (tmp_path / "collide.png").stat().st_size > 0
