@@ -104,11 +104,28 @@ def assemble_forces(f, contrib, ptr, slot):
         f[2, i] = m
 
 
+def strongest_bonds(dom, gids, n=2):
+    """(traction, label) of the n most loaded bonds touching the blocks gids (instability reports)."""
+    ga, gb = dom.gid[dom.bond_a], dom.gid[dom.bond_b]
+    near = np.flatnonzero(np.isin(ga, gids) | np.isin(gb, gids))
+    if near.size == 0:
+        return []
+    t = np.abs(dom.traction[near]).reshape(near.size, -1).max(axis=1)
+    t[~np.isfinite(t)] = np.inf
+    top = near[np.argsort(-t)[:n]]
+    return [(float(np.abs(dom.traction[k]).max()) if np.isfinite(dom.traction[k]).all() else np.inf,
+             f"bond {int(dom.bond_gid[k])} (blocks {int(ga[k])}-{int(gb[k])}, "
+             f"|traction| {float(np.abs(dom.traction[k]).max()):.3g} Pa)") for k in top]
+
+
 class BondStage:
     name = "bonds"
 
     def __init__(self, dom):
         self.dom = dom
+
+    def strongest(self, gids, n=2):
+        return strongest_bonds(self.dom, gids, n)
 
     def describe(self):
         d = self.dom
@@ -241,6 +258,9 @@ class FractureBondStage:
     """The bond stage of a scene whose materials have strengths: bonds break and hand over to
     contacts; every break is recorded (time, bond, Gauss point, mode)."""
     name = "bonds"
+
+    def strongest(self, gids, n=2):
+        return strongest_bonds(self.dom, gids, n)
 
     def __init__(self, dom, strength, contacts, length):
         self.dom = dom

@@ -473,11 +473,13 @@ def parse_case(text, source="<case>"):
     loose = bool(case["blocks"]) or not case["geometry"]["bonded"] or bool(case["joints"]) or any(
         m["tensile_strength"] is not None or m["cohesion"] is not None for m in case["materials"].values())
     tol = 0.15 if loose else 0.05
-    case["checks"] = {"energy_tolerance": tol, "growth_factor": 1e3}
+    case["checks"] = {"energy_tolerance": tol, "growth_factor": 1e3, "penetration": 0.25}
     if k is not None:
         case["checks"]["energy_tolerance"] = k.number("energy_tolerance", tol, lo=0.0, lo_open=True)
         case["checks"]["growth_factor"] = k.number("growth_factor", 1e3, lo=1.0, lo_open=True)
-        k.done(["energy_tolerance", "growth_factor"])
+        # deepest contact overlap, as a fraction of the smaller block's size (bounding diameter)
+        case["checks"]["penetration"] = k.number("penetration", 0.25, lo=0.0, hi=1.0, lo_open=True)
+        k.done(["energy_tolerance", "growth_factor", "penetration"])
 
     r = c.sub("reference")
     case["reference"] = dict(r.table) if r is not None else None

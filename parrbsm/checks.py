@@ -33,6 +33,10 @@ class StabilityCheck:
         self.max_error = 0.0
         self.values = None
         self.good = None  # (step, time, q, v) of the last checked state
+        self.reporters = []  # stages that can name their most loaded interfaces (bonds, contacts)
+
+    def bind(self, pipeline):
+        self.reporters = [s for s in pipeline if hasattr(s, "strongest")]
 
     def describe(self):
         return (f"checks: energy balance (tolerance {self.tolerance:g}), growth x{self.growth:g}, "
@@ -79,9 +83,14 @@ class StabilityCheck:
         cand = [(float(e[i]), int(d.gid[i])) for i in top]
         everyone = self.comm.allgather(cand) if self.comm.size > 1 else [cand]
         flat = sorted((c for part in everyone for c in part), key=lambda c: -c[0])[:3]
+        gids = [g for _, g in flat]
+        mine = [x for r in self.reporters for x in r.strongest(gids)]
+        # the run ends here: a pickled gather of a few labels costs nothing in the time loop
+        found = [x for part in (self.comm.allgather(mine) if self.comm.size > 1 else [mine]) for x in part]
+        loaded = [lab for _, lab in sorted(found, key=lambda x: -x[0])[:3]]
+        at = f"; most loaded interface(s) there: {', '.join(loaded)}" if loaded else ""
         ctx.failure = (f"instability at step {ctx.step} (t = {ctx.time:.6g} s): {why}; it starts at "
-                       f"block(s) {', '.join(str(g) for _, g in flat)} (largest kinetic energy)",
-                       [g for _, g in flat])
+                       f"block(s) {', '.join(str(g) for g in gids)} (largest kinetic energy){at}", gids)
 
 
 def characteristic_energy(model):

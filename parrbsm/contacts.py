@@ -206,10 +206,13 @@ def contact_forces(q, v, vcur, tcur, elen, voff, radius, pa, pb, pslot, hedge, h
     """Vertex-to-edge contact forces of every candidate pair into contrib[2p] (on a) and
     contrib[2p + 1] (on b); updates the history (edge, anchor) per vertex slot. Edge indices in
     the history are global vertex indices of the edge's first vertex.
-    Returns (elastic energy, dissipated energy this step, number of active contacts)."""
+    Returns (elastic energy, dissipated energy this step, number of active contacts, deepest
+    penetration delta_n / (2 R) of the smaller block of its pair, that pair's index)."""
     energy = 0.0
     lost = 0.0
     active = 0
+    deepest = 0.0
+    deep_pair = -1
     for p in range(pa.size):
         a, b = pa[p], pb[p]
         ma, mb = mat[a], mat[b]
@@ -323,6 +326,9 @@ def contact_forces(q, v, vcur, tcur, elen, voff, radius, pa, pb, pslot, hedge, h
             lost -= (fn - fel) * vn * dt  # viscous power -c_n v_n^2 < 0
             if dn > 0.0:
                 energy += 0.5 * Kn * dn * dn
+                rel = dn / (2.0 * min(radius[a], radius[b]))
+                if rel > deepest:
+                    deepest, deep_pair = rel, p
             energy += 0.5 * Ks * ds * ds
             hforce[s] = fn
             hshear[s] = fs
@@ -339,7 +345,7 @@ def contact_forces(q, v, vcur, tcur, elen, voff, radius, pa, pb, pslot, hedge, h
             contrib[ib, 0] -= fx
             contrib[ib, 1] -= fy
             contrib[ib, 2] -= (mx - q[0, B]) * fy - (my - q[1, B]) * fx
-    return energy, lost, active
+    return energy, lost, active, deepest, deep_pair
 
 
 @njit(cache=True)
@@ -375,11 +381,11 @@ def boxes_overlap(q, vrel, voff, pairs, margin):
 
 
 @njit(cache=True)
-def max_step(v, n, dt):
-    """Largest distance a centroid moves in one step."""
+def max_step(v, radius, n, dt):
+    """Largest distance a vertex moves in one step: (|v| + |omega| R) dt."""
     best = 0.0
     for i in range(n):
-        best = max(best, math.hypot(v[0, i], v[1, i]) * dt)
+        best = max(best, (math.hypot(v[0, i], v[1, i]) + abs(v[2, i]) * radius[i]) * dt)
     return best
 
 
@@ -439,6 +445,9 @@ class ContactStage:
         self.need_rebuild = True
         self.rebuild_next = False  # a bond retired this step: new pairs from the next step on
         self.distributed = dom.pairs is not None  # pairs come from the decomposition (MPI)
+        self.deepest = 0.0  # this step's deepest penetration / (2 R) of the smaller block
+        self.deep_pair = None
+        self.penetration_limit = model.case["checks"]["penetration"]
         self.time_detect = 0.0   # wall time in the broad phase (rebuilds)
         self.time_forces = 0.0   # wall time in the narrow phase and forces
 
@@ -470,6 +479,20 @@ class ContactStage:
                     keys.append(np.minimum(x, y) * self.nglobal + np.maximum(x, y))
         keys = np.unique(np.concatenate(keys)) if keys else np.zeros(0, np.int64)
         self.corner_keys = keys[np.isin(keys, self.bonded_keys, invert=True)]
+
+    def strongest(self, gids, n=2):
+        """(force, label) of the n strongest contacts touching the blocks gids (instability reports)."""
+        d = self.dom
+        out = []
+        want = set(int(g) for g in gids)
+        for p in range(self.pa.size):
+            a, b = int(d.gid[self.pa[p]]), int(d.gid[self.pb[p]])
+            if a in want or b in want:
+                s0, s1 = self.pslot[p], self.pslot[p + 1]
+                f = float(np.abs(self.hforce[s0:s1]).max()) if s1 > s0 else 0.0
+                if f > 0 or not np.isfinite(f):
+                    out.append((f if np.isfinite(f) else np.inf, f"contact {a}-{b} (F_n {f:.3g} N)"))
+        return sorted(out, key=lambda x: -x[0])[:n]
 
     def describe(self):
         return (f"contacts: vertex-to-edge, Coulomb friction, broad phase on a cell grid "
@@ -540,6 +563,15 @@ class ContactStage:
                                 f"half the contact margin {self.margin:.3g} m: dt is too large for the "
                                 "velocity (lower dt or raise [contact] margin)", step=ctx.step)
 
+    def too_deep(self, depth, pair, ctx):
+        from .errors import InstabilityError
+        where = f"blocks {pair[0]} and {pair[1]}" if pair else "a contact"
+        return InstabilityError(
+            f"instability at step {ctx.step} (t = {ctx.time:.6g} s): a contact between {where} penetrates "
+            f"{depth:.3g} of the smaller block's size, beyond the limit {self.penetration_limit:g} "
+            "([checks] penetration): the contact is too soft for this impact or load (raise [contact] kn or "
+            "penalty, or the blocks' E)", step=ctx.step, blocks=pair or ())
+
     def due(self):
         """Rebuild now? (a bond retired last step, or a block drifted margin/2 since the last)."""
         d = self.dom
@@ -550,7 +582,7 @@ class ContactStage:
         d = self.dom
         t0 = time.perf_counter()
         if not self.distributed:  # under MPI the decomposition checks and rebuilds, collectively
-            step = max_step(d.v, d.n_own, ctx.dt)
+            step = max_step(d.v, self.radius, d.n_own, ctx.dt)
             if step > 0.5 * self.margin:
                 raise self.too_fast(step, ctx)
             if self.due():
@@ -558,13 +590,18 @@ class ContactStage:
         t1 = time.perf_counter()
         t = self.tab
         place_vertices(d.q, self.vrel, self.voff, self.elen, self.vcur, self.tcur, d.n_local)
-        e, lost, n = contact_forces(d.q, d.v, self.vcur, self.tcur, self.elen, self.voff, self.radius, self.pa,
+        e, lost, n, self.deepest, deep = contact_forces(d.q, d.v, self.vcur, self.tcur, self.elen, self.voff, self.radius, self.pa,
                                     self.pb, self.pslot, self.hedge, self.hanchor, self.hforce, self.hshear,
                                     self.mat, self.pkn, self.pks, self.pmeff, t.tan_phi, t.cohesion, t.xi,
                                     self.thickness, ctx.dt, self.eps, self.corner, self.contrib, self.work)
         ctx.ledger[1] += e
         ctx.work[1] -= lost
         self.count = n
+        if self.deepest > ctx.penetration:
+            ctx.penetration = self.deepest
+        self.deep_pair = (int(d.gid[self.pa[deep]]), int(d.gid[self.pb[deep]])) if deep >= 0 else None
+        if not self.distributed and self.deepest > self.penetration_limit:
+            raise self.too_deep(self.deepest, self.deep_pair, ctx)
         self.time_detect += t1 - t0
         self.time_forces += time.perf_counter() - t1
         if self.rebuild_next:

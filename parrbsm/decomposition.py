@@ -70,11 +70,15 @@ class Redecomposition:
         """Collective: rebuild now? Raises (on every rank) when a block outruns the margin."""
         from mpi4py import MPI
         local = np.array([max_drift(dom.q, contact.qref, contact.radius, dom.n_own) if contact.rebuilds else np.inf,
-                          max_step(dom.v, dom.n_own, ctx.dt), float(contact.need_rebuild)])
-        glob = np.empty(3)
+                          max_step(dom.v, contact.radius, dom.n_own, ctx.dt), float(contact.need_rebuild),
+                          contact.deepest])
+        glob = np.empty(4)
         self.comm.Allreduce(local, glob, op=MPI.MAX)
         if glob[1] > 0.5 * contact.margin:
             raise contact.too_fast(glob[1], ctx)
+        if glob[3] > contact.penetration_limit:  # last step's forces; the deepest pair's rank names it
+            pairs = self.comm.allgather(contact.deep_pair if contact.deepest == glob[3] else None)
+            raise contact.too_deep(glob[3], next((p for p in pairs if p), None), ctx)
         return glob[0] > 0.5 * contact.margin or glob[2] > 0
 
     def gather(self, dom, stages):

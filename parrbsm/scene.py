@@ -38,6 +38,13 @@ class TimeFunction:
         pts = np.asarray(s["points"])
         return float(np.interp(t, pts[:, 0], pts[:, 1]))
 
+    @property
+    def peak(self):
+        """max |f(t)| over all t."""
+        if self.kind == "table":
+            return float(np.abs(np.asarray(self.spec["points"])[:, 1]).max())
+        return 1.0
+
     def __repr__(self):
         extra = {k: v for k, v in self.spec.items() if k != "kind"}
         return f"{self.kind}{extra if extra else ''}"

@@ -14,7 +14,7 @@ from .errors import CaseError, InstabilityError
 from .output import ENERGY_FIELDS, ResultsWriter
 from .pipeline import Pipeline, build_pipeline
 from .scene import build_model
-from .timestep import critical_dt, omega_max_bound
+from .timestep import critical_dt, omega_max_bound, speed_bound
 
 # set per process by a launcher (Open MPI's, Hydra/PMI, PMIx); SLURM_NTASKS is not one of them,
 # since a serial step inside a multi-task allocation is legitimate
@@ -45,6 +45,7 @@ class Context:
     ledger: np.ndarray = field(default_factory=lambda: np.zeros(3))   # ek, es, ek_plain (local)
     work: np.ndarray = field(default_factory=lambda: np.zeros(3))     # external, damping, supports
     failure: object = None
+    penetration: float = 0.0  # deepest contact overlap so far / the smaller block's size (local)
 
 
 @dataclass
@@ -65,6 +66,8 @@ class RunSummary:
     migrations: int = 0
     rebalances: int = 0
     decomposition_time: float = 0.0
+    dt_source: str = ""          # what set dt: "bonds", "contacts", "velocity" or "user"
+    max_penetration: float = 0.0  # deepest contact overlap / the smaller block's size, over the run
 
     @property
     def block_steps_per_s(self):
@@ -81,7 +84,10 @@ class RunSummary:
 
 
 def choose_dt(case, model, dom, comm, dt_override=None, unsafe=False):
-    """(dt, bound): the automatic dt is safety * bound; a user dt above the bound is refused."""
+    """(dt, bound, source): the automatic dt is safety * bound, the stiffness bound from the bonds
+    or the contacts, or less where the a priori speed bound would move a vertex more than a
+    quarter of the contact margin per step (source "velocity"); a user dt above the stiffness
+    bound is refused."""
     from mpi4py import MPI
 
     own = dom.gid[:dom.n_own]
@@ -93,13 +99,20 @@ def choose_dt(case, model, dom, comm, dt_override=None, unsafe=False):
     w, w_bonds, w_contacts = local
     xi_c = float(model.contacts.xi.max()) if model.contacts is not None else 0.0
     bound = critical_dt(w, case["damping"]["mass"], case["damping"]["local"], xi_c)
+    source = "contacts" if w_contacts > w_bonds else "bonds"
     dt = dt_override if dt_override is not None else case["time"]["dt"]
     src = case["source"]
     if dt == "auto":
         if not math.isfinite(bound):
             raise CaseError(src, "time.dt", "nothing in the scene bounds the time step (no bonds, no contacts): "
                             "give dt in seconds")
-        return case["time"]["safety"] * bound, bound
+        dt = case["time"]["safety"] * bound
+        if model.contacts is not None:
+            vmax = speed_bound(model)
+            margin = model.contacts.margin if model.contacts.margin is not None else 0.2 * model.size
+            if vmax > 0 and 0.25 * margin / vmax < dt:
+                dt, source = 0.25 * margin / vmax, "velocity"
+        return dt, bound, source
     if dt > bound and not unsafe:
         why = (f"contact stiffness ([contact] kn/ks or the blocks' E) alone limits it to "
                f"{critical_dt(w_contacts):.6g} s" if w_contacts >= w_bonds and w_contacts > 0
@@ -107,7 +120,7 @@ def choose_dt(case, model, dom, comm, dt_override=None, unsafe=False):
         raise CaseError(src, "time.dt", f"dt = {dt:.6g} s exceeds the stability bound {bound:.6g} s "
                         f"(2/omega_max, omega_max <= {w:.6g} rad/s; {why}); use dt <= {bound:.6g} "
                         "or \"auto\", or soften the contacts")
-    return float(dt), bound
+    return float(dt), bound, "user"
 
 
 class Gatherer:
@@ -224,7 +237,7 @@ def run_case(case, comm=None, out=None, end_time=None, steps=None, dt=None, quie
     t_setup = _time.perf_counter()
     model = build_model(case)
     dom = Domain(model, comm.rank, comm.size)
-    dt, bound = choose_dt(case, model, dom, comm, dt, unsafe_dt)
+    dt, bound, dt_source = choose_dt(case, model, dom, comm, dt, unsafe_dt)
     tm = case["time"]
     if steps is None and end_time is None:
         steps, end_time = tm["steps"], tm["end_time"]
@@ -252,6 +265,7 @@ def run_case(case, comm=None, out=None, end_time=None, steps=None, dt=None, quie
         output = OutputStage(writer, gatherer, dom, check, every, energy_every, oc["energies"])
         extra.append(output)
     pipeline = build_pipeline(model, dom, comm, extra, dt)
+    check.bind(pipeline)
     if writer is not None:
         output.bind(pipeline)
     redecomposition = None
@@ -263,6 +277,7 @@ def run_case(case, comm=None, out=None, end_time=None, steps=None, dt=None, quie
         """The pipeline of a new decomposition; the checks and output follow the new domain."""
         check.dom = new
         pipe = build_pipeline(model, new, comm, extra, dt)
+        check.bind(pipe)
         if writer is not None:
             output.dom = new
             output.gatherer = Gatherer(comm, new, model)
@@ -324,6 +339,10 @@ def run_case(case, comm=None, out=None, end_time=None, steps=None, dt=None, quie
             bar.n = nsteps
             bar.close()
     wall = _time.perf_counter() - wall0
+    penetration = ctx.penetration
+    if comm.size > 1:
+        from mpi4py import MPI
+        penetration = comm.allreduce(penetration, op=MPI.MAX)
     if writer is not None:
         if (nsteps % output.frame_every) != 0:
             output.frame(nsteps, nsteps * dt)
@@ -341,7 +360,8 @@ def run_case(case, comm=None, out=None, end_time=None, steps=None, dt=None, quie
                       energies=check.values, pipeline=pipeline,
                       migrations=redecomposition.migrations if redecomposition else 0,
                       rebalances=redecomposition.rebalances if redecomposition else 0,
-                      decomposition_time=redecomposition.time if redecomposition else 0.0)
+                      decomposition_time=redecomposition.time if redecomposition else 0.0,
+                      dt_source=dt_source, max_penetration=penetration)
 
 
 def scene_pipeline(case, comm=None, with_output=False):

@@ -140,6 +140,36 @@ def omega_max_bound(model, blocks=None, parts=False):
     return (total, top(rows), top(crow)) if parts else total
 
 
+def speed_bound(model):
+    """A priori bound on the speed of any vertex during the run (contact scenes):
+        v_i <= sqrt(|v0_i|^2 + 2 |g| dH_i) + |omega0_i| R_i,    v_max = 2 max_i v_i
+    with dH_i the height block i can fall (its centroid above the scene's lowest vertex along g)
+    and prescribed (moving support) speeds at their peak; the factor 2 covers a light block struck
+    by a heavy one (it leaves with up to twice the striker's speed). Loads other than gravity and
+    chains of collisions that pass momentum on can exceed it: the run still checks every step."""
+    owner = np.repeat(np.arange(model.nblocks), np.diff(model.offsets))
+    rel = model.vertices - model.centroid[owner]
+    radius = np.zeros(model.nblocks)
+    np.maximum.at(radius, owner, np.hypot(rel[:, 0], rel[:, 1]))
+    v0 = model.velocity0 if model.velocity0 is not None else np.zeros((3, model.nblocks))
+    fall = np.zeros(model.nblocks)
+    if model.gravity is not None and np.any(model.gravity):
+        g = np.asarray(model.gravity, float)
+        down = g / np.linalg.norm(g)
+        # x . down grows downwards: the lowest vertex has the largest
+        fall = 2.0 * np.linalg.norm(g) * np.maximum((model.vertices @ down).max() - model.centroid @ down, 0.0)
+    free = model.free.any(axis=0)
+    v = np.sqrt(v0[0] ** 2 + v0[1] ** 2 + fall) + np.abs(v0[2]) * radius
+    top = float(v[free].max()) if free.any() else 0.0
+    moving = model.prescribed_group >= 0
+    if moving.any():
+        pv = model.prescribed_velocity
+        peak = np.array([model.functions[k].peak for k in model.prescribed_group[moving]])
+        top = max(top, float(((np.hypot(pv[0, moving], pv[1, moving]) + np.abs(pv[2, moving]) * radius[moving])
+                             * peak).max()))
+    return 2.0 * top
+
+
 def critical_dt(omega_max, alpha=0.0, alpha_local=0.0, xi_contact=0.0):
     """xi_contact: the largest damping ratio of the contact dashpots (restitution < 1)."""
     if omega_max <= 0.0:

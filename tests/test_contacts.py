@@ -270,8 +270,19 @@ def test_a_block_faster_than_the_margin_per_step_is_an_error(tmp_path):
     from conftest import run_cli
     p = tmp_path / "fast.toml"
     p.write_text(COLLIDE.replace("velocity = [1.0, 0.0]", "velocity = [1.0e5, 0.0]"))
-    r = run_cli(p, "--no-output", cwd=tmp_path)
+    # a user dt below the stiffness bound: 1 m per step, five times half the margin
+    r = run_cli(p, "--no-output", "--dt", "1e-5", cwd=tmp_path)
     assert r.returncode == 3 and "dt is too large for the velocity" in r.stderr and "Traceback" not in r.stderr
+
+
+def test_an_impact_the_contact_cannot_stop_is_reported(tmp_path):
+    from conftest import run_cli
+    p = tmp_path / "fast.toml"
+    # 1e5 m/s: the automatic dt follows the speed, but the blocks would need to overlap by
+    # v sqrt(m_eff / K) = 141 m to stop: stopped when the overlap passes a quarter of their size
+    p.write_text(COLLIDE.replace("velocity = [1.0, 0.0]", "velocity = [1.0e5, 0.0]"))
+    r = run_cli(p, "--no-output", cwd=tmp_path)
+    assert r.returncode == 3 and "too soft for this impact" in r.stderr and "blocks 0 and 1" in r.stderr
 
 
 def test_user_dt_above_the_contact_bound_is_refused(tmp_path):
