@@ -178,6 +178,8 @@ def build_model(case):
 
     names = list(case["materials"])
     material = np.full(nb, names.index(case["geometry"]["material"]), dtype=np.int64)
+    for k, blk in enumerate(case["blocks"]):  # an explicit [[block]] keeps its own material
+        material[part == k + 1] = names.index(blk["material"])
     for i, reg in enumerate(case["material_regions"]):
         ids = select_blocks(reg["select"], centroid, groups, src, f"material_region[{i}].select")
         material[ids] = names.index(reg["material"])

@@ -10,7 +10,7 @@ from parrbsm.generators import brick_blocks, grid_blocks, voronoi_blocks
 from parrbsm.interfaces import find_shared_edges
 from parrbsm.polygons import polygon_defects, polygon_properties
 from parrbsm.scene import build_model
-from conftest import BASE
+from conftest import BASE, CASES
 
 
 def _props(poly):
@@ -127,3 +127,12 @@ def test_vtk_polygons(tmp_path):
     model = build_model(parse_case(_mesh_text("poly.vtk"), str(tmp_path / "m.toml")))
     assert model.nblocks == 2 and model.bonds.count == 1
     assert model.area[0] == pytest.approx(1.25)
+
+
+def test_an_explicit_block_keeps_its_own_material():
+    from parrbsm.case import load_case
+    from parrbsm.scene import build_model
+    m = build_model(load_case(CASES / "beam_impact.toml"))
+    # the striker: 0.4 x 0.4 m of steel (7850 kg/m^3), not the beam's concrete
+    assert m.mass[0, -1] == pytest.approx(7850.0 * 0.16)
+    assert m.E[-1] == 200.0e9
