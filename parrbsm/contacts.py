@@ -142,6 +142,16 @@ def _tributary_length(vcur, tcur, elen, oA, nA, k, j):
 
 
 @njit(cache=True)
+def _stored_shear(vcur, tcur, elen, oA, nA, k, e, fs, ks, thickness, corner):
+    """Elastic energy fs^2 / (2 K_s) of vertex k's shear spring on edge e (tapered as in contact_forces)."""
+    Lc = _tributary_length(vcur, tcur, elen, oA, nA, k, e)
+    u = (vcur[k, 0] - vcur[e, 0]) * tcur[e, 0] + (vcur[k, 1] - vcur[e, 1]) * tcur[e, 1]
+    f = min(1.0, max(0.0, 0.5 + min(u, elen[e] - u) / (2.0 * corner)))
+    Ks = ks * thickness * Lc * f
+    return 0.5 * fs * fs / Ks if Ks > 0.0 else 0.0
+
+
+@njit(cache=True)
 def _entry_edge(vcur, tcur, elen, oA, nA, k, oB, nB, corner):
     """Edge of B for a new contact of vertex k of A (inside B): the shallowest edge, except that
     among edges within `corner` of the shallowest the one that faces an edge of A at the vertex
@@ -260,6 +270,10 @@ def contact_forces(q, v, vcur, tcur, elen, voff, radius, pa, pb, pslot, hedge, h
                     hedge[s] = e  # >= 0: the contact edge; <= -2: the edge that separated them
                 if e < 0:
                     if was >= 0:
+                        if hshear[s] != 0.0:
+                            # a cohesive contact that opens loses its shear spring's energy: to the
+                            # dissipated work, as a bond that breaks (friction alone leaves none)
+                            lost += _stored_shear(vcur, tcur, elen, oA, nA, k, was, hshear[s], ks, thickness, corner)
                         hforce[s] = 0.0
                         hshear[s] = 0.0
                     continue
