@@ -14,7 +14,7 @@ from .errors import CaseError, InstabilityError
 from .output import ENERGY_FIELDS, ResultsWriter
 from .pipeline import Pipeline, build_pipeline
 from .scene import build_model
-from .timestep import critical_dt, omega_max_bound, speed_bound
+from .timestep import critical_dt, impact_penetration, omega_max_bound, speed_bound
 
 # set per process by a launcher (Open MPI's, Hydra/PMI, PMIx); SLURM_NTASKS is not one of them,
 # since a serial step inside a multi-task allocation is legitimate
@@ -108,6 +108,14 @@ def choose_dt(case, model, dom, comm, dt_override=None, unsafe=False):
                             "give dt in seconds")
         dt = case["time"]["safety"] * bound
         if model.contacts is not None:
+            frac, blk, v, delta = impact_penetration(model)
+            limit = case["checks"]["penetration"]
+            if frac > limit:
+                raise CaseError(src, "initial_velocity", (
+                    f"block {blk} reaches {v:.4g} m/s (its initial speed and fall): even its stiffest contact "
+                    f"would let it overlap what it hits by about {delta:.3g} m, {frac:.2g} of its size, beyond "
+                    f"[checks] penetration = {limit:g}; make the contact {(frac / limit) ** 2:.3g} times stiffer "
+                    "([contact] kn or penalty, or the blocks' E), or lower the speed"))
             vmax = speed_bound(model)
             margin = model.contacts.margin if model.contacts.margin is not None else 0.2 * model.size
             if vmax > 0 and 0.25 * margin / vmax < dt:

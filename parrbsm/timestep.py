@@ -84,10 +84,19 @@ def contact_rows(model):
     at arms r_i, r_j adds K b b^T, b = (e, r_i x e, -e, -r_j x e), so its row for a DOF of block i
     is at most K max(1/sqrt(m_i), R_i/sqrt(I_i)) (sqrt2/sqrt(m_i) + R_i/sqrt(I_i) + S_j), with
     S_j the same sum for the lightest free partner."""
+    if model.contacts is None or model.nblocks == 0:
+        return np.zeros(model.nblocks)
+    K, counts, m, I, R, free = contact_springs(model)
+    S = np.where(free, math.sqrt(2.0) / np.sqrt(m) + R / np.sqrt(I), 0.0)
+    rows = 2 * counts * K * np.maximum(1.0 / np.sqrt(m), R / np.sqrt(I)) * (S + S.max())
+    return np.where(free, rows, 0.0)
+
+
+def contact_springs(model):
+    """Per block: the stiffest vertex contact spring K = (k_n + k_s) t L_c it can meet (L_c half its
+    longest edge), its vertex count, mass, inertia, bounding radius and whether it is free."""
     tab = model.contacts
     nb = model.nblocks
-    if tab is None or nb == 0:
-        return np.zeros(nb)
     from .interfaces import kawai_constants
     from .interfaces import block_edges
     counts = np.diff(model.offsets)
@@ -99,7 +108,6 @@ def contact_rows(model):
     np.maximum.at(Lc, owner, 0.5 * np.hypot(*(model.vertices[nxt] - model.vertices).T))
     m, I = model.mass[0], model.mass[2]
     free = model.free.any(axis=0)
-    S = np.where(free, math.sqrt(2.0) / np.sqrt(m) + R / np.sqrt(I), 0.0)
     h = 0.5 * np.sqrt(model.area)
     t = model.case["model"]["thickness"]
     mat = model.material
@@ -118,9 +126,22 @@ def contact_rows(model):
             kn, ks = kawai_constants(model.E.max(), model.nu.max(), h[sel] + h.min(),
                                      model.case["model"]["formulation"], pen)
             k[sel] = np.maximum(k[sel], kn + ks)
-    K = k * t * Lc
-    rows = 2 * counts * K * np.maximum(1.0 / np.sqrt(m), R / np.sqrt(I)) * (S + S.max())
-    return np.where(free, rows, 0.0)
+    return k * t * Lc, counts, m, I, R, free
+
+
+def impact_penetration(model):
+    """A priori overlap of the worst impact, as (fraction of the block's size 2R, block, speed,
+    overlap): a block at speed v (initial speed and its fall under gravity, see speed_bound)
+    meeting a fixed face with its stiffest contact, K = 2 K_vertex (a whole edge):
+        delta = v sqrt(m / K)."""
+    if model.contacts is None or model.nblocks == 0:
+        return 0.0, -1, 0.0, 0.0
+    K, _, m, _, R, free = contact_springs(model)
+    v = block_speeds(model)
+    delta = v * np.sqrt(m / (2.0 * K))
+    frac = np.where(free, delta / (2.0 * R), 0.0)
+    i = int(np.argmax(frac))
+    return float(frac[i]), i, float(v[i]), float(delta[i])
 
 
 def omega_max_bound(model, blocks=None, parts=False):
@@ -147,20 +168,10 @@ def speed_bound(model):
     and prescribed (moving support) speeds at their peak; the factor 2 covers a light block struck
     by a heavy one (it leaves with up to twice the striker's speed). Loads other than gravity and
     chains of collisions that pass momentum on can exceed it: the run still checks every step."""
-    owner = np.repeat(np.arange(model.nblocks), np.diff(model.offsets))
-    rel = model.vertices - model.centroid[owner]
-    radius = np.zeros(model.nblocks)
-    np.maximum.at(radius, owner, np.hypot(rel[:, 0], rel[:, 1]))
-    v0 = model.velocity0 if model.velocity0 is not None else np.zeros((3, model.nblocks))
-    fall = np.zeros(model.nblocks)
-    if model.gravity is not None and np.any(model.gravity):
-        g = np.asarray(model.gravity, float)
-        down = g / np.linalg.norm(g)
-        # x . down grows downwards: the lowest vertex has the largest
-        fall = 2.0 * np.linalg.norm(g) * np.maximum((model.vertices @ down).max() - model.centroid @ down, 0.0)
+    v = block_speeds(model)
     free = model.free.any(axis=0)
-    v = np.sqrt(v0[0] ** 2 + v0[1] ** 2 + fall) + np.abs(v0[2]) * radius
     top = float(v[free].max()) if free.any() else 0.0
+    radius = _radius(model)
     moving = model.prescribed_group >= 0
     if moving.any():
         pv = model.prescribed_velocity
@@ -168,6 +179,28 @@ def speed_bound(model):
         top = max(top, float(((np.hypot(pv[0, moving], pv[1, moving]) + np.abs(pv[2, moving]) * radius[moving])
                              * peak).max()))
     return 2.0 * top
+
+
+def _radius(model):
+    owner = np.repeat(np.arange(model.nblocks), np.diff(model.offsets))
+    rel = model.vertices - model.centroid[owner]
+    radius = np.zeros(model.nblocks)
+    np.maximum.at(radius, owner, np.hypot(rel[:, 0], rel[:, 1]))
+    return radius
+
+
+def block_speeds(model):
+    """Per block: sqrt(|v0|^2 + 2 |g| dH) + |omega0| R, the fastest a vertex of it can move from
+    its own initial motion and fall (dH: its centroid's height above the scene's lowest vertex)."""
+    radius = _radius(model)
+    v0 = model.velocity0 if model.velocity0 is not None else np.zeros((3, model.nblocks))
+    fall = np.zeros(model.nblocks)
+    if model.gravity is not None and np.any(model.gravity):
+        g = np.asarray(model.gravity, float)
+        down = g / np.linalg.norm(g)
+        # x . down grows downwards: the lowest vertex has the largest
+        fall = 2.0 * np.linalg.norm(g) * np.maximum((model.vertices @ down).max() - model.centroid @ down, 0.0)
+    return np.sqrt(v0[0] ** 2 + v0[1] ** 2 + fall) + np.abs(v0[2]) * radius
 
 
 def critical_dt(omega_max, alpha=0.0, alpha_local=0.0, xi_contact=0.0):

@@ -166,44 +166,55 @@ def fmt(x, spec=".3g"):
     return "" if x is None or (isinstance(x, float) and math.isnan(x)) else format(x, spec)
 
 
-def penalty_table(out):
-    """dt and wall time to a fixed simulated time against the bond penalty p (bonded cantilever)."""
+def penalty_table(folder):
+    """dt and wall time to a fixed simulated time against the penalty factor p: bond penalty of a
+    bonded cantilever, contact penalty of a loose stack."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    rows = []
     T = 0.02
-    for p in (1.0, 10.0, 1e2, 1e3, 1e4, 1e5, 1e6):
-        text = (head("penalty") + '[geometry]\nkind = "grid"\nsize = [2.0, 0.4]\ncells = [20, 4]\n'
-                + ROCK.format(E=1e9, rho=2000.0) + f"[model]\npenalty = {p!r}\n[gravity]\ng = [0.0, -9.81]\n"
-                "[[fixed]]\nselect = { box = [0.0, 0.0, 0.1, 0.4] }\n[time]\nend_time = 0.02\n" + out(end=T))
-        r = run_outcome(text, "penalty")
-        r["p"] = p
-        rows.append(r)
-        print(f"  p = {p:g}: dt = {r['dt']:.4g} s, {r['steps']} steps to {T} s, wall {r['wall']:.2f} s, {r['outcome']}")
-    fig, ax = plt.subplots(1, 2, figsize=(9.5, 3.8))
-    ps = [r["p"] for r in rows]
-    ax[0].loglog(ps, [r["dt"] for r in rows], "o-", label="automatic dt")
-    ax[0].loglog(ps, [rows[0]["dt"] / math.sqrt(p) for p in ps], "k:", label="dt(1) / sqrt(p)")
-    ax[0].set_xlabel("penalty factor p")
-    ax[0].set_ylabel("dt [s]")
-    ax[0].legend(fontsize=8)
-    ax[1].loglog(ps, [r["wall"] for r in rows], "s-", color="C1", label=f"wall time to t = {T} s")
-    ax[1].loglog(ps, [rows[0]["wall"] * math.sqrt(p) for p in ps], "k:", label="wall(1) sqrt(p)")
-    ax[1].set_xlabel("penalty factor p")
-    ax[1].set_ylabel("wall time [s]")
-    ax[1].legend(fontsize=8)
-    for a in ax:
-        a.grid(alpha=0.3, which="both")
-    fig.suptitle("bonded cantilever 20 x 4 blocks: the cost of a stiff penalty in an explicit scheme")
-    fig.tight_layout()
-    fig.savefig(out / "penalty.png", dpi=110)
-    plt.close(fig)
+    scenes = {
+        "bonded cantilever 20 x 4 (bond penalty)": lambda p: (
+            head("penalty") + '[geometry]\nkind = "grid"\nsize = [2.0, 0.4]\ncells = [20, 4]\n'
+            + ROCK.format(E=1e9, rho=2000.0) + f"[model]\npenalty = {p!r}\n[gravity]\ng = [0.0, -9.81]\n"
+            f"[[fixed]]\nselect = {{ box = [0.0, 0.0, 0.1, 0.4] }}\n[time]\nend_time = {T!r}\n" + out(end=T)),
+        "loose stack of 5 (contact penalty)": lambda p: (
+            head("penalty") + ground() + "".join(box(0.0, 0.5 * k, 1.0, 0.5) for k in range(5))
+            + ROCK.format(E=1e9, rho=2000.0) + f"[contact]\npenalty = {p!r}\nrestitution = 0.5\n"
+            "[gravity]\ng = [0.0, -9.81]\n[[fixed]]\nselect = { ids = [0] }\n"
+            f"[time]\nend_time = {T!r}\n" + out(end=T)),
+    }
+    ps = (1.0, 10.0, 1e2, 1e3, 1e4, 1e5, 1e6)
+    run_outcome(scenes["loose stack of 5 (contact penalty)"](1.0), "warm-up")  # numba caches out of the timings
     lines = ["## dt and wall time against the penalty factor", "",
-             f"`python scripts/stress_suite.py --penalty-table`: bonded cantilever of 20 x 4 blocks, E = 1 GPa, to "
-             f"t = {T} s.", "", "| p | dt [s] | steps | wall [s] | outcome |", "|---:|---:|---:|---:|---|"]
-    lines += [f"| {r['p']:g} | {r['dt']:.4g} | {r['steps']} | {r['wall']:.3f} | {r['outcome']} |" for r in rows]
+             f"`python scripts/stress_suite.py --penalty-table`: E = 1 GPa, to t = {T} s of simulated time, at the "
+             "automatic dt (symplectic Euler, explicit: dt ~ 1/sqrt(p), so the wall time ~ sqrt(p)).", "",
+             "| scene | p | dt [s] | steps | wall [s] | wall / wall(p = 1) | outcome |",
+             "|---|---:|---:|---:|---:|---:|---|"]
+    fig, ax = plt.subplots(1, 2, figsize=(10, 3.9))
+    for c, (label, make) in enumerate(scenes.items()):
+        rows = []
+        for p in ps:
+            r = run_outcome(make(p), "penalty")
+            rows.append(r)
+            print(f"  {label}, p = {p:g}: dt = {r['dt']:.4g} s, {r['steps']} steps, wall {r['wall']:.2f} s, {r['outcome']}")
+            lines.append(f"| {label} | {p:g} | {r['dt']:.4g} | {r['steps']} | {r['wall']:.3f} | "
+                         f"{r['wall'] / rows[0]['wall']:.3g} | {r['outcome']} |")
+        ax[0].loglog(ps, [r["dt"] for r in rows], "o-", color=f"C{c}", label=label)
+        ax[0].loglog(ps, [rows[0]["dt"] / math.sqrt(p) for p in ps], ":", color=f"C{c}")
+        ax[1].loglog(ps, [r["wall"] for r in rows], "s-", color=f"C{c}", label=label)
+        ax[1].loglog(ps, [rows[0]["wall"] * math.sqrt(p) for p in ps], ":", color=f"C{c}")
+    ax[0].set_ylabel("automatic dt [s] (dotted: dt(1) / sqrt(p))")
+    ax[1].set_ylabel(f"wall time to t = {T} s [s] (dotted: sqrt(p))")
+    for a in ax:
+        a.set_xlabel("penalty factor p")
+        a.grid(alpha=0.3, which="both")
+        a.legend(fontsize=7)
+    fig.suptitle("the cost of a stiff penalty in the explicit scheme")
+    fig.tight_layout()
+    fig.savefig(folder / "penalty.png", dpi=110)
+    plt.close(fig)
     lines += ["", "![dt against p](penalty.png)", ""]
     return lines
 

@@ -275,12 +275,17 @@ def test_a_block_faster_than_the_margin_per_step_is_an_error(tmp_path):
     assert r.returncode == 3 and "dt is too large for the velocity" in r.stderr and "Traceback" not in r.stderr
 
 
-def test_an_impact_the_contact_cannot_stop_is_reported(tmp_path):
+def test_an_impact_the_contact_cannot_stop_is_refused_or_stopped(tmp_path):
     from conftest import run_cli
     p = tmp_path / "fast.toml"
-    # 1e5 m/s: the automatic dt follows the speed, but the blocks would need to overlap by
-    # v sqrt(m_eff / K) = 141 m to stop: stopped when the overlap passes a quarter of their size
+    # 1e5 m/s: the blocks would need to overlap by about v sqrt(m / K) = 100 m to stop: refused
     p.write_text(COLLIDE.replace("velocity = [1.0, 0.0]", "velocity = [1.0e5, 0.0]"))
+    r = run_cli(p, "--no-output", cwd=tmp_path)
+    assert r.returncode == 2 and "[initial_velocity]" in r.stderr and "times stiffer" in r.stderr
+    # 100 m/s head on: the set-up estimate (0.08 of the size, against a fixed face) passes a limit of
+    # 0.1, the closing speed of both blocks overlaps them by 0.135: stopped in the run
+    p.write_text(COLLIDE.replace("velocity = [1.0, 0.0]", "velocity = [100.0, 0.0]")
+                 .replace("velocity = [-1.0, 0.0]", "velocity = [-100.0, 0.0]") + "[checks]\npenetration = 0.1\n")
     r = run_cli(p, "--no-output", cwd=tmp_path)
     assert r.returncode == 3 and "too soft for this impact" in r.stderr and "blocks 0 and 1" in r.stderr
 

@@ -1,0 +1,172 @@
+"""Numerical stability on stiff and extreme scenes: at the automatic dt a run is stable, refused at
+set-up, or stopped by the solver with a message; never an unnoticed blow-up. The dt bound is a
+priori valid as the scene changes (rotations, new contacts)."""
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings, strategies as st
+
+from parrbsm.case import parse_case
+from parrbsm.scene import build_model
+from parrbsm.stress import run_outcome
+from parrbsm.timestep import omega_max_bound
+
+
+def box(x0, y0, w, h, material="rock"):
+    return (f"[[block]]\nvertices = [[{x0!r}, {y0!r}], [{x0 + w!r}, {y0!r}], [{x0 + w!r}, {y0 + h!r}], "
+            f"[{x0!r}, {y0 + h!r}]]\nmaterial = \"{material}\"\n")
+
+
+def materials(E, rho, ratio):
+    return (f"[materials.rock]\nE = {E!r}\nnu = 0.2\nrho = {rho!r}\n"
+            f"[materials.odd]\nE = {E!r}\nnu = 0.2\nrho = {rho * ratio!r}\n")
+
+
+@st.composite
+def extreme_scene(draw):
+    """A small scene with stiffness, mass, size, speed and friction drawn over wide ranges."""
+    E = 10.0 ** draw(st.floats(6, 12))
+    rho = 10.0 ** draw(st.floats(2, 4))
+    ratio = 10.0 ** draw(st.floats(-6, 6))       # mass contrast of the odd block
+    size = 10.0 ** draw(st.floats(-3, 1))        # block size [m]
+    aspect = 10.0 ** draw(st.floats(0, 3))       # slivers
+    speed = 10.0 ** draw(st.floats(-2, 3))       # impact speed [m/s]
+    spin = draw(st.floats(-1, 1)) * 10.0 ** draw(st.floats(0, 4))
+    friction = draw(st.floats(0, 89))
+    restitution = draw(st.floats(0.2, 1.0))
+    penalty = 10.0 ** draw(st.floats(0, 6))
+    kind = draw(st.sampled_from(["loose", "bonded"]))
+    w, h = size, size / aspect
+    text = '[case]\nname = "hyp"\n' + materials(E, rho, ratio)
+    if kind == "loose":
+        text += box(-5 * size, -size, 10 * size, size)
+        text += box(0.0, 0.0, w, h, "odd") + box(0.1 * w, h + 0.05 * size, w, h)
+        text += (f"[contact]\nfriction = {friction!r}\nrestitution = {restitution!r}\npenalty = {penalty!r}\n"
+                 "[[fixed]]\nselect = { ids = [0] }\n"
+                 f"[[initial_velocity]]\nselect = {{ ids = [2] }}\nvelocity = [0.0, {-speed!r}]\nangular = {spin!r}\n")
+    else:
+        text += (f'[geometry]\nkind = "grid"\nsize = [{4 * w!r}, {2 * h!r}]\ncells = [4, 2]\nmaterial = "rock"\n'
+                 f"[[material_region]]\nselect = {{ ids = [5] }}\nmaterial = \"odd\"\n[model]\npenalty = {penalty!r}\n"
+                 f"[[fixed]]\nselect = {{ ids = [0, 4] }}\n"
+                 f"[[initial_velocity]]\nselect = {{ ids = [3, 7] }}\nvelocity = [0.0, {-speed!r}]\nangular = {spin!r}\n")
+    return text + "[gravity]\ng = [0.0, -9.81]\n[time]\nsteps = 400\n[output]\nevery = 20\nvertices = false\n"
+
+
+@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(extreme_scene())
+def test_no_unnoticed_blow_up_at_the_automatic_dt(text):
+    r = run_outcome(text, "hyp")
+    assert r["outcome"] in ("stable", "refused", "stopped"), f"{r['outcome']}: {r['message']}\n{text}"
+    if r["outcome"] != "refused":
+        assert math.isfinite(r["dt"]) and r["dt"] > 0
+    if r["outcome"] == "stable":
+        assert r["energy_error"] <= 0.15
+
+
+def test_bonded_bound_holds_after_large_rotations_and_strain():
+    """The Gershgorin bound from the reference configuration also bounds the tangent stiffness of
+    a rotated, strained assembly (finite differences of the bond forces)."""
+    from parrbsm.bonds import bond_forces
+    from parrbsm.domain import Domain
+    text = ('[case]\nname = "rot"\n[geometry]\nkind = "voronoi"\nsize = [1.0, 1.0]\nblocks = 12\nseed = 3\n'
+            "[materials.rock]\nE = 1.0e9\nnu = 0.2\nrho = 2000.0\n[time]\nsteps = 1\n")
+    case = parse_case(text, "rot.toml")
+    model = build_model(case)
+    dom = Domain(model, 0, 1)
+    n = model.nblocks
+    w2 = omega_max_bound(model) ** 2
+    rng = np.random.default_rng(1)
+    for angle in (0.0, 0.7, math.pi / 2, 2.5):
+        q0 = dom.q.copy()
+        c, s = math.cos(angle), math.sin(angle)
+        x, y = model.centroid[:, 0], model.centroid[:, 1]
+        q0[0, :n] = c * x - s * y + 1e-4 * rng.standard_normal(n)  # rigid turn plus 1e-4 strain
+        q0[1, :n] = s * x + c * y + 1e-4 * rng.standard_normal(n)
+        q0[2, :n] = angle + 1e-4 * rng.standard_normal(n)
+
+        def force(q):
+            dom.contrib[:] = 0.0
+            bond_forces(q, dom.bond_a, dom.bond_b, dom.bond_normal, dom.bond_arm_a, dom.bond_arm_b, dom.bond_weight,
+                        dom.bond_kn, dom.bond_ks, dom.contrib, dom.traction)
+            f = np.zeros((3, n))
+            for k in range(dom.bond_a.size):
+                f[:, dom.bond_a[k]] += dom.contrib[2 * k]
+                f[:, dom.bond_b[k]] += dom.contrib[2 * k + 1]
+            return f.ravel()
+
+        K = np.zeros((3 * n, 3 * n))
+        h = 1e-7
+        for j in range(3 * n):
+            dq = np.zeros((3, n))
+            dq.ravel()[j] = h
+            qp, qm = q0.copy(), q0.copy()
+            qp[:, :n] += dq
+            qm[:, :n] -= dq
+            K[:, j] = -(force(qp) - force(qm)) / (2 * h)
+        minv = 1.0 / np.sqrt(model.mass.ravel())
+        A = minv[:, None] * 0.5 * (K + K.T) * minv[None, :]
+        assert np.linalg.eigvalsh(A).max() <= w2 * (1 + 1e-6), angle
+
+
+def test_contact_bound_holds_for_the_contacts_that_form():
+    """The a priori contact rows bound the tangent stiffness of the contacts a collapsing pile
+    actually forms (finite differences of the contact forces, history held fixed)."""
+    from parrbsm.bonds import assemble_forces
+    from parrbsm.domain import Domain
+    from parrbsm.pipeline import build_pipeline
+    from parrbsm.solver import Context, world
+    from parrbsm.timestep import critical_dt
+    blocks = [box(-3.0, -1.0, 6.0, 1.0)]
+    rng = np.random.default_rng(4)
+    for k in range(6):  # tilted, offset blocks falling onto each other
+        blocks.append(box(-0.3 + 0.1 * (k % 3) + 0.05 * rng.random(), 0.02 + 0.55 * k, 0.5 + 0.3 * rng.random(), 0.5))
+    text = ('[case]\nname = "pile"\n' + "".join(blocks) + materials(1e9, 2000.0, 1.0)
+            + "[contact]\nfriction = 30.0\nrestitution = 0.5\n[gravity]\ng = [0.0, -9.81]\n"
+            "[[fixed]]\nselect = { ids = [0] }\n[[initial_velocity]]\nselect = { ids = [1, 2, 3, 4, 5, 6] }\n"
+            "velocity = [0.3, -2.0]\nangular = 3.0\n[time]\nsteps = 1\n")
+    case = parse_case(text, "pile.toml")
+    model = build_model(case)
+    dom = Domain(model, 0, 1)
+    w = omega_max_bound(model)
+    dt = 0.9 * critical_dt(w, 0.0, 0.0, float(model.contacts.xi.max()))
+    pipe = build_pipeline(model, dom, world(), [], dt)
+    ctx = Context(dt=dt)
+    contact = next(s for s in pipe if s.name == "contacts")
+    n = model.nblocks
+    free = np.flatnonzero(model.free.ravel())
+    worst, most = 0.0, 0
+    for step in range(6000):
+        ctx.step, ctx.time = step, step * dt
+        for s in pipe:
+            s(ctx)
+        if step % 500 != 499 or contact.count == 0:
+            continue
+        most = max(most, contact.count)
+        saved = [a.copy() for a in (contact.hedge, contact.hanchor, contact.hforce, contact.hshear)]
+        q0 = dom.q.copy()
+
+        def force(q):
+            dom.q[:] = q
+            for a, b in zip((contact.hedge, contact.hanchor, contact.hforce, contact.hshear), saved):
+                a[:] = b
+            contact(ctx)
+            f = np.zeros((3, n))
+            assemble_forces(f, contact.contrib, contact.csr_ptr, contact.csr_slot)
+            return f.ravel()
+
+        h = 1e-9
+        K = np.zeros((free.size, free.size))
+        for col, j in enumerate(free):
+            qp, qm = q0.copy(), q0.copy()
+            qp.ravel()[j] += h
+            qm.ravel()[j] -= h
+            K[:, col] = -(force(qp) - force(qm))[free] / (2 * h)
+        force(q0)
+        dom.q[:] = q0
+        minv = 1.0 / np.sqrt(model.mass.ravel()[free])
+        A = minv[:, None] * 0.5 * (K + K.T) * minv[None, :]
+        worst = max(worst, np.linalg.eigvalsh(A).max() / w ** 2)
+    assert most >= 6  # the pile formed its contacts
+    assert 0.0 < worst <= 1.0
