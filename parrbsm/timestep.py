@@ -131,13 +131,16 @@ def contact_springs(model):
 
 def impact_penetration(model):
     """A priori overlap of the worst impact, as (fraction of the block's size 2R, block, speed,
-    overlap): a block at speed v (initial speed and its fall under gravity, see speed_bound)
-    meeting a fixed face with its stiffest contact, K = 2 K_vertex (a whole edge):
-        delta = v sqrt(m / K)."""
+    overlap): a block's translational kinetic energy (initial motion and fall under gravity, see
+    block_speeds) into its stiffest contact on a whole edge, K = 2 K_vertex, against a fixed face:
+        delta = v sqrt(m / K).
+    Spin is left to the run's own check: a spinning corner that strikes sheds most of its spin
+    into a bounce (a square at 10^4 rad/s overlaps 0.08 of its size, where putting all of its
+    rotational energy into the contact would predict 1.5)."""
     if model.contacts is None or model.nblocks == 0:
         return 0.0, -1, 0.0, 0.0
     K, _, m, _, R, free = contact_springs(model)
-    v = block_speeds(model)
+    v, _ = block_speeds(model, split=True)
     delta = v * np.sqrt(m / (2.0 * K))
     frac = np.where(free, delta / (2.0 * R), 0.0)
     i = int(np.argmax(frac))
@@ -189,9 +192,10 @@ def _radius(model):
     return radius
 
 
-def block_speeds(model):
+def block_speeds(model, split=False):
     """Per block: sqrt(|v0|^2 + 2 |g| dH) + |omega0| R, the fastest a vertex of it can move from
-    its own initial motion and fall (dH: its centroid's height above the scene's lowest vertex)."""
+    its own initial motion and fall (dH: its centroid's height above the scene's lowest vertex);
+    split=True: the translational speed and |omega0| apart."""
     radius = _radius(model)
     v0 = model.velocity0 if model.velocity0 is not None else np.zeros((3, model.nblocks))
     fall = np.zeros(model.nblocks)
@@ -200,7 +204,8 @@ def block_speeds(model):
         down = g / np.linalg.norm(g)
         # x . down grows downwards: the lowest vertex has the largest
         fall = 2.0 * np.linalg.norm(g) * np.maximum((model.vertices @ down).max() - model.centroid @ down, 0.0)
-    return np.sqrt(v0[0] ** 2 + v0[1] ** 2 + fall) + np.abs(v0[2]) * radius
+    v = np.sqrt(v0[0] ** 2 + v0[1] ** 2 + fall)
+    return (v, np.abs(v0[2])) if split else v + np.abs(v0[2]) * radius
 
 
 def critical_dt(omega_max, alpha=0.0, alpha_local=0.0, xi_contact=0.0):
