@@ -25,8 +25,9 @@ class StabilityCheck:
         self.tolerance = tolerance
         self.growth = growth
         self.snapshot_every = snapshot_every
-        self.local = np.zeros(6)
-        self.total = np.zeros(6)
+        self.local = np.zeros(7)  # the six energy terms, and 1 where a stop signal arrived
+        self.total = np.zeros(7)
+        self.stop_requested = lambda: False
         self.e0 = None
         self.scale = 0.0
         self.supplied = 0.0
@@ -47,12 +48,15 @@ class StabilityCheck:
         loc = self.local
         loc[0], loc[1], loc[2] = ctx.ledger[0], ctx.ledger[1], ctx.ledger[2]
         loc[3], loc[4], loc[5] = ctx.work[0], ctx.work[1], ctx.work[2]
+        loc[6] = 1.0 if self.stop_requested() else 0.0
         if self.comm.size > 1:
             self.comm.Allreduce(loc, self.total, op=MPI.SUM)
             tot = self.total
         else:
             tot = loc
-        ek, es, ekp, wext, wd, wbc = tot
+        ek, es, ekp, wext, wd, wbc = tot[:6]
+        if tot[6] > 0.0:
+            ctx.stop = True
         if self.e0 is None:
             self.e0 = ek + es
         err = ek + es - self.e0 - (wext + wd + wbc)

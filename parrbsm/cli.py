@@ -2,6 +2,7 @@
 
 import argparse
 import sys
+from pathlib import Path
 
 from .errors import CaseError, InstabilityError
 
@@ -28,7 +29,30 @@ def parser():
     p.add_argument("--pipeline", action="store_true", help="print the scene's stage list before running")
     p.add_argument("--dry-run", action="store_true", help="validate the case, print the pipeline, do not run")
     p.add_argument("-q", "--quiet", action="store_true", help="no progress bar and no summary line")
+    p.add_argument("--checkpoint-every", metavar="N|Ts",
+                   help="write a checkpoint every N steps, or every T seconds of simulated time (e.g. 0.5s)")
+    p.add_argument("--checkpoint", metavar="FILE", help="checkpoint file (default: the output's name, .ckpt.h5)")
+    p.add_argument("--restart", metavar="CHECKPOINT", help="continue from a checkpoint (any number of ranks)")
     return p
+
+
+def _every(text):
+    """--checkpoint-every: ("steps", N) or ("time", T)."""
+    if text is None:
+        return None
+    try:
+        if text.endswith("s"):
+            value = float(text[:-1])
+            if value > 0:
+                return "time", value
+        else:
+            value = int(text)
+            if value > 0:
+                return "steps", value
+    except ValueError:
+        pass
+    raise CaseError("command line", "--checkpoint-every", f"must be a step count N > 0 or a simulated time "
+                    f"such as 0.5s, got {text!r}")
 
 
 def _positive(name, value):
@@ -72,8 +96,10 @@ def main(argv=None):
                 print(f"pipeline of {case['name']} (rank 0 of {comm.size}):\n{pipe}")
             if args.dry_run:
                 return 0
+        every = _every(args.checkpoint_every)
         summary = run_case(case, comm, out=False if args.no_output else args.out, end_time=args.end_time,
-                           steps=args.steps, dt=args.dt, quiet=args.quiet, unsafe_dt=args.unsafe_dt)
+                           steps=args.steps, dt=args.dt, quiet=args.quiet, unsafe_dt=args.unsafe_dt,
+                           checkpoint=args.checkpoint, checkpoint_every=every, restart=args.restart)
         if rank == 0 and not args.quiet:
             print(summary.line())
             if summary.output and case.get("reference"):
@@ -97,6 +123,28 @@ def main(argv=None):
         if rank == 0:
             print("parrbsm: interrupted", file=sys.stderr)
         return 130
+    except Exception as exc:  # noqa: BLE001 - one rank's failure must end the whole job, not hang it
+        from .solver import Interrupted
+        if isinstance(exc, Interrupted):
+            if rank == 0:
+                where = f"; output closed: {exc.output}" if exc.output else ""
+                print(f"parrbsm: stopped by {exc}{where}", file=sys.stderr)
+            return 143 if exc.signame == "SIGTERM" else 130
+        return _rank_failed(exc, rank)
+
+
+def _rank_failed(exc, rank):
+    """An error on this rank only: name the rank and the cause, then end every rank (MPI Abort),
+    so that the job fails within seconds instead of the others waiting forever."""
+    import traceback
+    from mpi4py import MPI
+    comm = MPI.COMM_WORLD
+    where = traceback.extract_tb(exc.__traceback__)[-1]
+    print(f"parrbsm: rank {rank} of {comm.size} failed: {type(exc).__name__}: {exc} "
+          f"({Path(where.filename).name}:{where.lineno}); ending the job", file=sys.stderr, flush=True)
+    if comm.size > 1:
+        comm.Abort(1)
+    return 1
 
 
 def entry():

@@ -450,6 +450,7 @@ class ContactStage:
         self.hedge = np.zeros(0, np.int64)
         self.hanchor = np.zeros(0)
         self.hforce = np.zeros(0)
+        self.hshear = np.zeros(0)
         self.contrib = np.zeros((0, 3))
         self.csr_ptr = np.zeros(dom.n_own + 1, np.int64)
         self.csr_slot = np.zeros(0, np.int64)
@@ -539,7 +540,7 @@ class ContactStage:
         hedge = np.full(pslot[-1], -1, np.int64)
         hanchor = np.zeros(pslot[-1])
         hforce = np.zeros(pslot[-1])
-        self.hshear = np.zeros(pslot[-1])
+        old_shear, self.hshear = self.hshear, np.zeros(pslot[-1])
         if self.keys.size and keys.size:
             pos = np.minimum(np.searchsorted(self.keys, keys), self.keys.size - 1)
             same = np.flatnonzero(self.keys[pos] == keys)
@@ -549,22 +550,41 @@ class ContactStage:
                 src = np.repeat(self.pslot[old], lens) + _ranges(lens)
                 dst = np.repeat(pslot[same], lens) + _ranges(lens)
                 hedge[dst], hanchor[dst], hforce[dst] = self.hedge[src], self.hanchor[src], self.hforce[src]
+                self.hshear[dst] = old_shear[src]
         self.pa, self.pb, self.keys, self.pslot = pa.astype(np.int64), pb.astype(np.int64), keys, pslot
         self.hedge, self.hanchor, self.hforce = hedge, hanchor, hforce
-        self.contrib = np.zeros((2 * len(pa), 3))
-        # per own block: its pairs ordered by the partner's global id (keys are sorted)
+        self._layout()
+        self._springs()
+        self.qref = d.q[:3].copy()
+        self.rebuilds += 1
+        self.need_rebuild = False
+
+    def _layout(self):
+        """Force slots of the pairs, and per own block its pairs ordered by the partner's global
+        id (keys are sorted), for the assembly in global order."""
+        d, g = self.dom, self.dom.gid
+        self.contrib = np.zeros((2 * len(self.pa), 3))
         blk = np.concatenate([self.pa, self.pb])
-        slot = np.concatenate([2 * np.arange(len(pa)), 2 * np.arange(len(pa)) + 1])
+        slot = np.concatenate([2 * np.arange(len(self.pa)), 2 * np.arange(len(self.pa)) + 1])
         partner = np.concatenate([g[self.pb], g[self.pa]])
         own = blk < d.n_own
         blk, slot, partner = blk[own], slot[own], partner[own]
         o = np.lexsort((partner, blk))
         self.csr_slot = slot[o].astype(np.int64)
         self.csr_ptr = np.concatenate([[0], np.cumsum(np.bincount(blk, minlength=d.n_own))]).astype(np.int64)
+
+    def restore_pairs(self, keys, history, rebuilds):
+        """One rank's restart: the pairs of a checkpoint (sorted global keys) and their histories."""
+        d = self.dom
+        self.pa = d.g2l[keys // self.nglobal].astype(np.int64)
+        self.pb = d.g2l[keys % self.nglobal].astype(np.int64)
+        self.keys = keys.astype(np.int64)
+        nslot = np.diff(self.voff)[self.pa] + np.diff(self.voff)[self.pb]
+        self.pslot = np.concatenate([[0], np.cumsum(nslot)]).astype(np.int64)
+        self._fill_history(history, nslot)
+        self._layout()
         self._springs()
-        self.qref = d.q[:3].copy()
-        self.rebuilds += 1
-        self.need_rebuild = False
+        self.rebuilds = rebuilds
 
     def _springs(self):
         t = self.tab
@@ -633,6 +653,17 @@ class ContactStage:
         self.keys = g[self.pa] * self.nglobal + g[self.pb]
         nslot = np.diff(self.voff)[self.pa] + np.diff(self.voff)[self.pb]
         self.pslot = np.concatenate([[0], np.cumsum(nslot)]).astype(np.int64)
+        self._fill_history(history, nslot)
+        self.contrib = plan.contrib
+        self.csr_ptr, self.csr_slot = plan.csr_ptr, plan.csr_slot
+        self._springs()
+        self.qref = d.q[:3].copy()
+        self.rebuilds = rebuilds
+        self.need_rebuild = False
+
+    def _fill_history(self, history, nslot):
+        """Slot histories of this rank's pairs from a global history (keys, slot start, edge within
+        its block, anchor, normal force, shear force); pairs not in it start untouched."""
         n = self.pslot[-1]
         self.hedge = np.full(n, -1, np.int64)
         self.hanchor, self.hforce, self.hshear = np.zeros(n), np.zeros(n), np.zeros(n)
@@ -653,12 +684,6 @@ class ContactStage:
                                       np.repeat(self.pa[same], lens))
                 self.hedge[dst] = np.where(rel >= 0, self.voff[edge_block] + rel, -1)
                 self.hanchor[dst], self.hforce[dst], self.hshear[dst] = hanchor[src], hforce[src], hshear[src]
-        self.contrib = plan.contrib
-        self.csr_ptr, self.csr_slot = plan.csr_ptr, plan.csr_slot
-        self._springs()
-        self.qref = d.q[:3].copy()
-        self.rebuilds = rebuilds
-        self.need_rebuild = False
 
     def history(self):
         """This rank's pair histories in the form install() takes (edges relative to blocks)."""

@@ -53,6 +53,9 @@ class ResultsWriter:
         if comm.rank != 0:
             return
         self.path.parent.mkdir(parents=True, exist_ok=True)
+        self.prev = self.part.with_name(self.part.name + ".prev")
+        if self.part.exists():  # a killed run's output: kept aside for a restart to take over
+            os.replace(self.part, self.prev)
         h5 = self.h5 = h5py.File(self.part, "w")
         for k, v in meta.items():
             h5.attrs[k] = v
@@ -159,6 +162,53 @@ class ResultsWriter:
             off[k:] = n0 + np.cumsum(counts)
         self._frames, self._contacts, self._pending_bytes = [], [], 0
 
+    def adopt(self, step, time, dt):
+        """A restart at `step`: take over the frames up to it (and the energy rows before it) from
+        the file the interrupted run left at this path (whole, or still .part), so the run ends
+        with one output. Nothing to take when there is none."""
+        if self.h5 is None:
+            return
+        old = next((p for p in (self.path, self.prev) if p.exists()), None)
+        if old is None:
+            return
+        try:
+            src = h5py.File(old, "r")
+        except OSError:  # a killed run's file that HDF5 cannot open: its frames are lost, not the run
+            return
+        with src:
+            fr = src["frames"]
+            keep = int(np.searchsorted(fr["step"][()], step, side="right"))
+            for name in self.h5["frames"]:
+                if name in fr:
+                    data = fr[name][:keep]
+                    ds = self.h5["frames"][name]
+                    ds.resize(len(data), axis=0)
+                    ds[:] = data
+            self.frames = keep
+            if "contacts" in src and keep:
+                c = src["contacts"]
+                n = int(c["offset"][keep])
+                g = self.h5.require_group("contacts")
+                for name in c:
+                    data = c[name][:keep + 1] if name == "offset" else c[name][:n]
+                    g.create_dataset(name, data=data, maxshape=(None,) + data.shape[1:],
+                                     chunks=(1024 if name == "offset" else 4096,) + data.shape[1:])
+            if "energy" in src and "energy" in self.h5:
+                e = src["energy"]
+                rows = int(np.searchsorted(e["time"][()], time - 0.5 * dt))
+                for name in self.h5["energy"]:
+                    ds = self.h5["energy"][name]
+                    ds.resize(rows, axis=0)
+                    ds[:] = e[name][:rows]
+
+    def flush(self):
+        """Everything so far onto disk (at checkpoints: a killed run's .part then holds them)."""
+        if self.h5 is not None:
+            self._flush_frames()
+            if "energy" in self.h5:
+                self._flush_energy()
+            self.h5.flush()
+
     def write_breaks(self, breaks, model):
         """Bond failures: time, bond, Gauss point, mode (1 tension, 2 shear) and where."""
         g = self.h5.require_group("fracture")
@@ -216,6 +266,8 @@ class ResultsWriter:
             tmp.write_text(xdmf_text(self.path.name, self.model, times, self.settings))
             os.replace(tmp, xdmf)
         os.replace(self.part, self.path)
+        if self.prev.exists():
+            self.prev.unlink()
 
 
 def _slab(h5name, dataset, frame, frames, shape, comp=None):

@@ -45,6 +45,7 @@ class Context:
     ledger: np.ndarray = field(default_factory=lambda: np.zeros(3))   # ek, es, ek_plain (local)
     work: np.ndarray = field(default_factory=lambda: np.zeros(3))     # external, damping, supports
     failure: object = None
+    stop: bool = False        # a stop signal reached some rank (set by the checks' reduction)
     penetration: float = 0.0  # deepest contact overlap so far / the smaller block's size (local)
 
 
@@ -239,13 +240,23 @@ class OutputStage:
 
 
 def run_case(case, comm=None, out=None, end_time=None, steps=None, dt=None, quiet=True, unsafe_dt=False,
-             progress=None):
-    """Run a validated case; returns a RunSummary (rank 0 has the full figures)."""
+             progress=None, checkpoint=None, checkpoint_every=None, restart=None):
+    """Run a validated case; returns a RunSummary (rank 0 has the full figures).
+
+    checkpoint: the checkpoint file (default NAME.ckpt.h5 beside the output); checkpoint_every:
+    ("steps", n) or ("time", t); restart: a checkpoint to continue from (on any rank count). A
+    SIGTERM or SIGINT writes a checkpoint, closes the output and raises Interrupted."""
     comm = comm or world()
     t_setup = _time.perf_counter()
     model = build_model(case)
-    dom = Domain(model, comm.rank, comm.size)
+    state = None
+    if restart is not None:
+        from .checkpoint import read_checkpoint
+        state = read_checkpoint(restart, case)
+    dom, redecomposition = _initial_domain(model, comm, state)
     dt, bound, dt_source = choose_dt(case, model, dom, comm, dt, unsafe_dt)
+    if state is not None:
+        dt, dt_source = float(state["scalars"]["dt"]), "checkpoint"
     tm = case["time"]
     if steps is None and end_time is None:
         steps, end_time = tm["steps"], tm["end_time"]
@@ -269,6 +280,8 @@ def run_case(case, comm=None, out=None, end_time=None, steps=None, dt=None, quie
         meta = {"case_text": case["text"], "case_name": case["name"], "dt": dt, "dt_bound": bound,
                 "steps_planned": nsteps, "thickness": case["model"]["thickness"]}
         writer = ResultsWriter(path, model, oc, comm, comm.size, meta)
+        if state is not None:  # the frames before the restart come from the interrupted run's output
+            writer.adopt(int(state["scalars"]["step"]), float(state["scalars"]["time"]), dt)
         gatherer = Gatherer(comm, dom, model)
         output = OutputStage(writer, gatherer, dom, check, every, energy_every, oc["energies"])
         extra.append(output)
@@ -276,10 +289,21 @@ def run_case(case, comm=None, out=None, end_time=None, steps=None, dt=None, quie
     check.bind(pipeline)
     if writer is not None:
         output.bind(pipeline)
-    redecomposition = None
-    if model.contacts is not None and comm.size > 1:
-        from .decomposition import Redecomposition
-        redecomposition = Redecomposition(model, comm)
+    ctx = Context(dt=dt)
+    start = 0
+    if state is not None:
+        from .checkpoint import restore_stages
+        restore_stages(state, model, dom, list(pipeline), ctx, check, comm)
+        start = int(state["scalars"]["step"])
+        if start > nsteps:
+            raise CaseError("command line", "--restart", f"the checkpoint is at step {start}, past the run's "
+                            f"{nsteps} steps: give a later --end-time or more --steps")
+    ckpt_path = Path(checkpoint) if checkpoint else (
+        (Path(out) if out else Path(oc["file"] or f"{case['name']}.h5")).with_suffix(".ckpt.h5"))
+    ckpt_every = None
+    if checkpoint_every is not None:
+        kind, value = checkpoint_every
+        ckpt_every = int(value) if kind == "steps" else max(1, int(round(value / dt)))
 
     def rebuild_domain(new):
         """The pipeline of a new decomposition; the checks and output follow the new domain."""
@@ -292,21 +316,30 @@ def run_case(case, comm=None, out=None, end_time=None, steps=None, dt=None, quie
             output.bind(pipe)
         return pipe
 
-    ctx = Context(dt=dt)
-    if writer is not None:
+    if writer is not None and state is None:
         output.frame(0, 0.0)
     bar = None
     if comm.rank == 0 and not quiet:
         from tqdm import tqdm
-        bar = tqdm(total=nsteps, unit="step", dynamic_ncols=True, leave=False,
+        bar = tqdm(total=nsteps, initial=start, unit="step", dynamic_ncols=True, leave=False,
                    bar_format="{l_bar}{bar}| {n_fmt}/{total_fmt} [{elapsed}<{remaining}, {rate_fmt}] {postfix}")
     stages = list(pipeline)
     contact = next((st for st in stages if st.name == "contacts"), None)
     wall0 = _time.perf_counter()
     last_tick = wall0
     status = "complete"
+    stop = _StopSignals()
+    check.stop_requested = stop.received
+
+    def save_checkpoint(step):
+        from .checkpoint import gather_state, write_checkpoint
+        if writer is not None:
+            writer.flush()
+        ctx.step, ctx.time = step, step * dt
+        write_checkpoint(ckpt_path, gather_state(comm, model, dom, stages, ctx, check), case, comm, comm.size)
+
     try:
-        for n in range(nsteps):
+        for n in range(start, nsteps):
             ctx.step = n
             ctx.time = n * dt
             ctx.ledger[:] = 0.0
@@ -320,6 +353,11 @@ def run_case(case, comm=None, out=None, end_time=None, steps=None, dt=None, quie
                 stage(ctx)
             if ctx.failure is not None:
                 raise InstabilityError(ctx.failure[0], step=n, blocks=ctx.failure[1])
+            if ctx.stop:  # every rank has seen the signal (the checks' reduction carries it)
+                save_checkpoint(n + 1)
+                raise Interrupted(stop.name, n + 1, str(ckpt_path))
+            if ckpt_every and (n + 1) % ckpt_every == 0 and n + 1 < nsteps:
+                save_checkpoint(n + 1)
             if bar is not None and (n & 63) == 0:
                 now = _time.perf_counter()
                 if now - last_tick > 0.2:
@@ -327,6 +365,13 @@ def run_case(case, comm=None, out=None, end_time=None, steps=None, dt=None, quie
                     bar.set_postfix_str(f"t = {ctx.time + dt:.4g} s")
                     last_tick = now
         ctx.step = nsteps
+    except Interrupted as exc:
+        if writer is not None:
+            writer.close("interrupted", failure=str(exc), last_step=exc.step)
+            exc.output = str(writer.path)
+        if bar is not None:
+            bar.close()
+        raise
     except InstabilityError as exc:
         status = "unstable"
         if writer is not None:
@@ -342,6 +387,7 @@ def run_case(case, comm=None, out=None, end_time=None, steps=None, dt=None, quie
             bar.close()
         raise
     finally:
+        stop.restore()
         pipeline.close()
         if bar is not None and status == "complete":
             bar.n = nsteps
@@ -370,6 +416,61 @@ def run_case(case, comm=None, out=None, end_time=None, steps=None, dt=None, quie
                       rebalances=redecomposition.rebalances if redecomposition else 0,
                       decomposition_time=redecomposition.time if redecomposition else 0.0,
                       dt_source=dt_source, max_penetration=penetration)
+
+
+class Interrupted(Exception):
+    """SIGTERM or SIGINT: the run wrote a checkpoint and closed its output."""
+
+    def __init__(self, signame, step, checkpoint):
+        self.signame, self.step, self.checkpoint, self.output = signame, step, checkpoint, None
+        super().__init__(f"{signame} at step {step}: checkpoint written to {checkpoint}; continue with "
+                         f"--restart {checkpoint}")
+
+
+class _StopSignals:
+    """SIGTERM and SIGINT (what batch systems send at the wall-time limit) set a flag that the
+    checks reduce over all ranks each step, so that every rank stops after the same step."""
+
+    def __init__(self):
+        import signal
+        self.name = None
+        self.saved = {}
+        for sig in (signal.SIGTERM, signal.SIGINT):
+            try:
+                self.saved[sig] = signal.signal(sig, self._handle)
+            except ValueError:  # not the main thread: leave the signals alone
+                pass
+
+    def _handle(self, signum, frame):
+        import signal
+        self.name = signal.Signals(signum).name
+
+    def received(self):
+        return self.name is not None
+
+    def restore(self):
+        import signal
+        for sig, old in self.saved.items():
+            signal.signal(sig, old)
+
+
+def _initial_domain(model, comm, state):
+    """The domain to start from: the model's partition, or at a restart the checkpoint's
+    kinematics partitioned for this rank count (and its contact pairs)."""
+    redecomposition = None
+    if model.contacts is not None and comm.size > 1:
+        from .decomposition import Redecomposition
+        redecomposition = Redecomposition(model, comm)
+    if state is None:
+        return Domain(model, comm.rank, comm.size), redecomposition
+    q, v = state["q"], state["v"]
+    if redecomposition is None:
+        return Domain(model, comm.rank, comm.size, state=(q, v)), None
+    from .checkpoint import pairs_of
+    owner = redecomposition.decompose(q)
+    redecomposition.owner = owner
+    dom = Domain(model, comm.rank, comm.size, owner=owner, state=(q, v), pairs=pairs_of(state, model))
+    return dom, redecomposition
 
 
 def scene_pipeline(case, comm=None, with_output=False):
