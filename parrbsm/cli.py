@@ -90,6 +90,13 @@ def main(argv=None):
         comm = world()
         rank = comm.rank
         case = load_case(find_case(args.case))
+        if comm.size > 1 and not args.quiet:
+            # the launcher names a failed process by its PID: this line maps PIDs to ranks
+            import os
+            import socket
+            ids = comm.gather(f"{comm.rank}:{os.getpid()}@{socket.gethostname()}", root=0)
+            if rank == 0:
+                print(f"parrbsm: {comm.size} ranks (rank:pid@host) {' '.join(ids)}", file=sys.stderr, flush=True)
         if args.dry_run or args.pipeline:
             pipe = scene_pipeline(case, comm)
             if rank == 0:

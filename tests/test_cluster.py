@@ -1,0 +1,150 @@
+"""Cluster batch jobs: checkpoints and bitwise restarts on other rank counts, SIGTERM at the
+wall-time limit, and a failing or killed rank ending the whole job quickly."""
+
+import os
+import re
+import signal
+import subprocess
+import sys
+import time
+
+import h5py
+import numpy as np
+import pytest
+
+from conftest import CASES, DATA, MPIRUN, run_mpi
+
+pytestmark = pytest.mark.mpi
+PARRBSM = [sys.executable, "-m", "parrbsm"]
+
+
+def same_frames(a, b, contacts=True):
+    with h5py.File(a) as x, h5py.File(b) as y:
+        assert np.array_equal(x["frames/step"][()], y["frames/step"][()])
+        for k in ("position", "rotation", "velocity"):
+            assert np.array_equal(x["frames/" + k][()].view(np.uint64), y["frames/" + k][()].view(np.uint64)), k
+        if contacts:
+            for k in ("offset", "blocks", "normal_force", "shear_force"):
+                assert np.array_equal(x["contacts/" + k][()], y["contacts/" + k][()]), k
+        return y.attrs["status"]
+
+
+def test_restart_on_another_rank_count_is_bitwise(tmp_path):
+    wall = DATA / "mpi_wall.toml"  # loose blocks collapsing: contacts, histories, migrations
+    assert run_mpi(1, wall, "--out", tmp_path / "full.h5", "-q", cwd=tmp_path).returncode == 0
+    r = run_mpi(2, wall, "--out", tmp_path / "cut.h5", "--checkpoint-every", "500", "--steps", "700", "-q",
+                cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    with h5py.File(tmp_path / "cut.ckpt.h5") as ck:
+        assert ck.attrs["step"] == 500 and ck.attrs["ranks"] == 2
+        assert ck["contacts/keys"].size > 100  # the pairs and their histories are in it
+    r = run_mpi(3, wall, "--out", tmp_path / "cut.h5", "--restart", tmp_path / "cut.ckpt.h5", "-q", cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    assert same_frames(tmp_path / "full.h5", tmp_path / "cut.h5") == "complete"
+
+
+def test_restart_of_a_fractured_beam_is_bitwise(tmp_path):
+    beam = CASES / "beam_impact.toml"  # bonds break during the run: damage and breaks carried over
+    assert run_mpi(1, beam, "--out", tmp_path / "full.h5", "-q", cwd=tmp_path).returncode == 0
+    r = run_mpi(1, beam, "--out", tmp_path / "cut.h5", "--checkpoint-every", "0.03s", "--steps", "4000", "-q",
+                cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    r = run_mpi(2, beam, "--out", tmp_path / "cut.h5", "--restart", tmp_path / "cut.ckpt.h5", "-q", cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    same_frames(tmp_path / "full.h5", tmp_path / "cut.h5")
+    with h5py.File(tmp_path / "full.h5") as x, h5py.File(tmp_path / "cut.h5") as y:
+        assert x["fracture/bond"].size > 0
+        for k in ("time", "bond", "gauss_point", "mode"):
+            assert np.array_equal(x["fracture/" + k][()], y["fracture/" + k][()]), k
+
+
+def wait_for(path, job, timeout=180):
+    """Until the time loop runs (its first checkpoint is on disk): set-up may compile kernels."""
+    t0 = time.monotonic()
+    while not path.exists():
+        assert job.poll() is None, job.communicate()
+        assert time.monotonic() - t0 < timeout
+        time.sleep(0.2)
+
+
+def test_sigterm_writes_a_checkpoint_and_the_restart_continues_bitwise(tmp_path):
+    plate = DATA / "mpi_plate.toml"
+    cmd = [str(MPIRUN), "-n", "2", *PARRBSM, str(plate), "--out", str(tmp_path / "job.h5"), "--steps", "1000000",
+           "--checkpoint-every", "2000"]
+    job = subprocess.Popen(cmd, cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    wait_for(tmp_path / "job.ckpt.h5", job)
+    time.sleep(1.0)
+    job.send_signal(signal.SIGTERM)  # what the batch system sends at the time limit
+    out, err = job.communicate(timeout=60)
+    assert job.returncode == 143, err
+    assert "stopped by SIGTERM at step" in err and "Traceback" not in err
+    stop = int(re.search(r"at step (\d+)", err).group(1))
+    with h5py.File(tmp_path / "job.h5") as h5:  # closed cleanly, renamed, readable
+        assert h5.attrs["status"] == "interrupted" and h5["frames/step"][-1] <= stop
+    with h5py.File(tmp_path / "job.ckpt.h5") as ck:
+        assert ck.attrs["step"] == stop
+    total = stop + 300
+    r = run_mpi(3, plate, "--out", tmp_path / "job.h5", "--restart", tmp_path / "job.ckpt.h5", "--steps", total,
+                "-q", cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    assert run_mpi(2, plate, "--out", tmp_path / "ref.h5", "--steps", total, "-q", cwd=tmp_path).returncode == 0
+    assert same_frames(tmp_path / "ref.h5", tmp_path / "job.h5", contacts=False) == "complete"
+
+
+def test_an_error_on_one_rank_ends_the_job_with_its_rank_and_cause(tmp_path):
+    # only rank 0 writes the output: a path it cannot create fails there alone, while the others
+    # go on into the time loop's collectives
+    t0 = time.monotonic()
+    r = run_mpi(2, DATA / "mpi_plate.toml", "--out", "/dev/null/run.h5", "-q", cwd=tmp_path, timeout=120)
+    assert time.monotonic() - t0 < 60
+    assert r.returncode != 0
+    assert "rank 0 of 2 failed: FileExistsError" in r.stderr and "ending the job" in r.stderr
+
+
+def test_a_killed_rank_ends_the_job_within_seconds(tmp_path):
+    cmd = [str(MPIRUN), "-n", "2", *PARRBSM, str(DATA / "mpi_plate.toml"), "--out", str(tmp_path / "k.h5"),
+           "--steps", "1000000", "--checkpoint-every", "2000"]
+    job = subprocess.Popen(cmd, cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    wait_for(tmp_path / "k.ckpt.h5", job)
+    victim = None
+    for pid in os.listdir("/proc"):
+        if not pid.isdigit():
+            continue
+        try:
+            with open(f"/proc/{pid}/environ", "rb") as f:
+                env = f.read().split(b"\0")
+            with open(f"/proc/{pid}/cmdline", "rb") as f:
+                cmdline = f.read()
+        except OSError:
+            continue
+        if b"PMI_RANK=1" in env and str(tmp_path / "k.h5").encode() in cmdline:
+            victim = int(pid)
+    assert victim is not None
+    os.kill(victim, signal.SIGKILL)  # a node failure, as the rank sees it
+    t0 = time.monotonic()
+    out, err = job.communicate(timeout=60)
+    assert time.monotonic() - t0 < 20
+    assert job.returncode != 0
+    # the launcher names the dead process and why; parrbsm's start-up line maps it to its rank
+    assert f"PID {victim}" in out and "signal 9" in out
+    assert f"1:{victim}@" in err
+    assert not (tmp_path / "k.h5").exists()  # nothing that looks like whole results
+    with h5py.File(tmp_path / "k.ckpt.h5") as ck:  # and the last checkpoint is whole
+        assert ck.attrs["step"] > 0
+
+
+@pytest.mark.parametrize("args,key", [(["--checkpoint-every", "soon"], "--checkpoint-every"),
+                                      (["--checkpoint-every", "-5"], "--checkpoint-every"),
+                                      (["--restart", "nowhere.ckpt.h5"], "--restart")])
+def test_bad_checkpoint_options_are_refused(tmp_path, args, key):
+    from conftest import run_cli
+    r = run_cli(DATA / "mpi_plate.toml", *args, "--no-output", cwd=tmp_path)
+    assert r.returncode == 2 and f"[{key}]" in r.stderr and "Traceback" not in r.stderr
+
+
+def test_a_checkpoint_restarts_only_its_own_case(tmp_path):
+    from conftest import run_cli
+    assert run_cli(DATA / "mpi_plate.toml", "--steps", "20", "--checkpoint-every", "10", "--out",
+                   tmp_path / "p.h5", "-q", cwd=tmp_path).returncode == 0
+    r = run_cli(CASES / "cantilever.toml", "--restart", tmp_path / "p.ckpt.h5", "--no-output", cwd=tmp_path)
+    assert r.returncode == 2 and "different case" in r.stderr
