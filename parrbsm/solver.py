@@ -12,6 +12,7 @@ from .checks import StabilityCheck, characteristic_energy
 from .domain import Domain
 from .errors import CaseError, InstabilityError
 from .output import ENERGY_FIELDS, ResultsWriter
+from .frames import FramePlan, sorted_contacts
 from .pipeline import Pipeline, build_pipeline
 from .scene import build_model
 from .timestep import critical_dt, impact_penetration, omega_max_bound, speed_bound
@@ -133,20 +134,18 @@ def choose_dt(case, model, dom, comm, dt_override=None, unsafe=False):
 
 
 class Gatherer:
-    """Collects own-block and own-bond arrays onto rank 0 in global order (Gatherv, no pickling)."""
+    """Collects own-block arrays onto rank 0 in global order (Gatherv, no pickling): only for the
+    last good state when a run stops unstable; frames go through FramePlan, rank by rank."""
 
     def __init__(self, comm, dom, model):
         self.comm = comm
         self.dom = dom
-        self.nb, self.ni = model.nblocks, model.bonds.count
+        self.nb = model.nblocks
         if comm.size > 1:
             self.bcounts = np.array(comm.allgather(dom.n_own))
-            self.icounts = np.array(comm.allgather(dom.bonds_local))
             gids_all = comm.gather(dom.gid[:dom.n_own], root=0)
-            bids_all = comm.gather(dom.bond_gid, root=0)
             if comm.rank == 0:
                 self.block_order = np.concatenate(gids_all)
-                self.bond_order = np.concatenate(bids_all)
 
     def blocks(self, arr):
         """arr (3, n_own) -> (3, nb) on rank 0 (None elsewhere)."""
@@ -161,44 +160,6 @@ class Gatherer:
         out = np.empty((3, self.nb))
         out[:, self.block_order] = recv.T
         return out
-
-    def contacts(self, snap):
-        """A contact snapshot (blocks, point, normal, fn, fs) of every rank onto rank 0, sorted by
-        blocks and point so that it reads the same for any rank count."""
-        blocks, point, normal, fn, fs = snap
-        if self.comm.size > 1:
-            local = np.column_stack([blocks.astype(float), point, normal, fn, fs]) if len(fn) else np.zeros((0, 8))
-            counts = np.array(self.comm.allgather(local.size))
-            recv = np.empty(counts.sum()) if self.comm.rank == 0 else None
-            self.comm.Gatherv(np.ascontiguousarray(local).ravel(), [recv, counts] if recv is not None else None,
-                              root=0)
-            if self.comm.rank != 0:
-                return None
-            allc = recv.reshape(-1, 8)
-            blocks, point, normal, fn, fs = (allc[:, :2].astype(np.int64), allc[:, 2:4], allc[:, 4:6],
-                                             allc[:, 6], allc[:, 7])
-        o = np.lexsort((point[:, 1], point[:, 0], blocks[:, 1], blocks[:, 0]))
-        return blocks[o], point[o], normal[o], fn[o], fs[o]
-
-    def bond_values(self, x):
-        """One value per own bond -> global order on rank 0 (serial: as is)."""
-        if self.comm.size == 1:
-            return x
-        full = self.tractions(np.repeat(x.astype(float)[:, None, None], 2, axis=1).repeat(2, axis=2))
-        return None if full is None else full[:, 0, 0].astype(x.dtype)
-
-    def tractions(self, tr):
-        if self.comm.size == 1:
-            return tr
-        recv = np.empty((self.ni, 2, 2)) if self.comm.rank == 0 else None
-        self.comm.Gatherv(np.ascontiguousarray(tr), [recv, self.icounts * 4] if recv is not None else None,
-                          root=0)
-        if self.comm.rank != 0:
-            return None
-        out = np.empty((self.ni, 2, 2))
-        out[self.bond_order] = recv
-        return out
-
 
 class OutputStage:
     name = "output"
@@ -221,19 +182,18 @@ class OutputStage:
     contacts = fracture = None
 
     def frame(self, step, time):
-        d = self.dom
-        q = self.gatherer.blocks(d.q)
-        v = self.gatherer.blocks(d.v)
-        tr = self.gatherer.tractions(d.traction) if self.gatherer.ni else np.zeros((0, 2, 2))
+        """Collective: every rank writes its output range (FramePlan) and its own contacts."""
+        d, plan = self.dom, self.plan
+        q, v = plan.kinematics(d.q), plan.kinematics(d.v)
+        tr = plan.bond_rows(d.traction)
         intact = None
         if self.fracture is not None:
-            intact = self.gatherer.bond_values(self.fracture.intact)
-        contacts = self.gatherer.contacts(self.contacts.snapshot()) if self.contacts is not None else None
-        if self.writer.h5 is not None:
-            self.writer.write_frame(step, time, q, v, tr, intact, contacts)
+            intact = plan.bond_rows(self.fracture.intact.astype(float)).astype(np.int8)
+        contacts = sorted_contacts(self.contacts.snapshot()) if self.contacts is not None else None
+        self.writer.write_frame(step, time, q, v, tr, intact, contacts)
 
     def __call__(self, ctx):
-        if self.energies and ctx.step % self.energy_every == 0 and self.writer.h5 is not None:
+        if self.energies and ctx.step % self.energy_every == 0 and self.writer.is_master:
             self.writer.write_energy(ctx.time, self.check.values)
         if (ctx.step + 1) % self.frame_every == 0:
             self.frame(ctx.step + 1, ctx.time + ctx.dt)
@@ -284,6 +244,7 @@ def run_case(case, comm=None, out=None, end_time=None, steps=None, dt=None, quie
             writer.adopt(int(state["scalars"]["step"]), float(state["scalars"]["time"]), dt)
         gatherer = Gatherer(comm, dom, model)
         output = OutputStage(writer, gatherer, dom, check, every, energy_every, oc["energies"])
+        output.plan = FramePlan(comm, dom, model)
         extra.append(output)
     pipeline = build_pipeline(model, dom, comm, extra, dt)
     check.bind(pipeline)
@@ -313,6 +274,7 @@ def run_case(case, comm=None, out=None, end_time=None, steps=None, dt=None, quie
         if writer is not None:
             output.dom = new
             output.gatherer = Gatherer(comm, new, model)
+            output.plan = FramePlan(comm, new, model)
             output.bind(pipe)
         return pipe
 
@@ -377,9 +339,9 @@ def run_case(case, comm=None, out=None, end_time=None, steps=None, dt=None, quie
         if writer is not None:
             good = check.good
             if good is not None:
-                q = output.gatherer.blocks(good[2])
+                q = output.gatherer.blocks(good[2])  # once, on the way out: rank 0 keeps it
                 v = output.gatherer.blocks(good[3])
-                if writer.h5 is not None:
+                if writer.is_master:
                     writer.write_last_good(good[0], good[1], q, v)
             writer.close("unstable", failure=str(exc), last_good_step=good[0] if good else -1)
             exc.output = str(writer.path)
@@ -404,7 +366,7 @@ def run_case(case, comm=None, out=None, end_time=None, steps=None, dt=None, quie
             breaks = output.fracture.breaks
             if comm.size > 1:
                 breaks = [b for part in comm.allgather(breaks) for b in part]
-            if writer.h5 is not None:
+            if writer.is_master:
                 writer.write_breaks(sorted(breaks), model)
         writer.close("complete", wall_time=wall, setup_time=wall0 - t_setup, steps=nsteps,
                      balance_error=check.max_error)

@@ -98,7 +98,7 @@ def test_an_error_on_one_rank_ends_the_job_with_its_rank_and_cause(tmp_path):
     r = run_mpi(2, DATA / "mpi_plate.toml", "--out", "/dev/null/run.h5", "-q", cwd=tmp_path, timeout=120)
     assert time.monotonic() - t0 < 60
     assert r.returncode != 0
-    assert "rank 0 of 2 failed: FileExistsError" in r.stderr and "ending the job" in r.stderr
+    assert re.search(r"rank 0 of 2 failed: \w+Error: .*/dev/null", r.stderr) and "ending the job" in r.stderr
 
 
 def test_a_killed_rank_ends_the_job_within_seconds(tmp_path):
@@ -148,3 +148,29 @@ def test_a_checkpoint_restarts_only_its_own_case(tmp_path):
                    tmp_path / "p.h5", "-q", cwd=tmp_path).returncode == 0
     r = run_cli(CASES / "cantilever.toml", "--restart", tmp_path / "p.ckpt.h5", "--no-output", cwd=tmp_path)
     assert r.returncode == 2 and "different case" in r.stderr
+
+
+def test_each_rank_writes_its_part_and_the_master_joins_them(tmp_path):
+    from parrbsm import open_results
+    outs = {}
+    for n in (1, 4):
+        out = tmp_path / f"plate{n}.h5"
+        r = run_mpi(n, DATA / "mpi_plate.toml", "--out", out, "-q", cwd=tmp_path)
+        assert r.returncode == 0, r.stderr
+        parts = sorted((tmp_path / f"plate{n}.h5.parts").glob("rank-*.h5"))
+        assert len(parts) == n
+        with h5py.File(out) as h5:
+            assert h5["frames/position"].is_virtual and h5["frames/traction"].is_virtual
+            sources = {s.file_name for s in h5["frames/position"].virtual_sources()}
+            assert sources == {f"plate{n}.h5.parts/{p.name}" for p in parts}
+        with h5py.File(parts[-1]) as h5:  # a part holds only its range of blocks
+            assert h5["frames/position"].shape[1] == h5.attrs["blocks"][1] - h5.attrs["blocks"][0] < 300 or n == 1
+        outs[n] = open_results(out)
+    a, b = outs[1], outs[4]
+    for k in ("time", "position", "rotation", "velocity", "vertices", "traction"):
+        x, y = getattr(a, k), getattr(b, k)
+        assert x.shape == y.shape and np.array_equal(x, y), k
+    # energies are per-rank sums, reduced: equal to round-off of the scene's energy, not bitwise
+    scale = np.abs(a.energy["kinetic"] + a.energy["spring"]).max()
+    for k in a.energy:
+        assert np.allclose(a.energy[k], b.energy[k], rtol=0.0, atol=1e-12 * scale), k

@@ -70,7 +70,7 @@ def test_killed_run_leaves_no_file_that_looks_whole(tmp_path):
     out = tmp_path / "long.h5"
     p = subprocess.Popen([sys.executable, "-m", "parrbsm", str(CASES / "voronoi_vibration.toml"), "--out",
                           str(out), "--steps", "100000000", "-q"], cwd=tmp_path)
-    part = tmp_path / "long.h5.part"
+    part = tmp_path / "long.h5.parts" / "rank-0000.h5.part"  # the rank's part; the master comes last
     for _ in range(300):
         if part.exists():
             break

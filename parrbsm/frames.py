@@ -1,0 +1,85 @@
+"""Output ranges: each rank writes a fixed, contiguous range of global block ids (and of bond
+ids) to its own part file, whatever blocks it owns; an Alltoallv of numpy buffers moves each
+owned block's frame data to the rank whose range holds it. No rank ever holds all blocks, and the
+parts join in global order (the master file's virtual datasets), so the output is the same for
+any rank count. The message plan is built once per decomposition.
+"""
+
+import numpy as np
+from mpi4py import MPI
+
+
+def ranges(n, size):
+    """Bounds (size + 1,) of the contiguous output ranges of n items over size ranks."""
+    return (np.arange(size + 1, dtype=np.int64) * n) // size
+
+
+class _Exchange:
+    """The plan that sends items (rows) from their owners to the rank whose range holds them."""
+
+    def __init__(self, comm, own_ids, n):
+        self.comm = comm
+        size = comm.size
+        self.bounds = ranges(n, size)
+        self.lo, self.hi = int(self.bounds[comm.rank]), int(self.bounds[comm.rank + 1])
+        own_ids = np.asarray(own_ids, np.int64)
+        if size == 1:
+            self.send_order = np.argsort(own_ids, kind="stable")
+            self.serial = True
+            return
+        self.serial = False
+        dest = np.searchsorted(self.bounds, own_ids, side="right") - 1
+        self.send_order = np.lexsort((own_ids, dest))
+        self.send_counts = np.bincount(dest, minlength=size).astype(np.int64)
+        counts = np.array(comm.allgather(own_ids.size), np.int64)
+        everyone = np.empty(counts.sum(), np.int64)
+        comm.Allgatherv(own_ids, [everyone, counts])
+        owner = np.empty(n, np.int64)
+        owner[everyone] = np.repeat(np.arange(size), counts)
+        mine = np.arange(self.lo, self.hi)
+        self.recv_place = np.lexsort((mine, owner[mine]))  # arrival order -> position in the range
+        self.recv_counts = np.bincount(owner[mine], minlength=size).astype(np.int64)
+
+    def __call__(self, rows):
+        """rows (n_own, k) in own order -> (range length, k) in global order."""
+        rows = np.asarray(rows, dtype=np.float64)
+        k = rows.shape[1] if rows.ndim > 1 else 1
+        send = np.ascontiguousarray(rows.reshape(len(rows), k)[self.send_order])
+        if self.serial:
+            return send
+        recv = np.empty((self.hi - self.lo, k))
+        sd = np.concatenate([[0], np.cumsum(self.send_counts)[:-1]]) * k
+        rd = np.concatenate([[0], np.cumsum(self.recv_counts)[:-1]]) * k
+        self.comm.Alltoallv([send, (self.send_counts * k, sd), MPI.DOUBLE],
+                            [recv, (self.recv_counts * k, rd), MPI.DOUBLE])
+        out = np.empty_like(recv)
+        out[self.recv_place] = recv
+        return out
+
+
+class FramePlan:
+    """The exchanges of one decomposition: blocks (q, v) and bonds (tractions, intact points)."""
+
+    def __init__(self, comm, dom, model):
+        self.comm, self.dom, self.model = comm, dom, model
+        self.blocks = _Exchange(comm, dom.gid[:dom.n_own], model.nblocks)
+        self.bonds = _Exchange(comm, dom.bond_gid, model.bonds.count)
+
+    def kinematics(self, arr):
+        """(3, n_own) -> (3, range) of this rank's output range of blocks."""
+        return self.blocks(arr[:, :self.dom.n_own].T).T
+
+    def bond_rows(self, arr):
+        """(n_bonds_local, ...) -> (range, ...) of this rank's output range of bonds."""
+        arr = np.asarray(arr)
+        tail = arr.shape[1:]
+        k = int(np.prod(tail)) if tail else 1
+        return self.bonds(arr.reshape(len(arr), k)).reshape((-1,) + tail)
+
+
+def sorted_contacts(snap):
+    """A rank's contact snapshot (blocks, point, normal, fn, fs) sorted by blocks and point: the
+    order the master's merge keeps, so that contacts read the same for any rank count."""
+    blocks, point, normal, fn, fs = snap
+    o = np.lexsort((point[:, 1], point[:, 0], blocks[:, 1], blocks[:, 0]))
+    return blocks[o], point[o], normal[o], fn[o], fs[o]
