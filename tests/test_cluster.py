@@ -174,3 +174,25 @@ def test_each_rank_writes_its_part_and_the_master_joins_them(tmp_path):
     scale = np.abs(a.energy["kinetic"] + a.energy["spring"]).max()
     for k in a.energy:
         assert np.allclose(a.energy[k], b.energy[k], rtol=0.0, atol=1e-12 * scale), k
+
+
+def test_the_slurm_template_stops_at_the_time_limit_and_resubmits_a_restart(tmp_path):
+    """The batch script without Slurm: mpirun as the launcher, SIGTERM to the batch shell as
+    Slurm's --signal sends it, and an echo in place of sbatch."""
+    script = CASES.parent / "scripts" / "slurm" / "parrbsm.sbatch"
+    env = dict(os.environ, CASE=str(DATA / "mpi_plate.toml"), OUT=str(tmp_path / "job.h5"), EVERY="2000",
+               LAUNCH="mpirun", NTASKS="2", PARRBSM=str(MPIRUN.parent / "parrbsm"), EXTRA="--steps 1000000",
+               RESUBMIT="echo would-resubmit", PATH=f"{MPIRUN.parent}:{os.environ['PATH']}")
+    job = subprocess.Popen(["bash", str(script)], cwd=tmp_path, env=env, stdout=subprocess.PIPE,
+                           stderr=subprocess.PIPE, text=True)
+    wait_for(tmp_path / "job.ckpt.h5", job)
+    job.send_signal(signal.SIGTERM)
+    out, err = job.communicate(timeout=120)
+    assert job.returncode == 0, err
+    assert "srun launch:   srun --kill-on-bad-exit=1 --ntasks=2" in out and "mpirun launch: mpirun -n 2" in out
+    assert "time limit near" in out and "would-resubmit" in out, out + err
+    with h5py.File(tmp_path / "job.h5") as h5:
+        assert h5.attrs["status"] == "interrupted"
+    again = subprocess.run(["bash", str(script)], cwd=tmp_path, env=dict(env, DRY_RUN="1"), capture_output=True,
+                           text=True)
+    assert f"--restart {tmp_path / 'job.ckpt.h5'}" in again.stdout
