@@ -68,6 +68,13 @@ class ResultsWriter:
         self.mine = self.parts / f"rank-{r:04d}.h5"
         self.mine_part = self.mine.with_name(self.mine.name + ".part")
         if self.is_master:
+            if not self.path.exists() and any(self.parts.glob("rank-*.h5.part")):
+                # a killed run's parts (it never wrote a master): kept, not overwritten
+                aside = self.parts.with_name(self.parts.name + ".killed")
+                if aside.exists():
+                    import shutil
+                    shutil.rmtree(aside)
+                os.replace(self.parts, aside)
             self.parts.mkdir(parents=True, exist_ok=True)
         comm.Barrier()
         h5 = self.h5 = h5py.File(self.mine_part, "w")
@@ -153,8 +160,8 @@ class ResultsWriter:
     def adopt(self, step, time, dt):
         """A restart at `step`: take over the frames up to it (and the energy rows before it)
         from the master file an interrupted run left at this path, each rank its own range, so
-        that the run ends with one output. A killed run leaves no master: its parts stay in
-        NAME.h5.parts (as .part files) and are not taken over."""
+        that the run ends with one output. A killed run leaves no master: its parts are moved to
+        NAME.h5.parts.killed (readable with h5py, up to its last checkpoint) and not taken over."""
         if not self.path.exists():
             return
         try:
