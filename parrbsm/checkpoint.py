@@ -22,56 +22,31 @@ import h5py
 import numpy as np
 
 from . import __version__
-from .decomposition import allgather_columns, allgather_flat
+from .decomposition import allgather_columns, gather_global
 from .errors import CaseError
 
 
 def gather_state(comm, model, dom, stages, ctx, check):
     """The global state on every rank (a dict of numpy arrays and scalars)."""
-    n = model.nblocks
-    own = dom.gid[:dom.n_own]
-    blocks = [dom.q[:, :dom.n_own], dom.v[:, :dom.n_own]]
-    names = []
-    for st in stages:
-        for attr in getattr(st, "block_state", ()):
-            blocks.append(getattr(st, attr))
-            names.append(f"{st.name}.{attr}")
-    stacked = allgather_columns(comm, np.concatenate(blocks), own, n)
-    state = {"q": stacked[0:3], "v": stacked[3:6],
-             "block_state": {k: stacked[6 + 3 * i:9 + 3 * i] for i, k in enumerate(names)}}
+    q, v, per_block, bonds, history = gather_global(comm, model, dom, stages)
+    state = {"q": q, "v": v, "block_state": {f"{name}.{attr}": x for (name, attr), x in per_block.items()}}
     work = np.array(ctx.work, dtype=float)
     total = np.empty(3)
     comm.Allreduce(work, total)
     state["work"] = total
     state["check"] = np.array([np.nan if check.e0 is None else check.e0, check.scale, check.supplied,
                                check.max_error])
-    frac = next((st for st in stages if hasattr(st, "broken")), None)
-    if frac is not None:
-        nb = model.bonds.count
-        gid = allgather_flat(comm, dom.bond_gid, np.int64)
-        broken = np.zeros((nb, 2), np.int8)
-        slip = np.zeros((nb, 2))
-        broken[gid] = allgather_flat(comm, frac.broken.ravel(), np.int8).reshape(-1, 2)
-        slip[gid] = allgather_flat(comm, frac.slip.ravel(), np.float64).reshape(-1, 2)
+    if bonds is not None:
+        frac = next(st for st in stages if hasattr(st, "broken"))
         breaks = sorted(b for part in comm.allgather(frac.breaks) for b in part)
-        state["bonds"] = {"broken": broken, "slip": slip,
-                          "breaks": np.array(breaks, dtype=float).reshape(-1, 4)}
-    contact = next((st for st in stages if st.name == "contacts"), None)
-    if contact is not None:
-        h = contact.history()
-        keys = allgather_flat(comm, h[0], np.int64)
-        nslot = allgather_flat(comm, h[1], np.int64)
-        slots = [allgather_flat(comm, h[2], np.int64)] + [allgather_flat(comm, x, np.float64) for x in h[3:]]
-        order = np.argsort(keys, kind="stable")
-        starts = np.concatenate([[0], np.cumsum(nslot)])[:-1]
-        from .contacts import _ranges
-        src = np.repeat(starts[order], nslot[order]) + _ranges(nslot[order])
-        # a pair held on two ranks (its owner only) appears once: keys are unique per owner
-        qref_own = contact.qref[:, :dom.n_own]
+        state["bonds"] = {"broken": bonds[0], "slip": bonds[1], "breaks": np.array(breaks, dtype=float).reshape(-1, 4)}
+    if history is not None:
+        contact = next(st for st in stages if st.name == "contacts")
+        keys, starts, edge, anchor, fn, fs = history
         state["contacts"] = {
-            "keys": keys[order], "nslot": nslot[order], "edge": slots[0][src], "anchor": slots[1][src],
-            "normal_force": slots[2][src], "shear_force": slots[3][src],
-            "qref": allgather_columns(comm, qref_own, own, n),
+            "keys": keys, "nslot": np.diff(np.concatenate([starts, [edge.size]])), "edge": edge, "anchor": anchor,
+            "normal_force": fn, "shear_force": fs,
+            "qref": allgather_columns(comm, contact.qref[:, :dom.n_own], dom.gid[:dom.n_own], model.nblocks),
             "flags": _max_over_ranks(comm, [contact.rebuilds, int(contact.need_rebuild), int(contact.rebuild_next)])}
     state["scalars"] = {"step": ctx.step, "time": ctx.time, "dt": ctx.dt}
     return state

@@ -44,6 +44,49 @@ def allgather_flat(comm, arr, dtype):
     return out
 
 
+def gather_global(comm, model, dom, stages):
+    """The global state on every rank (Allgatherv of numpy buffers): kinematics q, v (3, nb);
+    per-block stage state {(stage, attr): (3, nb)}; bond damage (broken, slip) or None; contact
+    histories (keys, slot starts, edge within its block, anchor, normal force, shear force) in
+    key order, or None."""
+    n = model.nblocks
+    own = dom.gid[:dom.n_own]
+    blocks = [dom.q[:, :dom.n_own], dom.v[:, :dom.n_own]]
+    names = []
+    for st in stages:
+        for attr in getattr(st, "block_state", ()):
+            blocks.append(getattr(st, attr))
+            names.append((st.name, attr))
+    stacked = allgather_columns(comm, np.concatenate(blocks), own, n)
+    q, v = stacked[0:3], stacked[3:6]
+    per_block = {key: stacked[6 + 3 * i:9 + 3 * i] for i, key in enumerate(names)}
+    bonds = None
+    frac = next((st for st in stages if hasattr(st, "broken")), None)
+    if frac is not None:
+        nb = model.bonds.count
+        gid = allgather_flat(comm, dom.bond_gid, np.int64)
+        broken = np.zeros((nb, 2), np.int8)
+        slip = np.zeros((nb, 2))
+        broken[gid] = allgather_flat(comm, frac.broken.ravel(), np.int8).reshape(-1, 2)
+        slip[gid] = allgather_flat(comm, frac.slip.ravel(), np.float64).reshape(-1, 2)
+        bonds = (broken, slip)
+    history = None
+    contact = next((st for st in stages if st.name == "contacts"), None)
+    if contact is not None:
+        hist = contact.history() if contact.rebuilds else (np.zeros(0, np.int64),) * 2 + (np.zeros(0, np.int64),) \
+            + (np.zeros(0),) * 3
+        keys = allgather_flat(comm, hist[0], np.int64)
+        nslot = allgather_flat(comm, hist[1], np.int64)
+        order = np.argsort(keys, kind="stable")
+        starts = np.concatenate([[0], np.cumsum(nslot)])[:-1]
+        slots = [allgather_flat(comm, hist[2], np.int64)] + [allgather_flat(comm, h, np.float64) for h in hist[3:]]
+        # re-pack the per-slot arrays in key order
+        from .contacts import _ranges
+        src = np.repeat(starts[order], nslot[order]) + _ranges(nslot[order])
+        history = (keys[order], np.concatenate([[0], np.cumsum(nslot[order])])[:-1]) + tuple(x[src] for x in slots)
+    return q, v, per_block, bonds, history
+
+
 class Redecomposition:
     name = "decomposition"
 
@@ -82,42 +125,9 @@ class Redecomposition:
         return glob[0] > 0.5 * contact.margin or glob[2] > 0
 
     def gather(self, dom, stages):
-        """The global state every rank needs to rebuild: kinematics, per-block stage state,
-        bond damage and contact histories."""
-        comm, n = self.comm, self.model.nblocks
-        own = dom.gid[:dom.n_own]
-        blocks = [dom.q[:, :dom.n_own], dom.v[:, :dom.n_own]]
-        names = []
-        for st in stages:
-            for attr in getattr(st, "block_state", ()):
-                blocks.append(getattr(st, attr))
-                names.append((st.name, attr))
-        stacked = allgather_columns(comm, np.concatenate(blocks), own, n)
-        q, v = stacked[0:3], stacked[3:6]
-        per_block = {key: stacked[6 + 3 * i:9 + 3 * i] for i, key in enumerate(names)}
-        bonds = None
-        frac = next((st for st in stages if hasattr(st, "broken")), None)
-        if frac is not None:
-            nb = self.model.bonds.count
-            gid = allgather_flat(comm, dom.bond_gid, np.int64)
-            broken = np.zeros((nb, 2), np.int8)
-            slip = np.zeros((nb, 2))
-            broken[gid] = allgather_flat(comm, frac.broken.ravel(), np.int8).reshape(-1, 2)
-            slip[gid] = allgather_flat(comm, frac.slip.ravel(), np.float64).reshape(-1, 2)
-            bonds = (broken, slip)
-        contact = next(st for st in stages if st.name == "contacts")
-        hist = contact.history() if contact.rebuilds else (np.zeros(0, np.int64),) * 2 + (np.zeros(0, np.int64),) \
-            + (np.zeros(0),) * 3
-        keys = allgather_flat(comm, hist[0], np.int64)
-        nslot = allgather_flat(comm, hist[1], np.int64)
-        order = np.argsort(keys, kind="stable")
-        starts = np.concatenate([[0], np.cumsum(nslot)])[:-1]
-        slots = [allgather_flat(comm, hist[2], np.int64)] + [allgather_flat(comm, h, np.float64) for h in hist[3:]]
-        # re-pack the per-slot arrays in key order
-        from .contacts import _ranges
-        src = np.repeat(starts[order], nslot[order]) + _ranges(nslot[order])
-        history = (keys[order], np.concatenate([[0], np.cumsum(nslot[order])])[:-1]) + tuple(x[src] for x in slots)
-        return q, v, per_block, bonds, history, contact
+        """The global state every rank needs to rebuild (see gather_global), and the contact stage."""
+        q, v, per_block, bonds, history = gather_global(self.comm, self.model, dom, stages)
+        return q, v, per_block, bonds, history, next(st for st in stages if st.name == "contacts")
 
     def decompose(self, q):
         """New owner of every block (migration, and re-balancing when needed)."""
