@@ -14,6 +14,7 @@ def test_forced_dt_above_the_bound_is_stopped(tmp_path):
     assert r.returncode == 3, r.stderr
     assert "Traceback" not in r.stderr
     assert "instability at step" in r.stderr and "block(s)" in r.stderr
+    assert "most loaded interface(s) there: bond " in r.stderr  # and where it started: the interfaces
     step = int(r.stderr.split("instability at step ")[1].split()[0])
     assert step < 60  # growth ~ 50x per step from round-off: a few tens of steps
     res = open_results(out)
