@@ -54,7 +54,8 @@ def extreme_scene(draw):
     return text + "[gravity]\ng = [0.0, -9.81]\n[time]\nsteps = 400\n[output]\nevery = 20\nvertices = false\n"
 
 
-@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+# derandomized: CI draws the same 40 scenes every run (explore more with --hypothesis-seed=N)
+@settings(max_examples=40, deadline=None, derandomize=True, suppress_health_check=[HealthCheck.too_slow])
 @given(extreme_scene())
 def test_no_unnoticed_blow_up_at_the_automatic_dt(text):
     r = run_outcome(text, "hyp")
