@@ -461,7 +461,7 @@ class ContactStage:
         self.rebuild_next = False  # a bond retired this step: new pairs from the next step on
         self.distributed = dom.pairs is not None  # pairs come from the decomposition (MPI)
         self.deepest = 0.0  # this step's deepest penetration / (2 R) of the smaller block
-        self.deep_pair = None
+        self.deep = -1      # and the index of its pair
         self.penetration_limit = model.case["checks"]["penetration"]
         self.time_detect = 0.0   # wall time in the broad phase (rebuilds)
         self.time_forces = 0.0   # wall time in the narrow phase and forces
@@ -597,6 +597,12 @@ class ContactStage:
                                 f"half the contact margin {self.margin:.3g} m: dt is too large for the "
                                 "velocity (lower dt or raise [contact] margin)", step=ctx.step)
 
+    @property
+    def deep_pair(self):
+        """Global ids of the pair with this step's deepest penetration (None without one)."""
+        g = self.dom.gid
+        return (int(g[self.pa[self.deep]]), int(g[self.pb[self.deep]])) if self.deep >= 0 else None
+
     def too_deep(self, depth, pair, ctx):
         from .errors import InstabilityError
         where = f"blocks {pair[0]} and {pair[1]}" if pair else "a contact"
@@ -633,7 +639,7 @@ class ContactStage:
         self.count = n
         if self.deepest > ctx.penetration:
             ctx.penetration = self.deepest
-        self.deep_pair = (int(d.gid[self.pa[deep]]), int(d.gid[self.pb[deep]])) if deep >= 0 else None
+        self.deep = deep
         if not self.distributed and self.deepest > self.penetration_limit:
             raise self.too_deep(self.deepest, self.deep_pair, ctx)
         self.time_detect += t1 - t0
