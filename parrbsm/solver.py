@@ -141,14 +141,16 @@ class Gatherer:
         self.comm = comm
         self.dom = dom
         self.nb = model.nblocks
-        if comm.size > 1:
+        self.bcounts = None  # the plan is made when first needed (collectively), not per rebuild
+
+    def blocks(self, arr):
+        """Collective: arr (3, n_own) -> (3, nb) on rank 0 (None elsewhere)."""
+        comm, dom = self.comm, self.dom
+        if comm.size > 1 and self.bcounts is None:
             self.bcounts = np.array(comm.allgather(dom.n_own))
             gids_all = comm.gather(dom.gid[:dom.n_own], root=0)
             if comm.rank == 0:
                 self.block_order = np.concatenate(gids_all)
-
-    def blocks(self, arr):
-        """arr (3, n_own) -> (3, nb) on rank 0 (None elsewhere)."""
         arr = np.ascontiguousarray(arr[:, :self.dom.n_own])
         if self.comm.size == 1:
             return arr
