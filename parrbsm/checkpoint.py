@@ -11,8 +11,8 @@ time loop draws random numbers (Voronoi seeds are in the case). The partition is
 it is derived at load for the new rank count, and results do not depend on it.
 
 Rank 0 writes NAME.part and renames it over NAME when whole, so the previous checkpoint is
-there until the new one is complete. A restart rebuilds the model from the case text stored in
-the checkpoint's own source case (it must be the same case: its text is compared).
+there until the new one is complete. A restart builds the model from its case file, which must be
+the case the checkpoint was written by (the case text stored in the checkpoint is compared).
 """
 
 import os

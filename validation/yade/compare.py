@@ -20,7 +20,7 @@ import observables  # noqa: E402
 
 
 def yade_program():
-    """The yade executable, or None (with the reason in `missing_reason`)."""
+    """The yade executable, or None (MISSING says how to install it)."""
     return shutil.which("yade")
 
 
