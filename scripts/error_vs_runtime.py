@@ -79,6 +79,7 @@ def plot(name, where, pts, path):
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    from parrbsm.plots import save, work_precision_axes
 
     fig, ax = plt.subplots(figsize=(6.0, 4.2))
     for kind, marker, label in (("dt", "o-", "dt sweep (fraction of the bound)"), ("stiffness", "s:", f"{where} sweep")):
@@ -87,14 +88,8 @@ def plot(name, where, pts, path):
         for p in sel:
             ax.annotate(f"{p['value']:g}", (p["wall"], max(p["error"], 1e-16)), fontsize=7, xytext=(3, 3),
                         textcoords="offset points")
-    ax.set_xlabel("wall time of the time loop [s]")
-    ax.set_ylabel("error against the analytic reference")
-    ax.set_title(f"{name}: error against run time")
-    ax.grid(alpha=0.3, which="both")
-    ax.legend(fontsize=8)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    work_precision_axes(ax, f"{name}: error against run time")
+    save(fig, path)
 
 
 def main(argv=None):

@@ -174,6 +174,8 @@ def plot_work_precision(case, sweeps, path):
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    from parrbsm.plots import save, work_precision_axes
+
     fig, axes = plt.subplots(1, len(sweeps), figsize=(5.2 * len(sweeps), 4.0), squeeze=False)
     for ax, (name, pts) in zip(axes[0], sweeps.items()):
         for code, color in (("parrbsm", "C0"), ("YADE", "C3")):
@@ -187,14 +189,8 @@ def plot_work_precision(case, sweeps, path):
                 for p, e in zip(sel, err):
                     lab = f"{p['fraction']:g}" if kind == "dt" else f"{p['young']:.0e}"
                     ax.annotate(lab, (p["wall"], e), fontsize=6, xytext=(3, 3), textcoords="offset points")
-        ax.set_xlabel("wall time of the time loop [s]")
-        ax.set_ylabel("error against the analytic solution")
-        ax.set_title(f"{name}: work-precision")
-        ax.grid(alpha=0.3, which="both")
-        ax.legend(fontsize=7)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+        work_precision_axes(ax, f"{name}: work-precision")
+    save(fig, path)
 
 
 def sweep_table(pts):
