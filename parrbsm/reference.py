@@ -111,10 +111,7 @@ def check_reference(case, res):
         return []
     kind, tol = ref["kind"], ref["tolerance"]
     if kind == "energy_balance":
-        e = res.energy
-        scale = np.max(np.abs(np.stack([e["kinetic"] + e["spring"], e["external_work"], e["damping_work"],
-                                        e["boundary_work"]])))
-        err = float(np.max(np.abs(e["balance_error"])) / scale)
+        err = res.energy_error
         return [{"observable": "max |energy balance error| / energy", "value": err, "expected": 0.0,
                  "error": err, "tolerance": tol, "ok": err <= tol}]
     if kind == "cantilever_static":

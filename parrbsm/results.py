@@ -39,6 +39,17 @@ class Results:
         return self.attrs.get("status")
 
     @property
+    def energy_error(self):
+        """Largest |energy balance error| over the run, relative to the largest energy term
+        (kinetic + spring, work of loads, damping and supports); 0 without energies."""
+        e = self.energy
+        if not e:
+            return 0.0
+        scale = np.max(np.abs(np.stack([e["kinetic"] + e["spring"], e["external_work"], e["damping_work"],
+                                        e["boundary_work"]])))
+        return float(np.max(np.abs(e["balance_error"])) / scale) if scale > 0 else 0.0
+
+    @property
     def displacement(self):
         return self.position - self.centroid0[None]
 

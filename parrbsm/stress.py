@@ -15,16 +15,6 @@ from .case import parse_case
 from .errors import CaseError, InstabilityError
 
 
-def energy_error(res):
-    """Largest |energy balance error| over the run, relative to the largest energy term."""
-    e = res.energy
-    if not e:
-        return 0.0
-    terms = np.stack([e["kinetic"] + e["spring"], e["external_work"], e["damping_work"], e["boundary_work"]])
-    scale = np.abs(terms).max()
-    return float(np.abs(e["balance_error"]).max() / scale) if scale > 0 else 0.0
-
-
 def run_outcome(text, name="stress", steps=None, end_time=None, workdir=None):
     """Run a case text; returns a dict: outcome ('stable', 'refused', 'stopped' or 'FAILED'),
     message, dt, dt bound, what set dt, steps, largest energy balance error, deepest penetration,
@@ -49,11 +39,11 @@ def run_outcome(text, name="stress", steps=None, end_time=None, workdir=None):
             if out.exists():
                 res = Results(out)
                 row.update(dt=float(res.attrs["dt"]), dt_bound=float(res.attrs["dt_bound"]),
-                           steps=int(exc.step or 0), energy_error=energy_error(res))
+                           steps=int(exc.step or 0), energy_error=res.energy_error)
             return row
         res = Results(s.output)
         row.update(dt=s.dt, dt_bound=s.dt_bound, dt_source=s.dt_source, steps=s.steps, wall=s.wall,
-                   penetration=s.max_penetration, energy_error=energy_error(res))
+                   penetration=s.max_penetration, energy_error=res.energy_error)
         finite = all(np.isfinite(a).all() for a in (res.position, res.rotation, res.velocity))
         tol = case["checks"]["energy_tolerance"]
         if not finite:
