@@ -17,7 +17,8 @@ class _Parser(argparse.ArgumentParser):
 def parser():
     p = _Parser(prog="parrbsm", description="Explicit RBSM/DEM solver for blocky systems "
                 "(run under mpirun -n N for N ranks). `parrbsm validate [--help]` runs the YADE cross-check.")
-    p.add_argument("case", help="a case file (TOML) or the name of a shipped case in cases/")
+    p.add_argument("case", nargs="?", help="a case file (TOML) or the name of a shipped case (parrbsm --list)")
+    p.add_argument("--list", action="store_true", help="list the shipped cases and exit")
     p.add_argument("--out", help="output HDF5 file (default: [output] file, or CASE_NAME.h5)")
     g = p.add_mutually_exclusive_group()
     g.add_argument("--end-time", type=float, help="simulated time to run, seconds (overrides the case)")
@@ -28,7 +29,8 @@ def parser():
     p.add_argument("--no-output", action="store_true", help="write no output file")
     p.add_argument("--pipeline", action="store_true", help="print the scene's stage list before running")
     p.add_argument("--dry-run", action="store_true", help="validate the case, print the pipeline, do not run")
-    p.add_argument("-q", "--quiet", action="store_true", help="no progress bar and no summary line")
+    p.add_argument("-q", "--quiet", action="store_true", help="no progress bar (the summary line stays)")
+    p.add_argument("--timing", action="store_true", help="print the share of wall time per phase at the end")
     p.add_argument("--checkpoint-every", metavar="N|Ts",
                    help="write a checkpoint every N steps, or every T seconds of simulated time (e.g. 0.5s)")
     p.add_argument("--checkpoint", metavar="FILE", help="checkpoint file (default: the output's name, .ckpt.h5)")
@@ -61,13 +63,16 @@ def _positive(name, value):
 
 
 def validate(argv):
-    """`parrbsm validate [...]`: the YADE cross-check, scripts/validate_yade.py of a source checkout."""
+    """`parrbsm validate [...]`: the YADE cross-check, validation/yade/run.py of a source checkout
+    (the one this package was installed from in editable mode, or the current folder's)."""
     import importlib.util
-    from pathlib import Path
-    script = Path(__file__).resolve().parents[1] / "scripts" / "validate_yade.py"
-    if not script.exists():
-        print(f"parrbsm: error: command line: validate: {script} not found; the YADE cross-check runs from a "
-              "source checkout (pip install -e .)", file=sys.stderr)
+    here = Path(__file__).resolve().parents[1]
+    found = [d / "validation" / "yade" / "run.py" for d in (here, Path.cwd())]
+    script = next((f for f in found if f.exists()), None)
+    if script is None:
+        print("parrbsm: error: command line: validate: the YADE cross-check needs a source checkout of parrbsm "
+              "(its validation/yade/ folder) and the yade program: run `parrbsm validate` in the checkout's "
+              "folder", file=sys.stderr)
         return 2
     spec = importlib.util.spec_from_file_location("validate_yade", script)
     mod = importlib.util.module_from_spec(spec)
@@ -81,16 +86,27 @@ def main(argv=None):
         return validate(argv[1:])
     args = parser().parse_args(argv)
     rank = 0
+    if args.list:
+        from .model.cases import shipped_cases
+        from .model.case import load_case
+        for name, path in sorted(shipped_cases().items()):
+            print(f"{name:24s} {load_case(path)['description']}")
+        return 0
+    if args.case is None:
+        print("parrbsm: error: command line: give a case file or a shipped case's name (parrbsm --list)",
+              file=sys.stderr)
+        return 2
     try:
         _positive("--end-time", args.end_time)
         _positive("--steps", args.steps)
         _positive("--dt", args.dt)
-        from .case import find_case, load_case
-        from .solver import run_case, scene_pipeline, world
+        from .model.case import load_case
+        from .model.cases import find_case
+        from .run.simulation import run_case, scene_pipeline, world
         comm = world()
         rank = comm.rank
         case = load_case(find_case(args.case))
-        if comm.size > 1 and not args.quiet:
+        if comm.size > 1:
             # the launcher names a failed process by its PID: this line maps PIDs to ranks
             import os
             import socket
@@ -106,12 +122,15 @@ def main(argv=None):
         every = _every(args.checkpoint_every)
         summary = run_case(case, comm, out=False if args.no_output else args.out, end_time=args.end_time,
                            steps=args.steps, dt=args.dt, quiet=args.quiet, unsafe_dt=args.unsafe_dt,
-                           checkpoint=args.checkpoint, checkpoint_every=every, restart=args.restart)
-        if rank == 0 and not args.quiet:
-            print(summary.line())
+                           checkpoint=args.checkpoint, checkpoint_every=every, restart=args.restart,
+                           timing=args.timing)
+        if rank == 0:
+            print(summary.line(), flush=True)
+            if summary.timing:
+                print("\n".join(summary.timing))
             if summary.output and case.get("reference"):
-                from .reference import check_reference
-                from .results import Results
+                from .io.results import Results
+                from .run.reference import check_reference
                 for row in check_reference(case, Results(summary.output)):
                     print(f"  reference: {row['observable']} = {row['value']:.6g}, expected "
                           f"{row['expected']:.6g} ({row['error']:+.2%}, tolerance {row['tolerance']:.1%}) "
@@ -131,7 +150,7 @@ def main(argv=None):
             print("parrbsm: interrupted", file=sys.stderr)
         return 130
     except Exception as exc:  # noqa: BLE001 - one rank's failure must end the whole job, not hang it
-        from .solver import Interrupted
+        from .run.signals import Interrupted
         if isinstance(exc, Interrupted):
             if rank == 0:
                 where = f"; output closed: {exc.output}" if exc.output else ""

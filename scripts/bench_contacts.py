@@ -46,8 +46,8 @@ steps = {steps}
 
 def worker(n, steps):
     from mpi4py import MPI
-    from parrbsm.case import parse_case
-    from parrbsm.solver import run_case, world
+    from parrbsm.model.case import parse_case
+    from parrbsm.run.simulation import run_case, world
 
     comm = world()
     h = (n / 1e4) ** 0.5  # blocks of about 1 cm, a heap twice as wide as high

@@ -5,10 +5,10 @@ import math
 import numpy as np
 import pytest
 
-from parrbsm.bonds import bond_forces
-from parrbsm.case import parse_case
-from parrbsm.interfaces import kawai_constants
-from parrbsm.scene import build_model
+from parrbsm.physics.bonds import bond_forces
+from parrbsm.model.case import parse_case
+from parrbsm.physics.springs import kawai_constants
+from parrbsm.model.build import build_model
 from conftest import BASE
 
 

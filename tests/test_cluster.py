@@ -37,7 +37,7 @@ def test_restart_on_another_rank_count_is_bitwise(tmp_path):
     assert r.returncode == 0, r.stderr
     with h5py.File(tmp_path / "cut.ckpt.h5") as ck:
         assert ck.attrs["step"] == 500 and ck.attrs["ranks"] == 2
-        assert ck["contacts/keys"].size > 100  # the pairs and their histories are in it
+        assert ck["states/contacts/pairs/keys"].size > 100  # the pairs and their histories are in it
     r = run_mpi(3, wall, "--out", tmp_path / "cut.h5", "--restart", tmp_path / "cut.ckpt.h5", "-q", cwd=tmp_path)
     assert r.returncode == 0, r.stderr
     assert same_frames(tmp_path / "full.h5", tmp_path / "cut.h5") == "complete"

@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 from parrbsm import open_results
-from parrbsm.case import parse_case
-from parrbsm.solver import run_case, scene_pipeline
+from parrbsm.model.case import parse_case
+from parrbsm.run.simulation import run_case, scene_pipeline
 
 GROUND = "[[block]]\nvertices = [[-5.0, -1.0], [5.0, -1.0], [5.0, 0.0], [-5.0, 0.0]]\n"
 ROCK = """
@@ -220,7 +220,7 @@ def test_pipeline_has_contacts_only_with_loose_blocks(tmp_path):
     loose = parse_case(COLLIDE, str(tmp_path / "c.toml"))
     assert "contacts" in scene_pipeline(loose).names
     from conftest import CASES
-    from parrbsm.case import load_case
+    from parrbsm.model.case import load_case
     assert "contacts" not in scene_pipeline(load_case(CASES / "cantilever.toml")).names
 
 
@@ -246,7 +246,7 @@ steps = 10
     ("line = [[0.25, 0.0], [0.25, 1.0]]", 0),                       # through block interiors: no edge on it
 ])
 def test_joints_remove_the_bonds_along_them(joint, cut):
-    from parrbsm.scene import build_model
+    from parrbsm.model.build import build_model
     bonded = build_model(parse_case(JOINTED)).bonds.count
     m = build_model(parse_case(JOINTED + "[[joint]]\n" + joint + "\n"))
     assert bonded - m.bonds.count == cut
@@ -260,7 +260,7 @@ def test_joint_by_mesh_group(tmp_path):
     meshio.write(tmp_path / "m.msh", meshio.Mesh(pts, [("quad", quads)], cell_data={
         "gmsh:physical": [np.array([1, 1, 2])], "gmsh:geometrical": [np.array([1, 1, 2])]},
         field_data={"left": np.array([1, 2]), "right": np.array([2, 2])}), file_format="gmsh22")
-    from parrbsm.scene import build_model
+    from parrbsm.model.build import build_model
     text = JOINTED.replace('kind = "grid"\nsize = [2.0, 1.0]\ncells = [4, 2]', 'kind = "mesh"\nfile = "m.msh"')
     m = build_model(parse_case(text + '[[joint]]\ngroup = "right"\n', str(tmp_path / "c.toml")))
     assert m.bonds.count == 1  # only the bond inside "left" remains
@@ -299,7 +299,7 @@ def test_user_dt_above_the_contact_bound_is_refused(tmp_path):
 
 
 def test_a_joint_through_a_voronoi_mass_follows_the_cells_it_crosses():
-    from parrbsm.scene import build_model
+    from parrbsm.model.build import build_model
     text = JOINTED.replace('kind = "grid"\nsize = [2.0, 1.0]\ncells = [4, 2]',
                            'kind = "voronoi"\nsize = [2.0, 1.0]\nblocks = 80\nseed = 3')
     whole = build_model(parse_case(text))
@@ -307,7 +307,7 @@ def test_a_joint_through_a_voronoi_mass_follows_the_cells_it_crosses():
     removed = whole.bonds.count - cut.bonds.count
     assert removed > 0
     # the removed bonds are exactly those whose centroid-to-centroid segment crosses the line
-    from parrbsm.scene import _crosses_polyline
+    from parrbsm.model.build import _crosses_polyline
     c = whole.centroid
     crossing = _crosses_polyline(c[whole.bonds.a], c[whole.bonds.b], np.array([[0.0, 0.2], [2.0, 0.8]]))
     assert removed == crossing.sum()

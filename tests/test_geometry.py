@@ -5,11 +5,11 @@ import numpy as np
 import pytest
 from hypothesis import given, settings, strategies as st
 
-from parrbsm.case import parse_case
-from parrbsm.generators import brick_blocks, grid_blocks, voronoi_blocks
-from parrbsm.interfaces import find_shared_edges
-from parrbsm.polygons import polygon_defects, polygon_properties
-from parrbsm.scene import build_model
+from parrbsm.model.case import parse_case
+from parrbsm.geometry.generators import brick_blocks, grid_blocks, voronoi_blocks
+from parrbsm.geometry.edges import find_shared_edges
+from parrbsm.geometry.polygons import polygon_defects, polygon_properties
+from parrbsm.model.build import build_model
 from conftest import BASE, CASES
 
 
@@ -130,8 +130,8 @@ def test_vtk_polygons(tmp_path):
 
 
 def test_an_explicit_block_keeps_its_own_material():
-    from parrbsm.case import load_case
-    from parrbsm.scene import build_model
+    from parrbsm.model.case import load_case
+    from parrbsm.model.build import build_model
     m = build_model(load_case(CASES / "beam_impact.toml"))
     # the striker: 0.4 x 0.4 m of steel (7850 kg/m^3), not the beam's concrete
     assert m.mass[0, -1] == pytest.approx(7850.0 * 0.16)

@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 
 from parrbsm import open_results
-from parrbsm.case import parse_case
-from parrbsm.solver import run_case
+from parrbsm.model.case import parse_case
+from parrbsm.run.simulation import run_case
 
 BAR = """
 [geometry]

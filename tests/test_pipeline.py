@@ -1,7 +1,7 @@
 """A scene runs only the stages it needs."""
 
-from parrbsm.case import load_case
-from parrbsm.solver import scene_pipeline
+from parrbsm.model.case import load_case
+from parrbsm.run.simulation import scene_pipeline
 from conftest import CASES, DATA
 
 

@@ -8,10 +8,10 @@ import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings, strategies as st
 
-from parrbsm.case import parse_case
-from parrbsm.scene import build_model
-from parrbsm.stress import run_outcome
-from parrbsm.timestep import omega_max_bound
+from parrbsm.model.case import parse_case
+from parrbsm.model.build import build_model
+from parrbsm.run.outcome import run_outcome
+from parrbsm.physics.timestep import omega_max_bound
 
 
 def box(x0, y0, w, h, material="rock"):
@@ -69,8 +69,8 @@ def test_no_unnoticed_blow_up_at_the_automatic_dt(text):
 def test_bonded_bound_holds_after_large_rotations_and_strain():
     """The Gershgorin bound from the reference configuration also bounds the tangent stiffness of
     a rotated, strained assembly (finite differences of the bond forces)."""
-    from parrbsm.bonds import bond_forces
-    from parrbsm.domain import Domain
+    from parrbsm.physics.bonds import bond_forces
+    from parrbsm.parallel.domain import Domain
     text = ('[case]\nname = "rot"\n[geometry]\nkind = "voronoi"\nsize = [1.0, 1.0]\nblocks = 12\nseed = 3\n'
             "[materials.rock]\nE = 1.0e9\nnu = 0.2\nrho = 2000.0\n[time]\nsteps = 1\n")
     case = parse_case(text, "rot.toml")
@@ -114,11 +114,8 @@ def test_bonded_bound_holds_after_large_rotations_and_strain():
 def test_contact_bound_holds_for_the_contacts_that_form():
     """The a priori contact rows bound the tangent stiffness of the contacts a collapsing pile
     actually forms (finite differences of the contact forces, history held fixed)."""
-    from parrbsm.bonds import assemble_forces
-    from parrbsm.domain import Domain
-    from parrbsm.pipeline import build_pipeline
-    from parrbsm.solver import Context, world
-    from parrbsm.timestep import critical_dt
+    from parrbsm.physics.assembly import assemble_forces
+    from parrbsm.run.simulation import RunOptions, Simulation
     blocks = [box(-3.0, -1.0, 6.0, 1.0)]
     rng = np.random.default_rng(4)
     for k in range(6):  # tilted, offset blocks falling onto each other
@@ -128,20 +125,15 @@ def test_contact_bound_holds_for_the_contacts_that_form():
             "[[fixed]]\nselect = { ids = [0] }\n[[initial_velocity]]\nselect = { ids = [1, 2, 3, 4, 5, 6] }\n"
             "velocity = [0.3, -2.0]\nangular = 3.0\n[time]\nsteps = 1\n")
     case = parse_case(text, "pile.toml")
-    model = build_model(case)
-    dom = Domain(model, 0, 1)
+    sim = Simulation(case, options=RunOptions(out=False))
+    model, ctx = sim.model, sim.ctx
     w = omega_max_bound(model)
-    dt = 0.9 * critical_dt(w, 0.0, 0.0, float(model.contacts.xi.max()))
-    pipe = build_pipeline(model, dom, world(), [], dt)
-    ctx = Context(dt=dt)
-    contact = next(s for s in pipe if s.name == "contacts")
     n = model.nblocks
     free = np.flatnonzero(model.free.ravel())
     worst, most = 0.0, 0
     for step in range(6000):
-        ctx.step, ctx.time = step, step * dt
-        for s in pipe:
-            s(ctx)
+        sim.step(step)
+        dom, contact = sim.dom, sim.pipeline.stage("contacts")
         if step % 500 != 499 or contact.count == 0:
             continue
         most = max(most, contact.count)

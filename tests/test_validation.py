@@ -4,9 +4,9 @@ import numpy as np
 import pytest
 
 from parrbsm import open_results
-from parrbsm.case import load_case
-from parrbsm.reference import check_reference
-from parrbsm.solver import run_case
+from parrbsm.model.case import load_case
+from parrbsm.run.reference import check_reference
+from parrbsm.run.simulation import run_case
 from conftest import CASES
 
 SHIPPED = sorted(CASES.glob("*.toml"))
@@ -41,7 +41,7 @@ def test_rigid_rotation_of_the_whole_assembly_stores_no_spring_energy(tmp_path):
     text = text.replace("select = { box = [0.0, 0.0, 0.5, 1.0] }\nvelocity = [0.0, 1.0]",
                         "select = { all = true }\nvelocity = [2.0, -1.0]\nangular = 20.0\ncenter = [0.5, 0.5]")
     text = text.replace("steps = 10000", "steps = 20000")
-    from parrbsm.case import parse_case
+    from parrbsm.model.case import parse_case
     case = parse_case(text, str(tmp_path / "spin.toml"))
     s = run_case(case, out=tmp_path / "spin.h5")
     res = open_results(s.output)

@@ -33,7 +33,7 @@ def test_committed_twins_are_the_mapping_of_the_cases():
             s = mapping.scene(case, variant=v)
             shipped = (HERE / "twins" / f"{s['name']}.toml").read_text()
             assert shipped == mapping.twin_case(s, safety=mapping.BASE_FRACTION[case]), (
-                f"twins/{s['name']}.toml is stale: run python scripts/validate_yade.py --write-twins")
+                f"twins/{s['name']}.toml is stale: run python validation/yade/run.py --write-twins")
 
 
 def test_stiffness_mapping_gives_the_same_flat_contact_spring():

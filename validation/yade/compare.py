@@ -73,8 +73,8 @@ def trajectory(res, path):
 
 def run_parrbsm(case, variant=None, young=mapping.Y, fraction=0.5, small=False, workdir=None):
     from parrbsm import open_results
-    from parrbsm.case import parse_case
-    from parrbsm.solver import run_case
+    from parrbsm.model.case import parse_case
+    from parrbsm.run.simulation import run_case
 
     s = mapping.scene(case, young=young, small=small, variant=variant)
     with tempfile.TemporaryDirectory(dir=workdir) as tmp:
@@ -94,8 +94,8 @@ def run_parrbsm(case, variant=None, young=mapping.Y, fraction=0.5, small=False, 
 
 def warm_up():
     """Load parrbsm's numba caches, so that the first timed run does not pay for it."""
-    from parrbsm.case import parse_case
-    from parrbsm.solver import run_case
+    from parrbsm.model.case import parse_case
+    from parrbsm.run.simulation import run_case
     s = mapping.scene("collide")
     run_case(parse_case(mapping.twin_case(s), "warm-up.toml"), out=False, steps=3)
 

@@ -1,0 +1,99 @@
+"""Checkpoints: the whole state of a run between two steps, in one HDF5 file, for a restart on any
+number of ranks.
+
+What is in it is what the stages, the contact rebuilds and the run declare through the
+stage-state protocol (physics/stage.py), gathered to global order (parallel/state.py): for each
+name, /states/NAME/blocks/F (k, nblocks), /bonds/F (nbonds, ...), /pairs/keys, nslot and
+/pairs/slots/F, /values/F (with how the ranks combine it); plus step, time and dt. There is no
+random state: nothing in the time loop draws random numbers (Voronoi seeds are in the case). The
+partition is not stored: it is derived at load for the new rank count, and results do not depend
+on it.
+
+Rank 0 writes NAME.part and renames it over NAME when whole, so the previous checkpoint is
+there until the new one is complete. A restart builds the model from its case file, which must be
+the case the checkpoint was written by (the case text stored in the checkpoint is compared).
+"""
+
+import os
+from pathlib import Path
+
+import h5py
+import numpy as np
+
+from .. import __version__
+from ..errors import CaseError
+from ..physics.stage import PairState, State
+
+
+def write_checkpoint(path, states, scalars, case, comm):
+    """Rank 0 writes PATH.part and renames it over PATH (the previous one stays until then).
+    states: {name: State} in global order (the same on every rank); scalars: step, time, dt."""
+    if comm.rank != 0:
+        return
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    part = path.with_name(path.name + ".part")
+    with h5py.File(part, "w") as h5:
+        h5.attrs.update({"parrbsm_checkpoint": 2, "version": __version__, "case_text": case["text"],
+                         "case_name": case["name"], "ranks": comm.size, **scalars})
+        root = h5.create_group("states")
+        for name, s in states.items():
+            g = root.create_group(name)
+            for kind in ("blocks", "bonds"):
+                sub = g.create_group(kind)
+                for f, a in getattr(s, kind).items():
+                    sub[f] = a
+            vals = g.create_group("values")
+            for f, (a, how) in s.values.items():
+                vals[f] = a
+                vals[f].attrs["how"] = how
+            if s.pairs is not None:
+                p = g.create_group("pairs")
+                p["keys"], p["nslot"] = s.pairs.keys, s.pairs.nslot
+                sl = p.create_group("slots")
+                for f, a in s.pairs.slots.items():
+                    sl[f] = a
+        h5.flush()
+        os.fsync(h5.id.get_vfd_handle())
+    os.replace(part, path)
+
+
+def read_checkpoint(path, case):
+    """({name: State} in global order, {step, time, dt}, ranks) of a checkpoint file, checked
+    against the case it restarts."""
+    path = Path(path)
+    if not path.exists():
+        raise CaseError("command line", "--restart", f"no checkpoint {path}")
+    try:
+        with h5py.File(path, "r") as h5:
+            if h5.attrs.get("parrbsm_checkpoint") != 2:
+                raise CaseError("command line", "--restart", f"{path} is not a parrbsm checkpoint "
+                                "(or one of an older version)")
+            text = h5.attrs["case_text"]
+            text = text.decode() if isinstance(text, bytes) else text
+            if text != case["text"]:
+                raise CaseError("command line", "--restart", f"{path} was written by a different case "
+                                f"({h5.attrs['case_name']}); restart it with the case file it ran")
+            states = {}
+            for name, g in h5["states"].items():
+                s = State(blocks={f: a[()] for f, a in g["blocks"].items()},
+                          bonds={f: a[()] for f, a in g["bonds"].items()},
+                          values={f: (a[()], a.attrs["how"]) for f, a in g["values"].items()})
+                if "pairs" in g:
+                    p = g["pairs"]
+                    s.pairs = PairState(p["keys"][()], p["nslot"][()], {f: a[()] for f, a in p["slots"].items()})
+                states[name] = s
+            scalars = {k: h5.attrs[k] for k in ("step", "time", "dt")}
+            ranks = int(h5.attrs["ranks"])
+    except OSError as exc:
+        raise CaseError("command line", "--restart", f"cannot read {path}: {exc}") from None
+    return states, scalars, ranks
+
+
+def pairs_of(states, nblocks):
+    """The candidate pairs (lo, hi) the checkpoint's states hold (sorted by key), or None."""
+    keys = [s.pairs.keys for s in states.values() if s.pairs is not None]
+    if not keys:
+        return None
+    keys = np.unique(np.concatenate(keys))
+    return keys // nblocks, keys % nblocks

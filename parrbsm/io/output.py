@@ -1,0 +1,367 @@
+"""Run output: a master HDF5 file (h5py) with an XDMF file beside it for ParaView, and one part
+file per rank in NAME.h5.parts/ (each rank writes a fixed range of block and bond ids; the
+master's frame datasets are HDF5 virtual datasets over the parts, so they read as one array).
+
+Parts and master are written under *.part and renamed when the run ends, so a killed run never
+leaves a file that looks whole. Layout of the master (nf frames, nb blocks, ni interfaces):
+  /attrs                          case text, version, ranks, dt, dt bound, status
+  /mesh/vertices0, offsets, connectivity    reference polygons (XDMF mixed topology)
+  /blocks/centroid0, mass, material, id
+  /frames/time, step              (nf,)
+  /frames/position (nf, nb, 2), rotation (nf, nb), velocity (nf, nb, 3)  [vx, vy, omega]
+  /frames/vertices (nf, nv, 2)    current polygon vertices (for ParaView)
+  /interfaces/blocks (ni, 2), midpoint, normal, length
+  /frames/traction (nf, ni, 2, 2) [Gauss point, (sigma_n, tau)], /frames/intact (nf, ni)
+  /energy/time, kinetic, spring, external_work, damping_work, boundary_work, balance_error
+  /contacts/offset (nf+1), blocks, point, normal, normal_force, shear_force   (contact scenes)
+  /fracture/time, bond, gauss_point, mode (1 tension, 2 shear), point         (fracture scenes)
+  /last_good                      state saved when an instability stopped the run
+Block velocities in a frame are the leapfrog velocities v^{n-1/2} of that frame's step; tractions
+are those of the last force evaluation before the frame.
+"""
+
+import os
+from pathlib import Path
+
+import h5py
+import numpy as np
+
+from .. import __version__
+from .xdmf import xdmf_text
+
+ENERGY_FIELDS = ("kinetic", "spring", "external_work", "damping_work", "boundary_work", "balance_error")
+
+
+def current_vertices(model, q, lo=0, hi=None):
+    """Vertex positions of blocks lo..hi for their kinematics q (3, hi - lo):
+    x = x_c + R(theta)(X - X_c0)."""
+    hi = model.nblocks if hi is None else hi
+    v0, v1 = model.offsets[lo], model.offsets[hi]
+    owner = np.repeat(np.arange(hi - lo), np.diff(model.offsets[lo:hi + 1]))
+    rel = model.vertices[v0:v1] - model.centroid[lo:hi][owner]
+    c, s = np.cos(q[2, owner]), np.sin(q[2, owner])
+    return np.stack([q[0, owner] + c * rel[:, 0] - s * rel[:, 1],
+                     q[1, owner] + s * rel[:, 0] + c * rel[:, 1]], axis=1)
+
+
+class ResultsWriter:
+    """Every rank writes its output range (frames.py) to NAME.h5.parts/rank-RRRR.h5; rank 0
+    writes the master NAME.h5 at the end: the static data, energies, breaks, the frames as
+    virtual datasets over the parts and the contacts of every rank merged in a canonical order."""
+
+    def __init__(self, path, model, settings, comm, ranks, meta):
+        from .frames import ranges
+        self.path = Path(path)
+        self.part = self.path.with_name(self.path.name + ".part")  # the master, until it is whole
+        self.parts = self.path.with_name(self.path.name + ".parts")
+        self.model, self.settings, self.comm, self.meta = model, settings, comm, dict(meta)
+        self.is_master = comm.rank == 0
+        self.frames = 0
+        self._energy = []
+        self._frames, self._contacts, self._pending_bytes = [], [], 0
+        self._breaks, self._last_good = None, None
+        r, size = comm.rank, comm.size
+        nb, ni = model.nblocks, model.bonds.count
+        self.bb, self.ib = ranges(nb, size), ranges(ni, size)
+        self.blo, self.bhi = int(self.bb[r]), int(self.bb[r + 1])
+        self.ilo, self.ihi = int(self.ib[r]), int(self.ib[r + 1])
+        self.vlo, self.vhi = int(model.offsets[self.blo]), int(model.offsets[self.bhi])
+        self.mine = self.parts / f"rank-{r:04d}.h5"
+        self.mine_part = self.mine.with_name(self.mine.name + ".part")
+        if self.is_master:
+            if not self.path.exists() and any(self.parts.glob("rank-*.h5.part")):
+                # a killed run's parts (it never wrote a master): kept, not overwritten
+                aside = self.parts.with_name(self.parts.name + ".killed")
+                if aside.exists():
+                    import shutil
+                    shutil.rmtree(aside)
+                os.replace(self.parts, aside)
+            self.parts.mkdir(parents=True, exist_ok=True)
+        comm.Barrier()
+        h5 = self.h5 = h5py.File(self.mine_part, "w")
+        h5.attrs.update({"rank": r, "ranks": size, "blocks": [self.blo, self.bhi], "bonds": [self.ilo, self.ihi]})
+        fr = h5.create_group("frames")
+        fr.create_dataset("time", (0,), maxshape=(None,), dtype="f8", chunks=(256,))
+        fr.create_dataset("step", (0,), maxshape=(None,), dtype="i8", chunks=(256,))
+        n, nv, nib = self.bhi - self.blo, self.vhi - self.vlo, self.ihi - self.ilo
+
+        def series(name, shape, dtype="f8"):
+            ch = max(1, min(64, 2 ** 20 // max(int(np.prod(shape)), 1)))
+            fr.create_dataset(name, (0,) + shape, maxshape=(None,) + shape, dtype=dtype,
+                              chunks=(ch,) + tuple(max(1, x) for x in shape))
+
+        if settings["blocks"]:
+            series("position", (n, 2))
+            series("rotation", (n,))
+            series("velocity", (n, 3))
+        if settings["vertices"]:
+            series("vertices", (nv, 2))
+        if settings["interfaces"] and ni:
+            series("traction", (nib, 2, 2))
+            series("intact", (nib,), "i1")
+        if settings["energies"] and self.is_master:
+            e = h5.create_group("energy")
+            for k in ("time",) + ENERGY_FIELDS:
+                e.create_dataset(k, (0,), maxshape=(None,), dtype="f8", chunks=(1024,))
+
+    def write_frame(self, step, time, q, v, traction, intact=None, contacts=None):
+        """This rank's range: q, v (3, range) and traction (bond range, 2, 2), intact (bond
+        range,); contacts (blocks, point, normal, fn, fs) of this rank's pairs. Frames are
+        buffered and appended in batches: one HDF5 resize per dataset and frame cost ~2 ms."""
+        fr = self.h5["frames"]
+        row = {"time": time, "step": step}
+        if self.settings["blocks"]:
+            row.update(position=q[:2].T.copy(), rotation=q[2].copy(), velocity=v.T.copy())
+        if self.settings["vertices"]:
+            row["vertices"] = current_vertices(self.model, q, self.blo, self.bhi)
+        if "traction" in fr:
+            row["traction"] = np.array(traction)
+            row["intact"] = intact.copy() if intact is not None else np.full(traction.shape[0], 2, np.int8)
+        self._frames.append(row)
+        self._pending_bytes += sum(np.asarray(x).nbytes for x in row.values())
+        if contacts is not None:
+            self._contacts.append([np.array(a) for a in contacts])
+            self._pending_bytes += sum(a.nbytes for a in self._contacts[-1])
+        self.frames += 1
+        if len(self._frames) >= 256 or self._pending_bytes >= 2 ** 24:
+            self._flush_frames()
+
+    def _flush_frames(self):
+        if not self._frames:
+            return
+        fr = self.h5["frames"]
+        for name in self._frames[0]:
+            rows = np.asarray([f[name] for f in self._frames])
+            n = fr[name].shape[0]
+            fr[name].resize(n + len(rows), axis=0)
+            fr[name][n:] = rows
+        if self._contacts:
+            self._append_contacts(self._contacts)
+        self._frames, self._contacts, self._pending_bytes = [], [], 0
+
+    def _append_contacts(self, frames):
+        c = self.h5.require_group("contacts")
+        if "offset" not in c:
+            c.create_dataset("offset", data=np.zeros(1, np.int64), maxshape=(None,), chunks=(1024,))
+            for name, width, dt in (("blocks", 2, "i8"), ("point", 2, "f8"), ("normal", 2, "f8"),
+                                    ("normal_force", 0, "f8"), ("shear_force", 0, "f8")):
+                shape, maxshape = ((0, width), (None, width)) if width else ((0,), (None,))
+                c.create_dataset(name, shape, maxshape=maxshape, dtype=dt, chunks=(4096,) + shape[1:])
+        n0 = c["offset"][-1]
+        counts = np.array([len(f[3]) for f in frames], np.int64)
+        for col, name in enumerate(("blocks", "point", "normal", "normal_force", "shear_force")):
+            arr = np.concatenate([f[col] for f in frames])
+            c[name].resize(n0 + len(arr), axis=0)
+            c[name][n0:] = arr
+        off = c["offset"]
+        k = off.shape[0]
+        off.resize(k + len(counts), axis=0)
+        off[k:] = n0 + np.cumsum(counts)
+
+    def adopt(self, step, time, dt):
+        """A restart at `step`: take over the frames up to it (and the energy rows before it)
+        from the master file an interrupted run left at this path, each rank its own range, so
+        that the run ends with one output. A killed run leaves no master: its parts are moved to
+        NAME.h5.parts.killed (readable with h5py, up to its last checkpoint) and not taken over."""
+        if not self.path.exists():
+            return
+        try:
+            src = h5py.File(self.path, "r")
+        except OSError:
+            return
+        with src:
+            fr = src["frames"]
+            keep = int(np.searchsorted(fr["step"][()], step, side="right"))
+            own = {"position": (self.blo, self.bhi), "rotation": (self.blo, self.bhi),
+                   "velocity": (self.blo, self.bhi), "vertices": (self.vlo, self.vhi),
+                   "traction": (self.ilo, self.ihi), "intact": (self.ilo, self.ihi)}
+            for name in self.h5["frames"]:
+                if name in fr:
+                    lo, hi = own.get(name, (None, None))
+                    data = fr[name][:keep] if lo is None else fr[name][:keep, lo:hi]
+                    ds = self.h5["frames"][name]
+                    ds.resize(len(data), axis=0)
+                    ds[:] = data
+            self.frames = keep
+            if "contacts" in src and keep:
+                # the merged contacts of those frames become rank 0's; the other ranks had none
+                c = src["contacts"]
+                off = c["offset"][:keep + 1]
+                if self.is_master:
+                    rows = [c[name][off[0]:off[-1]] for name in ("blocks", "point", "normal", "normal_force",
+                                                                 "shear_force")]
+                    frames = [[r[off[f] - off[0]:off[f + 1] - off[0]] for r in rows] for f in range(keep)]
+                else:
+                    frames = [[np.zeros((0, 2), np.int64), np.zeros((0, 2)), np.zeros((0, 2)), np.zeros(0),
+                               np.zeros(0)] for _ in range(keep)]
+                self._append_contacts(frames)
+            if "energy" in src and "energy" in self.h5:
+                e = src["energy"]
+                rows = int(np.searchsorted(e["time"][()], time - 0.5 * dt))
+                for name in self.h5["energy"]:
+                    ds = self.h5["energy"][name]
+                    ds.resize(rows, axis=0)
+                    ds[:] = e[name][:rows]
+
+    def flush(self):
+        """Everything so far onto disk (at checkpoints)."""
+        if self.h5 is not None:
+            self._flush_frames()
+            if "energy" in self.h5:
+                self._flush_energy()
+            self.h5.flush()
+
+    def write_breaks(self, breaks, model):
+        """Bond failures (rank 0, all ranks' breaks): written into the master at close."""
+        self._breaks = breaks
+
+    def write_energy(self, time, values):
+        self._energy.append((time,) + tuple(values))
+        if len(self._energy) >= 4096:
+            self._flush_energy()
+
+    def _flush_energy(self):
+        if not self._energy:
+            return
+        rows = np.asarray(self._energy)
+        e = self.h5["energy"]
+        n = e["time"].shape[0]
+        for col, k in enumerate(("time",) + ENERGY_FIELDS):
+            e[k].resize(n + len(rows), axis=0)
+            e[k][n:] = rows[:, col]
+        self._energy = []
+
+    def write_last_good(self, step, time, q, v):
+        """The last checked state (rank 0, global order): into the master at close."""
+        self._last_good = (step, time, q, v)
+
+    def close(self, status, **attrs):
+        """Collective: every rank closes and renames its part, then rank 0 writes the master."""
+        if self.h5 is None:
+            return
+        self._flush_frames()
+        if "energy" in self.h5:
+            self._flush_energy()
+        nf = self.h5["frames/time"].shape[0]
+        self.h5.close()
+        self.h5 = None
+        os.replace(self.mine_part, self.mine)
+        self.comm.Barrier()
+        if self.is_master:
+            self._write_master(nf, status, attrs)
+        self.comm.Barrier()
+
+    def _write_master(self, nf, status, attrs):
+        m, size = self.model, self.comm.size
+        for stale in self.parts.glob("rank-*.h5"):  # parts of an earlier run on more ranks
+            if int(stale.stem.split("-")[1]) >= size:
+                stale.unlink()
+        part_name = lambda r: f"{self.parts.name}/rank-{r:04d}.h5"  # noqa: E731 - relative to the master
+        with h5py.File(self.part, "w") as h5, h5py.File(self.mine, "r") as own:
+            h5.attrs.update(self.meta)
+            h5.attrs.update({"version": __version__, "ranks": size, "status": status, **attrs})
+            _static(h5, m)
+            fr = h5.create_group("frames")
+            fr["time"], fr["step"] = own["frames/time"][()], own["frames/step"][()]
+            glob = {"position": (m.nblocks, 2), "rotation": (m.nblocks,), "velocity": (m.nblocks, 3),
+                    "vertices": (len(m.vertices), 2), "traction": (m.bonds.count, 2, 2), "intact": (m.bonds.count,)}
+            split = {"position": self.bb, "rotation": self.bb, "velocity": self.bb,
+                     "vertices": m.offsets[self.bb], "traction": self.ib, "intact": self.ib}
+            for name, shape in glob.items():
+                if name not in own["frames"]:
+                    continue
+                layout = h5py.VirtualLayout(shape=(nf,) + shape, dtype=own["frames"][name].dtype)
+                for r in range(size):
+                    lo, hi = int(split[name][r]), int(split[name][r + 1])
+                    if hi > lo and nf:
+                        src = h5py.VirtualSource(part_name(r), "frames/" + name, shape=(nf, hi - lo) + shape[1:])
+                        layout[:, lo:hi] = src
+                fr.create_virtual_dataset(name, layout, fillvalue=np.nan if layout.dtype.kind == "f" else 0)
+            if "energy" in own:
+                e = h5.create_group("energy")
+                for k in own["energy"]:
+                    e[k] = own["energy"][k][()]
+            self._merge_contacts(h5, nf, part_name)
+            if self._breaks is not None:
+                _breaks(h5, self._breaks, m)
+            if self._last_good is not None:
+                step, time, q, v = self._last_good
+                g = h5.create_group("last_good")
+                g.attrs["step"], g.attrs["time"] = step, time
+                g["position"], g["rotation"], g["velocity"] = q[:2].T, q[2], v.T
+            times = fr["time"][()]
+        if self.settings["xdmf"] and self.settings["vertices"] and nf:
+            xdmf = self.path.with_suffix(".xdmf")
+            tmp = xdmf.with_name(xdmf.name + ".part")
+            tmp.write_text(xdmf_text(self.path.name, m, times, self.settings))
+            os.replace(tmp, xdmf)
+        os.replace(self.part, self.path)
+
+    def _merge_contacts(self, h5, nf, part_name):
+        """The contacts of every rank, frame by frame, sorted by blocks and point so that they
+        read the same for any rank count (the ranks' pairs are disjoint)."""
+        srcs = [h5py.File(self.parts / f"rank-{r:04d}.h5", "r") for r in range(self.comm.size)]
+        try:
+            have = [s["contacts"] for s in srcs if "contacts" in s]
+            if not have:
+                return
+            c = h5.create_group("contacts")
+            names = ("blocks", "point", "normal", "normal_force", "shear_force")
+            offs = [g["offset"][()] for g in have]
+            data = {k: [g[k] for g in have] for k in names}
+            out = {k: [] for k in names}
+            offset = [0]
+            for f in range(nf):
+                parts = {k: [data[k][i][offs[i][f]:offs[i][f + 1]] for i in range(len(have))] for k in names}
+                cat = {k: np.concatenate(v) for k, v in parts.items()}
+                b, p = cat["blocks"], cat["point"]
+                o = np.lexsort((p[:, 1], p[:, 0], b[:, 1], b[:, 0])) if len(b) else np.zeros(0, np.int64)
+                for k in names:
+                    out[k].append(cat[k][o])
+                offset.append(offset[-1] + len(o))
+            c["offset"] = np.asarray(offset, np.int64)
+            for k in names:
+                c[k] = np.concatenate(out[k]) if out[k] else np.zeros((0, 2) if k in ("blocks", "point", "normal")
+                                                                       else (0,))
+        finally:
+            for s in srcs:
+                s.close()
+
+
+def _static(h5, m):
+    """Geometry and constants of the scene (every rank has them; rank 0 writes them once)."""
+    g = h5.create_group("mesh")
+    g["vertices0"] = m.vertices
+    g["offsets"] = m.offsets
+    counts = np.diff(m.offsets)
+    conn = np.empty(len(m.vertices) + 2 * m.nblocks, dtype=np.int64)
+    starts = m.offsets[:-1] + 2 * np.arange(m.nblocks)
+    conn[starts] = 3  # XDMF Polygon
+    conn[starts + 1] = counts
+    mask = np.ones(conn.size, dtype=bool)
+    mask[starts] = mask[starts + 1] = False
+    conn[mask] = np.arange(len(m.vertices))
+    g["connectivity"] = conn
+    b = h5.create_group("blocks")
+    b["centroid0"] = m.centroid
+    b["mass"] = m.mass
+    b["material"] = m.material
+    b["id"] = np.arange(m.nblocks)
+    b.attrs["material_names"] = ",".join(m.material_names)
+    it = h5.create_group("interfaces")
+    it["blocks"] = np.stack([m.bonds.a, m.bonds.b], axis=1)
+    it["normal"] = m.bonds.normal
+    it["length"] = m.bonds.length
+    it["midpoint"] = m.centroid[m.bonds.a] + m.bonds.arm_a.mean(axis=1)
+
+
+def _breaks(h5, breaks, model):
+    g = h5.require_group("fracture")
+    arr = np.array(sorted(breaks), dtype=float).reshape(-1, 4)
+    bond = arr[:, 1].astype(np.int64)
+    gp = arr[:, 2].astype(np.int64)
+    g["time"] = arr[:, 0]
+    g["bond"] = bond
+    g["gauss_point"] = gp
+    g["mode"] = arr[:, 3].astype(np.int8)
+    g["point"] = model.centroid[model.bonds.a[bond]] + model.bonds.arm_a[bond, gp] if len(bond) else np.zeros((0, 2))

@@ -1,0 +1,58 @@
+"""The bonds of a scene: one per edge two blocks share, with its Gauss points and springs.
+
+On the shared edge s between blocks a and b the hybrid virtual-work term
+    - delta int_{Gamma<s>} lambda . (u~(a) - u~(b)) dS,   lambda = k delta
+is integrated with two Gauss points (s = +-L/(2 sqrt 3), weight L/2 each), exact for the linear
+relative displacement along a straight edge, so the relative-rotation stiffness k_n L^3/12 is kept.
+The springs are Kawai's (physics/springs.py) with h_a, h_b the distances of the two centroids to
+the edge's line.
+"""
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..errors import CaseError
+from ..physics.springs import interface_constants
+
+GAUSS = 1.0 / (2.0 * np.sqrt(3.0))
+
+
+@dataclass
+class Bonds:
+    """Structure-of-arrays description of the bonded interfaces (global numbering)."""
+    a: np.ndarray        # (nb,) block a (lower id)
+    b: np.ndarray        # (nb,) block b
+    normal: np.ndarray   # (nb, 2) unit normal out of a, reference configuration
+    length: np.ndarray   # (nb,)
+    arm_a: np.ndarray    # (nb, 2, 2) Gauss point g relative to a's centroid, reference config
+    arm_b: np.ndarray    # (nb, 2, 2)
+    weight: np.ndarray   # (nb,) thickness * L / 2: force per unit traction at each Gauss point
+    kn: np.ndarray       # (nb,) Pa/m
+    ks: np.ndarray       # (nb,)
+
+    @property
+    def count(self):
+        return len(self.a)
+
+
+def build_bonds(a, b, p, q, centroid, E, nu, formulation, penalty, thickness, source=""):
+    """Gauss points, arms and Kawai springs for each shared edge (E, nu per block)."""
+    e = q - p
+    length = np.hypot(e[:, 0], e[:, 1])
+    t = e / length[:, None]
+    n = np.stack([t[:, 1], -t[:, 0]], axis=1)
+    mid = 0.5 * (p + q)
+    ha = np.abs(np.einsum("ij,ij->i", mid - centroid[a], n))
+    hb = np.abs(np.einsum("ij,ij->i", mid - centroid[b], n))
+    h = ha + hb
+    if (h <= 1e-12 * length).any():
+        k = int(np.flatnonzero(h <= 1e-12 * length)[0])
+        raise CaseError(source, "geometry", f"blocks {a[k]} and {b[k]}: both centroids lie on their "
+                        "shared edge (degenerate interface)")
+    kn, ks = interface_constants(E[a], nu[a], ha, E[b], nu[b], hb, formulation, penalty)
+    gp = mid[:, None, :] + np.array([-1.0, 1.0])[None, :, None] * (GAUSS * length)[:, None, None] * t[:, None, :]
+    arm_a = gp - centroid[a][:, None, :]
+    arm_b = gp - centroid[b][:, None, :]
+    return Bonds(a=a.astype(np.int64), b=b.astype(np.int64), normal=n, length=length,
+                 arm_a=arm_a, arm_b=arm_b, weight=thickness * 0.5 * length, kn=kn, ks=ks)

@@ -1,0 +1,337 @@
+"""From a validated case to the global model: blocks, bonds, constraints, loads, initial state.
+
+Every rank builds the same global model from the case (it is deterministic), then keeps only its
+region (parallel/domain.py). Global ids are the order of blocks and bonds here.
+"""
+
+from dataclasses import dataclass, field
+from functools import cached_property
+
+import numpy as np
+
+from ..errors import CaseError
+from ..geometry.edges import block_edges, find_shared_edges
+from ..geometry.generators import brick_blocks, grid_blocks, voronoi_blocks
+from ..geometry.meshes import read_mesh_blocks
+from ..geometry.polygons import bounding_radius, check_blocks, polygon_properties
+from ..physics.contact.parameters import contact_table
+from .bonds import Bonds, build_bonds
+from .functions import TimeFunction
+
+DOF_INDEX = {"x": 0, "y": 1, "rz": 2}
+
+
+@dataclass
+class Loads:
+    """Point loads at material points, each scaled by its time function."""
+    block: np.ndarray    # (nl,) global block id
+    force: np.ndarray    # (nl, 2) N
+    moment: np.ndarray   # (nl,) N m
+    arm: np.ndarray      # (nl, 2) application point relative to the centroid, reference config
+    function: np.ndarray  # (nl,) index into Model.functions
+
+    @property
+    def count(self):
+        return len(self.block)
+
+
+@dataclass
+class Model:
+    case: dict
+    vertices: np.ndarray
+    offsets: np.ndarray
+    area: np.ndarray
+    centroid: np.ndarray
+    mass: np.ndarray        # (3, nb): m, m, I
+    material: np.ndarray    # (nb,) index into material_names
+    material_names: list
+    E: np.ndarray
+    nu: np.ndarray
+    groups: dict
+    bonds: Bonds
+    boundary: object
+    free: np.ndarray        # (3, nb) bool: False where the DOF is fixed or prescribed
+    prescribed_group: np.ndarray  # (nb,) -1 or index of the prescribed_velocity entry
+    prescribed_velocity: np.ndarray  # (3, nb) velocity before its time function
+    gravity: object         # None or (2,) array
+    gravity_function: int   # index into functions of gravity's multiplier, -1: constant
+    loads: Loads
+    functions: list = field(default_factory=list)
+    velocity0: np.ndarray = None  # (3, nb)
+    part: np.ndarray = None       # (nb,) 0 generated part, k the k-th [[block]]
+    strength: object = None       # None, or per-bond (tensile, cohesion, tan phi)
+    contacts: object = None       # None (no loose blocks: no contact stage), or ContactTable
+
+    @property
+    def nblocks(self):
+        return len(self.area)
+
+    @property
+    def size(self):
+        return float(np.sqrt(np.median(self.area)))
+
+    @cached_property
+    def relative_vertices(self):
+        """(nv, 2) vertices relative to their block's centroid, reference configuration."""
+        owner = np.repeat(np.arange(self.nblocks), np.diff(self.offsets))
+        return np.ascontiguousarray(self.vertices - self.centroid[owner])
+
+    @cached_property
+    def radius(self):
+        """(nb,) bounding radius of each block about its centroid."""
+        return bounding_radius(self.relative_vertices, self.offsets)
+
+    @cached_property
+    def edge_length(self):
+        """(nv,) length of the edge leaving each vertex (from the centroid-relative vertices,
+        which the contact geometry works with)."""
+        rel = self.relative_vertices
+        _, _, nxt = block_edges(rel, self.offsets)
+        return np.hypot(*(rel[nxt] - rel).T)
+
+    @property
+    def contact_margin(self):
+        """The broad phase's margin: [contact] margin, or 0.2 of the median block size."""
+        m = self.contacts.margin if self.contacts is not None else None
+        return m if m is not None else 0.2 * self.size
+
+    @property
+    def gravity_peak(self):
+        """max |f(t)| of gravity's multiplier (1 for constant gravity)."""
+        return self.functions[self.gravity_function].peak if self.gravity_function >= 0 else 1.0
+
+
+def block_geometry(case):
+    """All blocks: the generated or meshed part first, then the explicit [[block]] polygons.
+    Returns vertices, offsets, groups and the part of each block (0: generated, k: block k-1)."""
+    v, o, groups = _generated_part(case)
+    n0 = len(o) - 1
+    extra = case["blocks"]
+    if extra:
+        ev = [np.asarray(b["vertices"], float) for b in extra]
+        v = np.concatenate([v] + ev)
+        o = np.concatenate([o, o[-1] + np.cumsum([len(e) for e in ev])]).astype(np.int64)
+    part = np.concatenate([np.zeros(n0, np.int64), 1 + np.arange(len(extra), dtype=np.int64)])
+    return np.ascontiguousarray(v, dtype=float), o, groups, part
+
+
+def _generated_part(case):
+    g = case["geometry"]
+    src = case["source"]
+    groups = {}
+    if g["kind"] is None:
+        return np.zeros((0, 2)), np.zeros(1, np.int64), groups
+    try:
+        if g["kind"] == "grid":
+            v, o = grid_blocks(g["origin"], g["size"], g["cells"])
+        elif g["kind"] == "voronoi":
+            v, o = voronoi_blocks(g["origin"], g["size"], g["blocks"], g["seed"], g["relax"])
+        elif g["kind"] == "bricks":
+            v, o = brick_blocks(g["origin"], g["brick"], g["courses"], g["bricks_per_course"])
+        else:
+            v, o, groups = read_mesh_blocks(g["file"], g["scale"], source=src)
+    except RuntimeError as exc:
+        raise CaseError(src, "geometry", str(exc)) from None
+    return np.ascontiguousarray(v, dtype=float), o.astype(np.int64), groups
+
+
+def select_blocks(sel, centroid, groups, source, key):
+    n = len(centroid)
+    if "all" in sel:
+        ids = np.arange(n)
+    elif "box" in sel:
+        x0, y0, x1, y1 = sel["box"]
+        c = centroid
+        ids = np.flatnonzero((c[:, 0] >= x0) & (c[:, 0] <= x1) & (c[:, 1] >= y0) & (c[:, 1] <= y1))
+    elif "ids" in sel:
+        ids = np.unique(np.asarray(sel["ids"], dtype=np.int64))
+        if ids.max() >= n:
+            raise CaseError(source, f"{key}.ids", f"block id {int(ids.max())} does not exist "
+                            f"(the scene has blocks 0..{n - 1})")
+    else:
+        name = sel["group"]
+        if name not in groups:
+            known = ", ".join(sorted(groups)) or "none (only mesh files define groups)"
+            raise CaseError(source, f"{key}.group", f"unknown group {name!r}; groups: {known}")
+        ids = np.asarray(groups[name], dtype=np.int64)
+    if ids.size == 0:
+        raise CaseError(source, key, f"selects no block ({sel})")
+    return ids
+
+
+def _point_in_block(vertices, offsets, point):
+    """Blocks whose polygon contains the point (boundary included)."""
+    owner, _, nxt = block_edges(vertices, offsets)
+    e = vertices[nxt] - vertices
+    r = np.asarray(point) - vertices
+    cross = e[:, 0] * r[:, 1] - e[:, 1] * r[:, 0]
+    scale = np.hypot(e[:, 0], e[:, 1])
+    outside = np.zeros(len(offsets) - 1, dtype=bool)
+    np.logical_or.at(outside, owner, cross < -1e-12 * scale * scale)
+    return np.flatnonzero(~outside)
+
+
+def build_model(case):
+    src = case["source"]
+    vertices, offsets, groups, part = block_geometry(case)
+    check_blocks(vertices, offsets, src, "geometry" if not case["blocks"] else "geometry/block")
+    area, centroid, polar = polygon_properties(vertices, offsets)
+    nb = len(area)
+
+    names = list(case["materials"])
+    material = np.full(nb, names.index(case["geometry"]["material"]), dtype=np.int64)
+    for k, blk in enumerate(case["blocks"]):  # an explicit [[block]] keeps its own material
+        material[part == k + 1] = names.index(blk["material"])
+    for i, reg in enumerate(case["material_regions"]):
+        ids = select_blocks(reg["select"], centroid, groups, src, f"material_region[{i}].select")
+        material[ids] = names.index(reg["material"])
+    E = np.array([case["materials"][m]["E"] for m in names])[material]
+    nu = np.array([case["materials"][m]["nu"] for m in names])[material]
+    rho = np.array([case["materials"][m]["rho"] for m in names])[material]
+    t = case["model"]["thickness"]
+    mass = np.stack([rho * t * area, rho * t * area, rho * t * polar])
+
+    a, b, p, q, boundary = find_shared_edges(vertices, offsets, src)
+    # bonds join blocks of the generated part only, and not across joints
+    keep = (part[a] == 0) & (part[b] == 0) & bool(case["geometry"]["bonded"])
+    keep &= ~joint_cut(case, groups, a, b, p, q, np.sqrt(np.median(area)), centroid)
+    a, b, p, q = a[keep], b[keep], p[keep], q[keep]
+    bonds = build_bonds(a, b, p, q, centroid, E, nu, case["model"]["formulation"],
+                        case["model"]["penalty"], t, src)
+    strength = bond_strength(case, names, material, bonds)
+    loose = (len(part) > 0 and (part.max() > 0 or not case["geometry"]["bonded"])) or bool(case["joints"]) \
+        or strength is not None
+
+    free = np.ones((3, nb), dtype=bool)
+    pgroup = np.full(nb, -1, dtype=np.int64)
+    pvel = np.zeros((3, nb))
+    functions = []
+    for i, f in enumerate(case["fixed"]):
+        ids = select_blocks(f["select"], centroid, groups, src, f"fixed[{i}].select")
+        for d in f["dofs"]:
+            free[DOF_INDEX[d], ids] = False
+    for i, pv in enumerate(case["prescribed_velocity"]):
+        ids = select_blocks(pv["select"], centroid, groups, src, f"prescribed_velocity[{i}].select")
+        free[:, ids] = False
+        pgroup[ids] = len(functions)
+        pvel[0, ids], pvel[1, ids], pvel[2, ids] = pv["velocity"][0], pv["velocity"][1], pv["angular"]
+        functions.append(TimeFunction(pv["function"]))
+
+    lb, lf, lm, la, lfn = [], [], [], [], []
+    for i, pl in enumerate(case["point_loads"]):
+        inside = _point_in_block(vertices, offsets, pl["at"])
+        if inside.size == 0:
+            raise CaseError(src, f"point_load[{i}].at", f"point {pl['at']} lies in no block")
+        blk = int(inside[0])
+        lb.append([blk]); lf.append([pl["force"]]); lm.append([pl["moment"]])
+        la.append([np.asarray(pl["at"]) - centroid[blk]]); lfn.append([len(functions)])
+        functions.append(TimeFunction(pl["function"]))
+    for i, el in enumerate(case["edge_loads"]):
+        x0, y0, x1, y1 = el["select"]["box"]
+        mid = 0.5 * (boundary.p + boundary.q)
+        hit = np.flatnonzero((mid[:, 0] >= x0) & (mid[:, 0] <= x1) & (mid[:, 1] >= y0) & (mid[:, 1] <= y1))
+        if hit.size == 0:
+            raise CaseError(src, f"edge_load[{i}].select", f"no boundary edge has its midpoint in box "
+                            f"{el['select']['box']}")
+        L = np.hypot(*(boundary.q[hit] - boundary.p[hit]).T)
+        blk = boundary.block[hit]
+        lb.append(blk); lf.append(np.outer(L * t, el["traction"])); lm.append(np.zeros(hit.size))
+        la.append(mid[hit] - centroid[blk]); lfn.append(np.full(hit.size, len(functions)))
+        functions.append(TimeFunction(el["function"]))
+    if lb:
+        blk = np.concatenate([np.asarray(x, dtype=np.int64) for x in lb])
+        order = np.argsort(blk, kind="stable")  # per block, loads in case-file order
+        loads = Loads(blk[order], np.concatenate([np.asarray(x, float).reshape(-1, 2) for x in lf])[order],
+                      np.concatenate([np.asarray(x, float).ravel() for x in lm])[order],
+                      np.concatenate([np.asarray(x, float).reshape(-1, 2) for x in la])[order],
+                      np.concatenate([np.asarray(x, np.int64).ravel() for x in lfn])[order])
+    else:
+        loads = Loads(np.zeros(0, np.int64), np.zeros((0, 2)), np.zeros(0), np.zeros((0, 2)),
+                      np.zeros(0, np.int64))
+
+    v0 = np.zeros((3, nb))
+    for i, iv in enumerate(case["initial_velocity"]):
+        ids = select_blocks(iv["select"], centroid, groups, src, f"initial_velocity[{i}].select")
+        w = iv["angular"]
+        c = np.asarray(iv["center"]) if iv["center"] is not None else centroid[ids].mean(axis=0)
+        r = centroid[ids] - c
+        v0[0, ids] = iv["velocity"][0] - w * r[:, 1]
+        v0[1, ids] = iv["velocity"][1] + w * r[:, 0]
+        v0[2, ids] = w
+    v0[~free] = 0.0
+
+    gravity = np.asarray(case["gravity"], dtype=float) if case["gravity"] is not None else None
+    if gravity is not None and not gravity.any():
+        gravity = None
+    gravity_function = -1
+    if gravity is not None and case["gravity_function"] is not None:
+        gravity_function = len(functions)
+        functions.append(TimeFunction(case["gravity_function"]))
+    return Model(case=case, vertices=vertices, offsets=offsets, area=area, centroid=centroid, mass=mass,
+                 material=material, material_names=names, E=E, nu=nu, groups=groups, bonds=bonds,
+                 boundary=boundary, free=free, prescribed_group=pgroup, prescribed_velocity=pvel,
+                 gravity=gravity, gravity_function=gravity_function, loads=loads, functions=functions, velocity0=v0, part=part,
+                 strength=strength, contacts=contact_table(names, case["contact"], case["contact_pairs"], case["contact"]["margin"]) if loose
+                 else None)
+
+
+def _on_polyline(pts, poly, tol):
+    """True where points lie within tol of the polyline."""
+    pts = np.asarray(pts)
+    best = np.full(len(pts), np.inf)
+    for s0, s1 in zip(poly[:-1], poly[1:]):
+        d = s1 - s0
+        L2 = max(d @ d, 1e-300)
+        u = np.clip(((pts - s0) @ d) / L2, 0.0, 1.0)
+        best = np.minimum(best, np.hypot(*(pts - (s0 + u[:, None] * d)).T))
+    return best <= tol
+
+
+def _crosses_polyline(p0, p1, poly):
+    """True where segment p0-p1 properly crosses the polyline (end points strictly on either side)."""
+    def side(a, b, c):
+        return (b[..., 0] - a[..., 0]) * (c[..., 1] - a[..., 1]) - (b[..., 1] - a[..., 1]) * (c[..., 0] - a[..., 0])
+    hit = np.zeros(len(p0), dtype=bool)
+    for s0, s1 in zip(poly[:-1], poly[1:]):
+        d1, d2 = side(s0, s1, p0), side(s0, s1, p1)
+        d3, d4 = side(p0, p1, s0[None]), side(p0, p1, s1[None])
+        hit |= (d1 * d2 < 0) & (d3 * d4 < 0)
+    return hit
+
+
+def joint_cut(case, groups, a, b, p, q, size, centroid=None):
+    """Bonds across a joint: a line or polyline that separates the two blocks' centroids and runs
+    through their shared edge, or that the shared edge lies on (within the joint's tolerance,
+    default 1e-6 of the block size): on a Voronoi tessellation the joint follows the cells'
+    edges nearest to it, as a rough joint would; or the boundary of a group of blocks."""
+    cut = np.zeros(len(a), dtype=bool)
+    for i, j in enumerate(case["joints"]):
+        if "group" in j:
+            name = j["group"]
+            if name not in groups:
+                known = ", ".join(sorted(groups)) or "none (only mesh files define groups)"
+                raise CaseError(case["source"], f"joint[{i}].group", f"unknown group {name!r}; groups: {known}")
+            inside = np.zeros(int(max(a.max(initial=0), b.max(initial=0))) + 1, dtype=bool)
+            g = np.asarray(groups[name])
+            inside[g[g < len(inside)]] = True
+            cut |= inside[a] != inside[b]
+        else:
+            poly = np.asarray(j["polyline"])
+            tol = j["tolerance"] or 1e-6 * size
+            cut |= _on_polyline(p, poly, tol) & _on_polyline(q, poly, tol)
+            if centroid is not None:
+                cut |= _crosses_polyline(centroid[a], centroid[b], poly)
+    return cut
+
+
+def bond_strength(case, names, material, bonds):
+    """(tensile strength, cohesion, tan(friction)) per bond, the weaker material of the two
+    governing; None when no material has a strength (bonds never break)."""
+    mats = [case["materials"][m] for m in names]
+    if all(m["tensile_strength"] is None and m["cohesion"] is None for m in mats):
+        return None
+    ft = np.array([m["tensile_strength"] if m["tensile_strength"] is not None else np.inf for m in mats])
+    co = np.array([m["cohesion"] if m["cohesion"] is not None else np.inf for m in mats])
+    tp = np.tan(np.radians([m["friction"] for m in mats]))
+    ma, mb = material[bonds.a], material[bonds.b]
+    return (np.minimum(ft[ma], ft[mb]), np.minimum(co[ma], co[mb]), np.minimum(tp[ma], tp[mb]))

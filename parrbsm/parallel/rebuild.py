@@ -1,0 +1,152 @@
+"""Contact rebuilds: new candidate pairs, and the blocks' migration and re-balancing with them.
+
+One code path on any rank count (on one rank nothing is exchanged and no block moves). At a
+rebuild step (decided collectively: a vertex may have moved half the margin since the last broad
+phase, or a bond retired), the ranks gather the global state of every stage (parallel/state.py)
+and each derives the same new decomposition from it:
+  - a block belongs to the rank whose region holds its centroid (blocks that left migrate);
+  - when the largest rank holds more than (1 + imbalance) times the mean, the regions are cut
+    again by recursive coordinate bisection (re-balancing);
+  - the candidate pairs come from one broad phase over all blocks (physics/contact/broadphase.py);
+    a pair belongs to the rank of its lower-id block, which keeps its history and sends the far
+    block's force back.
+The domain and its pipeline are then built anew and every stage gets its state back, so the run
+continues as if nothing happened, which is what keeps results independent of the rank count.
+The gather is O(N) per rebuild: right for workstations and small clusters.
+"""
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+from mpi4py import MPI
+
+from ..physics.contact.broadphase import bond_graph, contact_pairs, corner_pairs, max_drift, max_step
+from ..physics.stage import State
+from .domain import Domain
+from .partition import recursive_bisection, region_of
+from .state import DOMAIN, allgather_flat, gather_states, local_states, restore
+
+
+@dataclass
+class Watch:
+    """What the per-step reduction found (maxima over the ranks)."""
+    drift: float        # largest vertex move since the last broad phase
+    step: float         # largest vertex move in one step
+    requested: bool     # a bond retired last step
+    deepest: float      # deepest contact penetration of last step / the smaller block's size
+
+    def due(self, margin):
+        return self.drift > 0.5 * margin or self.requested
+
+
+class ContactRebuild:
+    """The rebuilds of one run. Its own state (the own blocks' positions at the last broad phase,
+    the rebuild count) follows the stage-state protocol, so checkpoints carry it."""
+    name = "rebuild"
+
+    def __init__(self, model, comm, imbalance=0.2):
+        self.model = model
+        self.comm = comm
+        self.imbalance = imbalance
+        bonds = model.bonds
+        self.all_bonded = np.sort(bonds.a * model.nblocks + bonds.b)
+        self.corner_keys = corner_pairs(model.vertices, model.offsets, self.all_bonded) if bonds.count \
+            else np.zeros(0, np.int64)
+        self.active = model.free.all(axis=0)
+        self.weight = 1.0 + np.bincount(bonds.a, minlength=model.nblocks) + np.bincount(bonds.b, minlength=model.nblocks)
+        self.regions = None
+        self.owner = None
+        self.count = 0
+        self.rebalances = 0
+        self.migrations = 0   # blocks that changed rank
+        self.time = 0.0       # wall time spent rebuilding
+        self.time_broad = 0.0  # of which in the broad phase
+        self._local = np.zeros(4)
+        self._glob = np.zeros(4)
+        self.qref = None      # (3, n_own) positions of own blocks at the last broad phase
+        self.radius = None    # (n_own,) their bounding radii
+
+    def pack(self):
+        return State(blocks={"qref": self.qref}, values={"count": (np.array([self.count], np.int64), "max")})
+
+    def unpack(self, state):
+        self.qref = state.blocks["qref"].copy()
+        self.count = int(state.values["count"][0])
+
+    def watch(self, dom, ctx):
+        """Collective (one Allreduce): the maxima the rebuild decision and the run's contact
+        checks need, from this rank's own blocks."""
+        loc = self._local
+        loc[0] = max_drift(dom.q, self.qref, self.radius, dom.n_own) if self.count else np.inf
+        loc[1] = max_step(dom.v, self.radius, dom.n_own, ctx.dt)
+        loc[2] = float(ctx.rebuild_requested)
+        loc[3] = ctx.deepest
+        if self.comm.size > 1:
+            self.comm.Allreduce(loc, self._glob, op=MPI.MAX)
+            g = self._glob
+        else:
+            g = loc
+        return Watch(float(g[0]), float(g[1]), bool(g[2] > 0), float(g[3]))
+
+    def decompose(self, q):
+        """New owner of every block (migration, and re-balancing when needed)."""
+        size = self.comm.size
+        if size == 1:
+            return np.zeros(self.model.nblocks, np.int64)
+        cen = np.ascontiguousarray(q[:2].T)
+        if self.regions is not None:
+            owner = region_of(cen, self.regions)
+            counts = np.bincount(owner, weights=self.weight, minlength=size)
+            if counts.max() <= (1.0 + self.imbalance) * counts.mean() and (owner >= 0).all():
+                return owner
+            self.rebalances += 1
+        owner, self.regions = recursive_bisection(cen, self.weight, size, boxes=True)
+        return owner
+
+    def domain(self, q, v, holding, pairs_from=None):
+        """The domain of this rank for global kinematics q, v: its owner map, and the candidate
+        pairs from the broad phase (or the given (lo, hi) pairs, e.g. a checkpoint's)."""
+        owner = self.decompose(q)
+        if self.owner is not None:
+            self.migrations += int((owner != self.owner).sum())
+        self.owner = owner
+        if pairs_from is None:
+            t0 = time.perf_counter()
+            model = self.model
+            a, b = model.bonds.a[holding], model.bonds.b[holding]
+            pairs_from = contact_pairs(q, model.radius, model.relative_vertices, model.offsets, self.active,
+                                       model.contact_margin, np.sort(a * model.nblocks + b),
+                                       bond_graph(a, b, model.nblocks), self.corner_keys)
+            self.time_broad += time.perf_counter() - t0
+        dom = Domain(self.model, self.comm.rank, self.comm.size, owner=owner, state=(q, v), pairs=pairs_from)
+        self.follow(dom)
+        return dom
+
+    def follow(self, dom):
+        """Reference positions for the drift: the domain's own blocks as they are now."""
+        self.qref = dom.q[:3, :dom.n_own].copy()
+        self.radius = np.ascontiguousarray(self.model.radius[dom.gid])
+
+    def holding(self, dom, stages):
+        """Global bool per bond: True where a stage says the bond still holds its blocks."""
+        mask = np.ones(self.model.bonds.count, dtype=bool)
+        for st in stages:
+            if hasattr(st, "holding"):
+                ids = allgather_flat(self.comm, dom.bond_gid, np.int64)
+                mask[ids] &= allgather_flat(self.comm, st.holding(), np.bool_)
+        return mask
+
+    def rebuild(self, dom, stages, build):
+        """Gather, decompose, find the pairs, build the new domain and stages (build(dom) gives
+        the stage list) and restore their state; returns (dom, stages)."""
+        t0 = time.perf_counter()
+        glob = gather_states(self.comm, self.model, dom, stages)
+        q, v = glob[DOMAIN].blocks["q"], glob[DOMAIN].blocks["v"]
+        new = self.domain(q, v, self.holding(dom, stages))
+        new_stages = build(new)
+        states = local_states(glob, new, self.comm.rank)
+        restore(new_stages, states)
+        self.count += 1
+        self.time += time.perf_counter() - t0
+        return new, new_stages

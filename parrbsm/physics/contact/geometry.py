@@ -1,0 +1,156 @@
+"""Contact geometry (YADE's Ig2): where a vertex of one block meets an edge of another, and the
+paper's delta_n, delta_s there (Cundall 1971, the paper's Figure 2).
+
+Vertex m of block A against edge (b1, b2) of block B, t = (b2 - b1)/L_b, c the contact point on
+the edge:
+    delta_n = (y_m - y_c)(x_b2 - x_b1)/L_b - (x_m - x_c)(y_b2 - y_b1)/L_b   (> 0: penetration)
+    delta_s = (x_m - x_c)(x_b2 - x_b1)/L_b + (y_m - y_c)(y_b2 - y_b1)/L_b
+c is the anchor: the foot of m on the edge when the contact formed, carried with B, so delta_s is
+the shear displacement since then (the contact's shear history; the law moves it when it slips).
+The contact's length L_c is half the overlap of the vertex's adjacent edge with the contact edge:
+an edge-to-edge contact is two vertex contacts, one at each end of the overlap, and carries
+k t L_overlap. Where a vertex of each block sits at the same end (aligned faces), each is at the
+end of the other's edge and the end taper gives each half.
+
+Which edge (the rule that keeps vertex-to-vertex and near-parallel cases well defined, in place of
+corner rounding): a contact keeps its edge while the vertex stays within eps of it and its foot
+within r = 1% of the block size of the edge's ends, its stiffness tapering linearly from full at
+r inside an end to zero at r outside (half at the end itself), so a vertex passing from an edge to
+the next collinear one, or off a corner, hands its force over continuously; a new contact takes
+the shallowest edge, except that near a corner of B (several edges within 1% of the block size of
+the shallowest) the edge most antiparallel to one of A's edges at the vertex wins, so faces meet
+faces: two aligned blocks touching corner on corner press on their common face and are never
+pushed apart through the edge they only graze.
+"""
+
+import math
+
+import numpy as np
+from numba import njit
+
+
+@njit(cache=True)
+def place_vertices(q, vrel, voff, elen, vcur, tcur, n):
+    """Current vertices of the first n blocks, x = x_c + R(theta) X, and the unit tangent of the
+    edge leaving each vertex (edge lengths never change: the blocks are rigid)."""
+    for b in range(n):
+        c, s = math.cos(q[2, b]), math.sin(q[2, b])
+        o, e = voff[b], voff[b + 1]
+        for k in range(o, e):
+            x, y = vrel[k, 0], vrel[k, 1]
+            vcur[k, 0] = q[0, b] + c * x - s * y
+            vcur[k, 1] = q[1, b] + s * x + c * y
+        for k in range(o, e):
+            k1 = k + 1 if k + 1 < e else o
+            tcur[k, 0] = (vcur[k1, 0] - vcur[k, 0]) / elen[k]
+            tcur[k, 1] = (vcur[k1, 1] - vcur[k, 1]) / elen[k]
+
+
+@njit(cache=True)
+def depth(vcur, tcur, j, mx, my):
+    """Distance of m inside the line of edge j (positive inside a CCW polygon): the paper's
+    delta_n = (y_m - y_b1) t_x - (x_m - x_b1) t_y."""
+    return tcur[j, 0] * (my - vcur[j, 1]) - tcur[j, 1] * (mx - vcur[j, 0])
+
+
+@njit(cache=True)
+def overlap(vcur, tcur, elen, j, ax, ay, bx, by):
+    """Length of the projection of segment a-b onto edge j."""
+    ua = (ax - vcur[j, 0]) * tcur[j, 0] + (ay - vcur[j, 1]) * tcur[j, 1]
+    ub = (bx - vcur[j, 0]) * tcur[j, 0] + (by - vcur[j, 1]) * tcur[j, 1]
+    L = elen[j]
+    return abs(min(max(ub, 0.0), L) - min(max(ua, 0.0), L))
+
+
+@njit(cache=True)
+def tributary_length(vcur, tcur, elen, oA, nA, k, j):
+    """Half the overlap, along B's edge j, of the edge of A at vertex k that lies along it (the
+    vertex's share of an edge-to-edge contact; never below a tenth of the shorter of the two)."""
+    kp = oA + (k - oA - 1) % nA
+    kn = oA + (k - oA + 1) % nA
+    tx, ty = tcur[j, 0], tcur[j, 1]
+    # the edge ending at k runs along -t_prev, the one leaving k along t_k
+    sp = abs(tcur[kp, 0] * ty - tcur[kp, 1] * tx)
+    sn = abs(tcur[k, 0] * ty - tcur[k, 1] * tx)
+    w, lw = (kp, elen[kp]) if sp <= sn else (kn, elen[k])
+    ov = overlap(vcur, tcur, elen, j, vcur[k, 0], vcur[k, 1], vcur[w, 0], vcur[w, 1])
+    return max(0.5 * ov, 0.1 * min(lw, elen[j]))
+
+
+@njit(cache=True)
+def end_taper(u, length, corner):
+    """Share f of a contact's stiffness at foot position u along an edge of this length: 1 from
+    `corner` inside either end, falling linearly to 0 at `corner` outside (1/2 at the end). Returns
+    (f, side): side is +1 (-1) where f is rising (falling) with u, 0 where it is flat, so
+    d(L_c f)/du = side L_c / (2 corner)."""
+    taper = 0.5 + min(u, length - u) / (2.0 * corner)
+    side = 0.0
+    if 0.0 < taper < 1.0:
+        side = 1.0 if u < length - u else -1.0
+    return min(1.0, max(0.0, taper)), side
+
+
+@njit(cache=True)
+def entry_edge(vcur, tcur, elen, oA, nA, k, oB, nB, corner):
+    """Edge of B for a new contact of vertex k of A (inside B): the shallowest edge, except that
+    among edges within `corner` of the shallowest the one that faces an edge of A at the vertex
+    (antiparallel, weighted by how much of that edge of A lies along it) wins. A vertex at B's
+    corner is thus never pushed out through the neighbouring edge it only grazes."""
+    mx, my = vcur[k, 0], vcur[k, 1]
+    kp = oA + (k - oA - 1) % nA
+    kn = oA + (k - oA + 1) % nA
+    dmin = np.inf
+    for j in range(oB, oB + nB):
+        dmin = min(dmin, depth(vcur, tcur, j, mx, my))
+    best, score, bestd = -1, -np.inf, np.inf
+    for j in range(oB, oB + nB):
+        d = depth(vcur, tcur, j, mx, my)
+        if d > dmin + corner:
+            continue
+        tx, ty = tcur[j, 0], tcur[j, 1]
+        # facing: A's edge into k runs along t_kp, B's edge must run against it (and so for k's own)
+        sc = 0.0
+        anti = -(tcur[kp, 0] * tx + tcur[kp, 1] * ty)
+        if anti > 0.0:
+            sc = max(sc, anti * overlap(vcur, tcur, elen, j, mx, my, vcur[kp, 0], vcur[kp, 1]))
+        anti = -(tcur[k, 0] * tx + tcur[k, 1] * ty)
+        if anti > 0.0:
+            sc = max(sc, anti * overlap(vcur, tcur, elen, j, mx, my, vcur[kn, 0], vcur[kn, 1]))
+        if sc > score * (1.0 + 1e-9) + 1e-300 or (abs(sc - score) <= 1e-9 * abs(score) + 1e-300 and d < bestd):
+            best, score, bestd = j, sc, d
+    return best
+
+
+@njit(cache=True)
+def track_edge(vcur, tcur, elen, voff, A, B, k, e, mx, my, reach2, qbx, qby, eps, corner):
+    """The edge of B that vertex k of A (at mx, my) is in contact with this step, from the edge
+    it had (hedge: >= 0 that edge, <= -2 the edge that separated them last time, -1 none). Returns
+    (edge, new): edge >= 0 in contact, <= -2 or -1 not; new is True for a contact that forms now
+    (its anchor is the vertex's foot on the edge)."""
+    oA, nA = voff[A], voff[A + 1] - voff[A]
+    oB, nB = voff[B], voff[B + 1] - voff[B]
+    if e >= 0:
+        d = depth(vcur, tcur, e, mx, my)
+        u = (mx - vcur[e, 0]) * tcur[e, 0] + (my - vcur[e, 1]) * tcur[e, 1]
+        if d <= -eps or u < -corner or u > elen[e] + corner:
+            return -1, False
+        return e, False
+    if (mx - qbx) ** 2 + (my - qby) ** 2 >= reach2:
+        return e, False
+    # test the edge that separated them last time first (hedge = -2 - its index)
+    first = -e - 2 if e <= -2 else 0
+    if first >= nB:
+        first = 0
+    for jj in range(nB):
+        j = oB + (first + jj) % nB
+        if depth(vcur, tcur, j, mx, my) <= -eps:
+            return -2 - (j - oB), False
+    e = entry_edge(vcur, tcur, elen, oA, nA, k, oB, nB, corner)
+    return (e, True) if e >= 0 else (-1, False)
+
+
+@njit(cache=True)
+def gap(vcur, e, anchor, tx, ty, mx, my):
+    """(delta_n, delta_s) of vertex m against edge e from its anchor c = b1 + anchor t."""
+    cx, cy = vcur[e, 0] + anchor * tx, vcur[e, 1] + anchor * ty
+    return (my - cy) * tx - (mx - cx) * ty, (mx - cx) * tx + (my - cy) * ty

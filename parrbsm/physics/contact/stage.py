@@ -1,0 +1,286 @@
+"""Contact stage: loose blocks touch through vertex-to-edge contacts (the paper's Figure 2).
+
+Each step, for every candidate pair of the domain (the broad phase, broadphase.py, is run at
+rebuilds by the parallel layer and arrives with the domain), every vertex of either block is
+tracked against the other block's edges (geometry.py), and the forces of the vertex contacts come
+from the contact law (law.py) with the pair's parameters (parameters.py). The forces at the vertex
+m on edge e act on A at m and the opposite on B, plus the end taper's force along the edge (the
+taper is part of the contact's potential, W = (k_n dn^2 + k_s ds^2) t L_c f / 2).
+"""
+
+import math
+
+import numpy as np
+from numba import njit
+
+from ..stage import PairState, Stage, State, slot_ranges
+from .geometry import end_taper, gap, place_vertices, track_edge, tributary_length
+from .law import coulomb_law, stored_energy
+from .parameters import pair_springs
+
+
+@njit(cache=True)
+def stored_shear(vcur, tcur, elen, oA, nA, k, e, fs, ks, thickness, corner):
+    """Elastic energy fs^2 / (2 K_s) of vertex k's shear spring on edge e (tapered)."""
+    Lc = tributary_length(vcur, tcur, elen, oA, nA, k, e)
+    u = (vcur[k, 0] - vcur[e, 0]) * tcur[e, 0] + (vcur[k, 1] - vcur[e, 1]) * tcur[e, 1]
+    f, _ = end_taper(u, elen[e], corner)
+    Ks = ks * thickness * Lc * f
+    return 0.5 * fs * fs / Ks if Ks > 0.0 else 0.0
+
+
+@njit(cache=True)
+def contact_forces(q, v, vcur, tcur, elen, voff, radius, pa, pb, pslot, hedge, hanchor, hforce, hshear,
+                   mat, pkn, pks, pmeff, tan_phi, coh, xi, thickness, dt, eps, corner, contrib, work):
+    """Vertex-to-edge contact forces of every candidate pair into contrib[2p] (on a) and
+    contrib[2p + 1] (on b); updates the history (edge, anchor, forces) per vertex slot. Edge
+    indices in the history are the domain's vertex indices of the edge's first vertex.
+    Returns (elastic energy, dissipated energy this step, number of active contacts, deepest
+    penetration delta_n / (2 R) of the smaller block of its pair, that pair's index)."""
+    energy = 0.0
+    lost = 0.0
+    active = 0
+    deepest = 0.0
+    deep_pair = -1
+    for p in range(pa.size):
+        a, b = pa[p], pb[p]
+        ma, mb = mat[a], mat[b]
+        kn, ks, meff = pkn[p], pks[p], pmeff[p]
+        for r in range(6):
+            contrib[2 * p + r // 3, r % 3] = 0.0
+        slot = pslot[p]
+        nc = 0
+        ktot = 0.0
+        for side in range(2):
+            A, B = (a, b) if side == 0 else (b, a)
+            oA, nA = voff[A], voff[A + 1] - voff[A]
+            reach2 = (radius[B] + eps) ** 2
+            qbx, qby = q[0, B], q[1, B]
+            for k in range(oA, oA + nA):
+                s = slot
+                slot += 1
+                mx, my = vcur[k, 0], vcur[k, 1]
+                was = hedge[s]
+                e, new = track_edge(vcur, tcur, elen, voff, A, B, k, was, mx, my, reach2, qbx, qby, eps, corner)
+                if new:
+                    hanchor[s] = (mx - vcur[e, 0]) * tcur[e, 0] + (my - vcur[e, 1]) * tcur[e, 1]
+                if e != was:  # stores only on change: most slots are far apart and stay so
+                    hedge[s] = e  # >= 0: the contact edge; <= -2: the edge that separated them
+                if e < 0:
+                    if was >= 0:
+                        if hshear[s] != 0.0:
+                            # a cohesive contact that opens loses its shear spring's energy: to the
+                            # dissipated work, as a bond that breaks (friction alone leaves none)
+                            lost += stored_shear(vcur, tcur, elen, oA, nA, k, was, hshear[s], ks, thickness, corner)
+                        hforce[s] = 0.0
+                        hshear[s] = 0.0
+                    continue
+                tx, ty = tcur[e, 0], tcur[e, 1]
+                if coh[ma, mb] == 0.0:
+                    # touching without overlap carries no force: the anchor just follows the vertex
+                    dn, ds = gap(vcur, e, hanchor[s], tx, ty, mx, my)
+                    if dn <= 0.0:
+                        hanchor[s] += ds
+                        if was >= 0:
+                            hforce[s] = 0.0
+                            hshear[s] = 0.0
+                        continue
+                # relative velocity of the material points of A and B at m (v^{n-1/2})
+                rvx = (v[0, A] - v[2, A] * (my - q[1, A])) - (v[0, B] - v[2, B] * (my - q[1, B]))
+                rvy = (v[1, A] + v[2, A] * (mx - q[0, A])) - (v[1, B] + v[2, B] * (mx - q[0, B]))
+                Lc = tributary_length(vcur, tcur, elen, oA, nA, k, e)
+                w = work[nc]
+                w[0], w[1], w[2], w[3] = mx, my, tx, ty
+                w[5] = rvx * ty - rvy * tx  # relative velocity along the outward normal: separating > 0
+                w[6] = side
+                w[7] = s
+                u = (mx - vcur[e, 0]) * tx + (my - vcur[e, 1]) * ty
+                f, rising = end_taper(u, elen[e], corner)
+                w[4] = Lc * f
+                w[8] = rising * Lc / (2.0 * corner)  # d(L_c f)/du
+                ktot += kn * thickness * w[4]
+                nc += 1
+        # the pair's dashpots share c = 2 xi sqrt(m_eff K_pair) in proportion to their stiffness
+        cfac = 2.0 * xi[ma, mb] * math.sqrt(meff / ktot) if (ktot > 0.0 and xi[ma, mb] > 0.0) else 0.0
+        for c in range(nc):
+            w = work[c]
+            mx, my, tx, ty, Lc, vn = w[0], w[1], w[2], w[3], w[4], w[5]
+            side, s = int(w[6]), int(w[7])
+            A, B = (a, b) if side == 0 else (b, a)
+            Kn = kn * thickness * Lc
+            Ks = ks * thickness * Lc
+            if Kn <= 0.0:
+                hforce[s] = 0.0
+                hshear[s] = 0.0
+                continue
+            dn, ds = gap(vcur, hedge[s], hanchor[s], tx, ty, mx, my)
+            fn, fs, ds, slip, friction, viscous = coulomb_law(dn, ds, vn, Kn, Ks, cfac, tan_phi[ma, mb],
+                                                              coh[ma, mb] * thickness * Lc, dt)
+            lost += friction
+            if slip != 0.0:
+                hanchor[s] += slip
+            lost -= viscous
+            en, es = stored_energy(dn, ds, Kn, Ks)
+            energy += en
+            if dn > 0.0:
+                rel = dn / (2.0 * min(radius[a], radius[b]))
+                if rel > deepest:
+                    deepest, deep_pair = rel, p
+            energy += es
+            hforce[s] = fn
+            hshear[s] = fs
+            active += 1
+            # the taper's own force along the edge, -dW/du: W = (k_n dn^2 + k_s ds^2) t L_c f / 2
+            ft = -0.5 * thickness * (kn * (dn * dn if dn > 0.0 else 0.0) + ks * ds * ds) * w[8]
+            fx = fn * ty - (fs - ft) * tx
+            fy = -fn * tx - (fs - ft) * ty
+            ia = 2 * p + (0 if side == 0 else 1)
+            ib = 2 * p + (1 if side == 0 else 0)
+            contrib[ia, 0] += fx
+            contrib[ia, 1] += fy
+            contrib[ia, 2] += (mx - q[0, A]) * fy - (my - q[1, A]) * fx
+            contrib[ib, 0] -= fx
+            contrib[ib, 1] -= fy
+            contrib[ib, 2] -= (mx - q[0, B]) * fy - (my - q[1, B]) * fx
+    return energy, lost, active, deepest, deep_pair
+
+
+class ContactStage(Stage):
+    """Narrow phase and forces every step, over the candidate pairs the domain brought."""
+    name = "contacts"
+    assembly_name = "contact"
+
+    def __init__(self, model, dom):
+        self.dom = dom
+        tab = model.contacts
+        g = dom.gid
+        counts = np.diff(model.offsets)[g]
+        self.voff = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
+        take = np.repeat(model.offsets[g], counts) + slot_ranges(counts)
+        rel = model.relative_vertices
+        self.vrel = np.ascontiguousarray(rel[take]) if dom.n_local else np.zeros((0, 2))
+        self.radius = model.radius[g].copy()
+        self.elen = model.edge_length[take].copy()
+        self.vcur = np.zeros_like(self.vrel)
+        self.tcur = np.zeros_like(self.vrel)
+        self.mat = model.material[g].copy()
+        self.E, self.nu = model.E[g].copy(), model.nu[g].copy()
+        self.hsize = 0.5 * np.sqrt(model.area[g])
+        constrained = (~model.free[:, g]).any(axis=0)
+        self.mcon = np.where(constrained, np.inf, model.mass[0, g])
+        self.tab = tab
+        self.plane_strain = model.case["model"]["formulation"] == "plane_strain"
+        self.thickness = model.case["model"]["thickness"]
+        self.margin = model.contact_margin
+        self.eps = 1e-9 * model.size
+        self.corner = 0.01 * model.size  # "near a corner": within 1% of the block size of two edges
+        self.work = np.zeros((2 * int(counts.max()) if dom.n_local else 1, 9))
+        self.nglobal = model.nblocks
+        plan = dom.pairs
+        self.pa, self.pb = plan.a.astype(np.int64), plan.b.astype(np.int64)
+        self.keys = g[self.pa] * self.nglobal + g[self.pb]
+        self.nslot = np.diff(self.voff)[self.pa] + np.diff(self.voff)[self.pb]
+        self.pslot = np.concatenate([[0], np.cumsum(self.nslot)]).astype(np.int64)
+        n = int(self.pslot[-1])
+        self.hedge = np.full(n, -1, np.int64)
+        self.hanchor, self.hforce, self.hshear = np.zeros(n), np.zeros(n), np.zeros(n)
+        self.contrib, self.csr_ptr, self.csr_slot = plan.contrib, plan.csr_ptr, plan.csr_slot
+        self.pkn, self.pks, self.pmeff = pair_springs(self.pa, self.pb, self.mat, self.E, self.nu, self.hsize,
+                                                      self.mcon, tab.joint, tab.kn, tab.ks, tab.penalty,
+                                                      self.plane_strain)
+        self.count = 0
+        self.deepest = 0.0  # this step's deepest penetration / (2 R) of the smaller block
+        self.deep = -1      # and the index of its pair
+
+    def describe(self):
+        return (f"contacts: vertex-to-edge, Coulomb friction, {self.pa.size} candidate pairs here "
+                f"(broad phase margin {self.margin:.3g} m, rebuilt when a vertex moves margin/2)")
+
+    def __call__(self, ctx):
+        d = self.dom
+        t = self.tab
+        place_vertices(d.q, self.vrel, self.voff, self.elen, self.vcur, self.tcur, d.n_local)
+        e, lost, n, self.deepest, self.deep = contact_forces(
+            d.q, d.v, self.vcur, self.tcur, self.elen, self.voff, self.radius, self.pa, self.pb, self.pslot,
+            self.hedge, self.hanchor, self.hforce, self.hshear, self.mat, self.pkn, self.pks, self.pmeff,
+            t.tan_phi, t.cohesion, t.xi, self.thickness, ctx.dt, self.eps, self.corner, self.contrib, self.work)
+        ctx.ledger[1] += e
+        ctx.work[1] -= lost
+        self.count = n
+        ctx.deepest = self.deepest
+        if self.deepest > ctx.penetration:
+            ctx.penetration = self.deepest
+
+    @property
+    def deep_pair(self):
+        """Global ids of the pair with this step's deepest penetration (None without one)."""
+        g = self.dom.gid
+        return (int(g[self.pa[self.deep]]), int(g[self.pb[self.deep]])) if self.deep >= 0 else None
+
+    def strongest(self, gids, n=2):
+        """(force, label) of the n strongest contacts touching the blocks gids (instability reports)."""
+        g = self.dom.gid
+        want = np.isin(g[self.pa], gids) | np.isin(g[self.pb], gids)
+        out = []
+        for p in np.flatnonzero(want):
+            s0, s1 = self.pslot[p], self.pslot[p + 1]
+            f = float(np.abs(self.hforce[s0:s1]).max()) if s1 > s0 else 0.0
+            if f > 0 or not np.isfinite(f):
+                out.append((f if np.isfinite(f) else np.inf, f"contact {g[self.pa[p]]}-{g[self.pb[p]]} (F_n {f:.3g} N)"))
+        return sorted(out, key=lambda x: -x[0])[:n]
+
+    # -- state: the pairs' histories ---------------------------------------------------------------
+
+    def pack(self):
+        """Histories per vertex slot with edges relative to the edge's block (domain-independent)."""
+        na = np.diff(self.voff)[self.pa]
+        k = slot_ranges(self.nslot)
+        edge_block = np.where(k < np.repeat(na, self.nslot), np.repeat(self.pb, self.nslot),
+                              np.repeat(self.pa, self.nslot))
+        rel = np.where(self.hedge >= 0, self.hedge - self.voff[edge_block], -1)
+        pairs = PairState(self.keys, self.nslot, {"edge": rel, "anchor": self.hanchor, "normal_force": self.hforce,
+                                                  "shear_force": self.hshear})
+        return State(pairs=pairs)
+
+    def unpack(self, state):
+        """Histories of the pairs found in the state (pairs it lacks start untouched)."""
+        hist = state.pairs
+        if hist is None or not hist.keys.size or not self.keys.size:
+            return
+        pos = np.minimum(np.searchsorted(hist.keys, self.keys), hist.keys.size - 1)
+        same = np.flatnonzero(hist.keys[pos] == self.keys)
+        if not same.size:
+            return
+        lens = self.nslot[same]
+        src = np.repeat(hist.starts[pos[same]], lens) + slot_ranges(lens)
+        dst = np.repeat(self.pslot[same], lens) + slot_ranges(lens)
+        rel = hist.slots["edge"][src]
+        na = np.diff(self.voff)[self.pa[same]]
+        k = slot_ranges(lens)
+        edge_block = np.where(k < np.repeat(na, lens), np.repeat(self.pb[same], lens), np.repeat(self.pa[same], lens))
+        self.hedge[dst] = np.where(rel >= 0, self.voff[edge_block] + rel, -1)
+        self.hanchor[dst] = hist.slots["anchor"][src]
+        self.hforce[dst] = hist.slots["normal_force"][src]
+        self.hshear[dst] = hist.slots["shear_force"][src]
+
+    def snapshot(self):
+        """Active contacts of own pairs: (blocks gid (n, 2), point, outward normal on the vertex's
+        block, normal force, shear force); the vertex belongs to blocks[:, 0]."""
+        d = self.dom
+        act = np.flatnonzero(self.hedge >= 0)
+        pair = np.searchsorted(self.pslot, act, side="right") - 1
+        a, b = self.pa[pair], self.pb[pair]
+        k = act - self.pslot[pair]  # slot within the pair: a's vertices, then b's
+        na = np.diff(self.voff)[a]
+        vertex_on_b = k >= na
+        first = np.where(vertex_on_b, b, a)
+        second = np.where(vertex_on_b, a, b)
+        vertex = self.voff[first] + np.where(vertex_on_b, k - na, k)
+        edge = self.hedge[act]
+        # geometry of the last evaluation (vcur, tcur hold the current step's positions)
+        point = self.vcur[vertex]
+        normal = np.stack([self.tcur[edge, 1], -self.tcur[edge, 0]], axis=1)
+        keep = np.minimum(a, b) < d.n_own
+        blocks = np.stack([d.gid[first], d.gid[second]], axis=1)[keep]
+        return blocks, point[keep], normal[keep], self.hforce[act][keep], self.hshear[act][keep]
+

@@ -1,0 +1,70 @@
+"""Damping stage: mass-proportional (Rayleigh alpha) and Cundall local damping.
+
+Mass-proportional damping uses the central-difference form F_d = -alpha M (v^{n-1/2} + v^{n+1/2})/2,
+solved for F_d before the update:
+    F_d = -alpha (M v^{n-1/2} + dt F / 2) / (1 + alpha dt / 2)
+(stable up to dt <= 2/omega_max (sqrt(1 + xi^2) - xi), xi = alpha / (2 omega_max)).
+Cundall local damping adds F_L = -alpha_L |F| sign(v) per DOF (quasi-static runs).
+"""
+
+import numpy as np
+from numba import njit
+
+from .stage import Stage, State
+
+
+@njit(cache=True)
+def damping_forces(f, v, mass, alpha, alpha_local, dt, fprev, first):
+    """Adds the damping force to f; returns the damping work increment (negative)."""
+    dw = 0.0
+    c = 1.0 / (1.0 + 0.5 * alpha * dt)
+    for i in range(f.shape[1]):
+        for d in range(3):
+            F = f[d, i]
+            fd = 0.0
+            if alpha_local > 0.0:
+                vv = v[d, i]
+                if vv > 0.0:
+                    fd = -alpha_local * abs(F)
+                elif vv < 0.0:
+                    fd = alpha_local * abs(F)
+            if alpha > 0.0:
+                fd += -alpha * (mass[d, i] * v[d, i] + 0.5 * dt * (F + fd)) * c
+            if not first:
+                dw += 0.5 * (fprev[d, i] + fd) * dt * v[d, i]
+            fprev[d, i] = fd
+            f[d, i] = F + fd
+    return dw
+
+
+class DampingStage(Stage):
+    name = "damping"
+
+    def __init__(self, dom, alpha, alpha_local, reset=False):
+        """reset: no earlier stage writes f this step (no loads, no interfaces)."""
+        self.dom = dom
+        self.alpha = alpha
+        self.alpha_local = alpha_local
+        self.fprev = np.zeros((3, dom.n_own))
+        self.reset = reset
+
+    def describe(self):
+        parts = []
+        if self.alpha:
+            parts.append(f"mass-proportional alpha = {self.alpha:g} 1/s")
+        if self.alpha_local:
+            parts.append(f"Cundall local alpha_L = {self.alpha_local:g}")
+        return "damping: " + ", ".join(parts)
+
+    def __call__(self, ctx):
+        d = self.dom
+        if self.reset:
+            d.f.fill(0.0)
+        ctx.work[1] += damping_forces(d.f, d.v, d.mass, self.alpha, self.alpha_local, ctx.dt, self.fprev,
+                                      ctx.step == ctx.first_step)
+
+    def pack(self):  # the damping work's trapezoid rule needs last step's forces
+        return State(blocks={"fprev": self.fprev})
+
+    def unpack(self, state):
+        self.fprev[:] = state.blocks["fprev"]

@@ -1,0 +1,165 @@
+"""Fracture: bonds whose Gauss points fail in tension or shear and hand over to contacts."""
+
+import numpy as np
+from numba import njit
+
+from .bonds import gauss_gap, interface_frame, store_pair, strongest_bonds
+from .stage import Stage, State
+
+
+@njit(cache=True)
+def bond_forces_fracture(q, la, lb, normal, arm_a, arm_b, weight, kn, ks, length, ft, coh, tan_phi, broken,
+                         slip, contrib, traction, events):
+    """bond_forces with failure at the Gauss points (tension positive):
+        tension cut-off  sigma >= f_t,   Mohr-Coulomb  |tau| >= c - sigma tan(phi).
+    A broken Gauss point keeps only a frictional contact: sigma = k_n min(delta_n, 0),
+    |tau| <= -sigma tan(phi) with the slip kept in `slip`; a bond with both points broken is
+    retired (broken = 2 on both) and left to the contact stage once it has opened along its whole
+    length (no force on either side, so the hand-over is continuous) or slid by more than half
+    its length. New breaks are written to events
+    (bond, gauss point, mode 1 tension / 2 shear). Returns (spring energy, dissipated energy,
+    number of events, number of bonds retired)."""
+    energy = 0.0
+    lost = 0.0
+    nev = 0
+    retired = 0
+    for k in range(la.size):
+        a, b = la[k], lb[k]
+        if broken[k, 0] == 2:
+            for r in range(3):
+                contrib[2 * k, r] = 0.0
+                contrib[2 * k + 1, r] = 0.0
+            traction[k, 0, 0] = traction[k, 0, 1] = traction[k, 1, 0] = traction[k, 1, 1] = 0.0
+            continue
+        nx, ny, tx, ty, ca, sa, cb, sb = interface_frame(q, a, b, normal[k])
+        w = weight[k]
+        fax = 0.0
+        fay = 0.0
+        ma = 0.0
+        mb = 0.0
+        dn_g0 = 0.0
+        dn_g1 = 0.0
+        slid = 0
+        for g in range(2):
+            rax, ray, rbx, rby, dn, ds = gauss_gap(q, a, b, arm_a[k, g], arm_b[k, g], ca, sa, cb, sb,
+                                                   nx, ny, tx, ty)
+            if g == 0:
+                dn_g0 = dn
+            else:
+                dn_g1 = dn
+            if abs(ds) > 0.5 * length[k]:
+                slid += 1
+            sig = kn[k] * dn
+            tau = ks[k] * (ds - slip[k, g])
+            if broken[k, g] == 0:
+                mode = 0
+                if sig >= ft[k]:
+                    mode = 1
+                elif abs(tau) >= coh[k] - sig * tan_phi[k]:
+                    mode = 2
+                if mode > 0:
+                    e_before = 0.5 * w * (sig * dn + tau * ds)
+                    broken[k, g] = 1
+                    if nev < events.shape[0]:
+                        events[nev, 0] = k
+                        events[nev, 1] = g
+                        events[nev, 2] = mode
+                    nev += 1
+                    if sig > 0.0:
+                        sig = 0.0
+                    cap = -sig * tan_phi[k]
+                    if abs(tau) > cap:
+                        tau = cap if tau > 0.0 else -cap
+                    slip[k, g] = ds - tau / ks[k] if ks[k] > 0.0 else ds
+                    lost += e_before - 0.5 * w * (sig * dn + tau * tau / ks[k])
+            else:
+                if sig > 0.0:
+                    sig = 0.0
+                cap = -sig * tan_phi[k]
+                if abs(tau) > cap:
+                    tnew = cap if tau > 0.0 else -cap
+                    snew = ds - tnew / ks[k]
+                    lost += w * abs(tnew * (snew - slip[k, g]))
+                    slip[k, g] = snew
+                    tau = tnew
+            traction[k, g, 0] = sig
+            traction[k, g, 1] = tau
+            lx = w * (sig * nx + tau * tx)
+            ly = w * (sig * ny + tau * ty)
+            # rotating-frame term: -1/2 dW/dphi with d(delta_n)/dphi = delta_s, d(delta_s)/dphi = -delta_n
+            dse = ds - slip[k, g]
+            frame = -0.5 * w * (sig * ds - tau * dn)
+            fax += lx
+            fay += ly
+            ma += rax * ly - ray * lx + frame
+            mb += -(rbx * ly - rby * lx) + frame
+            energy += 0.5 * w * (sig * dn + tau * dse)
+        # opening at the edge's ends, extrapolated from the Gauss points at -+L/(2 sqrt 3)
+        mid, half = 0.5 * (dn_g0 + dn_g1), 0.5 * np.sqrt(3.0) * (dn_g1 - dn_g0)
+        opened = mid - abs(half) > 0.0
+        if broken[k, 0] >= 1 and broken[k, 1] >= 1 and (opened or slid > 0):
+            broken[k, 0] = broken[k, 1] = 2
+            retired += 1
+        store_pair(contrib, k, fax, fay, ma, mb)
+    return energy, lost, nev, retired
+
+
+class FractureBondStage(Stage):
+    """The bond stage of a scene whose materials have strengths: bonds break and hand over to
+    contacts; every break is recorded (time, bond, Gauss point, mode)."""
+    name = "bonds"
+
+    def strongest(self, gids, n=2):
+        return strongest_bonds(self.dom, gids, n)
+
+    def __init__(self, dom, strength, length):
+        self.dom = dom
+        self.length = length[dom.bond_gid].copy()
+        ft, coh, tp = strength
+        self.ft, self.coh, self.tan_phi = ft[dom.bond_gid].copy(), coh[dom.bond_gid].copy(), tp[dom.bond_gid].copy()
+        self.broken = np.zeros((dom.bonds_local, 2), dtype=np.int8)
+        self.slip = np.zeros((dom.bonds_local, 2))
+        self.events = np.zeros((max(64, dom.bonds_local // 8), 3), dtype=np.int64)
+        self.breaks = []  # (time, global bond id, gauss point, mode)
+
+    def describe(self):
+        return (f"bonds: lambda = k delta on {self.dom.bonds_local} interfaces, 2 Gauss points each, "
+                "breaking by tension cut-off and Mohr-Coulomb")
+
+    def __call__(self, ctx):
+        d = self.dom
+        e, lost, nev, retired = bond_forces_fracture(
+            d.q, d.bond_a, d.bond_b, d.bond_normal, d.bond_arm_a, d.bond_arm_b, d.bond_weight, d.bond_kn,
+            d.bond_ks, self.length, self.ft, self.coh, self.tan_phi, self.broken, self.slip, d.contrib,
+            d.traction, self.events)
+        ctx.ledger[1] += e
+        ctx.work[1] -= lost
+        if nev:
+            if nev > self.events.shape[0]:  # more breaks in one step than the buffer: find them all
+                self.events = np.zeros((2 * nev, 3), dtype=np.int64)
+            for k, g, mode in self.events[:min(nev, self.events.shape[0])]:
+                self.breaks.append((ctx.time, int(d.bond_gid[k]), int(g), int(mode)))
+        if retired:  # their blocks may touch now: new contact pairs from the next step on
+            ctx.rebuild_requested = True
+
+    def holding(self):
+        """Bonds not yet retired keep their blocks out of contact."""
+        return self.broken[:, 0] < 2
+
+    def pack(self):
+        breaks = np.array(self.breaks, dtype=float).reshape(-1, 4)
+        return State(bonds={"broken": self.broken, "slip": self.slip}, values={"breaks": (breaks, "rows")})
+
+    def unpack(self, state):
+        self.broken[:] = state.bonds["broken"]
+        self.slip[:] = state.bonds["slip"]
+        self.breaks = [(float(t), int(k), int(g), int(m)) for t, k, g, m in state.values["breaks"]]
+
+    @property
+    def intact(self):
+        """Intact Gauss points per local bond (2 whole, 0 retired)."""
+        return (2 - np.minimum(self.broken, 1).sum(axis=1)).astype(np.int8)
+
+    @property
+    def retired(self):
+        return self.broken[:, 0] == 2

@@ -1,0 +1,78 @@
+"""Stages and the stage-state protocol.
+
+A simulation is an explicit sequence of stages (YADE's engine list); `stage(ctx)` does one stage's
+work for one step on this rank's domain. A stage that carries state from one step to the next
+declares it with `pack()` and takes it back with `unpack(state)`, and the parallel layer moves it
+when blocks change rank, when a run is re-balanced and when a checkpoint is written or restarted on
+another rank count (the idea of LAMMPS's pack_exchange / pack_restart). Migration and checkpoints
+loop over the stages and never look inside one. A State has four parts, each with owners the
+parallel layer knows:
+
+    blocks  {name: (k, n_own) float array}   a column per own block (domain order: dom.gid[:n_own])
+    bonds   {name: (n_bonds, ...) array}     a row per bond this rank owns (order: dom.bond_gid)
+    pairs   PairState or None                 interaction pairs by global key, with per-slot arrays
+    values  {name: (array, how)}              the rest, with how the ranks' values combine:
+              "same"  identical on every rank (any rank's is the value)
+              "max"   the largest over the ranks
+              "sum"   partial sums: the total, restored on rank 0 (zeros elsewhere)
+              "rows"  each rank's rows (n, k): all of them, restored on rank 0 (none elsewhere)
+
+Stages that keep blocks out of contact (bonds that hold) also answer `holding()`: a bool per bond
+this rank owns, True where the bond still holds its two blocks together.
+"""
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+HOW = ("same", "max", "sum", "rows")
+
+
+@dataclass
+class PairState:
+    """Pairs (global keys lo * N + hi, sorted) with nslot[p] slots each and per-slot arrays."""
+    keys: np.ndarray
+    nslot: np.ndarray
+    slots: dict = field(default_factory=dict)
+
+    @property
+    def starts(self):
+        return np.concatenate([[0], np.cumsum(self.nslot)[:-1]]).astype(np.int64)
+
+
+def slot_ranges(lens):
+    """Concatenated aranges 0..len-1 for each length (the slots of each pair, say)."""
+    lens = np.asarray(lens, np.int64)
+    if lens.size == 0:
+        return np.zeros(0, np.int64)
+    starts = np.cumsum(lens) - lens
+    return np.arange(lens.sum()) - np.repeat(starts, lens)
+
+
+@dataclass
+class State:
+    blocks: dict = field(default_factory=dict)
+    bonds: dict = field(default_factory=dict)
+    pairs: object = None
+    values: dict = field(default_factory=dict)
+
+
+class Stage:
+    """Base of the stages: a name, a line for the printed pipeline, the step, and no state."""
+    name = ""
+
+    def describe(self):
+        return self.name
+
+    def __call__(self, ctx):
+        raise NotImplementedError
+
+    def pack(self):
+        """This stage's state (a State), or None if it has none."""
+        return None
+
+    def unpack(self, state):
+        """Take a State of the form pack() gives, for this stage's domain."""
+
+    def close(self):
+        """Release what the stage holds outside Python (persistent MPI requests)."""

@@ -1,0 +1,137 @@
+"""Checks stage: the energy balance and blow-up detection, every step, collectively.
+
+Balance (leapfrog, exact for a linear system with constant loads):
+    E_k^n + E_s^n - (E_k^0 + E_s^0) - (W_ext^n + W_damp^n + W_bc^n) = error^n
+The run is stopped as unstable (exit 3) when any state is non-finite, when |error| exceeds
+`energy_tolerance` of the largest energy seen, or when 1/2 v^{n-1/2} M v^{n-1/2} + E_s exceeds
+`growth_factor` times the energy put in (E^0 + work of loads and supports): a diverging leapfrog
+mode keeps the modified energy balanced but not the plain one.
+"""
+
+import math
+
+import numpy as np
+from mpi4py import MPI
+
+from ..errors import InstabilityError
+from ..physics.stage import Stage, State
+
+
+class StabilityCheck(Stage):
+    name = "checks"
+
+    def __init__(self, comm, dom, tolerance, growth, floor=0.0, stop_requested=None, reporters=(),
+                 good=None, snapshot_every=20):
+        """floor: an energy below which balance errors are round-off, not instability (a
+        billionth of the scene's characteristic energy, see characteristic_energy);
+        stop_requested: a callable, true once a stop signal arrived on this rank; reporters: the
+        stages that can name their most loaded interfaces (bonds, contacts); good: the last good
+        state so far, (step, time, q, v) of own blocks."""
+        self.floor = floor
+        self.comm = comm
+        self.dom = dom
+        self.tolerance = tolerance
+        self.growth = growth
+        self.snapshot_every = snapshot_every
+        self.local = np.zeros(7)  # the six energy terms, and 1 where a stop signal arrived
+        self.total = np.zeros(7)
+        self.stop_requested = stop_requested or (lambda: False)
+        self.e0 = None
+        self.scale = 0.0
+        self.supplied = 0.0
+        self.max_error = 0.0
+        self.values = None
+        self.good = good  # (step, time, q, v) of the last checked state
+        self.reporters = list(reporters)
+
+    def pack(self):  # the running figures of the balance: the same on every rank
+        return State(values={"balance": (np.array([np.nan if self.e0 is None else self.e0, self.scale,
+                                                   self.supplied, self.max_error]), "same")})
+
+    def unpack(self, state):
+        e0, self.scale, self.supplied, self.max_error = (float(x) for x in state.values["balance"])
+        self.e0 = None if math.isnan(e0) else e0
+
+    def describe(self):
+        return (f"checks: energy balance (tolerance {self.tolerance:g}), growth x{self.growth:g}, "
+                "non-finite state")
+
+    def __call__(self, ctx):
+        loc = self.local
+        loc[0], loc[1], loc[2] = ctx.ledger[0], ctx.ledger[1], ctx.ledger[2]
+        loc[3], loc[4], loc[5] = ctx.work[0], ctx.work[1], ctx.work[2]
+        loc[6] = 1.0 if self.stop_requested() else 0.0
+        if self.comm.size > 1:
+            self.comm.Allreduce(loc, self.total, op=MPI.SUM)
+            tot = self.total
+        else:
+            tot = loc
+        ek, es, ekp, wext, wd, wbc = tot[:6]
+        if tot[6] > 0.0:
+            ctx.stop = True
+        if self.e0 is None:
+            self.e0 = ek + es
+        err = ek + es - self.e0 - (wext + wd + wbc)
+        self.values = (ek, es, wext, wd, wbc, err)
+        self.scale = max(self.scale, abs(ek + es), abs(wext), abs(wd), abs(wbc), abs(self.e0))
+        self.supplied = max(self.supplied, abs(self.e0) + abs(wext) + abs(wbc))
+        rel = abs(err) / max(self.scale, self.floor) if max(self.scale, self.floor) > 0 else 0.0
+        if not math.isfinite(err) or not math.isfinite(ekp):
+            return self._fail(ctx, "the state became non-finite (NaN or Inf)")
+        if rel > self.tolerance:
+            return self._fail(ctx, f"energy balance error {rel:.3g} of the largest energy exceeds the "
+                                   f"tolerance {self.tolerance:g}")
+        if ekp + es > self.growth * self.supplied + 1e-300:
+            return self._fail(ctx, f"energy grew to {ekp + es:.4g} J, {self.growth:g} times more than was "
+                                   f"put in ({self.supplied:.4g} J)")
+        self.max_error = max(self.max_error, rel)
+        if ctx.step % self.snapshot_every == 0:
+            d = self.dom
+            # q, v now hold step n+1; they passed the checks on this step's energies
+            self.good = (ctx.step + 1, ctx.time + ctx.dt, d.q[:, :d.n_own].copy(), d.v[:, :d.n_own].copy())
+
+    def _fail(self, ctx, why):
+        d = self.dom
+        v = d.v[:, :d.n_own]
+        e = 0.5 * (d.mass * v * v).sum(axis=0)
+        e[~np.isfinite(e)] = np.inf
+        top = np.argsort(-e)[:3]
+        cand = [(float(e[i]), int(d.gid[i])) for i in top]
+        everyone = self.comm.allgather(cand) if self.comm.size > 1 else [cand]
+        flat = sorted((c for part in everyone for c in part), key=lambda c: -c[0])[:3]
+        gids = [g for _, g in flat]
+        mine = [x for r in self.reporters for x in r.strongest(gids)]
+        # the run ends here: a pickled gather of a few labels costs nothing in the time loop
+        found = [x for part in (self.comm.allgather(mine) if self.comm.size > 1 else [mine]) for x in part]
+        loaded = [lab for _, lab in sorted(found, key=lambda x: -x[0])[:3]]
+        at = f"; most loaded interface(s) there: {', '.join(loaded)}" if loaded else ""
+        ctx.failure = (f"instability at step {ctx.step} (t = {ctx.time:.6g} s): {why}; it starts at "
+                       f"block(s) {', '.join(str(g) for g in gids)} (largest kinetic energy){at}", gids)
+
+
+def characteristic_energy(model):
+    """Energy scale of a scene known before it runs: initial kinetic energy, plus gravity and
+    loads acting over the scene's size, plus prescribed motion (a billionth of it is the
+    round-off floor of the balance check)."""
+    m = model.mass
+    ek = 0.5 * float((m * model.velocity0 ** 2).sum())
+    span = float(np.ptp(model.vertices, axis=0).max()) if len(model.vertices) else 0.0
+    g = float(np.linalg.norm(model.gravity)) if model.gravity is not None else 0.0
+    loads = float(np.abs(model.loads.force).sum()) if model.loads.count else 0.0
+    moving = float((m * model.prescribed_velocity ** 2).sum())
+    return ek + m[0].sum() * g * span + loads * span + moving
+
+
+def too_fast(step, margin, ctx):
+    return InstabilityError(f"a block moves {step:.3g} m in one step at t = {ctx.time:.6g} s, more than "
+                            f"half the contact margin {margin:.3g} m: dt is too large for the "
+                            "velocity (lower dt or raise [contact] margin)", step=ctx.step)
+
+
+def too_deep(depth, pair, limit, ctx):
+    where = f"blocks {pair[0]} and {pair[1]}" if pair else "a contact"
+    return InstabilityError(
+        f"instability at step {ctx.step} (t = {ctx.time:.6g} s): a contact between {where} penetrates "
+        f"{depth:.3g} of the smaller block's size, beyond the limit {limit:g} ([checks] penetration): the "
+        "contact is too soft for this impact or load (raise [contact] kn or penalty, or the blocks' E)",
+        step=ctx.step, blocks=pair or ())

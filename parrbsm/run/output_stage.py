@@ -1,0 +1,42 @@
+"""Output stage: frames and energies of the run into the results writer (io/output.py)."""
+
+import numpy as np
+
+from ..io.frames import FramePlan, sorted_contacts
+from ..physics.stage import Stage
+
+
+class OutputStage(Stage):
+    name = "output"
+
+    def __init__(self, writer, comm, dom, model, check, frame_every, energy_every, energies, contacts=None,
+                 fracture=None):
+        """contacts: the stage whose contacts go into frames; fracture: the bond stage whose
+        intact Gauss points do (None where the scene has none)."""
+        self.writer, self.dom, self.check = writer, dom, check
+        self.plan = FramePlan(comm, dom, model)
+        self.frame_every, self.energy_every, self.energies = frame_every, energy_every, energies
+        self.contacts, self.fracture = contacts, fracture
+
+    def describe(self):
+        parts = [f"frames every {self.frame_every} steps"]
+        if self.energies:
+            parts.append(f"energies every {self.energy_every} steps")
+        return "output: " + ", ".join(parts) + f" -> {self.writer.path.name}"
+
+    def frame(self, step, time):
+        """Collective: every rank writes its output range (FramePlan) and its own contacts."""
+        d, plan = self.dom, self.plan
+        q, v = plan.kinematics(d.q), plan.kinematics(d.v)
+        tr = plan.bond_rows(d.traction)
+        intact = None
+        if self.fracture is not None:
+            intact = plan.bond_rows(self.fracture.intact.astype(float)).astype(np.int8)
+        contacts = sorted_contacts(self.contacts.snapshot()) if self.contacts is not None else None
+        self.writer.write_frame(step, time, q, v, tr, intact, contacts)
+
+    def __call__(self, ctx):
+        if self.energies and ctx.step % self.energy_every == 0 and self.writer.is_master:
+            self.writer.write_energy(ctx.time, self.check.values)
+        if (ctx.step + 1) % self.frame_every == 0:
+            self.frame(ctx.step + 1, ctx.time + ctx.dt)

@@ -1,0 +1,378 @@
+"""Running a case: set-up on every rank, the time loop over the pipeline, the end of the run.
+
+Simulation(case, comm, options) does the set-up (model, a restart's state, the first domain, dt,
+output, the pipeline); run() runs the time loop and returns a RunSummary. Contact scenes rebuild
+their candidate pairs (and the decomposition) through parallel/rebuild.py on any rank count;
+checkpoints and restarts carry the state every stage declares (physics/stage.py).
+"""
+
+import math
+import os
+import sys
+import time as _time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+from mpi4py import MPI
+
+from ..errors import CaseError, InstabilityError
+from ..io.checkpoint import pairs_of, read_checkpoint, write_checkpoint
+from ..io.output import ResultsWriter
+from ..model.build import build_model
+from ..parallel.domain import Domain
+from ..parallel.rebuild import ContactRebuild
+from ..parallel.state import DOMAIN, allgather_columns, gather_states, local_states, restore
+from ..physics.stage import State
+from .checks import StabilityCheck, characteristic_energy, too_deep, too_fast
+from .dt import choose_dt
+from .output_stage import OutputStage
+from .pipeline import Pipeline, build_pipeline
+from .signals import Interrupted, StopSignals
+from .summary import RunSummary
+from .timing import PhaseTimer, timing_table
+
+# set per process by a launcher (Open MPI's, Hydra/PMI, PMIx); SLURM_NTASKS is not one of them,
+# since a serial step inside a multi-task allocation is legitimate
+_LAUNCH_VARS = ("OMPI_COMM_WORLD_SIZE", "PMI_SIZE", "PMIX_SIZE")
+
+
+def world():
+    """COMM_WORLD, refusing the launcher mismatch where every rank thinks it is alone."""
+    comm = MPI.COMM_WORLD
+    if comm.size == 1:
+        for var in _LAUNCH_VARS:
+            val = os.environ.get(var)
+            if val and val.isdigit() and int(val) > 1:
+                raise CaseError("mpirun", None, f"the launcher started {val} processes ({var}) but MPI "
+                                "sees 1: mpi4py was launched by a different MPI's mpirun; use the mpirun of "
+                                "the environment parrbsm is installed in (see docs/cluster.md)")
+    return comm
+
+
+@dataclass
+class Context:
+    """What the stages of one step share: time, the energy ledger, and the run's flags."""
+    step: int = 0
+    time: float = 0.0
+    dt: float = 0.0
+    first_step: int = 0
+    ledger: np.ndarray = field(default_factory=lambda: np.zeros(3))   # ek, es, ek_plain (local)
+    work: np.ndarray = field(default_factory=lambda: np.zeros(3))     # external, damping, supports
+    failure: object = None
+    stop: bool = False        # a stop signal reached some rank (set by the checks' reduction)
+    penetration: float = 0.0  # deepest contact overlap so far / the smaller block's size (local)
+    deepest: float = 0.0      # this step's deepest overlap (local)
+    rebuild_requested: bool = False  # a bond retired: new contact pairs at the next step
+
+    name = "run"
+
+    def pack(self):
+        """The run's own state: work done so far (per-rank sums) and the rebuild request."""
+        return State(values={"work": (self.work.copy(), "sum"),
+                             "rebuild_requested": (np.array([int(self.rebuild_requested)]), "max")})
+
+    def unpack(self, state):
+        self.work[:] = state.values["work"]
+        self.rebuild_requested = bool(state.values["rebuild_requested"][0])
+
+
+@dataclass
+class RunOptions:
+    """What the command line (or a script) asks of a run beyond its case file."""
+    out: object = None               # output file; None: [output] file or NAME.h5; False: none
+    end_time: float = None
+    steps: int = None
+    dt: float = None
+    unsafe_dt: bool = False
+    quiet: bool = True               # no progress bar
+    checkpoint: object = None        # checkpoint file (default NAME.ckpt.h5 beside the output)
+    checkpoint_every: tuple = None   # ("steps", n) or ("time", t)
+    restart: object = None           # a checkpoint to continue from (any rank count)
+    timing: bool = False             # per-phase timers
+
+
+class Simulation:
+    """One run of a case on this rank (every rank builds one; they work collectively)."""
+
+    def __init__(self, case, comm=None, options=None):
+        self.case = case
+        self.comm = comm or world()
+        self.opts = options or RunOptions()
+        t0 = _time.perf_counter()
+        self.model = build_model(case)
+        restart = read_checkpoint(self.opts.restart, case) if self.opts.restart is not None else None
+        self.rebuild = ContactRebuild(self.model, self.comm) if self.model.contacts is not None else None
+        self.dom = self._first_domain(restart)
+        self.dt, self.dt_bound, self.dt_source = choose_dt(case, self.model, self.dom, self.comm, self.opts.dt,
+                                                           self.opts.unsafe_dt)
+        if restart is not None:
+            self.dt, self.dt_source = float(restart[1]["dt"]), "checkpoint"
+        self.nsteps = self._steps()
+        self.ctx = Context(dt=self.dt)
+        self.signals = StopSignals()
+        self.timer = PhaseTimer() if self.opts.timing else None
+        self.writer = self._writer(restart)
+        self.pipeline = Pipeline(self._stages(self.dom))
+        self.start = self._restore(restart) if restart is not None else 0
+        self.ckpt_path = Path(self.opts.checkpoint) if self.opts.checkpoint else self._out_path().with_suffix(".ckpt.h5")
+        self.ckpt_every = None
+        if self.opts.checkpoint_every is not None:
+            kind, value = self.opts.checkpoint_every
+            self.ckpt_every = int(value) if kind == "steps" else max(1, int(round(value / self.dt)))
+        self.setup_time = _time.perf_counter() - t0
+
+    # -- set-up ------------------------------------------------------------------------------------
+
+    def _first_domain(self, restart):
+        """The model's partition, or at a restart the checkpoint's kinematics partitioned for this
+        rank count (with its contact pairs)."""
+        model, comm = self.model, self.comm
+        if restart is None:
+            dom = Domain(model, comm.rank, comm.size)
+            if self.rebuild is not None:
+                self.rebuild.follow(dom)
+            return dom
+        states = restart[0]
+        q, v = states[DOMAIN].blocks["q"], states[DOMAIN].blocks["v"]
+        if self.rebuild is None:
+            return Domain(model, comm.rank, comm.size, state=(q, v))
+        return self.rebuild.domain(q, v, None, pairs_from=pairs_of(states, model.nblocks))
+
+    def _steps(self):
+        tm = self.case["time"]
+        steps, end_time = self.opts.steps, self.opts.end_time
+        if steps is None and end_time is None:
+            steps, end_time = tm["steps"], tm["end_time"]
+        return int(steps) if steps is not None else max(1, int(math.ceil(end_time / self.dt - 1e-9)))
+
+    def _out_path(self):
+        oc = self.case["output"]
+        return Path(self.opts.out) if self.opts.out else Path(oc["file"] or f"{self.case['name']}.h5")
+
+    def _writer(self, restart):
+        if self.opts.out is False:
+            return None
+        oc = self.case["output"]
+        if oc["every"]:
+            self.frame_every = oc["every"]
+        elif oc["interval"]:
+            self.frame_every = max(1, int(round(oc["interval"] / self.dt)))
+        else:
+            self.frame_every = max(1, self.nsteps // 100)
+        self.energy_every = oc["energy_every"] or max(1, self.nsteps // 2000)
+        meta = {"case_text": self.case["text"], "case_name": self.case["name"], "dt": self.dt,
+                "dt_bound": self.dt_bound, "steps_planned": self.nsteps,
+                "thickness": self.case["model"]["thickness"]}
+        writer = ResultsWriter(self._out_path(), self.model, oc, self.comm, self.comm.size, meta)
+        if restart is not None:  # the frames before the restart come from the interrupted run's output
+            writer.adopt(int(restart[1]["step"]), float(restart[1]["time"]), self.dt)
+        return writer
+
+    def _stages(self, dom, good=None):
+        """The stage list on domain dom: the physics, then the checks and the output."""
+        physics = build_pipeline(self.model, dom, self.comm)
+        chk = self.case["checks"]
+        check = StabilityCheck(self.comm, dom, chk["energy_tolerance"], chk["growth_factor"],
+                               floor=1e-9 * characteristic_energy(self.model), stop_requested=self.signals.received,
+                               reporters=[s for s in physics if hasattr(s, "strongest")], good=good)
+        stages = physics + [check]
+        if self.writer is not None:
+            stages.append(OutputStage(self.writer, self.comm, dom, self.model, check, self.frame_every,
+                                      self.energy_every, self.case["output"]["energies"],
+                                      contacts=next((s for s in physics if hasattr(s, "snapshot")), None),
+                                      fracture=next((s for s in physics if hasattr(s, "intact")), None)))
+        return stages
+
+    def _stateful(self):
+        """Everything whose state a checkpoint carries: the stages, the rebuilds, the run."""
+        return self.pipeline.stages + ([self.rebuild] if self.rebuild is not None else []) + [self.ctx]
+
+    def _restore(self, restart):
+        states, scalars, _ = restart
+        start = int(scalars["step"])
+        if start > self.nsteps:
+            raise CaseError("command line", "--restart", f"the checkpoint is at step {start}, past the run's "
+                            f"{self.nsteps} steps: give a later --end-time or more --steps")
+        restore(self._stateful(), local_states(states, self.dom, self.comm.rank))
+        return start
+
+    # -- the time loop -------------------------------------------------------------------------
+
+    def run(self):
+        """The time loop, then the end of the run (collective); returns a RunSummary."""
+        bar = self._progress_bar()
+        status = "complete"
+        wall0 = _time.perf_counter()
+        try:
+            with self.signals:
+                if self.writer is not None and self.start == 0:
+                    self._timed("output", lambda: self._output().frame(0, 0.0))
+                self._loop(bar)
+        except Interrupted as exc:
+            self._close_interrupted(exc)
+            raise
+        except InstabilityError as exc:
+            status = "unstable"
+            self._close_unstable(exc)
+            raise
+        finally:
+            self.pipeline.close()
+            if bar is not None:
+                if status == "complete":
+                    bar.n = self.nsteps
+                bar.close()
+        wall = _time.perf_counter() - wall0
+        self._timed("output", lambda: self._close_complete(wall))
+        return self._summary(wall, status)
+
+    def step(self, n):
+        """Step n (from t = n dt to (n + 1) dt): rebuild the contacts if due, then the pipeline."""
+        ctx = self.ctx
+        ctx.step = n
+        ctx.time = n * self.dt
+        ctx.ledger[:] = 0.0
+        if self.rebuild is not None:
+            self._watch_contacts()
+        self.pipeline.run(ctx, self.timer)
+        if ctx.failure is not None:
+            raise InstabilityError(ctx.failure[0], step=n, blocks=ctx.failure[1])
+
+    def _loop(self, bar):
+        ctx, dt = self.ctx, self.dt
+        last_tick = _time.perf_counter()
+        for n in range(self.start, self.nsteps):
+            self.step(n)
+            if ctx.stop:  # every rank has seen the signal (the checks' reduction carries it)
+                self._timed("checkpoint", lambda: self.save_checkpoint(n + 1))
+                raise Interrupted(self.signals.name or "SIGTERM", n + 1, str(self.ckpt_path))
+            if self.ckpt_every and (n + 1) % self.ckpt_every == 0 and n + 1 < self.nsteps:
+                self._timed("checkpoint", lambda: self.save_checkpoint(n + 1))
+            if bar is not None and (n & 63) == 0:
+                now = _time.perf_counter()
+                if now - last_tick > 0.2:
+                    bar.n = n + 1
+                    bar.set_postfix_str(f"t = {ctx.time + dt:.4g} s")
+                    last_tick = now
+        ctx.step = self.nsteps
+
+    def _watch_contacts(self):
+        """Contact scenes, each step (one collective reduction): stop on a block outrunning the
+        margin or a contact too deep, and rebuild the pairs when due."""
+        ctx, margin = self.ctx, self.model.contact_margin
+        w = self.rebuild.watch(self.dom, ctx)
+        if w.step > 0.5 * margin:
+            raise too_fast(w.step, margin, ctx)
+        limit = self.case["checks"]["penetration"]
+        if w.deepest > limit:  # last step's forces; the deepest pair's rank names it
+            contact = self.pipeline.stage("contacts")
+            mine = contact.deep_pair if ctx.deepest == w.deepest else None
+            pairs = self.comm.allgather(mine) if self.comm.size > 1 else [mine]
+            raise too_deep(w.deepest, next((p for p in pairs if p), None), limit, ctx)
+        if w.due(margin):
+            t0 = _time.perf_counter()
+            broad0 = self.rebuild.time_broad
+            self.pipeline.close()
+
+            def build(d):  # the state now is the last good one of the new checks
+                return self._stages(d, good=(ctx.step, ctx.time, d.q[:, :d.n_own].copy(), d.v[:, :d.n_own].copy()))
+
+            self.dom, stages = self.rebuild.rebuild(self.dom, self.pipeline.stages, build)
+            self.pipeline = Pipeline(stages)
+            ctx.rebuild_requested = False
+            if self.timer is not None:
+                broad = self.rebuild.time_broad - broad0
+                self.timer.add("rebuild: broad phase", broad)
+                self.timer.add("rebuild: exchange and set-up", _time.perf_counter() - t0 - broad)
+
+    def _output(self):
+        return self.pipeline.stage("output")
+
+    def _timed(self, phase, fn):
+        t0 = _time.perf_counter()
+        out = fn()
+        if self.timer is not None:
+            self.timer.add(phase, _time.perf_counter() - t0)
+        return out
+
+    def _progress_bar(self):
+        """tqdm on stderr on rank 0, only where stderr is a terminal (logs stay clean)."""
+        if self.comm.rank != 0 or self.opts.quiet or not sys.stderr.isatty():
+            return None
+        from tqdm import tqdm
+        return tqdm(total=self.nsteps, initial=self.start, unit="step", dynamic_ncols=True, leave=False,
+                    file=sys.stderr,
+                    bar_format="{l_bar}{bar}| {n_fmt}/{total_fmt} [{elapsed}<{remaining}, {rate_fmt}] {postfix}")
+
+    def save_checkpoint(self, step):
+        """Collective: the whole state between steps `step - 1` and `step` into the checkpoint."""
+        if self.writer is not None:
+            self.writer.flush()
+        self.ctx.step, self.ctx.time = step, step * self.dt
+        states = gather_states(self.comm, self.model, self.dom, self._stateful())
+        write_checkpoint(self.ckpt_path, states, {"step": step, "time": step * self.dt, "dt": self.dt},
+                         self.case, self.comm)
+
+    # -- the end -------------------------------------------------------------------------------
+
+    def _close_interrupted(self, exc):
+        if self.writer is not None:
+            self.writer.close("interrupted", failure=str(exc), last_step=exc.step)
+            exc.output = str(self.writer.path)
+
+    def _close_unstable(self, exc):
+        if self.writer is None:
+            return
+        good = self.pipeline.stage("checks").good
+        if good is not None:
+            own = self.dom.gid[:self.dom.n_own]
+            q = allgather_columns(self.comm, good[2], own, self.model.nblocks)
+            v = allgather_columns(self.comm, good[3], own, self.model.nblocks)
+            if self.writer.is_master:
+                self.writer.write_last_good(good[0], good[1], q, v)
+        self.writer.close("unstable", failure=str(exc), last_good_step=good[0] if good else -1)
+        exc.output = str(self.writer.path)
+
+    def _close_complete(self, wall):
+        if self.writer is None:
+            return
+        output = self._output()
+        if self.nsteps % self.frame_every != 0:
+            output.frame(self.nsteps, self.nsteps * self.dt)
+        fracture = output.fracture
+        if fracture is not None:
+            breaks = fracture.breaks
+            if self.comm.size > 1:
+                breaks = [b for part in self.comm.allgather(breaks) for b in part]
+            if self.writer.is_master:
+                self.writer.write_breaks(sorted(breaks), self.model)
+        self.writer.close("complete", wall_time=wall, setup_time=self.setup_time, steps=self.nsteps,
+                          balance_error=self.pipeline.stage("checks").max_error)
+
+    def _summary(self, wall, status):
+        penetration = self.ctx.penetration
+        if self.comm.size > 1:
+            penetration = self.comm.allreduce(penetration, op=MPI.MAX)
+        check = self.pipeline.stage("checks")
+        reb = self.rebuild
+        timing = timing_table(self.comm, self.timer, wall) if self.timer is not None else None
+        return RunSummary(name=self.case["name"], steps=self.nsteps, dt=self.dt, dt_bound=self.dt_bound, wall=wall,
+                          blocks=self.model.nblocks, bonds=self.model.bonds.count, ranks=self.comm.size,
+                          balance_error=check.max_error, output=str(self.writer.path) if self.writer else None,
+                          status=status, energies=check.values, pipeline=self.pipeline,
+                          migrations=reb.migrations if reb else 0, rebalances=reb.rebalances if reb else 0,
+                          decomposition_time=reb.time if reb else 0.0, dt_source=self.dt_source,
+                          max_penetration=penetration, setup_time=self.setup_time, timing=timing)
+
+
+def run_case(case, comm=None, **options):
+    """Run a validated case (options: see RunOptions); returns a RunSummary (rank 0 has the full
+    figures). A SIGTERM or SIGINT writes a checkpoint, closes the output and raises Interrupted."""
+    return Simulation(case, comm, RunOptions(**options)).run()
+
+
+def scene_pipeline(case, comm=None):
+    """The pipeline a case would run with (for printing and tests), without running it."""
+    sim = Simulation(case, comm, RunOptions(out=False))
+    sim.pipeline.close()
+    return sim.pipeline

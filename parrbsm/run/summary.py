@@ -1,0 +1,40 @@
+"""The summary of a run: what the command line prints at the end, and what tests read."""
+
+from dataclasses import dataclass
+
+
+@dataclass
+class RunSummary:
+    name: str
+    steps: int
+    dt: float
+    dt_bound: float
+    wall: float
+    blocks: int
+    bonds: int
+    ranks: int
+    balance_error: float
+    output: object
+    status: str
+    energies: tuple = ()
+    pipeline: object = None
+    migrations: int = 0
+    rebalances: int = 0
+    decomposition_time: float = 0.0
+    dt_source: str = ""          # what set dt: "bonds", "contacts", "velocity", "user" or "checkpoint"
+    max_penetration: float = 0.0  # deepest contact overlap / the smaller block's size, over the run
+    setup_time: float = 0.0
+    timing: list = None           # lines of the per-phase breakdown (--timing), rank 0
+
+    @property
+    def block_steps_per_s(self):
+        return self.blocks * self.steps / self.wall if self.wall > 0 else float("nan")
+
+    def line(self):
+        out = f" -> {self.output}" if self.output else ""
+        moved = f", {self.migrations} block migrations" if self.migrations else ""
+        return (f"parrbsm {self.name}: {self.status}, {self.steps} steps, dt = {self.dt:.4g} s "
+                f"(bound {self.dt_bound:.4g} s), wall {self.wall:.2f} s, "
+                f"{self.block_steps_per_s:.3g} block-steps/s, {self.blocks} blocks, {self.bonds} bonds, "
+                f"{self.ranks} rank{'s' if self.ranks > 1 else ''}, energy balance error "
+                f"{self.balance_error:.2e}{moved}{out}")
