@@ -174,7 +174,11 @@ def _rank_failed(exc, rank):
 
 
 def entry():
-    sys.exit(main())
+    try:
+        sys.exit(main())
+    except BrokenPipeError:  # `parrbsm --list | head`: the reader left, nothing is wrong
+        sys.stderr.close()
+        sys.exit(0)
 
 
 if __name__ == "__main__":

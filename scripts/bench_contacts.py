@@ -53,14 +53,15 @@ def worker(n, steps):
     h = (n / 1e4) ** 0.5  # blocks of about 1 cm, a heap twice as wide as high
     case = parse_case(CASE.format(n=n, w=2 * h, h=h, fix=0.03 * h, steps=steps))
     run_case(case, comm, out=False, steps=3)  # compile and warm caches
-    s = run_case(case, comm, out=False, steps=steps)
-    c = next(st for st in s.pipeline if st.name == "contacts")
+    s = run_case(case, comm, out=False, steps=steps, timing=True)
+    c = s.pipeline.stage("contacts")
     contacts = comm.allreduce(c.count)
-    forces = comm.allreduce(c.time_forces, op=MPI.MAX)
-    detect = c.time_detect + s.decomposition_time  # broad phase, plus re-decomposition under MPI
+    forces = comm.allreduce(s.phases.get("contacts", 0.0), op=MPI.MAX)
+    # the rebuilds: broad phase, and the gather and set-up of the new decomposition
+    detect = comm.allreduce(sum(v for k, v in s.phases.items() if k.startswith("rebuild")), op=MPI.MAX)
     if comm.rank == 0:
         print(json.dumps({"blocks": s.blocks, "steps": s.steps, "wall": s.wall, "ranks": comm.size,
-                          "contacts": contacts, "detect": detect, "forces": forces, "rebuilds": c.rebuilds}))
+                          "contacts": contacts, "detect": detect, "forces": forces, "rebuilds": s.rebuilds}))
 
 
 def main():

@@ -75,17 +75,28 @@ def main(argv=None):
             if args.cases:
                 cases = [c for c in cases if c.stem in args.cases]
             for case in cases:
+                first = None
                 for n in args.ranks:
-                    runs = {}
+                    runs, note = {}, ""
                     for label, code in (("before", tree), ("after", ROOT)):
                         d = tmp / label / f"{case.stem}-{n}"
                         d.mkdir(parents=True)
                         runs[label] = d / f"{case.stem}.h5"
-                        run(code, case, runs[label], n)
+                        try:
+                            run(code, case, runs[label], n)
+                        except RuntimeError as exc:
+                            if label == "after" or first is None:
+                                raise
+                            # the earlier code failed here: compare with its first rank count instead
+                            note = f" (before failed on {n} ranks: {str(exc).splitlines()[-1][-120:]}; " \
+                                   f"compared with before on {args.ranks[0]})"
+                            runs[label] = first
+                    first = first or runs["before"]
                     diff = differences(runs["before"], runs["after"])
                     bad += bool(diff)
                     print(f"{case.stem:22s} {n} rank{'s' if n > 1 else ' '}: "
-                          + ("bitwise identical" if not diff else "DIFFERENT: " + ", ".join(diff[:6])), flush=True)
+                          + ("bitwise identical" if not diff else "DIFFERENT: " + ", ".join(diff[:6])) + note,
+                          flush=True)
         finally:
             subprocess.run(["git", "-C", str(ROOT), "worktree", "remove", "--force", str(tree)], capture_output=True)
     print(f"{bad} run(s) differ" if bad else "all runs bitwise identical")

@@ -92,3 +92,49 @@ steps = 6000
     k = 1.0e9 * 0.1 * 0.5 / 0.1
     expected = -sum(j * m * 10.0 / k for j in range(1, 20))
     assert res.displacement[-1, -1, 1] == pytest.approx(expected, rel=1e-3)
+
+
+FALLING = """
+[[block]]
+vertices = [[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0]]
+
+[materials.m]
+E = 1.0e9
+rho = 1000.0
+
+[gravity]
+g = [0.0, -10.0]
+function = { kind = "ramp", duration = 0.1 }
+
+[time]
+steps = 500
+dt = 2.0e-4
+
+[output]
+every = 500
+"""
+
+
+def test_gravity_scaled_by_a_ramp_gives_the_leapfrog_cubic(tmp_path):
+    """A free block under gravity g t / T: symplectic Euler with forces at t_n = n dt gives exactly
+    y_N = -g dt^3 (N - 1) N (N + 1) / (6 T) (sum of the discrete velocities), which tends to the
+    continuum -g t^3 / (6 T); the external work of the ramped gravity keeps the balance."""
+    case, res = _run(FALLING, tmp_path, "fall")
+    g, T, dt, N = 10.0, 0.1, 2.0e-4, 500
+    y = res.displacement[-1, 0, 1]
+    exact = -g * dt ** 3 * (N - 1) * N * (N + 1) / (6 * T)
+    assert abs(y - exact) <= 1e-12 * abs(exact)  # measured 1.4e-16: the sum is exact up to round-off
+    cubic = -g * (N * dt) ** 3 / (6 * T)
+    assert abs(y / cubic - 1.0) <= 1.5 / N ** 2  # the discrete sum is the cubic times 1 - 1/N^2
+    assert res.energy_error < 1e-14  # measured 4.6e-16: the trapezoid rule is exact for a force linear in t
+
+
+def test_table_function_is_read_once_and_interpolates():
+    from parrbsm.model.functions import TimeFunction
+    pts = [[0.0, 0.0], [1.0, 2.0], [3.0, -1.0]]
+    f = TimeFunction({"kind": "table", "points": pts})
+    for t, want in ((-1.0, 0.0), (0.5, 1.0), (2.0, 0.5), (3.0, -1.0), (9.0, -1.0)):
+        assert f(t) == want
+    assert f.peak == 2.0
+    pts[1][1] = 99.0  # the points were converted at construction, not on every call
+    assert f(0.5) == 1.0

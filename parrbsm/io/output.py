@@ -86,6 +86,8 @@ class ResultsWriter:
         n, nv, nib = self.bhi - self.blo, self.vhi - self.vlo, self.ihi - self.ilo
 
         def series(name, shape, dtype="f8"):
+            if 0 in shape:  # an empty output range (more ranks than blocks or bonds): nothing to write
+                return
             ch = max(1, min(64, 2 ** 20 // max(int(np.prod(shape)), 1)))
             fr.create_dataset(name, (0,) + shape, maxshape=(None,) + shape, dtype=dtype,
                               chunks=(ch,) + tuple(max(1, x) for x in shape))
@@ -131,6 +133,8 @@ class ResultsWriter:
             return
         fr = self.h5["frames"]
         for name in self._frames[0]:
+            if name not in fr:  # "time" and "step" always are; a series of an empty range is not
+                continue
             rows = np.asarray([f[name] for f in self._frames])
             n = fr[name].shape[0]
             fr[name].resize(n + len(rows), axis=0)
@@ -267,10 +271,14 @@ class ResultsWriter:
                     "vertices": (len(m.vertices), 2), "traction": (m.bonds.count, 2, 2), "intact": (m.bonds.count,)}
             split = {"position": self.bb, "rotation": self.bb, "velocity": self.bb,
                      "vertices": m.offsets[self.bb], "traction": self.ib, "intact": self.ib}
+            st = self.settings
+            written = {"position": st["blocks"], "rotation": st["blocks"], "velocity": st["blocks"],
+                       "vertices": st["vertices"], "traction": st["interfaces"] and m.bonds.count > 0,
+                       "intact": st["interfaces"] and m.bonds.count > 0}
             for name, shape in glob.items():
-                if name not in own["frames"]:
+                if not written[name]:
                     continue
-                layout = h5py.VirtualLayout(shape=(nf,) + shape, dtype=own["frames"][name].dtype)
+                layout = h5py.VirtualLayout(shape=(nf,) + shape, dtype=np.dtype("i1" if name == "intact" else "f8"))
                 for r in range(size):
                     lo, hi = int(split[name][r]), int(split[name][r + 1])
                     if hi > lo and nf:

@@ -60,7 +60,7 @@ def interface_constants(Ea, nua, ha, Eb, nub, hb, formulation, penalty=1.0):
 def kawai_constants(E, nu, h, formulation, penalty=1.0):
     """p k_n, p k_s for arrays (or scalars, broadcast) of E, nu, h; formulation "plane_strain" or
     "plane_stress"."""
-    E, nu, h = (np.ascontiguousarray(x, dtype=float).ravel() for x in np.broadcast_arrays(E, nu, h))
+    E, nu, h = (np.array(x, dtype=float).ravel() for x in np.broadcast_arrays(E, nu, h))
     kn, ks = np.empty(h.size), np.empty(h.size)
     _kawai_arrays(E, nu, h, formulation == "plane_strain", kn, ks)
     return penalty * kn, penalty * ks

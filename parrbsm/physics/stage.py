@@ -17,8 +17,12 @@ parallel layer knows:
               "sum"   partial sums: the total, restored on rank 0 (zeros elsewhere)
               "rows"  each rank's rows (n, k): all of them, restored on rank 0 (none elsewhere)
 
-Stages that keep blocks out of contact (bonds that hold) also answer `holding()`: a bool per bond
-this rank owns, True where the bond still holds its two blocks together.
+A few optional capabilities, asked for by name where a stage has them:
+    holding()       bonds: a bool per bond this rank owns, True where it still holds its two blocks
+                    together (no contact between them); the contact rebuild reads it
+    strongest(gids) (force, label) of the most loaded interfaces of the blocks gids (instability reports)
+    snapshot()      contacts: the active contacts of own pairs, for output frames
+    intact          bonds that break: intact Gauss points per bond, for output frames
 """
 
 from dataclasses import dataclass, field

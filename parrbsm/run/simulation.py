@@ -362,7 +362,9 @@ class Simulation:
                           status=status, energies=check.values, pipeline=self.pipeline,
                           migrations=reb.migrations if reb else 0, rebalances=reb.rebalances if reb else 0,
                           decomposition_time=reb.time if reb else 0.0, dt_source=self.dt_source,
-                          max_penetration=penetration, setup_time=self.setup_time, timing=timing)
+                          max_penetration=penetration, setup_time=self.setup_time, timing=timing,
+                          phases=dict(self.timer.seconds) if self.timer is not None else None,
+                          rebuilds=reb.count if reb else 0)
 
 
 def run_case(case, comm=None, **options):

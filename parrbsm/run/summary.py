@@ -25,6 +25,8 @@ class RunSummary:
     max_penetration: float = 0.0  # deepest contact overlap / the smaller block's size, over the run
     setup_time: float = 0.0
     timing: list = None           # lines of the per-phase breakdown (--timing), rank 0
+    phases: dict = None           # this rank's seconds per phase (--timing)
+    rebuilds: int = 0             # contact rebuilds (broad phases)
 
     @property
     def block_steps_per_s(self):

@@ -1,0 +1,42 @@
+"""What the terminal shows: the summary line (also with -q), no progress bar in logs, the
+per-phase timing table on 1 and 2 ranks, the list of shipped cases."""
+
+import re
+
+from conftest import CASES, DATA, run_cli, run_mpi
+
+
+def test_quiet_keeps_the_summary_line_and_logs_get_no_bar(tmp_path):
+    quiet = run_cli(CASES / "block_on_slope.toml", "--steps", "300", "--no-output", "-q", cwd=tmp_path)
+    assert quiet.returncode == 0, quiet.stderr
+    assert quiet.stdout.startswith("parrbsm block_on_slope: complete, 300 steps")
+    # stderr is a pipe here, not a terminal: no progress bar, no carriage returns in the log
+    loud = run_cli(CASES / "block_on_slope.toml", "--steps", "300", "--no-output", cwd=tmp_path)
+    assert loud.returncode == 0 and "\r" not in loud.stderr + loud.stdout and "step/s" not in loud.stderr
+    untimed = [re.sub(r"wall [^,]+, [^,]+ block-steps/s", "", r.stdout.splitlines()[0]) for r in (quiet, loud)]
+    assert untimed[0] == untimed[1]
+
+
+def test_timing_table_names_every_stage_on_one_and_two_ranks(tmp_path):
+    one = run_cli(DATA / "mpi_wall.toml", "--steps", "300", "--no-output", "--timing", cwd=tmp_path)
+    assert one.returncode == 0, one.stderr
+    assert "timing over 1 rank" in one.stdout
+    for phase in ("contacts", "integrate", "checks", "rebuild: broad phase", "other"):
+        assert f"  {phase} " in one.stdout, phase
+    two = run_mpi(2, DATA / "mpi_wall.toml", "--steps", "300", "--no-output", "--timing", cwd=tmp_path)
+    assert two.returncode == 0, two.stderr
+    assert "timing over 2 ranks" in two.stdout and "  halo-forward " in two.stdout
+    shares = [float(line.split()[-1].rstrip("%")) for line in two.stdout.splitlines()
+              if line.startswith("  ") and line.rstrip().endswith("%")]
+    assert abs(sum(shares) - 100.0) < 1.0  # the phases and "other" cover the time loop
+
+
+def test_list_names_every_shipped_case(tmp_path):
+    out = run_cli("--list", cwd=tmp_path)
+    assert out.returncode == 0
+    assert sorted(line.split()[0] for line in out.stdout.splitlines()) == sorted(p.stem for p in CASES.glob("*.toml"))
+
+
+def test_no_case_is_one_line_and_exit_2(tmp_path):
+    out = run_cli(cwd=tmp_path)
+    assert out.returncode == 2 and len(out.stderr.strip().splitlines()) == 1 and "--list" in out.stderr
