@@ -1,6 +1,6 @@
 """Contact kernels one configuration at a time, against hand computations.
 
-Geometry (place_vertices, depth, gap, overlap, tributary_length, end_taper, track_edge), the
+Geometry (place_vertices, depth, gap, overlap, tributary_length, end_taper, keeps_edge, find_edge), the
 Coulomb law, the restitution calibration, the pair springs and the full per-pair kernel
 (ContactStage) on a two-block scene whose forces follow from k_n t L_overlap delta_n by hand.
 """
@@ -14,8 +14,8 @@ import pytest
 from parrbsm.model.build import build_model
 from parrbsm.model.case import parse_case
 from parrbsm.parallel.domain import Domain
-from parrbsm.physics.contact.geometry import (depth, end_taper, entry_edge, gap, overlap, place_vertices,
-                                              track_edge, tributary_length)
+from parrbsm.physics.contact.geometry import (depth, end_taper, entry_edge, find_edge, gap, keeps_edge, overlap,
+                                              place_vertices, tributary_length)
 from parrbsm.physics.contact.law import coulomb_law, stored_energy
 from parrbsm.physics.contact.parameters import damping_ratio, pair_springs, restitution_of
 from parrbsm.physics.contact.stage import ContactStage
@@ -127,19 +127,28 @@ def test_end_taper(u, f, side):
 def test_end_taper_slope_is_side_over_two_corners():
     corner, h = 0.01, 1e-6
     for u in (-0.007, 0.004, 0.996, 1.006):
-        (fp, _), (fm, _), (_, s) = end_taper(u + h, 1.0, corner), end_taper(u - h, 1.0, corner), end_taper(u, 1.0, corner)
+        fp, fm = end_taper(u + h, 1.0, corner)[0], end_taper(u - h, 1.0, corner)[0]
+        s = end_taper(u, 1.0, corner)[1]
         # f is linear there: the central difference is exact up to the rounding of u +- h (ulp 2.2e-16
         # at u ~ 1) times df/du = 50 over 2 h: <= 5.5e-9; measured <= 4.1e-9
         assert abs((fp - fm) / (2 * h) - s / (2 * corner)) <= 1e-8
 
 
-# track_edge on B = unit square at the origin (block 0, edges 0..3), corner 0.01, eps 1e-9
+# edge tracking on B = unit square at the origin (block 0, edges 0..3), corner 0.01, eps 1e-9
 CORNER, EPS = 0.01, 1e-9
 REACH2 = (math.sqrt(0.5) + EPS) ** 2  # B's bounding radius + eps
 
 
 def _track(vcur, tcur, elen, voff, e, mx, my):
-    return track_edge(vcur, tcur, elen, voff, 1, 0, voff[1], e, mx, my, REACH2, 0.0, 0.0, EPS, CORNER)
+    """One vertex slot of A (block 1's first vertex) against B, as contact_forces tracks it: an edge
+    in contact is kept or let go (keeps_edge); within B's reach a new one is searched (find_edge).
+    Returns (edge code, whether a contact forms now)."""
+    if e >= 0:
+        return (e, False) if keeps_edge(vcur, tcur, elen, e, mx, my, EPS, CORNER) else (-1, False)
+    if mx * mx + my * my >= REACH2:
+        return e, False
+    f = find_edge(vcur, tcur, elen, voff[1], voff[2] - voff[1], voff[1], 0, 4, e, mx, my, EPS, CORNER)
+    return f, f >= 0
 
 
 def test_new_contact_near_a_corner_takes_the_face_that_faces_a_face():

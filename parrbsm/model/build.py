@@ -66,8 +66,9 @@ class Model:
     def nblocks(self):
         return len(self.area)
 
-    @property
+    @cached_property
     def size(self):
+        """The median block size, sqrt of the median area."""
         return float(np.sqrt(np.median(self.area)))
 
     @cached_property
@@ -89,7 +90,7 @@ class Model:
         _, _, nxt = block_edges(rel, self.offsets)
         return np.hypot(*(rel[nxt] - rel).T)
 
-    @property
+    @cached_property
     def contact_margin(self):
         """The broad phase's margin: [contact] margin, or 0.2 of the median block size."""
         m = self.contacts.margin if self.contacts is not None else None

@@ -25,7 +25,7 @@ from ..physics.contact.broadphase import bond_graph, contact_pairs, corner_pairs
 from ..physics.stage import State
 from .domain import Domain
 from .partition import recursive_bisection, region_of
-from .state import DOMAIN, allgather_flat, gather_states, local_states, restore
+from .state import allgather_columns, allgather_flat, gather_states, local_states, kept_states, restore, stage_states
 
 
 @dataclass
@@ -64,6 +64,7 @@ class ContactRebuild:
         self.time_broad = 0.0  # of which in the broad phase
         self._local = np.zeros(4)
         self._glob = np.zeros(4)
+        self._bonded = (None, None, None)  # (holding mask, bonded keys, bond graph) of the last rebuild
         self.qref = None      # (3, n_own) positions of own blocks at the last broad phase
         self.radius = None    # (n_own,) their bounding radii
 
@@ -114,10 +115,9 @@ class ContactRebuild:
         if pairs_from is None:
             t0 = time.perf_counter()
             model = self.model
-            a, b = model.bonds.a[holding], model.bonds.b[holding]
+            keys, graph = self.bonded(holding)
             pairs_from = contact_pairs(q, model.radius, model.relative_vertices, model.offsets, self.active,
-                                       model.contact_margin, np.sort(a * model.nblocks + b),
-                                       bond_graph(a, b, model.nblocks), self.corner_keys)
+                                       model.contact_margin, keys, graph, self.corner_keys)
             self.time_broad += time.perf_counter() - t0
         dom = Domain(self.model, self.comm.rank, self.comm.size, owner=owner, state=(q, v), pairs=pairs_from)
         self.follow(dom)
@@ -127,6 +127,16 @@ class ContactRebuild:
         """Reference positions for the drift: the domain's own blocks as they are now."""
         self.qref = dom.q[:3, :dom.n_own].copy()
         self.radius = np.ascontiguousarray(self.model.radius[dom.gid])
+
+    def bonded(self, holding):
+        """Sorted keys and graph of the bonds that hold (computed again only when bonds retired)."""
+        mask, keys, graph = self._bonded
+        if mask is None or not np.array_equal(mask, holding):
+            m = self.model
+            a, b = m.bonds.a[holding], m.bonds.b[holding]
+            keys, graph = np.sort(a * m.nblocks + b), bond_graph(a, b, m.nblocks)
+            self._bonded = (holding.copy(), keys, graph)
+        return keys, graph
 
     def holding(self, dom, stages):
         """Global bool per bond: True where a stage says the bond still holds its blocks."""
@@ -138,14 +148,21 @@ class ContactRebuild:
         return mask
 
     def rebuild(self, dom, stages, build):
-        """Gather, decompose, find the pairs, build the new domain and stages (build(dom) gives
-        the stage list) and restore their state; returns (dom, stages)."""
+        """Decompose, find the pairs, build the new domain and stages (build(dom) gives the stage
+        list) and restore their state; returns (dom, stages). Where no block changes rank (always
+        on one rank) each stage takes back its own packed state; otherwise the states are gathered
+        and cut down to the new domains."""
         t0 = time.perf_counter()
-        glob = gather_states(self.comm, self.model, dom, stages)
-        q, v = glob[DOMAIN].blocks["q"], glob[DOMAIN].blocks["v"]
-        new = self.domain(q, v, self.holding(dom, stages))
+        own = dom.gid[:dom.n_own]
+        kin = allgather_columns(self.comm, np.concatenate([dom.q[:, :dom.n_own], dom.v[:, :dom.n_own]]), own,
+                                self.model.nblocks)
+        before = self.owner
+        new = self.domain(kin[:3], kin[3:], self.holding(dom, stages))
+        if before is not None and np.array_equal(before, self.owner):
+            states = kept_states(stage_states(dom, stages))  # same own blocks and bonds, in the same order
+        else:
+            states = local_states(gather_states(self.comm, self.model, dom, stages), new, self.comm.rank)
         new_stages = build(new)
-        states = local_states(glob, new, self.comm.rank)
         restore(new_stages, states)
         self.count += 1
         self.time += time.perf_counter() - t0

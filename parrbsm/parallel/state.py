@@ -122,6 +122,13 @@ def local_states(glob, dom, rank):
     return out
 
 
+def kept_states(states):
+    """This rank's own packed states in the form restore() takes (for a domain with the same own
+    blocks and bonds: each rank keeps its values, whatever their combination)."""
+    return {name: State(blocks=s.blocks, bonds=s.bonds, pairs=s.pairs, values={f: a for f, (a, _) in s.values.items()})
+            for name, s in states.items()}
+
+
 def restore(stages, states):
     """Unpack each stateful stage's state (a stage without one in states keeps its fresh state)."""
     for st in stages:

@@ -112,6 +112,7 @@ class Simulation:
         self.ctx = Context(dt=self.dt)
         self.signals = StopSignals()
         self.timer = PhaseTimer() if self.opts.timing else None
+        self.energy_floor = 1e-9 * characteristic_energy(self.model)  # below it: round-off, not instability
         self.writer = self._writer(restart)
         self.pipeline = Pipeline(self._stages(self.dom))
         self.start = self._restore(restart) if restart is not None else 0
@@ -174,7 +175,7 @@ class Simulation:
         physics = build_pipeline(self.model, dom, self.comm)
         chk = self.case["checks"]
         check = StabilityCheck(self.comm, dom, chk["energy_tolerance"], chk["growth_factor"],
-                               floor=1e-9 * characteristic_energy(self.model), stop_requested=self.signals.received,
+                               floor=self.energy_floor, stop_requested=self.signals.received,
                                reporters=[s for s in physics if hasattr(s, "strongest")], good=good)
         stages = physics + [check]
         if self.writer is not None:

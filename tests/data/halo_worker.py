@@ -103,7 +103,8 @@ def check(comm, model, owner):
                 for k in np.flatnonzero((owner[a] == s) & (owner[b] == rank)).tolist()]
     got = c[2 * nb:]
     out["n_received"] = int(got.shape[0])
-    out["received_ok"] = got.shape[0] == len(incoming) and bool(np.array_equal(got, b_row(np.array(incoming, float)).reshape(-1, 3)))
+    want = b_row(np.array(incoming, float)).reshape(-1, 3)
+    out["received_ok"] = got.shape == want.shape and bool(np.array_equal(got, want))
     out["received_in_global_order"] = incoming == sorted(incoming)
     out["own_rows_kept"] = bool(np.array_equal(c[0:2 * nb:2], a_row(dom.bond_gid))
                                 and np.array_equal(c[1:2 * nb:2], b_row(dom.bond_gid)))

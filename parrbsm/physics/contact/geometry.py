@@ -46,14 +46,14 @@ def place_vertices(q, vrel, voff, elen, vcur, tcur, n):
             tcur[k, 1] = (vcur[k1, 1] - vcur[k, 1]) / elen[k]
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")  # per vertex slot: inlined into the contact kernel
 def depth(vcur, tcur, j, mx, my):
     """Distance of m inside the line of edge j (positive inside a CCW polygon): the paper's
     delta_n = (y_m - y_b1) t_x - (x_m - x_b1) t_y."""
     return tcur[j, 0] * (my - vcur[j, 1]) - tcur[j, 1] * (mx - vcur[j, 0])
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")  # per vertex slot: inlined into the contact kernel
 def overlap(vcur, tcur, elen, j, ax, ay, bx, by):
     """Length of the projection of segment a-b onto edge j."""
     ua = (ax - vcur[j, 0]) * tcur[j, 0] + (ay - vcur[j, 1]) * tcur[j, 1]
@@ -62,7 +62,7 @@ def overlap(vcur, tcur, elen, j, ax, ay, bx, by):
     return abs(min(max(ub, 0.0), L) - min(max(ua, 0.0), L))
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")  # per vertex slot: inlined into the contact kernel
 def tributary_length(vcur, tcur, elen, oA, nA, k, j):
     """Half the overlap, along B's edge j, of the edge of A at vertex k that lies along it (the
     vertex's share of an edge-to-edge contact; never below a tenth of the shorter of the two)."""
@@ -77,7 +77,7 @@ def tributary_length(vcur, tcur, elen, oA, nA, k, j):
     return max(0.5 * ov, 0.1 * min(lw, elen[j]))
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")  # per vertex slot: inlined into the contact kernel
 def end_taper(u, length, corner):
     """Share f of a contact's stiffness at foot position u along an edge of this length: 1 from
     `corner` inside either end, falling linearly to 0 at `corner` outside (1/2 at the end). Returns
@@ -121,35 +121,33 @@ def entry_edge(vcur, tcur, elen, oA, nA, k, oB, nB, corner):
     return best
 
 
+@njit(cache=True, inline="always")  # per vertex slot: inlined into the contact kernel
+def keeps_edge(vcur, tcur, elen, e, mx, my, eps, corner):
+    """Whether vertex m (mx, my) stays in contact with edge e: within eps of the edge's line on the
+    inside, and its foot within `corner` of the edge's ends."""
+    d = depth(vcur, tcur, e, mx, my)
+    u = (mx - vcur[e, 0]) * tcur[e, 0] + (my - vcur[e, 1]) * tcur[e, 1]
+    return not (d <= -eps or u < -corner or u > elen[e] + corner)
+
+
 @njit(cache=True)
-def track_edge(vcur, tcur, elen, voff, A, B, k, e, mx, my, reach2, qbx, qby, eps, corner):
-    """The edge of B that vertex k of A (at mx, my) is in contact with this step, from the edge
-    it had (hedge: >= 0 that edge, <= -2 the edge that separated them last time, -1 none). Returns
-    (edge, new): edge >= 0 in contact, <= -2 or -1 not; new is True for a contact that forms now
-    (its anchor is the vertex's foot on the edge)."""
-    oA, nA = voff[A], voff[A + 1] - voff[A]
-    oB, nB = voff[B], voff[B + 1] - voff[B]
-    if e >= 0:
-        d = depth(vcur, tcur, e, mx, my)
-        u = (mx - vcur[e, 0]) * tcur[e, 0] + (my - vcur[e, 1]) * tcur[e, 1]
-        if d <= -eps or u < -corner or u > elen[e] + corner:
-            return -1, False
-        return e, False
-    if (mx - qbx) ** 2 + (my - qby) ** 2 >= reach2:
-        return e, False
-    # test the edge that separated them last time first (hedge = -2 - its index)
+def find_edge(vcur, tcur, elen, oA, nA, k, oB, nB, e, mx, my, eps, corner):
+    """The edge of B (first vertex oB, nB edges) that vertex k of A (first vertex oA, nA) enters,
+    for a vertex within reach of B and not in contact (e: -1, or -2 - the edge that separated them
+    last time, which is tested first). Returns that edge (>= 0: a new contact), or -2 - the local
+    index of an edge the vertex is outside of (no contact), or -1."""
     first = -e - 2 if e <= -2 else 0
     if first >= nB:
         first = 0
     for jj in range(nB):
         j = oB + (first + jj) % nB
         if depth(vcur, tcur, j, mx, my) <= -eps:
-            return -2 - (j - oB), False
+            return -2 - (j - oB)
     e = entry_edge(vcur, tcur, elen, oA, nA, k, oB, nB, corner)
-    return (e, True) if e >= 0 else (-1, False)
+    return e if e >= 0 else -1
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")  # per vertex slot: inlined into the contact kernel
 def gap(vcur, e, anchor, tx, ty, mx, my):
     """(delta_n, delta_s) of vertex m against edge e from its anchor c = b1 + anchor t."""
     cx, cy = vcur[e, 0] + anchor * tx, vcur[e, 1] + anchor * ty

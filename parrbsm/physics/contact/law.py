@@ -15,7 +15,7 @@ normal force (the dashpot cannot pull either).
 from numba import njit
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")  # per vertex slot: inlined into the contact kernel
 def coulomb_law(dn, ds, vn, Kn, Ks, c, tan_phi, cohesion, dt):
     """Forces of one vertex contact: dn, ds its gap (penetration > 0), vn the relative normal
     velocity (separating > 0), Kn, Ks its springs, c the dashpot's time constant, cohesion the
@@ -39,7 +39,7 @@ def coulomb_law(dn, ds, vn, Kn, Ks, c, tan_phi, cohesion, dt):
     return fn, fs, ds, slip, friction, viscous
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")  # per vertex slot: inlined into the contact kernel
 def stored_energy(dn, ds, Kn, Ks):
     """Elastic energy of the two springs: K_n delta_n^2 / 2 (overlapping only) + K_s delta_s^2 / 2."""
     return (0.5 * Kn * dn * dn if dn > 0.0 else 0.0), 0.5 * Ks * ds * ds

@@ -14,7 +14,7 @@ import numpy as np
 from numba import njit
 
 from ..stage import PairState, Stage, State, slot_ranges
-from .geometry import end_taper, gap, place_vertices, track_edge, tributary_length
+from .geometry import end_taper, find_edge, gap, keeps_edge, place_vertices, tributary_length
 from .law import coulomb_law, stored_energy
 from .parameters import pair_springs
 
@@ -61,9 +61,15 @@ def contact_forces(q, v, vcur, tcur, elen, voff, radius, pa, pb, pslot, hedge, h
                 slot += 1
                 mx, my = vcur[k, 0], vcur[k, 1]
                 was = hedge[s]
-                e, new = track_edge(vcur, tcur, elen, voff, A, B, k, was, mx, my, reach2, qbx, qby, eps, corner)
-                if new:
-                    hanchor[s] = (mx - vcur[e, 0]) * tcur[e, 0] + (my - vcur[e, 1]) * tcur[e, 1]
+                e = was
+                if was >= 0:  # in contact: keep the edge or let go
+                    if not keeps_edge(vcur, tcur, elen, was, mx, my, eps, corner):
+                        e = -1
+                elif (mx - qbx) ** 2 + (my - qby) ** 2 < reach2:  # within reach: does it enter B?
+                    e = find_edge(vcur, tcur, elen, oA, nA, k, voff[B], voff[B + 1] - voff[B], was, mx, my, eps,
+                                  corner)
+                    if e >= 0:  # a new contact: its anchor is the vertex's foot on the edge
+                        hanchor[s] = (mx - vcur[e, 0]) * tcur[e, 0] + (my - vcur[e, 1]) * tcur[e, 1]
                 if e != was:  # stores only on change: most slots are far apart and stay so
                     hedge[s] = e  # >= 0: the contact edge; <= -2: the edge that separated them
                 if e < 0:
