@@ -16,7 +16,8 @@ class _Parser(argparse.ArgumentParser):
 
 def parser():
     p = _Parser(prog="parrbsm", description="Explicit RBSM/DEM solver for blocky systems "
-                "(run under mpirun -n N for N ranks). `parrbsm validate [--help]` runs the YADE cross-check.")
+                "(run under mpirun -n N for N ranks). `parrbsm plot RESULT.h5` and `parrbsm info RESULT.h5` show a "
+                "result; `parrbsm validate [--help]` runs the YADE cross-check.")
     p.add_argument("case", nargs="?", help="a case file (TOML) or the name of a shipped case (parrbsm --list)")
     p.add_argument("--list", action="store_true", help="list the shipped cases and exit")
     p.add_argument("--out", help="output HDF5 file (default: [output] file, or CASE_NAME.h5)")
@@ -80,10 +81,92 @@ def validate(argv):
     return mod.main(argv, prog="parrbsm validate")
 
 
+def plot_parser():
+    from .io.pictures import COLORS
+    p = _Parser(prog="parrbsm plot", description="Pictures of a result: a frame's blocks coloured by a field, "
+                "force chains, cracks; the energies; an animation over the frames.")
+    p.add_argument("result", help="a run's master HDF5 file")
+    p.add_argument("-o", "--output", help="image file (default: RESULT-frameNNNN.png or RESULT-energy.png)")
+    g = p.add_mutually_exclusive_group()
+    g.add_argument("--time", type=float, help="the frame nearest to this simulated time [s]")
+    g.add_argument("--frame", type=int, help="frame index (negative: from the end; default: the last)")
+    p.add_argument("--color", default="velocity", choices=COLORS, help="what colours the blocks (default velocity)")
+    p.add_argument("--contacts", action="store_true", help="force chains: lines between blocks, width = normal force")
+    p.add_argument("--cracks", action="store_true", help="bonds with a broken Gauss point, on their edges")
+    p.add_argument("--zoom", type=float, nargs=4, metavar=("X0", "Y0", "X1", "Y1"), help="the window to show [m]")
+    p.add_argument("--energy", action="store_true", help="the energy terms and the balance error over time")
+    p.add_argument("--animate", metavar="FILE.gif|FILE.mp4", help="the picture over the frames")
+    p.add_argument("--every", type=int, default=1, help="with --animate: every Nth frame")
+    p.add_argument("--size", help="image size in pixels, WIDTHxHEIGHT (default 1200 wide, the height from the "
+                   "scene's shape)")
+    p.add_argument("--overwrite", action="store_true", help="replace an existing image")
+    return p
+
+
+def plot(argv):
+    """`parrbsm plot RESULT.h5 [...]`: see plot_parser."""
+    from .io import pictures as pic
+    from .io.resultfile import ResultFile
+    args = plot_parser().parse_args(argv)
+    try:
+        zoom = pic._finite_zoom(args.zoom)
+        if args.every < 1:
+            raise CaseError("command line", "--every", f"must be >= 1, got {args.every}")
+        with ResultFile(args.result) as rf:
+            size = pic.parse_size(args.size) if args.size else pic.fitting_size(rf, zoom, energy=args.energy)
+            if args.energy:
+                out = pic.check_target(args.output or pic.default_path(args.result, "energy.png"), args.overwrite)
+                fig = pic.energy_figure(rf, size)
+                pic.save_figure(fig, out)
+                print(f"parrbsm plot: energies of {rf.name} -> {out}")
+                return 0
+            picture = pic.FramePicture(rf, args.color, args.contacts, args.cracks, zoom, size)
+            try:
+                if args.animate:
+                    out = pic.check_target(args.animate, args.overwrite)
+                    frames = pic.frames_for_animation(rf, args.every)
+                    pic.block_values(rf, 0, args.color)  # a colour the file cannot give fails before any work
+                    pic.animate(picture, frames, out)
+                    print(f"parrbsm plot: {len(frames)} frames of {rf.name} -> {out}")
+                    return 0
+                f = rf.frame_at(args.time, args.frame)
+                out = pic.check_target(args.output or pic.default_path(args.result, f"frame{f:04d}.png"), args.overwrite)
+                picture.draw(f)
+                pic.save_figure(picture.fig, out)
+                print(f"parrbsm plot: {rf.name} at t = {rf.time[f]:.6g} s (frame {f}), {args.color} -> {out}")
+            finally:
+                picture.close()
+        return 0
+    except CaseError as exc:
+        print(f"parrbsm: error: {exc}", file=sys.stderr)
+        return 2
+
+
+def info(argv):
+    """`parrbsm info RESULT.h5`: one screen about a result."""
+    from .io.pictures import info_lines
+    from .io.resultfile import ResultFile
+    p = _Parser(prog="parrbsm info", description="What a result holds: case, status, steps, dt, ranks, "
+                "times, frames, blocks, bonds, breaks, energy balance, the last good state.")
+    p.add_argument("result", help="a run's master HDF5 file")
+    args = p.parse_args(argv)
+    try:
+        with ResultFile(args.result) as rf:
+            print("\n".join(info_lines(rf)))
+        return 0
+    except CaseError as exc:
+        print(f"parrbsm: error: {exc}", file=sys.stderr)
+        return 2
+
+
 def main(argv=None):
     argv = sys.argv[1:] if argv is None else list(argv)
     if argv[:1] == ["validate"]:
         return validate(argv[1:])
+    if argv[:1] == ["plot"]:
+        return plot(argv[1:])
+    if argv[:1] == ["info"]:
+        return info(argv[1:])
     args = parser().parse_args(argv)
     rank = 0
     if args.list:

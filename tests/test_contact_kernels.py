@@ -342,7 +342,7 @@ def _pair(contact, theta=0.0):
     x, y = dom.q[0].copy(), dom.q[1].copy()
     dom.q[0], dom.q[1], dom.q[2] = c * x - s * y, s * x + c * y, theta
     stage = ContactStage(model, dom)
-    ctx = types.SimpleNamespace(dt=1e-5, ledger=np.zeros(3), work=np.zeros(3), penetration=0.0, deepest=0.0)
+    ctx = types.SimpleNamespace(dt=1e-5, ledger=np.zeros(3), work=np.zeros(5), penetration=0.0, deepest=0.0)
     stage(ctx)
     return model, dom, stage, ctx
 
@@ -371,7 +371,7 @@ def test_contact_forces_of_a_half_offset_face_contact(contact, kn):
     assert stage.count == 2
     # energy: two springs of K_n = k_n t 0.25, each 0.5 K_n dn^2
     assert ctx.ledger[1] == pytest.approx(2 * 0.5 * kn * 0.5 * 0.25 * DEPTH ** 2, rel=2e-14)  # measured 1.8e-15
-    assert ctx.work[1] == 0.0  # nothing dissipated: no slip, restitution 1
+    assert not ctx.work.any()  # nothing dissipated: no slip, restitution 1
     # dn / (2 R), R = sqrt(1/2): measured 8.9e-16 relative, the depth's own rounding
     assert ctx.deepest == pytest.approx(DEPTH / (2 * math.sqrt(0.5)), rel=1e-14)
 

@@ -175,7 +175,8 @@ def test_corner_to_corner_impact(tmp_path):
     e = res.energy
     assert e["kinetic"][-1] <= e["kinetic"][0]
     assert abs(e["balance_error"]).max() < 0.01 * e["kinetic"].max()
-    assert -e["damping_work"][-1] > 0.1 * e["kinetic"][0]  # the loss is friction, accounted for
+    assert -e["friction_work"][-1] > 0.1 * e["kinetic"][0]  # the loss is friction, accounted for
+    assert e["damping_work"][-1] == 0.0
 
 
 def test_bond_breaks_in_tension_at_the_tensile_strength(tmp_path):

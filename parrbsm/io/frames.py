@@ -69,6 +69,11 @@ class FramePlan:
         """(3, n_own) -> (3, range) of this rank's output range of blocks."""
         return self.blocks(arr[:, :self.dom.n_own].T).T
 
+    def owners(self):
+        """(range,) the rank owning each block of this rank's output range."""
+        own = np.full((self.dom.n_own, 1), float(self.comm.rank))
+        return self.blocks(own)[:, 0]
+
     def bond_rows(self, arr):
         """(n_bonds_local, ...) -> (range, ...) of this rank's output range of bonds."""
         arr = np.asarray(arr)

@@ -9,10 +9,12 @@ leaves a file that looks whole. Layout of the master (nf frames, nb blocks, ni i
   /blocks/centroid0, mass, material, id
   /frames/time, step              (nf,)
   /frames/position (nf, nb, 2), rotation (nf, nb), velocity (nf, nb, 3)  [vx, vy, omega]
+  /frames/rank (nf, nb)           the rank that owned each block at that frame
   /frames/vertices (nf, nv, 2)    current polygon vertices (for ParaView)
   /interfaces/blocks (ni, 2), midpoint, normal, length
   /frames/traction (nf, ni, 2, 2) [Gauss point, (sigma_n, tau)], /frames/intact (nf, ni)
-  /energy/time, kinetic, spring, external_work, damping_work, boundary_work, balance_error
+  /energy/time, kinetic, spring, external_work, damping_work, boundary_work, friction_work (contacts:
+                  friction, dashpots), fracture_work (broken bonds), balance_error
   /contacts/offset (nf+1), blocks, point, normal, normal_force, shear_force   (contact scenes)
   /fracture/time, bond, gauss_point, mode (1 tension, 2 shear), point         (fracture scenes)
   /last_good                      state saved when an instability stopped the run
@@ -29,7 +31,8 @@ import numpy as np
 from .. import __version__
 from .xdmf import xdmf_text
 
-ENERGY_FIELDS = ("kinetic", "spring", "external_work", "damping_work", "boundary_work", "balance_error")
+ENERGY_FIELDS = ("kinetic", "spring", "external_work", "damping_work", "boundary_work", "friction_work",
+                 "fracture_work", "balance_error")
 
 
 def current_vertices(model, q, lo=0, hi=None):
@@ -96,6 +99,7 @@ class ResultsWriter:
             series("position", (n, 2))
             series("rotation", (n,))
             series("velocity", (n, 3))
+            series("rank", (n,), "i2")
         if settings["vertices"]:
             series("vertices", (nv, 2))
         if settings["interfaces"] and ni:
@@ -106,14 +110,15 @@ class ResultsWriter:
             for k in ("time",) + ENERGY_FIELDS:
                 e.create_dataset(k, (0,), maxshape=(None,), dtype="f8", chunks=(1024,))
 
-    def write_frame(self, step, time, q, v, traction, intact=None, contacts=None):
+    def write_frame(self, step, time, q, v, traction, intact=None, contacts=None, rank=None):
         """This rank's range: q, v (3, range) and traction (bond range, 2, 2), intact (bond
         range,); contacts (blocks, point, normal, fn, fs) of this rank's pairs. Frames are
         buffered and appended in batches: one HDF5 resize per dataset and frame cost ~2 ms."""
         fr = self.h5["frames"]
         row = {"time": time, "step": step}
         if self.settings["blocks"]:
-            row.update(position=q[:2].T.copy(), rotation=q[2].copy(), velocity=v.T.copy())
+            row.update(position=q[:2].T.copy(), rotation=q[2].copy(), velocity=v.T.copy(),
+                       rank=rank.astype(np.int16) if rank is not None else np.zeros(q.shape[1], np.int16))
         if self.settings["vertices"]:
             row["vertices"] = current_vertices(self.model, q, self.blo, self.bhi)
         if "traction" in fr:
@@ -177,7 +182,7 @@ class ResultsWriter:
             fr = src["frames"]
             keep = int(np.searchsorted(fr["step"][()], step, side="right"))
             own = {"position": (self.blo, self.bhi), "rotation": (self.blo, self.bhi),
-                   "velocity": (self.blo, self.bhi), "vertices": (self.vlo, self.vhi),
+                   "velocity": (self.blo, self.bhi), "rank": (self.blo, self.bhi), "vertices": (self.vlo, self.vhi),
                    "traction": (self.ilo, self.ihi), "intact": (self.ilo, self.ihi)}
             for name in self.h5["frames"]:
                 if name in fr:
@@ -267,18 +272,19 @@ class ResultsWriter:
             _static(h5, m)
             fr = h5.create_group("frames")
             fr["time"], fr["step"] = own["frames/time"][()], own["frames/step"][()]
-            glob = {"position": (m.nblocks, 2), "rotation": (m.nblocks,), "velocity": (m.nblocks, 3),
+            glob = {"position": (m.nblocks, 2), "rotation": (m.nblocks,), "velocity": (m.nblocks, 3), "rank": (m.nblocks,),
                     "vertices": (len(m.vertices), 2), "traction": (m.bonds.count, 2, 2), "intact": (m.bonds.count,)}
-            split = {"position": self.bb, "rotation": self.bb, "velocity": self.bb,
+            split = {"position": self.bb, "rotation": self.bb, "velocity": self.bb, "rank": self.bb,
                      "vertices": m.offsets[self.bb], "traction": self.ib, "intact": self.ib}
             st = self.settings
-            written = {"position": st["blocks"], "rotation": st["blocks"], "velocity": st["blocks"],
+            written = {"position": st["blocks"], "rotation": st["blocks"], "velocity": st["blocks"], "rank": st["blocks"],
                        "vertices": st["vertices"], "traction": st["interfaces"] and m.bonds.count > 0,
                        "intact": st["interfaces"] and m.bonds.count > 0}
             for name, shape in glob.items():
                 if not written[name]:
                     continue
-                layout = h5py.VirtualLayout(shape=(nf,) + shape, dtype=np.dtype("i1" if name == "intact" else "f8"))
+                dtype = {"intact": "i1", "rank": "i2"}.get(name, "f8")
+                layout = h5py.VirtualLayout(shape=(nf,) + shape, dtype=np.dtype(dtype))
                 for r in range(size):
                     lo, hi = int(split[name][r]), int(split[name][r + 1])
                     if hi > lo and nf:

@@ -6,6 +6,18 @@ import h5py
 import numpy as np
 
 
+def energy_error(e):
+    """Largest |energy balance error| over the run, relative to the largest energy term
+    (kinetic + spring, work of loads, damping, supports, contacts and fracture); 0 without
+    energies. e: {field: array} of the output's /energy group."""
+    if not e:
+        return 0.0
+    terms = [e["kinetic"] + e["spring"]] + [e[k] for k in ("external_work", "damping_work", "boundary_work",
+                                                          "friction_work", "fracture_work") if k in e]
+    scale = np.max(np.abs(np.stack(terms)))
+    return float(np.max(np.abs(e["balance_error"])) / scale) if scale > 0 else 0.0
+
+
 class Results:
     """Everything of one output file, loaded eagerly (frames x blocks arrays)."""
 
@@ -40,14 +52,8 @@ class Results:
 
     @property
     def energy_error(self):
-        """Largest |energy balance error| over the run, relative to the largest energy term
-        (kinetic + spring, work of loads, damping and supports); 0 without energies."""
-        e = self.energy
-        if not e:
-            return 0.0
-        scale = np.max(np.abs(np.stack([e["kinetic"] + e["spring"], e["external_work"], e["damping_work"],
-                                        e["boundary_work"]])))
-        return float(np.max(np.abs(e["balance_error"])) / scale) if scale > 0 else 0.0
+        """See energy_error(energies)."""
+        return energy_error(self.energy)
 
     @property
     def displacement(self):

@@ -133,7 +133,7 @@ class FractureBondStage(Stage):
             d.bond_ks, self.length, self.ft, self.coh, self.tan_phi, self.broken, self.slip, d.contrib,
             d.traction, self.events)
         ctx.ledger[1] += e
-        ctx.work[1] -= lost
+        ctx.work[4] -= lost  # the springs' energy at the breaks, and friction on broken Gauss points
         if nev:
             if nev > self.events.shape[0]:  # more breaks in one step than the buffer: find them all
                 self.events = np.zeros((2 * nev, 3), dtype=np.int64)

@@ -33,7 +33,7 @@ class OutputStage(Stage):
         if self.fracture is not None:
             intact = plan.bond_rows(self.fracture.intact.astype(float)).astype(np.int8)
         contacts = sorted_contacts(self.contacts.snapshot()) if self.contacts is not None else None
-        self.writer.write_frame(step, time, q, v, tr, intact, contacts)
+        self.writer.write_frame(step, time, q, v, tr, intact, contacts, rank=plan.owners())
 
     def __call__(self, ctx):
         if self.energies and ctx.step % self.energy_every == 0 and self.writer.is_master:

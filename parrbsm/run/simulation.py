@@ -58,7 +58,8 @@ class Context:
     dt: float = 0.0
     first_step: int = 0
     ledger: np.ndarray = field(default_factory=lambda: np.zeros(3))   # ek, es, ek_plain (local)
-    work: np.ndarray = field(default_factory=lambda: np.zeros(3))     # external, damping, supports
+    # work done so far (local): external, damping, supports, contacts (friction and dashpots), fracture
+    work: np.ndarray = field(default_factory=lambda: np.zeros(5))
     failure: object = None
     stop: bool = False        # a stop signal reached some rank (set by the checks' reduction)
     penetration: float = 0.0  # deepest contact overlap so far / the smaller block's size (local)
@@ -163,7 +164,7 @@ class Simulation:
             self.frame_every = max(1, self.nsteps // 100)
         self.energy_every = oc["energy_every"] or max(1, self.nsteps // 2000)
         meta = {"case_text": self.case["text"], "case_name": self.case["name"], "dt": self.dt,
-                "dt_bound": self.dt_bound, "steps_planned": self.nsteps,
+                "dt_bound": self.dt_bound, "dt_source": self.dt_source, "steps_planned": self.nsteps,
                 "thickness": self.case["model"]["thickness"]}
         writer = ResultsWriter(self._out_path(), self.model, oc, self.comm, self.comm.size, meta)
         if restart is not None:  # the frames before the restart come from the interrupted run's output

@@ -211,7 +211,7 @@ class ContactStage(Stage):
             self.hedge, self.hanchor, self.hforce, self.hshear, self.mat, self.pkn, self.pks, self.pmeff,
             t.tan_phi, t.cohesion, t.xi, self.thickness, ctx.dt, self.eps, self.corner, self.contrib, self.work)
         ctx.ledger[1] += e
-        ctx.work[1] -= lost
+        ctx.work[3] -= lost  # friction, dashpots, the shear springs of cohesive contacts that open
         self.count = n
         ctx.deepest = self.deepest
         if self.deepest > ctx.penetration:
