@@ -95,7 +95,7 @@ def main(argv=None):
                     diff = differences(runs["before"], runs["after"])
                     bad += bool(diff)
                     print(f"{case.stem:22s} {n} rank{'s' if n > 1 else ' '}: "
-                          + ("bitwise identical" if not diff else "DIFFERENT: " + ", ".join(diff[:6])) + note,
+                          + ("bitwise identical" if not diff else "DIFFERENT: " + ", ".join(diff)) + note,
                           flush=True)
         finally:
             subprocess.run(["git", "-C", str(ROOT), "worktree", "remove", "--force", str(tree)], capture_output=True)

@@ -26,6 +26,10 @@ def test_forced_dt_above_the_bound_is_stopped(tmp_path):
     assert np.abs(lg["velocity"][:, :2]).max() < 10.0
     with h5py.File(out) as h5:
         assert "failure" in h5.attrs
+    info = run_cli("info", out, cwd=tmp_path)  # what a user sees of it
+    assert info.returncode == 0
+    assert "voronoi_vibration: unstable" in info.stdout and f"last good   step {lg['step']}," in info.stdout
+    assert "stopped     instability at step" in info.stdout
 
 
 def test_nonfinite_input_cannot_run(tmp_path):
