@@ -91,6 +91,20 @@ def test_sigterm_writes_a_checkpoint_and_the_restart_continues_bitwise(tmp_path)
     assert same_frames(tmp_path / "ref.h5", tmp_path / "job.h5", contacts=False) == "complete"
 
 
+def test_a_signal_to_one_rank_stops_every_rank_with_its_name(tmp_path):
+    """SIGTERM to rank 1 only: rank 0 (which prints) names SIGTERM and every rank exits 143."""
+    cmd = [str(MPIRUN), "-n", "2", *PARRBSM, str(DATA / "mpi_plate.toml"), "--out", str(tmp_path / "one.h5"),
+           "--steps", "1000000", "--checkpoint-every", "2000"]
+    job = subprocess.Popen(cmd, cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    ranks = job.stderr.readline()  # "parrbsm: 2 ranks (rank:pid@host) 0:PID@host 1:PID@host"
+    pid = int(re.search(r" 1:(\d+)@", ranks).group(1))
+    wait_for(tmp_path / "one.ckpt.h5", job)
+    os.kill(pid, signal.SIGTERM)
+    out, err = job.communicate(timeout=60)
+    assert job.returncode == 143, err
+    assert "stopped by SIGTERM at step" in err and "None" not in err
+
+
 def test_an_error_on_one_rank_ends_the_job_with_its_rank_and_cause(tmp_path):
     # only rank 0 writes the output: a path it cannot create fails there alone, while the others
     # go on into the time loop's collectives

@@ -18,6 +18,7 @@ class StopSignals:
 
     def __init__(self):
         self.name = None
+        self.number = 0
         self.saved = {}
 
     def __enter__(self):
@@ -35,6 +36,15 @@ class StopSignals:
 
     def _handle(self, signum, frame):
         self.name = signal.Signals(signum).name
+        self.number = int(signum)
 
     def received(self):
         return self.name is not None
+
+
+def agreed_signal(comm, signals):
+    """Collective: the name of the signal that stopped the run, the same on every rank, also on
+    the ranks it did not reach (SIGTERM over SIGINT where both arrived)."""
+    from mpi4py import MPI
+    number = comm.allreduce(signals.number, op=MPI.MAX) if comm.size > 1 else signals.number
+    return signal.Signals(number).name if number else "a stop signal"

@@ -28,7 +28,7 @@ from .checks import StabilityCheck, characteristic_energy, too_deep, too_fast
 from .dt import choose_dt
 from .output_stage import OutputStage
 from .pipeline import Pipeline, build_pipeline
-from .signals import Interrupted, StopSignals
+from .signals import Interrupted, StopSignals, agreed_signal
 from .summary import RunSummary
 from .timing import PhaseTimer, timing_table
 
@@ -247,7 +247,7 @@ class Simulation:
             self.step(n)
             if ctx.stop:  # every rank has seen the signal (the checks' reduction carries it)
                 self._timed("checkpoint", lambda: self.save_checkpoint(n + 1))
-                raise Interrupted(self.signals.name or "SIGTERM", n + 1, str(self.ckpt_path))
+                raise Interrupted(agreed_signal(self.comm, self.signals), n + 1, str(self.ckpt_path))
             if self.ckpt_every and (n + 1) % self.ckpt_every == 0 and n + 1 < self.nsteps:
                 self._timed("checkpoint", lambda: self.save_checkpoint(n + 1))
             if bar is not None and (n & 63) == 0:
