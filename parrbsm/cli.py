@@ -1,4 +1,6 @@
-"""Command line: parrbsm CASE [options]. Exit 0 done, 2 bad input, 3 instability."""
+"""Command line: parrbsm CASE [options], parrbsm plot | info RESULT.h5, parrbsm validate.
+Exit 0 done, 2 bad input, 3 instability, 143 / 130 stopped by SIGTERM / SIGINT (checkpoint
+written), 1 an error on one rank (every rank ends)."""
 
 import argparse
 import sys

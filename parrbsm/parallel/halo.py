@@ -1,9 +1,11 @@
 """Halo exchange between neighbouring ranks, LAMMPS style, over a plan built once.
 
-forward: owners send the kinematics (x, y, theta) of their blocks to the ranks that hold them as
-         ghosts, before the bonds are evaluated;
-reverse: owners of cross-rank bonds send the interface force lambda on the far block back to that
-         block's owner, before forces are assembled.
+forward: owners send the kinematics (x, y, theta, and in contact scenes the velocities the
+         contact dashpots need) of their blocks to the ranks that hold them as ghosts, before the
+         bonds and contacts are evaluated;
+reverse: owners of cross-rank bonds (and, in a second stage, of cross-rank contact pairs) send the
+         interface force lambda on the far block back to that block's owner, before forces are
+         assembled.
 Buffers are numpy arrays bound to persistent MPI requests (upper-case mpi4py, no pickling).
 """
 

@@ -2,15 +2,17 @@
 
 One code path on any rank count (on one rank nothing is exchanged and no block moves). At a
 rebuild step (decided collectively: a vertex may have moved half the margin since the last broad
-phase, or a bond retired), the ranks gather the global state of every stage (parallel/state.py)
-and each derives the same new decomposition from it:
+phase, or a bond retired), the ranks gather the global kinematics and each derives the same new
+decomposition from it:
   - a block belongs to the rank whose region holds its centroid (blocks that left migrate);
   - when the largest rank holds more than (1 + imbalance) times the mean, the regions are cut
     again by recursive coordinate bisection (re-balancing);
   - the candidate pairs come from one broad phase over all blocks (physics/contact/broadphase.py);
     a pair belongs to the rank of its lower-id block, which keeps its history and sends the far
     block's force back.
-The domain and its pipeline are then built anew and every stage gets its state back, so the run
+The domain and its pipeline are then built anew and every stage gets its state back: its own
+packed state where no block changed rank, else the states of all ranks gathered to global order
+and cut down to the new domain (parallel/state.py). So the run
 continues as if nothing happened, which is what keeps results independent of the rank count.
 The gather is O(N) per rebuild: right for workstations and small clusters.
 """

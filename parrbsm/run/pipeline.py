@@ -4,8 +4,8 @@
     -> checks -> output
 
 A stage that the scene does not need is not in the list and allocates nothing: no gravity and no
-loads, no external stage; no damping, no damping stage; one rank, no halo stages; no loose blocks
-and no fracture, no contact stage (and no contact arrays). The physics stages come from
+loads, no external stage; no damping, no damping stage; one rank, no halo stages; no loose blocks,
+no joints and no fracture, no contact stage (and no contact arrays). The physics stages come from
 build_pipeline; the run adds its checks and output (run/simulation.py).
 """
 

@@ -7,7 +7,7 @@
 #   sbatch --export=ALL,CASE=cases/brick_wall.toml,OUT=$PWD/wall.h5 scripts/slurm/parrbsm.sbatch
 #   DRY_RUN=1 CASE=... bash scripts/slurm/parrbsm.sbatch     # print what would be launched
 #
-# Site set-up: load the MPI module that mpi4py was built against (see README, "Cluster MPI").
+# Site set-up: load the MPI module that mpi4py was built against (see docs/cluster.md, "Cluster MPI").
 #SBATCH --job-name=parrbsm
 #SBATCH --nodes=2
 #SBATCH --ntasks-per-node=32
