@@ -38,6 +38,7 @@ def parser():
                    help="write a checkpoint every N steps, or every T seconds of simulated time (e.g. 0.5s)")
     p.add_argument("--checkpoint", metavar="FILE", help="checkpoint file (default: the output's name, .ckpt.h5)")
     p.add_argument("--restart", metavar="CHECKPOINT", help="continue from a checkpoint (any number of ranks)")
+    p.add_argument("--overwrite", action="store_true", help="replace an existing result at the output's path")
     return p
 
 
@@ -208,7 +209,7 @@ def main(argv=None):
         summary = run_case(case, comm, out=False if args.no_output else args.out, end_time=args.end_time,
                            steps=args.steps, dt=args.dt, quiet=args.quiet, unsafe_dt=args.unsafe_dt,
                            checkpoint=args.checkpoint, checkpoint_every=every, restart=args.restart,
-                           timing=args.timing)
+                           timing=args.timing, overwrite=args.overwrite)
         if rank == 0:
             print(summary.line(), flush=True)
             if summary.timing:

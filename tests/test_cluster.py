@@ -106,13 +106,15 @@ def test_a_signal_to_one_rank_stops_every_rank_with_its_name(tmp_path):
 
 
 def test_an_error_on_one_rank_ends_the_job_with_its_rank_and_cause(tmp_path):
-    # only rank 0 writes the output: a path it cannot create fails there alone, while the others
-    # go on into the time loop's collectives
+    # only rank 0 writes the master, at the end: a folder where its temporary file must go fails
+    # there alone, while the other rank waits in the closing barrier
+    (tmp_path / "run.h5.part").mkdir()
     t0 = time.monotonic()
-    r = run_mpi(2, DATA / "mpi_plate.toml", "--out", "/dev/null/run.h5", "-q", cwd=tmp_path, timeout=120)
+    r = run_mpi(2, DATA / "mpi_plate.toml", "--out", tmp_path / "run.h5", "--steps", "50", "-q", cwd=tmp_path,
+                timeout=120)
     assert time.monotonic() - t0 < 60
     assert r.returncode != 0
-    assert re.search(r"rank 0 of 2 failed: \w+Error: .*/dev/null", r.stderr) and "ending the job" in r.stderr
+    assert re.search(r"rank 0 of 2 failed: \w+Error: .*run\.h5\.part", r.stderr) and "ending the job" in r.stderr
 
 
 def test_a_killed_rank_ends_the_job_within_seconds(tmp_path):

@@ -11,9 +11,11 @@ on it.
 
 Rank 0 writes NAME.part and renames it over NAME when whole, so the previous checkpoint is
 there until the new one is complete. A restart builds the model from its case file, which must be
-the case the checkpoint was written by (the case text stored in the checkpoint is compared).
+the case the checkpoint was written by (the case text stored in the checkpoint is compared), and
+the checkpoint must pass its SHA-256 over everything a restart reads.
 """
 
+import hashlib
 import os
 from pathlib import Path
 
@@ -23,6 +25,33 @@ import numpy as np
 from .. import __version__
 from ..errors import CaseError
 from ..physics.stage import PairState, State
+
+
+def state_digest(states, scalars):
+    """SHA-256 of everything a restart reads (names, dtypes, shapes, bytes, in a fixed order)."""
+    h = hashlib.sha256()
+
+    def add(label, a):
+        a = np.ascontiguousarray(a)
+        h.update(f"{label}|{a.dtype.str}|{a.shape}|".encode())
+        h.update(a.tobytes())
+
+    for k in sorted(scalars):
+        add(f"scalar/{k}", np.asarray(scalars[k], dtype=float))
+    for name in sorted(states):
+        s = states[name]
+        for kind in ("blocks", "bonds"):
+            for f in sorted(getattr(s, kind)):
+                add(f"{name}/{kind}/{f}", getattr(s, kind)[f])
+        for f in sorted(s.values):
+            a, how = s.values[f]
+            add(f"{name}/values/{f}/{how}", a)
+        if s.pairs is not None:
+            add(f"{name}/pairs/keys", s.pairs.keys)
+            add(f"{name}/pairs/nslot", s.pairs.nslot)
+            for f in sorted(s.pairs.slots):
+                add(f"{name}/pairs/slots/{f}", s.pairs.slots[f])
+    return h.hexdigest()
 
 
 def write_checkpoint(path, states, scalars, case, comm):
@@ -35,7 +64,8 @@ def write_checkpoint(path, states, scalars, case, comm):
     part = path.with_name(path.name + ".part")
     with h5py.File(part, "w") as h5:
         h5.attrs.update({"parrbsm_checkpoint": 2, "version": __version__, "case_text": case["text"],
-                         "case_name": case["name"], "ranks": comm.size, **scalars})
+                         "case_name": case["name"], "ranks": comm.size, **scalars,
+                         "sha256": state_digest(states, scalars)})
         root = h5.create_group("states")
         for name, s in states.items():
             g = root.create_group(name)
@@ -85,8 +115,13 @@ def read_checkpoint(path, case):
                 states[name] = s
             scalars = {k: h5.attrs[k] for k in ("step", "time", "dt")}
             ranks = int(h5.attrs["ranks"])
-    except OSError as exc:
+            stored = h5.attrs.get("sha256")
+            stored = stored.decode() if isinstance(stored, bytes) else stored
+    except (OSError, KeyError) as exc:
         raise CaseError("command line", "--restart", f"cannot read {path}: {exc}") from None
+    if stored != state_digest(states, scalars):
+        raise CaseError("command line", "--restart", f"{path} fails its checksum: it was changed or damaged since "
+                        "it was written; restart from an earlier checkpoint")
     return states, scalars, ranks
 
 

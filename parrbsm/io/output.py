@@ -29,6 +29,7 @@ import h5py
 import numpy as np
 
 from .. import __version__
+from .paths import companion
 from .xdmf import xdmf_text
 
 ENERGY_FIELDS = ("kinetic", "spring", "external_work", "damping_work", "boundary_work", "friction_work",
@@ -305,7 +306,7 @@ class ResultsWriter:
                 g["position"], g["rotation"], g["velocity"] = q[:2].T, q[2], v.T
             times = fr["time"][()]
         if self.settings["xdmf"] and self.settings["vertices"] and nf:
-            xdmf = self.path.with_suffix(".xdmf")
+            xdmf = companion(self.path, ".xdmf")
             tmp = xdmf.with_name(xdmf.name + ".part")
             tmp.write_text(xdmf_text(self.path.name, m, times, self.settings))
             os.replace(tmp, xdmf)

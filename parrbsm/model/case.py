@@ -339,6 +339,9 @@ def parse_case(text, source="<case>"):
         case["name"], case["description"] = None, ""
     if not case["name"]:
         case["name"] = Path(source).stem if source != "<case>" else "case"
+    elif (any(c in case["name"] for c in "/\\\0") or case["name"] in (".", "..") or len(case["name"].encode()) > 200):
+        raise CaseError(source, "case.name", f"must be a plain file name (no folders, no '..', at most 200 "
+                        f"bytes): it names the output NAME.h5; got {case['name']!r}")
 
     case["blocks"] = []
     for i, b in enumerate(c.subs("block")):

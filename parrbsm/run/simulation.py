@@ -19,6 +19,7 @@ from mpi4py import MPI
 from ..errors import CaseError, InstabilityError
 from ..io.checkpoint import pairs_of, read_checkpoint, write_checkpoint
 from ..io.output import ResultsWriter
+from ..io.paths import OutputLock, check_target, companion
 from ..model.build import build_model
 from ..parallel.domain import Domain
 from ..parallel.rebuild import ContactRebuild
@@ -91,6 +92,7 @@ class RunOptions:
     checkpoint_every: tuple = None   # ("steps", n) or ("time", t)
     restart: object = None           # a checkpoint to continue from (any rank count)
     timing: bool = False             # per-phase timers
+    overwrite: bool = False          # replace an existing result
 
 
 class Simulation:
@@ -101,6 +103,15 @@ class Simulation:
         self.comm = comm or world()
         self.opts = options or RunOptions()
         t0 = _time.perf_counter()
+        self.lock = self._claim_outputs()
+        try:
+            self._set_up(t0)
+        except BaseException:
+            self.lock.release()
+            raise
+
+    def _set_up(self, t0):
+        case = self.case
         self.model = build_model(case)
         restart = read_checkpoint(self.opts.restart, case) if self.opts.restart is not None else None
         self.rebuild = ContactRebuild(self.model, self.comm) if self.model.contacts is not None else None
@@ -117,7 +128,7 @@ class Simulation:
         self.writer = self._writer(restart)
         self.pipeline = Pipeline(self._stages(self.dom))
         self.start = self._restore(restart) if restart is not None else 0
-        self.ckpt_path = Path(self.opts.checkpoint) if self.opts.checkpoint else self._out_path().with_suffix(".ckpt.h5")
+        self.ckpt_path = self._checkpoint_path()
         self.ckpt_every = None
         if self.opts.checkpoint_every is not None:
             kind, value = self.opts.checkpoint_every
@@ -125,6 +136,33 @@ class Simulation:
         self.setup_time = _time.perf_counter() - t0
 
     # -- set-up ------------------------------------------------------------------------------------
+
+    def _checkpoint_path(self):
+        return Path(self.opts.checkpoint) if self.opts.checkpoint else companion(self._out_path(), ".ckpt.h5")
+
+    def _claim_outputs(self):
+        """Collective, before any computing: rank 0 checks the output and checkpoint targets
+        (io/paths.py) and locks the output; every rank gets its verdict."""
+        lock = OutputLock(self._out_path())
+        problem = None
+        if self.comm.rank == 0:
+            case_file = self.case["source"] if self.case["source"] != "<case>" else None
+            try:
+                ckpt = self._checkpoint_path()
+                if self.opts.out is not False:
+                    out = self._out_path()
+                    check_target(out, "--out", case_file, other=ckpt,
+                                 must_be_new=not self.opts.overwrite and self.opts.restart is None)
+                    lock.acquire()
+                check_target(ckpt, "--checkpoint", case_file)
+            except CaseError as exc:
+                lock.release()
+                problem = (exc.source, exc.key, exc.message)
+        if self.comm.size > 1:
+            problem = self.comm.bcast(problem, root=0)
+        if problem is not None:
+            raise CaseError(*problem)
+        return lock
 
     def _first_domain(self, restart):
         """The model's partition, or at a restart the checkpoint's kinematics partitioned for this
@@ -220,6 +258,7 @@ class Simulation:
             raise
         finally:
             self.pipeline.close()
+            self.lock.release()
             if bar is not None:
                 if status == "complete":
                     bar.n = self.nsteps
@@ -379,4 +418,5 @@ def scene_pipeline(case, comm=None):
     """The pipeline a case would run with (for printing and tests), without running it."""
     sim = Simulation(case, comm, RunOptions(out=False))
     sim.pipeline.close()
+    sim.lock.release()
     return sim.pipeline

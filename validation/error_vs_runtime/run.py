@@ -30,7 +30,7 @@ def measure(case, workdir):
 
     from parrbsm.errors import CaseError
 
-    s = run_case(case, out=Path(workdir) / f"{case['name']}.h5")
+    s = run_case(case, out=Path(workdir) / f"{case['name']}.h5", overwrite=True)  # one file per sweep point
     try:
         rows = check_reference(case, Results(s.output))
         err, why = max(abs(r["error"]) for r in rows), ""

@@ -1,0 +1,93 @@
+"""Where a run writes, checked before it computes anything: the output, its companions, the
+checkpoint, and the lock that keeps two runs off one output.
+
+A result set is the master NAME.h5, NAME.xdmf (for NAME.h5; otherwise NAME.EXT.xdmf, so that
+`--out sweep.1` and `--out sweep.2` never share one), the parts folder NAME.h5.parts and the
+default checkpoint NAME.ckpt.h5 (NAME.EXT.ckpt.h5). Rules: an output or checkpoint path must be a
+regular file or absent, never the case file, never each other; its folder must exist and be
+writable; an existing result is replaced only when asked (`--overwrite`) or continued by the run
+it came from (`--restart`); a lock file NAME.h5.lock names the pid and host of the run using it.
+"""
+
+import os
+import socket
+from pathlib import Path
+
+from ..errors import CaseError
+
+
+def companion(out, suffix):
+    """NAME.h5 -> NAME + suffix; any other name -> NAME.EXT + suffix (distinct outputs, distinct
+    companions)."""
+    out = Path(out)
+    return out.with_suffix(suffix) if out.suffix == ".h5" else out.with_name(out.name + suffix)
+
+
+def check_target(path, key, case_file=None, other=None, must_be_new=False):
+    """Refuse (CaseError, exit 2) a path that is not a regular file, that is the case file or the
+    other target, that lies in a missing or read-only folder, or that exists when must_be_new."""
+    path = Path(path)
+    if path.exists() and not path.is_file():
+        raise CaseError("command line", key, f"{path} exists and is not a regular file")
+    if case_file is not None and Path(case_file).exists() and path.exists() and path.samefile(case_file):
+        raise CaseError("command line", key, f"{path} is the case file")
+    if other is not None and path.resolve() == Path(other).resolve():
+        raise CaseError("command line", key, f"{path} is also the {'checkpoint' if key == '--out' else 'output'}: "
+                        "give the output and the checkpoint different names")
+    folder = path.resolve().parent
+    if not folder.is_dir():
+        raise CaseError("command line", key, f"folder {folder} does not exist")
+    if not os.access(folder, os.W_OK | os.X_OK):
+        raise CaseError("command line", key, f"folder {folder} is not writable")
+    if must_be_new and path.exists():
+        raise CaseError("command line", key, f"{path} exists: give --overwrite to replace it (or --restart to "
+                        "continue the run that wrote it)")
+    return path
+
+
+class OutputLock:
+    """NAME.h5.lock, made atomically by rank 0 for the run's duration: a second run on the same
+    output is refused while the first's process lives; a lock left by a killed run is taken over."""
+
+    def __init__(self, out):
+        self.path = Path(str(out) + ".lock")
+        self.held = False
+
+    def acquire(self):
+        me = f"{os.getpid()} {socket.gethostname()}"
+        for _ in range(2):
+            try:
+                fd = os.open(self.path, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o644)
+            except FileExistsError:
+                if self._alive():
+                    pid, host = self.path.read_text().split()[:2]
+                    raise CaseError("command line", "--out", f"{self.path.with_suffix('')} is in use by pid {pid} "
+                                    f"on host {host} (lock {self.path.name})") from None
+                self.path.unlink(missing_ok=True)  # left by a run that was killed
+                continue
+            with os.fdopen(fd, "w") as f:
+                f.write(me + "\n")
+            self.held = True
+            return self
+        raise CaseError("command line", "--out", f"cannot lock {self.path}")
+
+    def _alive(self):
+        try:
+            pid, host = self.path.read_text().split()[:2]
+            pid = int(pid)
+        except (OSError, ValueError):
+            return False
+        if host != socket.gethostname():
+            return True  # another node's run: assume it lives
+        try:
+            os.kill(pid, 0)
+        except ProcessLookupError:
+            return False
+        except PermissionError:
+            return True
+        return True
+
+    def release(self):
+        if self.held:
+            self.path.unlink(missing_ok=True)
+            self.held = False

@@ -1,0 +1,129 @@
+"""What a run may write over (issue 15's defects 1, 3, 6, 7, 8, 9): refused before any computing,
+one line, exit 2, and nothing the user had is touched."""
+
+import os
+import signal
+import stat
+import subprocess
+import sys
+import time
+
+import h5py
+import numpy as np
+
+from conftest import CASES, MPIRUN, run_cli, run_mpi
+
+PLATE = """
+[case]
+name = "res"
+[geometry]
+kind = "grid"
+size = [1.0, 0.2]
+cells = [10, 2]
+[materials.m]
+E = 1.0e9
+nu = 0.0
+rho = 2000.0
+[[fixed]]
+select = { box = [0.0, 0.0, 0.1, 0.2] }
+[gravity]
+g = [0.0, -9.81]
+[time]
+steps = 200
+[output]
+every = 20
+"""
+
+
+def refused(r, fragment):
+    assert r.returncode == 2, r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1 and fragment in r.stderr, r.stderr
+
+
+def test_targets_that_are_not_results_are_refused(write_case, tmp_path):
+    case = write_case(PLATE, "a.toml")
+    before = case.read_bytes()
+    refused(run_cli(case, "--out", "/dev/null", cwd=tmp_path), "is not a regular file")
+    assert stat.S_ISCHR(os.stat("/dev/null").st_mode)
+    refused(run_cli(case, "--out", case, "--overwrite", cwd=tmp_path), "is the case file")
+    refused(run_cli(case, "--checkpoint", case, cwd=tmp_path), "is the case file")
+    assert case.read_bytes() == before
+    refused(run_cli(case, "--out", tmp_path / "r.h5", "--checkpoint", tmp_path / "r.h5", cwd=tmp_path),
+            "give the output and the checkpoint different names")
+    refused(run_cli(case, "--out", tmp_path / "no" / "such" / "r.h5", cwd=tmp_path), "does not exist")
+    refused(run_cli(case, "--out", tmp_path, cwd=tmp_path), "is not a regular file")
+    assert not (tmp_path / "r.h5").exists()
+
+
+def test_an_existing_result_is_replaced_only_when_asked(write_case, tmp_path):
+    case = write_case(PLATE, "a.toml")
+    assert run_cli(case, "-q", cwd=tmp_path).returncode == 0
+    first = (tmp_path / "res.h5").read_bytes()
+    refused(run_cli(case, "-q", cwd=tmp_path), "--overwrite")
+    assert (tmp_path / "res.h5").read_bytes() == first
+    heavier = write_case(PLATE.replace("-9.81", "-30.0"), "b.toml")
+    assert run_cli(heavier, "-q", "--overwrite", cwd=tmp_path).returncode == 0
+    with h5py.File(tmp_path / "res.h5") as h5:
+        assert "-30.0" in h5.attrs["case_text"]
+
+
+def test_a_name_cannot_leave_the_folder_and_outputs_never_share_companions(write_case, tmp_path):
+    for bad in ("../escaped", "/abs/x", "a/b", ".."):
+        refused(run_cli(write_case(PLATE.replace('name = "res"', f'name = "{bad}"'), "n.toml"), cwd=tmp_path),
+                "[case.name]")
+    case = write_case(PLATE, "a.toml")
+    for out in ("sweep.1", "sweep.2"):
+        assert run_cli(case, "--out", tmp_path / out, "--checkpoint-every", "100", "-q", cwd=tmp_path).returncode == 0
+    names = sorted(p.name for p in tmp_path.iterdir())
+    assert "sweep.1.xdmf" in names and "sweep.2.xdmf" in names
+    assert "sweep.1.ckpt.h5" in names and "sweep.2.ckpt.h5" in names
+    assert run_cli(case, "--out", tmp_path / "plain.h5", "-q", cwd=tmp_path).returncode == 0
+    assert (tmp_path / "plain.xdmf").exists()  # NAME.h5 keeps its usual companions
+
+
+def test_a_second_run_on_a_live_output_is_refused_and_a_killed_runs_lock_is_taken_over(write_case, tmp_path):
+    case = write_case(PLATE.replace("steps = 200", "steps = 100000000"), "long.toml")
+    first = subprocess.Popen([sys.executable, "-m", "parrbsm", str(case), "--out", str(tmp_path / "x.h5"), "-q"],
+                             cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    lock = tmp_path / "x.h5.lock"
+    t0 = time.monotonic()
+    while not lock.exists():
+        assert first.poll() is None and time.monotonic() - t0 < 120, first.communicate()
+        time.sleep(0.1)
+    try:
+        second = run_cli(write_case(PLATE, "short.toml"), "--out", tmp_path / "x.h5", "--overwrite", cwd=tmp_path)
+        refused(second, f"in use by pid {first.pid}")
+        assert first.poll() is None  # the first run goes on
+    finally:
+        first.send_signal(signal.SIGKILL)
+        first.communicate()
+    assert lock.exists()  # a killed run cannot clean up: the next one takes its lock over
+    again = run_cli(write_case(PLATE, "short.toml"), "--out", tmp_path / "x.h5", "--overwrite", "-q", cwd=tmp_path)
+    assert again.returncode == 0, again.stderr
+    assert not lock.exists()
+
+
+def test_a_damaged_checkpoint_is_refused(write_case, tmp_path):
+    case = write_case(PLATE.replace("steps = 200", "steps = 400"), "a.toml")
+    r = run_cli(case, "--out", tmp_path / "c.h5", "--checkpoint-every", "200", "-q", cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    ckpt = tmp_path / "c.ckpt.h5"
+    with h5py.File(ckpt, "r+") as h5:  # one mantissa bit of one velocity
+        v = h5["states/domain/blocks/v"][()]
+        bits = v.view(np.uint64)
+        bits[1, 3] ^= np.uint64(1)
+        h5["states/domain/blocks/v"][...] = bits.view(np.float64)
+    refused(run_cli(case, "--restart", ckpt, "--out", tmp_path / "c.h5", cwd=tmp_path), "fails its checksum")
+
+
+def test_more_ranks_than_blocks(tmp_path):
+    """Two blocks on three ranks: a rank with no blocks writes an empty part, and the output reads
+    back as the one-rank run's."""
+    case = CASES / "block_on_slope.toml"
+    assert run_cli(case, "--steps", "300", "--out", tmp_path / "one.h5", "-q", cwd=tmp_path).returncode == 0
+    r = run_mpi(3, case, "--steps", "300", "--out", tmp_path / "three.h5", "-q", cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    with h5py.File(tmp_path / "one.h5") as a, h5py.File(tmp_path / "three.h5") as b:
+        for k in ("position", "rotation", "velocity", "vertices"):
+            assert np.array_equal(a["frames/" + k][()], b["frames/" + k][()]), k
+    assert MPIRUN.exists()
