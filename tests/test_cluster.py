@@ -173,12 +173,12 @@ def test_each_rank_writes_its_part_and_the_master_joins_them(tmp_path):
         out = tmp_path / f"plate{n}.h5"
         r = run_mpi(n, DATA / "mpi_plate.toml", "--out", out, "-q", cwd=tmp_path)
         assert r.returncode == 0, r.stderr
-        parts = sorted((tmp_path / f"plate{n}.h5.parts").glob("rank-*.h5"))
+        parts = sorted((tmp_path / f"plate{n}.h5.parts").glob("*/rank-*.h5"))
         assert len(parts) == n
         with h5py.File(out) as h5:
             assert h5["frames/position"].is_virtual and h5["frames/traction"].is_virtual
             sources = {s.file_name for s in h5["frames/position"].virtual_sources()}
-            assert sources == {f"plate{n}.h5.parts/{p.name}" for p in parts}
+            assert sources == {f"plate{n}.h5.parts/{p.parent.name}/{p.name}" for p in parts}
         with h5py.File(parts[-1]) as h5:  # a part holds only its range of blocks
             assert h5["frames/position"].shape[1] == h5.attrs["blocks"][1] - h5.attrs["blocks"][0] < 300 or n == 1
         outs[n] = open_results(out)

@@ -70,12 +70,12 @@ def test_killed_run_leaves_no_file_that_looks_whole(tmp_path):
     out = tmp_path / "long.h5"
     p = subprocess.Popen([sys.executable, "-m", "parrbsm", str(CASES / "voronoi_vibration.toml"), "--out",
                           str(out), "--steps", "100000000", "-q"], cwd=tmp_path)
-    part = tmp_path / "long.h5.parts" / "rank-0000.h5.part"  # the rank's part; the master comes last
+    parts = tmp_path / "long.h5.parts"  # the rank's part (in its run's folder); the master comes last
     for _ in range(300):
-        if part.exists():
+        if list(parts.glob("*/rank-0000.h5.part")):
             break
         time.sleep(0.1)
     time.sleep(1.0)
     p.send_signal(signal.SIGKILL)
     p.wait()
-    assert part.exists() and not out.exists() and not out.with_suffix(".xdmf").exists()
+    assert list(parts.glob("*/rank-0000.h5.part")) and not out.exists() and not out.with_suffix(".xdmf").exists()

@@ -127,3 +127,54 @@ def test_more_ranks_than_blocks(tmp_path):
         for k in ("position", "rotation", "velocity", "vertices"):
             assert np.array_equal(a["frames/" + k][()], b["frames/" + k][()]), k
     assert MPIRUN.exists()
+
+
+def test_a_run_that_fails_while_closing_leaves_the_earlier_result_whole(write_case, tmp_path):
+    """Issue 15's reproduction: the XDMF's temporary name is taken by a folder, so the second run
+    fails at its very end; the first result (its master, parts and XDMF) reads as before."""
+    a = write_case(PLATE, "a.toml")
+    assert run_cli(a, "-q", cwd=tmp_path).returncode == 0
+    with h5py.File(tmp_path / "res.h5") as h5:
+        before = h5["frames/position"][()]
+    (tmp_path / "res.xdmf.part").mkdir()
+    b = write_case(PLATE.replace("-9.81", "-30.0"), "b.toml")
+    r = run_cli(b, "-q", "--overwrite", cwd=tmp_path)
+    assert r.returncode != 0
+    with h5py.File(tmp_path / "res.h5") as h5:
+        assert h5.attrs["status"] == "complete" and "-9.81" in h5.attrs["case_text"]
+        assert np.array_equal(h5["frames/position"][()], before)  # its own parts, not b's
+    assert not (tmp_path / "res.h5.lock").exists()
+
+
+def test_a_restart_takes_over_only_its_own_runs_result(write_case, tmp_path):
+    a = write_case(PLATE, "a.toml")
+    b = write_case(PLATE.replace("-9.81", "-30.0"), "b.toml")
+    out = tmp_path / "r.h5"
+    assert run_cli(b, "--out", out, "--checkpoint-every", "100", "-q", cwd=tmp_path).returncode == 0
+    ckpt = tmp_path / "r.ckpt.h5"
+    # its own result: the restart takes over the frames up to the checkpoint
+    assert run_cli(b, "--out", out, "--restart", ckpt, "-q", cwd=tmp_path).returncode == 0
+    with h5py.File(out) as h5:
+        assert h5["frames/step"][0] == 0 and "-30.0" in h5.attrs["case_text"]
+    # another run's result at --out (the edited case rerun there) is refused, then replaced on request
+    assert run_cli(a, "--out", out, "--overwrite", "-q", cwd=tmp_path).returncode == 0
+    refused(run_cli(b, "--out", out, "--restart", ckpt, cwd=tmp_path), "holds another run's result")
+    assert run_cli(b, "--out", out, "--restart", ckpt, "--overwrite", "-q", cwd=tmp_path).returncode == 0
+    with h5py.File(ckpt) as ck:
+        at = int(ck.attrs["step"])
+    with h5py.File(out) as h5:  # none of a's frames: it starts after the restart's step
+        assert h5["frames/step"][0] > at and "-30.0" in h5.attrs["case_text"]
+
+
+def test_two_killed_runs_keep_both_runs_parts(write_case, tmp_path):
+    case = write_case(PLATE.replace("steps = 200", "steps = 100000000"), "long.toml")
+    for _ in range(2):
+        p = subprocess.Popen([sys.executable, "-m", "parrbsm", str(case), "--out", str(tmp_path / "k.h5"), "-q",
+                              "--overwrite"], cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+        t0 = time.monotonic()
+        while len(list((tmp_path / "k.h5.parts").glob("*/rank-0000.h5.part"))) < _ + 1:
+            assert p.poll() is None and time.monotonic() - t0 < 120
+            time.sleep(0.1)
+        p.send_signal(signal.SIGKILL)
+        p.communicate()
+    assert len(list((tmp_path / "k.h5.parts").glob("*/rank-0000.h5.part"))) == 2

@@ -54,7 +54,7 @@ def state_digest(states, scalars):
     return h.hexdigest()
 
 
-def write_checkpoint(path, states, scalars, case, comm):
+def write_checkpoint(path, states, scalars, case, comm, chain=""):
     """Rank 0 writes PATH.part and renames it over PATH (the previous one stays until then).
     states: {name: State} in global order (the same on every rank); scalars: step, time, dt."""
     if comm.rank != 0:
@@ -65,7 +65,7 @@ def write_checkpoint(path, states, scalars, case, comm):
     with h5py.File(part, "w") as h5:
         h5.attrs.update({"parrbsm_checkpoint": 2, "version": __version__, "case_text": case["text"],
                          "case_name": case["name"], "ranks": comm.size, **scalars,
-                         "sha256": state_digest(states, scalars)})
+                         "sha256": state_digest(states, scalars), "chain": chain})
         root = h5.create_group("states")
         for name, s in states.items():
             g = root.create_group(name)
@@ -114,6 +114,8 @@ def read_checkpoint(path, case):
                     s.pairs = PairState(p["keys"][()], p["nslot"][()], {f: a[()] for f, a in p["slots"].items()})
                 states[name] = s
             scalars = {k: h5.attrs[k] for k in ("step", "time", "dt")}
+            chain = h5.attrs.get("chain", "")
+            chain = chain.decode() if isinstance(chain, bytes) else str(chain)
             ranks = int(h5.attrs["ranks"])
             stored = h5.attrs.get("sha256")
             stored = stored.decode() if isinstance(stored, bytes) else stored
@@ -122,7 +124,7 @@ def read_checkpoint(path, case):
     if stored != state_digest(states, scalars):
         raise CaseError("command line", "--restart", f"{path} fails its checksum: it was changed or damaged since "
                         "it was written; restart from an earlier checkpoint")
-    return states, scalars, ranks
+    return states, dict(scalars, chain=chain), ranks
 
 
 def pairs_of(states, nblocks):

@@ -1,5 +1,5 @@
 """Run output: a master HDF5 file (h5py) with an XDMF file beside it for ParaView, and one part
-file per rank in NAME.h5.parts/ (each rank writes a fixed range of block and bond ids; the
+file per rank in NAME.h5.parts/RUN/ (each rank writes a fixed range of block and bond ids; the
 master's frame datasets are HDF5 virtual datasets over the parts, so they read as one array).
 
 Parts and master are written under *.part and renamed when the run ends, so a killed run never
@@ -49,15 +49,23 @@ def current_vertices(model, q, lo=0, hi=None):
 
 
 class ResultsWriter:
-    """Every rank writes its output range (frames.py) to NAME.h5.parts/rank-RRRR.h5; rank 0
-    writes the master NAME.h5 at the end: the static data, energies, breaks, the frames as
-    virtual datasets over the parts and the contacts of every rank merged in a canonical order."""
+    """Every rank writes its output range (frames.py) to NAME.h5.parts/RUN/rank-RRRR.h5 (RUN: this
+    run's id, meta["run_id"]); rank 0 writes the master NAME.h5 at the end: the static data,
+    energies, breaks, the frames as virtual datasets over the parts and the contacts of every rank
+    merged in a canonical order.
+
+    A result set is replaced as a whole or not at all: the new parts live in a folder of their own,
+    the master is written as NAME.h5.part and renamed over the old one (the one atomic step: the old
+    master reads its own parts until then), and only after that are the replaced result's parts
+    deleted. A killed or failed run leaves its folder (files still ending in .part) beside the
+    result, never overwritten: readable with h5py up to its last flush (a checkpoint flushes)."""
 
     def __init__(self, path, model, settings, comm, ranks, meta):
         from .frames import ranges
         self.path = Path(path)
         self.part = self.path.with_name(self.path.name + ".part")  # the master, until it is whole
-        self.parts = self.path.with_name(self.path.name + ".parts")
+        self.parts_root = self.path.with_name(self.path.name + ".parts")
+        self.parts = self.parts_root / str(meta["run_id"])
         self.model, self.settings, self.comm, self.meta = model, settings, comm, dict(meta)
         self.is_master = comm.rank == 0
         self.frames = 0
@@ -73,14 +81,7 @@ class ResultsWriter:
         self.mine = self.parts / f"rank-{r:04d}.h5"
         self.mine_part = self.mine.with_name(self.mine.name + ".part")
         if self.is_master:
-            if not self.path.exists() and any(self.parts.glob("rank-*.h5.part")):
-                # a killed run's parts (it never wrote a master): kept, not overwritten
-                aside = self.parts.with_name(self.parts.name + ".killed")
-                if aside.exists():
-                    import shutil
-                    shutil.rmtree(aside)
-                os.replace(self.parts, aside)
-            self.parts.mkdir(parents=True, exist_ok=True)
+            self.parts.mkdir(parents=True)  # a new run id: never an earlier run's folder
         comm.Barrier()
         h5 = self.h5 = h5py.File(self.mine_part, "w")
         h5.attrs.update({"rank": r, "ranks": size, "blocks": [self.blo, self.bhi], "bonds": [self.ilo, self.ihi]})
@@ -171,8 +172,8 @@ class ResultsWriter:
     def adopt(self, step, time, dt):
         """A restart at `step`: take over the frames up to it (and the energy rows before it)
         from the master file an interrupted run left at this path, each rank its own range, so
-        that the run ends with one output. A killed run leaves no master: its parts are moved to
-        NAME.h5.parts.killed (readable with h5py, up to its last checkpoint) and not taken over."""
+        that the run ends with one output. A killed run leaves no master: its parts stay in their
+        own folder (readable with h5py, up to its last checkpoint) and are not taken over."""
         if not self.path.exists():
             return
         try:
@@ -180,6 +181,8 @@ class ResultsWriter:
         except OSError:
             return
         with src:
+            if str(src.attrs.get("chain", "")) != str(self.meta["chain"]):
+                return  # another run's result (refused at start-up unless --overwrite): nothing to take
             fr = src["frames"]
             keep = int(np.searchsorted(fr["step"][()], step, side="right"))
             own = {"position": (self.blo, self.bhi), "rotation": (self.blo, self.bhi),
@@ -263,10 +266,8 @@ class ResultsWriter:
 
     def _write_master(self, nf, status, attrs):
         m, size = self.model, self.comm.size
-        for stale in self.parts.glob("rank-*.h5"):  # parts of an earlier run on more ranks
-            if int(stale.stem.split("-")[1]) >= size:
-                stale.unlink()
-        part_name = lambda r: f"{self.parts.name}/rank-{r:04d}.h5"  # noqa: E731 - relative to the master
+        # relative to the master
+        part_name = lambda r: f"{self.parts_root.name}/{self.parts.name}/rank-{r:04d}.h5"  # noqa: E731
         with h5py.File(self.part, "w") as h5, h5py.File(self.mine, "r") as own:
             h5.attrs.update(self.meta)
             h5.attrs.update({"version": __version__, "ranks": size, "status": status, **attrs})
@@ -305,12 +306,25 @@ class ResultsWriter:
                 g.attrs["step"], g.attrs["time"] = step, time
                 g["position"], g["rotation"], g["velocity"] = q[:2].T, q[2], v.T
             times = fr["time"][()]
+        xdmf = companion(self.path, ".xdmf")
+        tmp = xdmf.with_name(xdmf.name + ".part")
         if self.settings["xdmf"] and self.settings["vertices"] and nf:
-            xdmf = companion(self.path, ".xdmf")
-            tmp = xdmf.with_name(xdmf.name + ".part")
             tmp.write_text(xdmf_text(self.path.name, m, times, self.settings))
+        os.replace(self.part, self.path)  # the new result set takes over here, whole
+        if tmp.exists():
             os.replace(tmp, xdmf)
-        os.replace(self.part, self.path)
+        self._drop_replaced()
+
+    def _drop_replaced(self):
+        """Delete the parts of the results this one replaced: other runs' folders whose every file
+        is whole. Folders of killed or failed runs (files ending in .part) stay."""
+        import shutil
+        for d in self.parts_root.iterdir():
+            if d == self.parts or not d.is_dir():
+                continue
+            files = list(d.iterdir())
+            if files and all(f.name.startswith("rank-") and f.suffix == ".h5" for f in files):
+                shutil.rmtree(d)
 
     def _merge_contacts(self, h5, nf, part_name):
         """The contacts of every rank, frame by frame, sorted by blocks and point so that they

@@ -91,3 +91,20 @@ class OutputLock:
         if self.held:
             self.path.unlink(missing_ok=True)
             self.held = False
+
+
+def same_chain(out, checkpoint):
+    """A restart may continue only the result of its own run (the chain of restarts recorded in
+    the master and in the checkpoint); another run's result at --out is refused."""
+    import h5py
+    out, checkpoint = Path(out), Path(checkpoint)
+    if not out.exists() or not checkpoint.exists():
+        return
+    try:
+        with h5py.File(out, "r") as a, h5py.File(checkpoint, "r") as b:
+            ours, theirs = str(b.attrs.get("chain", "")), str(a.attrs.get("chain", ""))
+    except OSError:
+        return  # not readable: the restart's own checks say what is wrong
+    if ours != theirs:
+        raise CaseError("command line", "--out", f"{out} holds another run's result, not the one {checkpoint.name} "
+                        "continues: give --overwrite to replace it, or another --out")

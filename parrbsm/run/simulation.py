@@ -10,6 +10,7 @@ import math
 import os
 import sys
 import time as _time
+import uuid
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -19,7 +20,7 @@ from mpi4py import MPI
 from ..errors import CaseError, InstabilityError
 from ..io.checkpoint import pairs_of, read_checkpoint, write_checkpoint
 from ..io.output import ResultsWriter
-from ..io.paths import OutputLock, check_target, companion
+from ..io.paths import OutputLock, check_target, companion, same_chain
 from ..model.build import build_model
 from ..parallel.domain import Domain
 from ..parallel.rebuild import ContactRebuild
@@ -114,6 +115,10 @@ class Simulation:
         case = self.case
         self.model = build_model(case)
         restart = read_checkpoint(self.opts.restart, case) if self.opts.restart is not None else None
+        # this run's id (its parts folder), and the chain of restarts it belongs to
+        self.run_id = self.comm.bcast(uuid.uuid4().hex[:16] if self.comm.rank == 0 else None, root=0) \
+            if self.comm.size > 1 else uuid.uuid4().hex[:16]
+        self.chain = str(restart[1].get("chain", self.run_id)) if restart is not None else self.run_id
         self.rebuild = ContactRebuild(self.model, self.comm) if self.model.contacts is not None else None
         self.dom = self._first_domain(restart)
         self.dt, self.dt_bound, self.dt_source = choose_dt(case, self.model, self.dom, self.comm, self.opts.dt,
@@ -153,6 +158,8 @@ class Simulation:
                     out = self._out_path()
                     check_target(out, "--out", case_file, other=ckpt,
                                  must_be_new=not self.opts.overwrite and self.opts.restart is None)
+                    if self.opts.restart is not None and not self.opts.overwrite:
+                        same_chain(out, self.opts.restart)
                     lock.acquire()
                 check_target(ckpt, "--checkpoint", case_file)
             except CaseError as exc:
@@ -201,7 +208,8 @@ class Simulation:
         else:
             self.frame_every = max(1, self.nsteps // 100)
         self.energy_every = oc["energy_every"] or max(1, self.nsteps // 2000)
-        meta = {"case_text": self.case["text"], "case_name": self.case["name"], "dt": self.dt,
+        meta = {"case_text": self.case["text"], "case_name": self.case["name"], "run_id": self.run_id,
+                "chain": self.chain, "dt": self.dt,
                 "dt_bound": self.dt_bound, "dt_source": self.dt_source, "steps_planned": self.nsteps,
                 "thickness": self.case["model"]["thickness"]}
         writer = ResultsWriter(self._out_path(), self.model, oc, self.comm, self.comm.size, meta)
@@ -352,7 +360,7 @@ class Simulation:
         self.ctx.step, self.ctx.time = step, step * self.dt
         states = gather_states(self.comm, self.model, self.dom, self._stateful())
         write_checkpoint(self.ckpt_path, states, {"step": step, "time": step * self.dt, "dt": self.dt},
-                         self.case, self.comm)
+                         self.case, self.comm, chain=self.chain)
 
     # -- the end -------------------------------------------------------------------------------
 

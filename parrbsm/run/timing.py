@@ -22,11 +22,13 @@ def timing_table(comm, timer, loop_wall):
         return None
     phases = list(mine) + sorted({p for d in every for p in d} - set(mine))
     wall = max(walls)
+    mean_wall = sum(walls) / len(walls)  # the shares of the mean phase times add up to it
     rows = [(p, [d.get(p, 0.0) for d in every]) for p in phases]
     rows.append(("other", [w - sum(d.values()) for w, d in zip(walls, every)]))
     lines = [f"timing over {len(every)} rank{'s' if len(every) > 1 else ''}, time loop {wall:.3f} s "
-             "(seconds: min / mean / max over ranks, share of the loop):"]
+             "(seconds: min / mean / max over ranks, mean's share of the mean loop):"]
     for p, xs in rows:
         mean = sum(xs) / len(xs)
-        lines.append(f"  {p:28s} {min(xs):9.4f} {mean:9.4f} {max(xs):9.4f}  {100 * mean / wall if wall else 0:5.1f}%")
+        share = 100 * mean / mean_wall if mean_wall else 0.0
+        lines.append(f"  {p:28s} {min(xs):9.4f} {mean:9.4f} {max(xs):9.4f}  {share:5.1f}%")
     return lines
