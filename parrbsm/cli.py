@@ -3,6 +3,7 @@ Exit 0 done, 2 bad input, 3 instability, 143 / 130 stopped by SIGTERM / SIGINT (
 written), 1 an error on one rank (every rank ends)."""
 
 import argparse
+import math
 import sys
 from pathlib import Path
 
@@ -49,7 +50,7 @@ def _every(text):
     try:
         if text.endswith("s"):
             value = float(text[:-1])
-            if value > 0:
+            if value > 0 and math.isfinite(value):
                 return "time", value
         else:
             value = int(text)
@@ -62,8 +63,8 @@ def _every(text):
 
 
 def _positive(name, value):
-    if value is not None and not value > 0:
-        raise CaseError("command line", name, f"must be > 0, got {value}")
+    if value is not None and not (value > 0 and math.isfinite(value)):
+        raise CaseError("command line", name, f"must be a finite number > 0, got {value}")
 
 
 def validate(argv):
@@ -186,6 +187,9 @@ def main(argv=None):
         _positive("--end-time", args.end_time)
         _positive("--steps", args.steps)
         _positive("--dt", args.dt)
+        if args.restart and (args.dt is not None or args.unsafe_dt):
+            raise CaseError("command line", "--dt", "a restart continues at the checkpoint's dt: leave out --dt and "
+                            "--unsafe-dt with --restart")
         from .model.case import load_case
         from .model.cases import find_case
         from .run.simulation import run_case, scene_pipeline, world
@@ -228,7 +232,10 @@ def main(argv=None):
         return 2
     except InstabilityError as exc:
         if rank == 0:
-            where = f"; last good state saved in {exc.output}" if exc.output else ""
+            where = ""
+            if exc.output:
+                where = (f"; last good state saved in {exc.output}" if exc.last_good
+                         else f"; output closed in {exc.output} (no state passed the checks yet)")
             print(f"parrbsm: unstable: {exc}{where}", file=sys.stderr)
         return 3
     except KeyboardInterrupt:

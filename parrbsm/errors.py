@@ -24,4 +24,5 @@ class InstabilityError(Exception):
         self.step = step
         self.blocks = tuple(blocks)
         self.output = output
+        self.last_good = False  # whether the output holds a last good state
         super().__init__(message)

@@ -107,3 +107,24 @@ def test_dt_above_bound_is_refused_with_the_bound(tmp_path):
     r = run_cli(case, "--dt", "1.0", cwd=tmp_path)
     assert r.returncode == 2
     assert "[time.dt]" in r.stderr and "exceeds the stability bound" in r.stderr
+
+
+def test_input_that_used_to_escape_the_one_line_rule(tmp_path, write_case):
+    """Issue 15, defect 11 (part): each is one line naming the file and key, exit 2."""
+    cases = [
+        (BASE + '[[point_load]]\nat = [0.5, 0.25]\nforce = [1.0, 0.0]\n'
+         'function = { kind = "table", points = [[0.0, 1.0], [1.0, nan]] }\n', "point_load[0].function.points"),
+        (BASE + '[[point_load]]\nat = [0.5, 0.25]\nforce = [1.0, 0.0]\n'
+         'function = { kind = "step", start = 2.0, stop = 1.0 }\n', "point_load[0].function.stop"),
+        ("[[block]]\nvertices = [[0.0, 0.0], [0.0, 1.0], [1.0, 1.0], [1.0, 0.0]]\n[materials.m]\nE = 1e9\nrho = 1000.0\n"
+         "[time]\nsteps = 1\ndt = 1e-4\n", "clockwise"),
+        ("a = " + "[" * 100000 + "]" * 100000 + "\n", "nests too deeply"),
+    ]
+    for text, fragment in cases:
+        r = run_cli(write_case(text, "c.toml"), cwd=tmp_path)
+        assert r.returncode == 2, (fragment, r.stderr[-300:])
+        assert len(r.stderr.strip().splitlines()) == 1 and fragment in r.stderr, r.stderr
+    for args, fragment in ((["--end-time", "inf"], "--end-time"), (["--checkpoint-every", "infs"], "--checkpoint-every"),
+                           (["--dt", "1e-5", "--restart", "x.ckpt.h5"], "--dt")):
+        r = run_cli(write_case(BASE, "c.toml"), *args, cwd=tmp_path)
+        assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1 and fragment in r.stderr, r.stderr

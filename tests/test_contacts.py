@@ -244,7 +244,6 @@ steps = 10
 @pytest.mark.parametrize("joint,cut", [
     ("line = [[1.0, -1.0], [1.0, 2.0]]", 2),                        # the vertical joint at x = 1
     ("polyline = [[0.0, 0.5], [1.0, 0.5], [1.0, 1.0]]", 3),         # bed joint to x = 1, then up
-    ("line = [[0.25, 0.0], [0.25, 1.0]]", 0),                       # through block interiors: no edge on it
 ])
 def test_joints_remove_the_bonds_along_them(joint, cut):
     from parrbsm.model.build import build_model
@@ -252,6 +251,15 @@ def test_joints_remove_the_bonds_along_them(joint, cut):
     m = build_model(parse_case(JOINTED + "[[joint]]\n" + joint + "\n"))
     assert bonded - m.bonds.count == cut
     assert (m.contacts is not None)  # a jointed scene has loose faces: the contact stage is on
+
+
+def test_a_joint_that_cuts_no_bond_is_refused():
+    """Through block interiors, no edge on it: it would switch the contact stage on (and lower dt)
+    for nothing."""
+    from parrbsm.errors import CaseError
+    from parrbsm.model.build import build_model
+    with pytest.raises(CaseError, match=r"\[joint\[0\]\] cuts no bond"):
+        build_model(parse_case(JOINTED + "[[joint]]\nline = [[0.25, 0.0], [0.25, 1.0]]\n"))
 
 
 def test_joint_by_mesh_group(tmp_path):

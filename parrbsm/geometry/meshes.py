@@ -23,6 +23,8 @@ def read_mesh_blocks(path, scale=1.0, source=None, key="geometry.file"):
     except Exception as exc:  # meshio raises many types for unreadable files
         raise CaseError(source, key, f"mesh file {path} cannot be read by meshio: {exc}") from None
     pts = np.asarray(mesh.points, dtype=float)
+    if not np.isfinite(pts).all():
+        raise CaseError(source, key, f"mesh file {path} has non-finite node coordinates (nan or inf)")
     if pts.shape[1] > 2 and np.ptp(pts[:, 2]) > 1e-12 * max(np.ptp(pts[:, :2]), 1.0):
         raise CaseError(source, key, f"mesh file {path} is not planar: blocks are 2D, z must be constant")
     pts = pts[:, :2] * scale

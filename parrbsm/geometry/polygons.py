@@ -88,7 +88,10 @@ def polygon_defects(vertices, offsets, rel_tol):
         if code[b] == 2:
             continue
         if area2 <= tol * tol:
-            code[b] = 5 if code[b] == 4 else 3  # a bow-tie turns both ways; a sliver only one way
+            if abs(turning + 2.0 * np.pi) <= 1e-6:
+                code[b] = 3  # a simple polygon listed clockwise turns by minus one revolution
+            else:
+                code[b] = 5 if code[b] == 4 else 3  # a bow-tie turns both ways; a sliver only one way
         elif abs(turning - 2.0 * np.pi) > 1e-6:
             code[b] = 5  # a simple polygon turns by exactly one revolution
     return code

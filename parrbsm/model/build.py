@@ -307,6 +307,7 @@ def joint_cut(case, groups, a, b, p, q, size, centroid=None):
     edges nearest to it, as a rough joint would; or the boundary of a group of blocks."""
     cut = np.zeros(len(a), dtype=bool)
     for i, j in enumerate(case["joints"]):
+        before = cut.copy()
         if "group" in j:
             name = j["group"]
             if name not in groups:
@@ -322,6 +323,10 @@ def joint_cut(case, groups, a, b, p, q, size, centroid=None):
             cut |= _on_polyline(p, poly, tol) & _on_polyline(q, poly, tol)
             if centroid is not None:
                 cut |= _crosses_polyline(centroid[a], centroid[b], poly)
+        if len(a) and not (cut & ~before).any():
+            # a joint that misses the blocks would still switch on the contact stage, silently
+            raise CaseError(case["source"], f"joint[{i}]", "cuts no bond: it runs through no shared edge "
+                            "of the geometry (check its coordinates, or its tolerance)")
     return cut
 
 

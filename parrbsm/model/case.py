@@ -185,12 +185,16 @@ def _function(c):
     elif kind == "step":
         out["start"] = f.number("start", 0.0, lo=0.0)
         out["stop"] = f.number("stop", math.inf, lo=0.0)
+        if out["stop"] <= out["start"]:
+            f.fail("stop", f"must be later than start ({out['start']:g} s), got {out['stop']:g} s")
     elif kind == "table":
         pts = f.raw("points")
         ok = (isinstance(pts, list) and len(pts) >= 2
               and all(isinstance(p, list) and len(p) == 2 and all(_is_number(x) for x in p) for p in pts))
         if not ok:
             f.fail("points", "must be a list of at least two [time, value] pairs")
+        if not all(math.isfinite(x) for p in pts for x in p):
+            f.fail("points", "must be finite numbers (no nan or inf)")
         ts = [float(p[0]) for p in pts]
         if any(b <= a for a, b in zip(ts, ts[1:])):
             f.fail("points", "times must increase strictly")
@@ -326,6 +330,8 @@ def parse_case(text, source="<case>"):
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise CaseError(source, None, f"is not valid TOML: {exc}") from None
+    except RecursionError:
+        raise CaseError(source, None, "is not a case file: its TOML nests too deeply") from None
     source_dir = Path(source).resolve().parent if source != "<case>" else Path.cwd()
     c = _Checker(source, data, "")
     case = {"source": source, "text": text}

@@ -239,8 +239,8 @@ class Simulation:
     def _restore(self, restart):
         states, scalars, _ = restart
         start = int(scalars["step"])
-        if start > self.nsteps:
-            raise CaseError("command line", "--restart", f"the checkpoint is at step {start}, past the run's "
+        if start >= self.nsteps:
+            raise CaseError("command line", "--restart", f"the checkpoint is at step {start}, at or past the run's "
                             f"{self.nsteps} steps: give a later --end-time or more --steps")
         restore(self._stateful(), local_states(states, self.dom, self.comm.rank))
         return start
@@ -381,6 +381,7 @@ class Simulation:
                 self.writer.write_last_good(good[0], good[1], q, v)
         self.writer.close("unstable", failure=str(exc), last_good_step=good[0] if good else -1)
         exc.output = str(self.writer.path)
+        exc.last_good = good is not None
 
     def _close_complete(self, wall):
         if self.writer is None:
