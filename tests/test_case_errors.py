@@ -128,3 +128,16 @@ def test_input_that_used_to_escape_the_one_line_rule(tmp_path, write_case):
                            (["--dt", "1e-5", "--restart", "x.ckpt.h5"], "--dt")):
         r = run_cli(write_case(BASE, "c.toml"), *args, cwd=tmp_path)
         assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1 and fragment in r.stderr, r.stderr
+
+
+def test_extreme_values_are_one_line_not_a_traceback(tmp_path, write_case):
+    """rho, thickness, penalty or damping at 1e-300 or 1e300: refused with the key named."""
+    edits = [("rho = 2500.0", "rho = 1.0e-300", "materials.rho"),
+             ("[time]", "[model]\nthickness = 1.0e-300\n[time]", "materials.rho"),
+             ("[time]", "[model]\npenalty = 1.0e300\n[time]", "model.penalty"),
+             ("[time]", "[damping]\nmass = 1.0e300\n[time]", "damping.mass"),
+             ("rho = 2500.0", "rho = 1.0e300", "materials.rho")]
+    for old, new, key in edits:
+        r = run_cli(write_case(BASE.replace(old, new), "x.toml"), "--no-output", cwd=tmp_path)
+        assert r.returncode == 2, (new, r.stderr[-400:])
+        assert len(r.stderr.strip().splitlines()) == 1 and f"[{key}]" in r.stderr, (new, r.stderr)

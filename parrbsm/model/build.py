@@ -191,6 +191,11 @@ def build_model(case):
     rho = np.array([case["materials"][m]["rho"] for m in names])[material]
     t = case["model"]["thickness"]
     mass = np.stack([rho * t * area, rho * t * area, rho * t * polar])
+    # products of two masses must stay representable (the stability bound divides by sqrt(m_i m_j))
+    if not (np.isfinite(mass).all() and (mass > 1e-150).all() and (mass < 1e150).all()):
+        raise CaseError(src, "materials.rho", f"with [model] thickness = {t:g} m the block masses and inertias "
+                        f"rho t A, rho t J fall outside 1e-150 .. 1e150 (rho from {rho.min():g} to {rho.max():g} "
+                        "kg/m^3): use physical values")
 
     a, b, p, q, boundary = find_shared_edges(vertices, offsets, src)
     # bonds join blocks of the generated part only, and not across joints
@@ -199,6 +204,10 @@ def build_model(case):
     a, b, p, q = a[keep], b[keep], p[keep], q[keep]
     bonds = build_bonds(a, b, p, q, centroid, E, nu, case["model"]["formulation"],
                         case["model"]["penalty"], t, src)
+    springs = np.concatenate([bonds.kn, bonds.ks, bonds.weight * bonds.kn])
+    if not np.isfinite(springs).all():
+        raise CaseError(src, "model.penalty", f"the bond springs overflow (penalty = {case['model']['penalty']:g}, "
+                        f"thickness = {t:g}, E up to {E.max() if len(E) else 0:g} Pa): use physical values")
     strength = bond_strength(case, names, material, bonds)
     loose = (len(part) > 0 and (part.max() > 0 or not case["geometry"]["bonded"])) or bool(case["joints"]) \
         or strength is not None

@@ -54,7 +54,8 @@ def interface_constants(Ea, nua, ha, Eb, nub, hb, formulation, penalty=1.0):
     args = [np.ascontiguousarray(x, dtype=float) for x in (Ea, nua, ha, Eb, nub, hb)]
     kn, ks = np.empty(args[2].size), np.empty(args[2].size)
     _interface_arrays(*args, formulation == "plane_strain", kn, ks)
-    return penalty * kn, penalty * ks
+    with np.errstate(over="ignore"):  # an absurd penalty overflows: the model refuses it by name
+        return penalty * kn, penalty * ks
 
 
 def kawai_constants(E, nu, h, formulation, penalty=1.0):
@@ -63,4 +64,5 @@ def kawai_constants(E, nu, h, formulation, penalty=1.0):
     E, nu, h = (np.array(x, dtype=float).ravel() for x in np.broadcast_arrays(E, nu, h))
     kn, ks = np.empty(h.size), np.empty(h.size)
     _kawai_arrays(E, nu, h, formulation == "plane_strain", kn, ks)
-    return penalty * kn, penalty * ks
+    with np.errstate(over="ignore"):
+        return penalty * kn, penalty * ks

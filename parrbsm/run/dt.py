@@ -21,11 +21,19 @@ def choose_dt(case, model, dom, comm, dt_override=None, unsafe=False):
         comm.Allreduce(local, glob, op=MPI.MAX)
         local = glob
     w, w_bonds, w_contacts = local
+    src = case["source"]
+    alpha = case["damping"]["mass"]
+    if not (math.isfinite(w) and w >= 0.0):
+        raise CaseError(src, "time.dt", f"the stability bound is not a number (omega_max = {w:g}): a stiffness, "
+                        "mass, penalty or damping of the case is out of range")
+    if w > 0 and alpha / (2.0 * w) > 1e8:  # overdamped beyond any use: the bound would underflow
+        raise CaseError(src, "damping.mass", f"alpha = {alpha:g} 1/s is {alpha / (2.0 * w):.3g} times critical "
+                        "damping of the stiffest mode: lower it (a static solution needs about the lowest "
+                        "frequency, not this)")
     xi_c = float(model.contacts.xi.max()) if model.contacts is not None else 0.0
-    bound = critical_dt(w, case["damping"]["mass"], case["damping"]["local"], xi_c)
+    bound = critical_dt(w, alpha, case["damping"]["local"], xi_c)
     source = "contacts" if w_contacts > w_bonds else "bonds"
     dt = dt_override if dt_override is not None else case["time"]["dt"]
-    src = case["source"]
     if dt == "auto":
         if not math.isfinite(bound):
             raise CaseError(src, "time.dt", "nothing in the scene bounds the time step (no bonds, no contacts): "
