@@ -113,13 +113,13 @@ def plot(argv):
     from .io.resultfile import ResultFile
     args = plot_parser().parse_args(argv)
     try:
-        zoom = pic._finite_zoom(args.zoom)
+        zoom = pic.check_zoom(args.zoom)
         if args.every < 1:
             raise CaseError("command line", "--every", f"must be >= 1, got {args.every}")
         with ResultFile(args.result) as rf:
             size = pic.parse_size(args.size) if args.size else pic.fitting_size(rf, zoom, energy=args.energy)
             if args.energy:
-                out = pic.check_target(args.output or pic.default_path(args.result, "energy.png"), args.overwrite)
+                out = pic.image_target(args.output or pic.default_path(args.result, "energy.png"), "-o", args.overwrite)
                 fig = pic.energy_figure(rf, size)
                 pic.save_figure(fig, out)
                 print(f"parrbsm plot: energies of {rf.name} -> {out}")
@@ -127,14 +127,15 @@ def plot(argv):
             picture = pic.FramePicture(rf, args.color, args.contacts, args.cracks, zoom, size)
             try:
                 if args.animate:
-                    out = pic.check_target(args.animate, args.overwrite)
+                    out = pic.image_target(args.animate, "--animate", args.overwrite)
                     frames = pic.frames_for_animation(rf, args.every)
                     pic.block_values(rf, 0, args.color)  # a colour the file cannot give fails before any work
                     pic.animate(picture, frames, out)
                     print(f"parrbsm plot: {len(frames)} frames of {rf.name} -> {out}")
                     return 0
                 f = rf.frame_at(args.time, args.frame)
-                out = pic.check_target(args.output or pic.default_path(args.result, f"frame{f:04d}.png"), args.overwrite)
+                out = pic.image_target(args.output or pic.default_path(args.result, f"frame{f:04d}.png"), "-o",
+                                       args.overwrite)
                 picture.draw(f)
                 pic.save_figure(picture.fig, out)
                 print(f"parrbsm plot: {rf.name} at t = {rf.time[f]:.6g} s (frame {f}), {args.color} -> {out}")

@@ -2,7 +2,7 @@
 
     python scripts/bench_plot.py [--blocks 1000000] [--keep DIR]
 
-Runs a bonded Voronoi square of N blocks for 20 steps (two frames with vertices, no tractions),
+Runs the bonded Voronoi lattice of bench_bonds.py (N blocks) for 20 steps (two frames with vertices, no tractions),
 then draws its last frame coloured by displacement, each in its own process; prints the plot's
 wall time and peak resident memory (getrusage of the child). Targets: under 30 s and 1 GB at
 10^6 blocks.
@@ -15,24 +15,9 @@ import tempfile
 import time
 from pathlib import Path
 
-CASE = """
-[case]
-name = "bench_plot"
-[geometry]
-kind = "voronoi"
-size = [{w}, {w}]
-blocks = {n}
-seed = 1
-[materials.rock]
-E = 1.0e9
-nu = 0.2
-rho = 2500.0
-[gravity]
-g = [0.0, -9.81]
-[[fixed]]
-select = {{ box = [0.0, 0.0, {w}, {fix}] }}
-[time]
-steps = 20
+from bench_bonds import CASE as LATTICE  # the bonded benchmark's Voronoi lattice
+
+OUTPUT = """
 [output]
 every = 10
 interfaces = false
@@ -48,7 +33,7 @@ def main():
     with tempfile.TemporaryDirectory() as tmp:
         d = Path(a.keep or tmp)
         d.mkdir(parents=True, exist_ok=True)
-        (d / "case.toml").write_text(CASE.format(n=a.blocks, w=w, fix=0.003 * w))
+        (d / "case.toml").write_text(LATTICE.format(n=a.blocks, w=w, fix=0.003 * w, steps=20) + OUTPUT)
         parrbsm = [sys.executable, "-m", "parrbsm"]
         t0 = time.perf_counter()
         subprocess.run(parrbsm + [str(d / "case.toml"), "--out", str(d / "r.h5"), "-q"], check=True, cwd=d,

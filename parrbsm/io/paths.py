@@ -23,9 +23,13 @@ def companion(out, suffix):
     return out.with_suffix(suffix) if out.suffix == ".h5" else out.with_name(out.name + suffix)
 
 
-def check_target(path, key, case_file=None, other=None, must_be_new=False):
+RESTART_HINT = "give --overwrite to replace it (or --restart to continue the run that wrote it)"
+
+
+def check_target(path, key, case_file=None, other=None, must_be_new=False, hint=RESTART_HINT):
     """Refuse (CaseError, exit 2) a path that is not a regular file, that is the case file or the
-    other target, that lies in a missing or read-only folder, or that exists when must_be_new."""
+    other target, that lies in a missing or read-only folder, or that exists when must_be_new
+    (the message then ends with hint)."""
     path = Path(path)
     if path.exists() and not path.is_file():
         raise CaseError("command line", key, f"{path} exists and is not a regular file")
@@ -40,8 +44,7 @@ def check_target(path, key, case_file=None, other=None, must_be_new=False):
     if not os.access(folder, os.W_OK | os.X_OK):
         raise CaseError("command line", key, f"folder {folder} is not writable")
     if must_be_new and path.exists():
-        raise CaseError("command line", key, f"{path} exists: give --overwrite to replace it (or --restart to "
-                        "continue the run that wrote it)")
+        raise CaseError("command line", key, f"{path} exists: {hint}")
     return path
 
 

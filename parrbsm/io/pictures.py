@@ -18,6 +18,8 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import CaseError
+from .paths import check_target
+from .results import energy_error, energy_terms
 
 COLORS = ("velocity", "displacement", "rotation", "stress", "material", "rank")
 UNITS = {"velocity": "|v| [m/s]", "displacement": "|u| [m]", "rotation": "rotation [deg]",
@@ -214,8 +216,7 @@ def energy_figure(rf, size=(1200, 900)):
     top.legend(fontsize=8)
     top.grid(alpha=0.3)
     top.set_title(f"{rf.name}: energies (work done is negative where energy leaves)")
-    terms = [e["kinetic"] + e["spring"]] + [e[k] for k in labels if k in e and k not in ("kinetic", "spring")]
-    scale = np.maximum.accumulate(np.max(np.abs(np.stack(terms)), axis=0))
+    scale = np.maximum.accumulate(np.max(np.abs(np.stack(energy_terms(e))), axis=0))
     rel = np.abs(e["balance_error"]) / np.where(scale > 0, scale, 1.0)
     low.semilogy(t, np.maximum(rel, 1e-17), color="C3")
     low.set_ylabel("|balance error| / largest energy")
@@ -282,7 +283,6 @@ def info_lines(rf):
         per = np.diff(rf.h5["contacts/offset"][()])
         lines.append(f"contacts    {int(per[-1])} in the last frame, at most {int(per.max())}")
     if e:
-        from .results import energy_error
         lines.append(f"energy      balance error {energy_error(e):.3g} (largest |error| / largest energy term)")
     if "last_good" in rf.h5:
         g = rf.h5["last_good"]
@@ -325,19 +325,13 @@ def fitting_size(rf, zoom, energy=False, width=1200):
     return width, int(min(max(0.9 * width * aspect + 160, 300), 1600))
 
 
-def check_target(path, overwrite):
-    """Refuse to replace a file the user did not ask to replace."""
-    path = Path(path)
-    if path.exists() and not overwrite:
-        raise CaseError("command line", "-o", f"{path} exists: give --overwrite to replace it, or another -o")
-    if path.exists() and not path.is_file():
-        raise CaseError("command line", "-o", f"{path} is not a regular file")
-    if not path.parent.exists():
-        raise CaseError("command line", "-o", f"folder {path.parent} does not exist")
-    return path
+def image_target(path, key, overwrite):
+    """An image path the user may write: a regular file in an existing folder, replaced only with
+    --overwrite (io/paths.check_target, the rule every output follows)."""
+    return check_target(path, key, must_be_new=not overwrite, hint="give --overwrite to replace it, or another -o")
 
 
-def _finite_zoom(z):
+def check_zoom(z):
     if z is None:
         return None
     if not all(math.isfinite(v) for v in z) or z[2] <= z[0] or z[3] <= z[1]:

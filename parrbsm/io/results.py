@@ -6,15 +6,22 @@ import h5py
 import numpy as np
 
 
+WORK_FIELDS = ("external_work", "damping_work", "boundary_work", "friction_work", "fracture_work")
+
+
+def energy_terms(e):
+    """The terms the balance error is measured against: kinetic + spring, then each work done
+    (those the file has: older files lack the contact and fracture columns)."""
+    return [e["kinetic"] + e["spring"]] + [e[k] for k in WORK_FIELDS if k in e]
+
+
 def energy_error(e):
     """Largest |energy balance error| over the run, relative to the largest energy term
     (kinetic + spring, work of loads, damping, supports, contacts and fracture); 0 without
     energies. e: {field: array} of the output's /energy group."""
     if not e:
         return 0.0
-    terms = [e["kinetic"] + e["spring"]] + [e[k] for k in ("external_work", "damping_work", "boundary_work",
-                                                          "friction_work", "fracture_work") if k in e]
-    scale = np.max(np.abs(np.stack(terms)))
+    scale = np.max(np.abs(np.stack(energy_terms(e))))
     return float(np.max(np.abs(e["balance_error"])) / scale) if scale > 0 else 0.0
 
 
