@@ -7,7 +7,7 @@ import math
 import sys
 from pathlib import Path
 
-from .errors import CaseError, InstabilityError
+from .errors import CaseError, InstabilityError, OutputError
 
 
 class _Parser(argparse.ArgumentParser):
@@ -173,7 +173,7 @@ def main(argv=None):
     if argv[:1] == ["info"]:
         return info(argv[1:])
     args = parser().parse_args(argv)
-    rank = 0
+    rank, comm = 0, None
     if args.list:
         from .model.cases import shipped_cases
         from .model.case import load_case
@@ -239,6 +239,15 @@ def main(argv=None):
                          else f"; output closed in {exc.output} (no state passed the checks yet)")
             print(f"parrbsm: unstable: {exc}{where}", file=sys.stderr)
         return 3
+    except OutputError as exc:
+        # any rank may be the one that could not write: it speaks, and the job ends (HDF5 files
+        # that failed a write are left as they are: closing them can crash the library)
+        import os
+        print(f"parrbsm: error: {exc}", file=sys.stderr, flush=True)
+        sys.stdout.flush()
+        if comm is not None and comm.size > 1:
+            comm.Abort(1)
+        os._exit(1)
     except KeyboardInterrupt:
         if rank == 0:
             print("parrbsm: interrupted", file=sys.stderr)

@@ -26,3 +26,12 @@ class InstabilityError(Exception):
         self.output = output
         self.last_good = False  # whether the output holds a last good state
         super().__init__(message)
+
+
+class OutputError(Exception):
+    """A result or checkpoint could not be written (no space left, quota, I/O error): exit 1.
+    The previous result set and checkpoint are untouched (they are replaced only when whole)."""
+
+    def __init__(self, path, reason):
+        self.path = str(path)
+        super().__init__(f"cannot write {path}: {reason}; the previous result and checkpoint are intact")

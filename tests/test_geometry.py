@@ -136,3 +136,32 @@ def test_an_explicit_block_keeps_its_own_material():
     # the striker: 0.4 x 0.4 m of steel (7850 kg/m^3), not the beam's concrete
     assert m.mass[0, -1] == pytest.approx(7850.0 * 0.16)
     assert m.E[-1] == 200.0e9
+
+
+def test_mesh_nodes_that_differ_by_round_off_are_welded(tmp_path):
+    """A mesh written cell by cell (each cell its own nodes) with coordinates rounded
+    differently: 1e-13 m apart on 0.25 m cells, far below the weld tolerance (1e-6 of the
+    shortest edge), so the 4 x 2 grid still has its 10 bonds; cells 1e-6 m apart have none."""
+    def cellwise(jitter, gap=0.0):
+        rng = np.random.default_rng(3)
+        pts, quads = [], []
+        for j in range(2):
+            for i in range(4):
+                corners = np.array([[i, j], [i + 1, j], [i + 1, j + 1], [i, j + 1]], float) * 0.25
+                corners += gap * np.sign(corners.mean(axis=0) - corners)  # each cell shrunk by gap
+                pts.extend(corners + jitter * rng.uniform(-1, 1, (4, 2)))
+                quads.append(np.arange(4) + 4 * (4 * j + i))
+        pts = np.column_stack([pts, np.zeros(len(pts))])
+        meshio.write(tmp_path / "cells.vtu", meshio.Mesh(pts, [("quad", np.array(quads))]))
+        return build_model(parse_case(_mesh_text("cells.vtu"), str(tmp_path / "m.toml")))
+    model = cellwise(1e-13)
+    assert model.nblocks == 8 and model.bonds.count == 10
+    assert len(model.vertices) - 2 * model.bonds.count == 12  # the free edges: the plate's outline
+    assert cellwise(0.0, gap=5e-7).bonds.count == 0
+
+
+def test_the_summary_line_counts_bonds_and_free_edges(tmp_path):
+    from conftest import run_cli
+    (tmp_path / "g.toml").write_text(BASE)
+    r = run_cli(tmp_path / "g.toml", "--no-output", cwd=tmp_path)
+    assert r.returncode == 0 and "8 blocks, 10 bonds, 12 free edges" in r.stdout, r.stdout + r.stderr

@@ -10,6 +10,7 @@ import time
 
 import h5py
 import numpy as np
+import pytest
 
 from conftest import CASES, MPIRUN, run_cli, run_mpi
 
@@ -178,3 +179,85 @@ def test_two_killed_runs_keep_both_runs_parts(write_case, tmp_path):
         p.send_signal(signal.SIGKILL)
         p.communicate()
     assert len(list((tmp_path / "k.h5.parts").glob("*/rank-0000.h5.part"))) == 2
+
+
+def test_a_run_killed_before_it_wrote_a_master_is_continued_with_all_its_frames(write_case, tmp_path):
+    """A first run killed (no master yet): its restart takes the frames from its parts folder."""
+    case = write_case(PLATE.replace("steps = 200", "steps = 100000000"), "long.toml")
+    out, ckpt = tmp_path / "k.h5", tmp_path / "k.ckpt.h5"
+    p = subprocess.Popen([sys.executable, "-m", "parrbsm", str(case), "--out", str(out), "-q",
+                          "--checkpoint-every", "100"], cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    t0 = time.monotonic()
+    while True:
+        try:
+            with h5py.File(ckpt, "r") as ck:
+                if ck.attrs["step"] >= 1000:
+                    break
+        except OSError:
+            pass
+        assert p.poll() is None and time.monotonic() - t0 < 120
+        time.sleep(0.05)
+    p.send_signal(signal.SIGKILL)
+    p.communicate()
+    assert not out.exists()
+    with h5py.File(ckpt, "r") as ck:
+        total = int(ck.attrs["step"]) + 300
+    assert run_cli(case, "--out", out, "--restart", ckpt, "--steps", total, "-q", cwd=tmp_path).returncode == 0
+    assert run_cli(case, "--out", tmp_path / "ref.h5", "--steps", total, "-q", cwd=tmp_path).returncode == 0
+    with h5py.File(out) as y, h5py.File(tmp_path / "ref.h5") as x:
+        assert y["frames/step"][0] == 0 and np.array_equal(x["frames/step"][()], y["frames/step"][()])
+        for k in ("position", "rotation", "velocity", "traction"):
+            assert np.array_equal(x["frames/" + k][()].view(np.uint64), y["frames/" + k][()].view(np.uint64)), k
+    assert len(list((tmp_path / "k.h5.parts").iterdir())) == 1  # the killed run's folder, merged, is gone
+
+
+def _no_bigger_than(nbytes):
+    def limit():
+        import resource
+        signal.signal(signal.SIGXFSZ, signal.SIG_IGN)  # a write past the limit fails (EFBIG) instead
+        resource.setrlimit(resource.RLIMIT_FSIZE, (nbytes, nbytes))
+    return limit
+
+
+def check_failed_write(r, out, fragment):
+    """One line naming the file and the cause, exit 1, and the earlier result as it was."""
+    assert r.returncode == 1, r.stderr
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and fragment in lines[0] and "intact" in lines[0], r.stderr[:3000]
+    with h5py.File(out) as h5:
+        assert h5.attrs["status"] == "complete" and "-9.81" in h5.attrs["case_text"]
+        assert h5["frames/position"].shape == (11, 20, 2) and np.isfinite(h5["frames/position"][()]).all()
+
+
+def test_a_write_that_fails_mid_run_is_one_line_and_the_earlier_result_stays(write_case, tmp_path):
+    """A write HDF5 cannot make (here: past a file-size limit, EFBIG) is reported by h5py only as
+    thousands of ignored errors at deallocation: it must end the run in one line, exit 1."""
+    a = write_case(PLATE)
+    b = write_case(PLATE.replace("steps = 200", "steps = 200000").replace("every = 20", "every = 1"), "b.toml")
+    out = tmp_path / "res.h5"
+    assert run_cli(a, "--out", out, "-q", cwd=tmp_path).returncode == 0
+    r = subprocess.run([sys.executable, "-m", "parrbsm", str(b), "--out", str(out), "--overwrite", "-q"],
+                       cwd=tmp_path, capture_output=True, text=True, preexec_fn=_no_bigger_than(64 << 20), timeout=300)
+    check_failed_write(r, out, "File too large")
+
+
+@pytest.fixture
+def small_disk(tmp_path):
+    """A 3 MB file system (tmpfs), where this machine lets the tests mount one."""
+    disk = tmp_path / "disk"
+    disk.mkdir()
+    if subprocess.run(["mount", "-t", "tmpfs", "-o", "size=3m", "tmpfs", str(disk)], capture_output=True).returncode:
+        pytest.skip("cannot mount a small tmpfs here (needs root)")
+    yield disk
+    subprocess.run(["umount", "-l", str(disk)])
+
+
+def test_a_disk_that_fills_mid_run_is_one_line_and_the_earlier_result_stays(small_disk):
+    (small_disk / "a.toml").write_text(PLATE)
+    (small_disk / "b.toml").write_text(PLATE.replace("steps = 200", "steps = 200000").replace("every = 20", "every = 1"))
+    out = small_disk / "res.h5"
+    assert run_cli(small_disk / "a.toml", "--out", out, "-q", cwd=small_disk).returncode == 0
+    r = run_cli(small_disk / "b.toml", "--out", out, "--overwrite", "-q", "--checkpoint-every", "1000",
+                cwd=small_disk)
+    check_failed_write(r, out, "no space left on device")
+    assert not list(small_disk.glob("*.part")) and not list(small_disk.glob("*.room"))

@@ -28,14 +28,38 @@ def block_edges(vertices, offsets):
     return owner, np.arange(len(vertices)), nxt
 
 
+WELD = 1e-6  # vertices closer than this fraction of the shortest edge are one node
+
+
+def welded_vertices(vertices, e0, e1):
+    """A node id per vertex: equal coordinates, or coordinates closer than WELD times the
+    shortest edge (a mesh written with rounding: neighbouring cells whose shared nodes differ by
+    1e-13 m must still share their edge). Only vertices that are not already equal are searched
+    (scipy's cKDTree over the distinct ones)."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+    from scipy.spatial import cKDTree
+    uniq, vid = np.unique(vertices, axis=0, return_inverse=True)
+    vid = vid.ravel()
+    length = np.hypot(*(vertices[e1] - vertices[e0]).T)
+    tol = WELD * length[length > 0].min() if (length > 0).any() else 0.0
+    if tol == 0.0 or len(uniq) < 2:
+        return vid
+    pairs = cKDTree(uniq).query_pairs(tol, output_type="ndarray")
+    if not len(pairs):
+        return vid
+    graph = coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(len(uniq), len(uniq)))
+    _, node = connected_components(graph, directed=False)
+    return node[vid]
+
+
 def find_shared_edges(vertices, offsets, source="", key="geometry"):
     """Edges shared by two blocks (same two vertices, opposite directions) and boundary edges.
 
     Returns (a, b, p, q, boundary): for each shared edge, blocks a < b and the edge p -> q in a's
     counter-clockwise order; `boundary` are the Edges belonging to one block only."""
     owner, e0, e1 = block_edges(vertices, offsets)
-    _, vid = np.unique(vertices, axis=0, return_inverse=True)
-    vid = vid.ravel()
+    vid = welded_vertices(vertices, e0, e1)
     i, j = vid[e0], vid[e1]
     lo, hi = np.minimum(i, j), np.maximum(i, j)
     order = np.lexsort((owner, hi, lo))

@@ -23,7 +23,8 @@ import h5py
 import numpy as np
 
 from .. import __version__
-from ..errors import CaseError
+from ..errors import CaseError, OutputError
+from .paths import ensure_space
 from ..physics.stage import PairState, State
 
 
@@ -62,6 +63,26 @@ def write_checkpoint(path, states, scalars, case, comm, chain=""):
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     part = path.with_name(path.name + ".part")
+    ensure_space(part, _state_bytes(states) + 2 * len(case["text"]))
+    try:
+        _write(part, states, scalars, case, comm, chain)
+    except OSError as exc:
+        part.unlink(missing_ok=True)
+        raise OutputError(part, "no space left on device" if "No space left" in str(exc) else str(exc)) from None
+    os.replace(part, path)
+
+
+def _state_bytes(states):
+    n = 0
+    for s in states.values():
+        n += sum(a.nbytes for a in s.blocks.values()) + sum(a.nbytes for a in s.bonds.values())
+        n += sum(np.asarray(a).nbytes for a, _ in s.values.values())
+        if s.pairs is not None:
+            n += s.pairs.keys.nbytes + s.pairs.nslot.nbytes + sum(a.nbytes for a in s.pairs.slots.values())
+    return n
+
+
+def _write(part, states, scalars, case, comm, chain):
     with h5py.File(part, "w") as h5:
         h5.attrs.update({"parrbsm_checkpoint": 2, "version": __version__, "case_text": case["text"],
                          "case_name": case["name"], "ranks": comm.size, **scalars,
@@ -85,7 +106,6 @@ def write_checkpoint(path, states, scalars, case, comm, chain=""):
                     sl[f] = a
         h5.flush()
         os.fsync(h5.id.get_vfd_handle())
-    os.replace(part, path)
 
 
 def read_checkpoint(path, case):

@@ -23,13 +23,15 @@ are those of the last force evaluation before the frame.
 """
 
 import os
+import sys
 from pathlib import Path
 
 import h5py
 import numpy as np
 
 from .. import __version__
-from .paths import companion
+from ..errors import OutputError
+from .paths import companion, ensure_space
 from .xdmf import xdmf_text
 
 ENERGY_FIELDS = ("kinetic", "spring", "external_work", "damping_work", "boundary_work", "friction_work",
@@ -46,6 +48,44 @@ def current_vertices(model, q, lo=0, hi=None):
     c, s = np.cos(q[2, owner]), np.sin(q[2, owner])
     return np.stack([q[0, owner] + c * rel[:, 0] - s * rel[:, 1],
                      q[1, owner] + s * rel[:, 0] + c * rel[:, 1]], axis=1)
+
+
+class IgnoredWriteErrors:
+    """h5py reports some failed writes (a full disk, a quota) only as "Exception ignored" at object
+    deallocation, one per object, thousands in all: while a writer is open this hook keeps the
+    first for the writer to raise at its next check, and drops the rest."""
+
+    def __init__(self):
+        self.first, self.previous, self.previous_print = None, sys.unraisablehook, sys.excepthook
+        sys.unraisablehook, sys.excepthook = self, self._printed
+
+    def __call__(self, u):
+        if isinstance(u.exc_value, (OSError, RuntimeError)) and "h5py" in f"{u.object} {u.err_msg}":
+            self.first = self.first or u.exc_value
+            return
+        self.previous(u)
+
+    def _printed(self, kind, value, tb):
+        # Cython prints the same failure once more, in full, through sys.excepthook
+        import traceback
+        if isinstance(value, (OSError, RuntimeError)) and any("h5py" in f.filename for f in traceback.extract_tb(tb)):
+            self.first = self.first or value
+            return
+        self.previous_print(kind, value, tb)
+
+    def restore(self):
+        if sys.unraisablehook is self:
+            sys.unraisablehook, sys.excepthook = self.previous, self.previous_print
+
+
+def _reason(exc):
+    """The cause of a failed HDF5 write in a few words (HDF5's message names time, buffer, offset)."""
+    import re
+    text = str(exc)
+    if "No space left" in text or getattr(exc, "errno", None) == 28:
+        return "no space left on device"
+    m = re.search(r"error message = '([^']*)'", text)
+    return m.group(1) if m else text
 
 
 class ResultsWriter:
@@ -80,11 +120,14 @@ class ResultsWriter:
         self.vlo, self.vhi = int(model.offsets[self.blo]), int(model.offsets[self.bhi])
         self.mine = self.parts / f"rank-{r:04d}.h5"
         self.mine_part = self.mine.with_name(self.mine.name + ".part")
+        self.ignored = IgnoredWriteErrors()
         if self.is_master:
             self.parts.mkdir(parents=True)  # a new run id: never an earlier run's folder
         comm.Barrier()
         h5 = self.h5 = h5py.File(self.mine_part, "w")
-        h5.attrs.update({"rank": r, "ranks": size, "blocks": [self.blo, self.bhi], "bonds": [self.ilo, self.ihi]})
+        h5.attrs.update({"rank": r, "ranks": size, "blocks": [self.blo, self.bhi], "bonds": [self.ilo, self.ihi],
+                         "chain": str(meta["chain"]), "run_id": str(meta["run_id"]),
+                         "frame_every": int(meta.get("frame_every", 0))})
         fr = h5.create_group("frames")
         fr.create_dataset("time", (0,), maxshape=(None,), dtype="f8", chunks=(256,))
         fr.create_dataset("step", (0,), maxshape=(None,), dtype="i8", chunks=(256,))
@@ -111,6 +154,7 @@ class ResultsWriter:
             e = h5.create_group("energy")
             for k in ("time",) + ENERGY_FIELDS:
                 e.create_dataset(k, (0,), maxshape=(None,), dtype="f8", chunks=(1024,))
+        h5.flush()  # a run killed before its first checkpoint leaves a file that says whose it is
 
     def write_frame(self, step, time, q, v, traction, intact=None, contacts=None, rank=None):
         """This rank's range: q, v (3, range) and traction (bond range, 2, 2), intact (bond
@@ -135,9 +179,22 @@ class ResultsWriter:
         if len(self._frames) >= 256 or self._pending_bytes >= 2 ** 24:
             self._flush_frames()
 
+    def _checked(self):
+        """Flush this rank's part; a write that failed (raised, or only reported at deallocation)
+        becomes one OutputError naming the file. Checked before the flush too: HDF5 can crash
+        flushing a file whose writes failed."""
+        for _ in range(2):
+            if self.ignored.first is not None:
+                raise OutputError(self.mine_part, _reason(self.ignored.first))
+            try:
+                self.h5.flush()
+            except OSError as exc:
+                raise OutputError(self.mine_part, _reason(exc)) from None
+
     def _flush_frames(self):
         if not self._frames:
             return
+        ensure_space(self.mine_part, int(1.1 * self._pending_bytes))
         fr = self.h5["frames"]
         for name in self._frames[0]:
             if name not in fr:  # "time" and "step" always are; a series of an empty range is not
@@ -149,6 +206,7 @@ class ResultsWriter:
         if self._contacts:
             self._append_contacts(self._contacts)
         self._frames, self._contacts, self._pending_bytes = [], [], 0
+        self._checked()
 
     def _append_contacts(self, frames):
         c = self.h5.require_group("contacts")
@@ -170,51 +228,15 @@ class ResultsWriter:
         off[k:] = n0 + np.cumsum(counts)
 
     def adopt(self, step, time, dt):
-        """A restart at `step`: take over the frames up to it (and the energy rows before it)
-        from the master file an interrupted run left at this path, each rank its own range, so
-        that the run ends with one output. A killed run leaves no master: its parts stay in their
-        own folder (readable with h5py, up to its last checkpoint) and are not taken over."""
-        if not self.path.exists():
-            return
-        try:
-            src = h5py.File(self.path, "r")
-        except OSError:
-            return
-        with src:
-            if str(src.attrs.get("chain", "")) != str(self.meta["chain"]):
-                return  # another run's result (refused at start-up unless --overwrite): nothing to take
-            fr = src["frames"]
-            keep = int(np.searchsorted(fr["step"][()], step, side="right"))
-            own = {"position": (self.blo, self.bhi), "rotation": (self.blo, self.bhi),
-                   "velocity": (self.blo, self.bhi), "rank": (self.blo, self.bhi), "vertices": (self.vlo, self.vhi),
-                   "traction": (self.ilo, self.ihi), "intact": (self.ilo, self.ihi)}
-            for name in self.h5["frames"]:
-                if name in fr:
-                    lo, hi = own.get(name, (None, None))
-                    data = fr[name][:keep] if lo is None else fr[name][:keep, lo:hi]
-                    ds = self.h5["frames"][name]
-                    ds.resize(len(data), axis=0)
-                    ds[:] = data
-            self.frames = keep
-            if "contacts" in src and keep:
-                # the merged contacts of those frames become rank 0's; the other ranks had none
-                c = src["contacts"]
-                off = c["offset"][:keep + 1]
-                if self.is_master:
-                    rows = [c[name][off[0]:off[-1]] for name in ("blocks", "point", "normal", "normal_force",
-                                                                 "shear_force")]
-                    frames = [[r[off[f] - off[0]:off[f + 1] - off[0]] for r in rows] for f in range(keep)]
-                else:
-                    frames = [[np.zeros((0, 2), np.int64), np.zeros((0, 2)), np.zeros((0, 2)), np.zeros(0),
-                               np.zeros(0)] for _ in range(keep)]
-                self._append_contacts(frames)
-            if "energy" in src and "energy" in self.h5:
-                e = src["energy"]
-                rows = int(np.searchsorted(e["time"][()], time - 0.5 * dt))
-                for name in self.h5["energy"]:
-                    ds = self.h5["energy"][name]
-                    ds.resize(rows, axis=0)
-                    ds[:] = e[name][:rows]
+        """A restart at `step`: take over every frame of the chain up to it, and the energy rows
+        before it, from the master and the parts folders the chain's earlier runs left here
+        (io/adopt.py). Returns (frames adopted, steps of the schedule no source held, folders
+        that could not be read)."""
+        from .adopt import adopt_frames
+        adopted, missing, unreadable = adopt_frames(self, step, time, dt)
+        self.meta.update(adopted_frames=adopted, missing_frames=len(missing))
+        self.h5.flush()
+        return adopted, missing, unreadable
 
     def flush(self):
         """Everything so far onto disk (at checkpoints)."""
@@ -223,6 +245,7 @@ class ResultsWriter:
             if "energy" in self.h5:
                 self._flush_energy()
             self.h5.flush()
+            os.fsync(self.h5.id.get_vfd_handle())  # a restart from this checkpoint finds these frames
 
     def write_breaks(self, breaks, model):
         """Bond failures (rank 0, all ranks' breaks): written into the master at close."""
@@ -237,12 +260,14 @@ class ResultsWriter:
         if not self._energy:
             return
         rows = np.asarray(self._energy)
+        ensure_space(self.mine_part, int(1.1 * rows.nbytes))
         e = self.h5["energy"]
         n = e["time"].shape[0]
         for col, k in enumerate(("time",) + ENERGY_FIELDS):
             e[k].resize(n + len(rows), axis=0)
             e[k][n:] = rows[:, col]
         self._energy = []
+        self._checked()
 
     def write_last_good(self, step, time, q, v):
         """The last checked state (rank 0, global order): into the master at close."""
@@ -256,18 +281,25 @@ class ResultsWriter:
         if "energy" in self.h5:
             self._flush_energy()
         nf = self.h5["frames/time"].shape[0]
+        self._checked()
         self.h5.close()
         self.h5 = None
+        self.ignored.restore()
         os.replace(self.mine_part, self.mine)
         self.comm.Barrier()
         if self.is_master:
-            self._write_master(nf, status, attrs)
+            try:
+                self._write_master(nf, status, attrs)
+            except OSError as exc:
+                self.part.unlink(missing_ok=True)
+                raise OutputError(self.path, _reason(exc)) from None
         self.comm.Barrier()
 
     def _write_master(self, nf, status, attrs):
         m, size = self.model, self.comm.size
         # relative to the master
         part_name = lambda r: f"{self.parts_root.name}/{self.parts.name}/rank-{r:04d}.h5"  # noqa: E731
+        ensure_space(self.part, self._master_bytes())
         with h5py.File(self.part, "w") as h5, h5py.File(self.mine, "r") as own:
             h5.attrs.update(self.meta)
             h5.attrs.update({"version": __version__, "ranks": size, "status": status, **attrs})
@@ -315,16 +347,39 @@ class ResultsWriter:
             os.replace(tmp, xdmf)
         self._drop_replaced()
 
+    def _master_bytes(self):
+        """What the master holds beyond references to the parts: the scene, the merged contacts,
+        the energies."""
+        m, n = self.model, 0
+        for r in range(self.comm.size):
+            with h5py.File(self.parts / f"rank-{r:04d}.h5", "r") as f:
+                for g in ("contacts", "energy"):
+                    if g in f:
+                        n += sum(ds.size * ds.dtype.itemsize for ds in f[g].values())
+        return n + 3 * m.vertices.nbytes + 8 * m.centroid.nbytes + 64 * m.bonds.count
+
     def _drop_replaced(self):
-        """Delete the parts of the results this one replaced: other runs' folders whose every file
-        is whole. Folders of killed or failed runs (files ending in .part) stay."""
+        """Delete the parts folders this result makes redundant: those of results it replaced
+        (every file whole) and those of its own chain's killed runs (their frames, up to the
+        checkpoint this run started from, are in it). Other killed or failed runs' folders
+        (files ending in .part) stay."""
         import shutil
         for d in self.parts_root.iterdir():
             if d == self.parts or not d.is_dir():
                 continue
             files = list(d.iterdir())
-            if files and all(f.name.startswith("rank-") and f.suffix == ".h5" for f in files):
+            whole = files and all(f.name.startswith("rank-") and f.suffix == ".h5" for f in files)
+            if whole or self._of_chain(d):
                 shutil.rmtree(d)
+
+    def _of_chain(self, folder):
+        for f in folder.glob("rank-*.h5*"):
+            try:
+                with h5py.File(f, "r") as h5:
+                    return str(h5.attrs.get("chain", "")) == str(self.meta["chain"])
+            except OSError:
+                continue
+        return False
 
     def _merge_contacts(self, h5, nf, part_name):
         """The contacts of every rank, frame by frame, sorted by blocks and point so that they

@@ -9,6 +9,7 @@ writable; an existing result is replaced only when asked (`--overwrite`) or cont
 it came from (`--restart`); a lock file NAME.h5.lock names the pid and host of the run using it.
 """
 
+import errno
 import os
 import socket
 from pathlib import Path
@@ -88,7 +89,11 @@ class OutputLock:
             return False
         except PermissionError:
             return True
-        return True
+        try:  # a killed run whose parent died too stays a zombie until someone reaps it
+            with open(f"/proc/{pid}/stat") as f:
+                return f.read().rsplit(")", 1)[1].split()[0] != "Z"
+        except (OSError, IndexError):
+            return True
 
     def release(self):
         if self.held:
@@ -111,3 +116,57 @@ def same_chain(out, checkpoint):
     if ours != theirs:
         raise CaseError("command line", "--out", f"{out} holds another run's result, not the one {checkpoint.name} "
                         "continues: give --overwrite to replace it, or another --out")
+
+
+SPACE_MARGIN = 1 << 20  # bytes kept free beyond a write's estimate: HDF5's metadata, the XDMF file
+
+
+def free_bytes(path):
+    """Bytes an unprivileged writer may still use on the file system of path's folder."""
+    st = os.statvfs(Path(path).resolve().parent)
+    return st.f_bavail * st.f_frsize
+
+
+def _reserve(probe, nbytes):
+    """Linux fallocate(2) of nbytes for a probe file, deleted at once: it fails with ENOSPC or
+    EDQUOT where the room (or the user's quota, which statvfs does not show) is lacking. Returns
+    False where the file system cannot reserve (then only statvfs is asked). posix_fallocate is
+    not used: glibc emulates it by writing zeros."""
+    import ctypes
+    import ctypes.util
+    try:
+        libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6", use_errno=True)
+        fallocate = libc.fallocate
+    except (OSError, AttributeError):
+        return False
+    fallocate.argtypes = [ctypes.c_int, ctypes.c_int, ctypes.c_int64, ctypes.c_int64]
+    fd = os.open(probe, os.O_CREAT | os.O_WRONLY | os.O_TRUNC, 0o600)
+    try:
+        if fallocate(fd, 0, 0, int(nbytes)) != 0:
+            err = ctypes.get_errno()
+            if err in (errno.ENOSPC, errno.EDQUOT):
+                raise OSError(err, os.strerror(err))
+            return False
+        return True
+    finally:
+        os.close(fd)
+        os.unlink(probe)
+
+
+def ensure_space(path, nbytes):
+    """Raise OutputError before writing nbytes to path where the room is lacking: HDF5 reports some
+    failed writes only as ignored errors at object deallocation and can crash on a file it could
+    not write, so a write that cannot fit is not started."""
+    from ..errors import OutputError
+    path = Path(path)
+    need = int(nbytes) + SPACE_MARGIN
+    lacking = f"no space left on device ({need / 1e6:.1f} MB needed, {{:.1f}} MB free)"
+    try:
+        _reserve(path.with_name(path.name + ".room"), need)
+    except OSError as exc:
+        if exc.errno == errno.EDQUOT:
+            raise OutputError(path, f"disk quota exceeded ({need / 1e6:.1f} MB needed)") from None
+        raise OutputError(path, lacking.format(free_bytes(path) / 1e6)) from None
+    free = free_bytes(path)
+    if free < need:
+        raise OutputError(path, lacking.format(free / 1e6))

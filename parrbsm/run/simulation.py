@@ -126,6 +126,9 @@ class Simulation:
         if restart is not None:
             self.dt, self.dt_source = float(restart[1]["dt"]), "checkpoint"
         self.nsteps = self._steps()
+        if restart is not None and int(restart[1]["step"]) >= self.nsteps:  # before any file is made
+            raise CaseError("command line", "--restart", f"the checkpoint is at step {int(restart[1]['step'])}, at or "
+                            f"past the run's {self.nsteps} steps: give a later --end-time or more --steps")
         self.ctx = Context(dt=self.dt)
         self.signals = StopSignals()
         self.timer = PhaseTimer() if self.opts.timing else None
@@ -211,10 +214,15 @@ class Simulation:
         meta = {"case_text": self.case["text"], "case_name": self.case["name"], "run_id": self.run_id,
                 "chain": self.chain, "dt": self.dt,
                 "dt_bound": self.dt_bound, "dt_source": self.dt_source, "steps_planned": self.nsteps,
-                "thickness": self.case["model"]["thickness"]}
+                "thickness": self.case["model"]["thickness"], "frame_every": self.frame_every}
         writer = ResultsWriter(self._out_path(), self.model, oc, self.comm, self.comm.size, meta)
-        if restart is not None:  # the frames before the restart come from the interrupted run's output
-            writer.adopt(int(restart[1]["step"]), float(restart[1]["time"]), self.dt)
+        if restart is not None:  # the frames before the restart come from the chain's earlier runs
+            _, missing, unreadable = writer.adopt(int(restart[1]["step"]), float(restart[1]["time"]), self.dt)
+            if self.comm.rank == 0 and (missing or unreadable):
+                lost = f"{len(missing)} frames (steps {missing[0]}..{missing[-1]})" if missing else "no frames"
+                why = f"; unreadable: {', '.join(str(d) for d in unreadable)}" if unreadable else ""
+                print(f"parrbsm: warning: the chain's earlier runs left {lost} missing from {writer.path.name}{why}",
+                      file=sys.stderr, flush=True)
         return writer
 
     def _stages(self, dom, good=None):
@@ -239,9 +247,6 @@ class Simulation:
     def _restore(self, restart):
         states, scalars, _ = restart
         start = int(scalars["step"])
-        if start >= self.nsteps:
-            raise CaseError("command line", "--restart", f"the checkpoint is at step {start}, at or past the run's "
-                            f"{self.nsteps} steps: give a later --end-time or more --steps")
         restore(self._stateful(), local_states(states, self.dom, self.comm.rank))
         return start
 
@@ -414,7 +419,8 @@ class Simulation:
                           decomposition_time=reb.time if reb else 0.0, dt_source=self.dt_source,
                           max_penetration=penetration, setup_time=self.setup_time, timing=timing,
                           phases=dict(self.timer.seconds) if self.timer is not None else None,
-                          rebuilds=reb.count if reb else 0)
+                          rebuilds=reb.count if reb else 0,
+                          free_edges=len(self.model.vertices) - 2 * self.model.bonds.count)
 
 
 def run_case(case, comm=None, **options):

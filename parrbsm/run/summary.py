@@ -27,6 +27,7 @@ class RunSummary:
     timing: list = None           # lines of the per-phase breakdown (--timing), rank 0
     phases: dict = None           # this rank's seconds per phase (--timing)
     rebuilds: int = 0             # contact rebuilds (broad phases)
+    free_edges: int = 0           # block edges no bond carries (the scene's free surface and joints)
 
     @property
     def block_steps_per_s(self):
@@ -38,5 +39,6 @@ class RunSummary:
         return (f"parrbsm {self.name}: {self.status}, {self.steps} steps, dt = {self.dt:.4g} s "
                 f"(bound {self.dt_bound:.4g} s), wall {self.wall:.2f} s, "
                 f"{self.block_steps_per_s:.3g} block-steps/s, {self.blocks} blocks, {self.bonds} bonds, "
+                f"{self.free_edges} free edges, "
                 f"{self.ranks} rank{'s' if self.ranks > 1 else ''}, energy balance error "
                 f"{self.balance_error:.2e}{moved}{out}")
