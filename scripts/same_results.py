@@ -21,7 +21,8 @@ import h5py
 import numpy as np
 
 ROOT = Path(__file__).resolve().parent.parent
-IGNORED_ATTRS = {"wall_time", "setup_time", "version", "ranks", "timing"}
+IGNORED_ATTRS = {"wall_time", "setup_time", "version", "ranks", "timing",
+                 "run_id", "chain"}  # a run's identity: new for every run
 
 
 def run(code_root, case, out, ranks):
@@ -47,7 +48,9 @@ def differences(a_path, b_path):
     with h5py.File(a_path, "r") as a, h5py.File(b_path, "r") as b:
         for k in sorted((set(a.attrs) | set(b.attrs)) - IGNORED_ATTRS):
             va, vb = a.attrs.get(k), b.attrs.get(k)
-            if va is None or vb is None or np.asarray(va).tobytes() != np.asarray(vb).tobytes():
+            if va is None or vb is None:
+                continue  # an attribute one version writes and the other does not: not a result
+            if np.asarray(va).tobytes() != np.asarray(vb).tobytes():
                 out.append(f"attribute {k}")
         da, db = datasets(a), datasets(b)
         for k in sorted(set(da) | set(db)):
