@@ -10,15 +10,17 @@ import types
 
 import numpy as np
 import pytest
+from hypothesis import given, settings, strategies as st
 
 from parrbsm.model.build import build_model
 from parrbsm.model.case import parse_case
 from parrbsm.parallel.domain import Domain
 from parrbsm.physics.contact.geometry import (depth, end_taper, entry_edge, find_edge, gap, keeps_edge, overlap,
+                                              polygon_overlap,
                                               place_vertices, tributary_length)
 from parrbsm.physics.contact.law import coulomb_law, stored_energy
 from parrbsm.physics.contact.parameters import damping_ratio, pair_springs, restitution_of
-from parrbsm.physics.contact.stage import ContactStage
+from parrbsm.physics.contact.stage import ContactStage, unresisted_overlap
 
 # Rounding of O(1) coordinates: a few ulps of 1.0 (2.2e-16). The measured errors of the exact
 # geometry cases below are <= 1.3e-16, so 1e-15 is within 10x of them.
@@ -342,7 +344,8 @@ def _pair(contact, theta=0.0):
     x, y = dom.q[0].copy(), dom.q[1].copy()
     dom.q[0], dom.q[1], dom.q[2] = c * x - s * y, s * x + c * y, theta
     stage = ContactStage(model, dom)
-    ctx = types.SimpleNamespace(dt=1e-5, ledger=np.zeros(3), work=np.zeros(5), penetration=0.0, deepest=0.0)
+    ctx = types.SimpleNamespace(dt=1e-5, step=0, ledger=np.zeros(3), work=np.zeros(5), penetration=0.0, deepest=0.0,
+                                unresisted=0.0, max_unresisted=0.0)
     stage(ctx)
     return model, dom, stage, ctx
 
@@ -390,3 +393,169 @@ def test_contact_moments_balance_about_any_point_and_forces_turn_with_the_frame(
     # carry ~1e-16 m of rounding against a depth of 0.01 m: measured <= 6.0e-15 F
     assert np.abs(c[1, :2] - F * np.array([-math.sin(theta), math.cos(theta)])).max() <= 3e-14 * F
     assert np.abs(c[0, :2] + c[1, :2]).max() == 0.0
+
+
+# -- no missed overlap (issue 12): the entry edge, and the check of the contacts against the polygons
+
+def test_a_crown_corner_deep_across_the_joint_is_pushed_out_through_the_joint():
+    """The crown hinge of an arch: B = [-1, 0] x [0, 1], A a unit square turned 0.05 rad about its
+    top-left corner, which sits 0.015 across B's joint face (x = 0) and 0.001 under B's top
+    edge. The shallowest edge for that vertex is the top one, but the blocks overlap along its
+    normal by nearly the whole block: the contact must take the joint face, depth 0.015."""
+    alpha = 0.05
+    c, s = math.cos(alpha), math.sin(alpha)
+    corner = np.array([-0.015, 0.999])
+    # A CCW from its top-left corner: down the joint, along the bottom, up, back along the top
+    local = np.array([[0.0, 0.0], [0.0, -1.0], [1.0, -1.0], [1.0, 0.0]])
+    A = corner + local @ np.array([[c, s], [-s, c]])
+    A = np.roll(A, -1, axis=0)  # CCW order starting at the bottom-left: [bl, br, tr, tl]
+    B = np.array([[-1.0, 0.0], [0.0, 0.0], [0.0, 1.0], [-1.0, 1.0]])
+    _, _, voff, elen, vcur, tcur = scene([B, A])
+    k = 4 + 3  # A's top-left corner
+    assert np.abs(vcur[k] - corner).max() <= GEO
+    d = [depth(vcur, tcur, j, *vcur[k]) for j in range(4)]
+    assert abs(d[1] - 0.015) <= 1e-12 and abs(d[2] - 0.001) <= 1e-12  # joint face 1, top edge 2
+    assert entry_edge(vcur, tcur, elen, 4, 4, k, 0, 4, CORNER) == 1
+    assert polygon_overlap(vcur, tcur, 0, 4, 4, 4) == pytest.approx(0.015, abs=1e-12)
+
+
+def test_a_vertex_takes_an_edge_its_foot_lies_on():
+    """A brick course's bottom face split at a head joint into collinear edges (x from -1 to 0,
+    then 0 to 1): a vertex at x = -0.3 under it takes the edge above it, not the one its
+    neighbouring face overlaps more (there keeps_edge would drop it at once, and no force would
+    ever act)."""
+    B = np.array([[-1.0, 0.0], [0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [-1.0, 1.0]])
+    A = np.array([[-0.3, 0.03], [-0.5, -0.2], [0.6, -0.2], [0.6, 0.03 - 0.9 * 0.001]])
+    e1, e2 = A[1] - A[0], A[2] - A[0]
+    A = A[::-1] if e1[0] * e2[1] - e1[1] * e2[0] < 0 else A
+    _, _, voff, elen, vcur, tcur = scene([B, A])
+    k = 5 + int(np.flatnonzero((np.abs(A - [-0.3, 0.03]) < 1e-12).all(axis=1))[0])
+    e = entry_edge(vcur, tcur, elen, 5, 4, k, 0, 5, CORNER)
+    assert e == 0  # from (-1, 0) to (0, 0): the foot (-0.3, 0) is on it
+
+
+def _rotating_pair(angles, fresh):
+    """Two unit squares corner on corner: B = [0, 1]^2, A's bottom-left corner pressed 0.004 into
+    B's top-right corner along the diagonal, A turned by each angle about that corner. With
+    fresh, every angle starts without history; otherwise one stage follows the rotation."""
+    case = parse_case(_box(0.0, 0.0, 1.0, 1.0) + _box(1.0, 1.0, 1.0, 1.0) + TWO[TWO.index("[materials"):], "r.toml")
+    model = build_model(case)
+    out = []
+    stage = None
+    for th in angles:
+        dom = Domain(model, 0, 1, pairs=(np.array([0], np.int64), np.array([1], np.int64))) if stage is None or fresh \
+            else stage.dom
+        pivot = np.array([1.0, 1.0]) - 0.004 / math.sqrt(2.0)
+        rel = np.array([0.5, 0.5])
+        c, s = math.cos(th), math.sin(th)
+        dom.q[:2, 1] = pivot + [c * rel[0] - s * rel[1], s * rel[0] + c * rel[1]]
+        dom.q[2, 1] = th
+        if stage is None or fresh:
+            stage = ContactStage(model, dom)
+        ctx = types.SimpleNamespace(dt=1e-5, step=0, ledger=np.zeros(3), work=np.zeros(5), penetration=0.0, deepest=0.0,
+                                    unresisted=0.0, max_unresisted=0.0)
+        stage(ctx)
+        out.append((th, stage.contrib[1].copy(), dom.q[:2, 1] - dom.q[:2, 0], ctx.unresisted,
+                    polygon_overlap(stage.vcur, stage.tcur, 0, 4, 4, 4)))
+    return out
+
+
+@pytest.mark.parametrize("fresh", [True, False])
+def test_two_squares_turning_corner_on_corner_keep_a_contact_that_pushes_them_apart(fresh):
+    """Over +-60 degrees of A's turn about the touching corners, the polygons overlap (0.004 along
+    the diagonal at 0, less as A turns) and at every angle some contact carries that overlap
+    (no unresisted overlap beyond round-off) and pushes A away from B."""
+    for th, f, arm, unresisted, sat in _rotating_pair(np.linspace(-1.05, 1.05, 43), fresh):
+        assert sat > 0.0
+        assert unresisted <= 1e-12, (th, unresisted, sat)
+        assert f[0] * arm[0] + f[1] * arm[1] > 0.0, th
+
+
+def test_polygon_overlap_of_squares_by_hand():
+    """Unit squares offset by (1 - d, 0.3): they overlap by d along x; 0.2 apart: -0.2; turned 45
+    degrees about their centres' line, a square's corner 0.05 into a face: 0.05."""
+    for dd in (0.001, 0.01, 0.1):
+        _, _, _, _, vcur, tcur = scene([square(0.0, 0.0), square(1.0 - dd, 0.3)])
+        assert polygon_overlap(vcur, tcur, 0, 4, 4, 4) == pytest.approx(dd, abs=1e-14)
+    _, _, _, _, vcur, tcur = scene([square(0.0, 0.0), square(1.2, 0.3)])
+    assert polygon_overlap(vcur, tcur, 0, 4, 4, 4) == pytest.approx(-0.2, abs=1e-14)
+    h = math.sqrt(0.5)
+    diamond = np.array([[0.5 - 0.05, 0.0], [0.5 - 0.05 + h, -h], [0.5 - 0.05 + 2 * h, 0.0], [0.5 - 0.05 + h, h]])
+    _, _, _, _, vcur, tcur = scene([square(0.0, 0.0), diamond])
+    assert polygon_overlap(vcur, tcur, 0, 4, 4, 4) == pytest.approx(0.05, abs=1e-14)
+
+
+def test_an_overlap_no_contact_carries_is_reported_by_pair():
+    _, _, voff, _, vcur, tcur = scene([square(0.0, 0.0), square(0.99, 0.3), square(5.0, 0.0)])
+    radius = np.full(3, math.sqrt(0.5))
+    pa, pb = np.array([0, 0], np.int64), np.array([1, 2], np.int64)
+    worst, pair = unresisted_overlap(vcur, tcur, voff, radius, pa, pb, np.zeros(2))
+    assert pair == 0 and worst == pytest.approx(0.01 / (2 * math.sqrt(0.5)), rel=1e-12)
+    worst, pair = unresisted_overlap(vcur, tcur, voff, radius, pa, pb, np.array([0.01, 0.0]))
+    assert worst <= 1e-14 * 0.01  # the contact carries it
+
+
+def _convex(points):
+    from scipy.spatial import ConvexHull
+    h = ConvexHull(points)
+    return points[h.vertices]  # CCW in 2D
+
+
+def _width(P):
+    """The convex polygon's smallest width (over its edge normals)."""
+    t = np.roll(P, -1, axis=0) - P
+    n = np.stack([t[:, 1], -t[:, 0]], axis=1) / np.hypot(*t.T)[:, None]
+    proj = P @ n.T
+    return float((proj.max(axis=0) - proj.min(axis=0)).min())
+
+
+@settings(max_examples=300, deadline=None, derandomize=True)
+@given(st.integers(0, 2 ** 31 - 1), st.floats(0.0, 2 * math.pi), st.floats(1e-4, 0.02))
+def test_random_convex_pairs_in_shallow_overlap_find_contacts_that_carry_it(seed, direction, dd):
+    """Random convex polygons (hulls of 3 to 9 random points, no slivers), B brought from touching A
+    along a random direction dd of the smaller width further in (and less than a fifth of the
+    shortest edge), detected afresh: some vertex is inside, takes an edge it stays on, and the
+    deepest delta_n carries the polygons' overlap. (Deeper, edges can cross past each other, and
+    the polygons overlap more than any vertex is deep, up to crossing without a vertex inside
+    either: a vertex-to-edge method must see contacts while they are shallow, which the time step
+    ensures and the overlap check watches.)"""
+    rng = np.random.default_rng(seed)
+    A = _convex(rng.uniform(-1, 1, (rng.integers(3, 10), 2)))
+    B = _convex(rng.uniform(-1, 1, (rng.integers(3, 10), 2)))
+    if min(_width(A), _width(B)) < 0.1:
+        return
+    u = np.array([math.cos(direction), math.sin(direction)])
+    # slide B along u until the two just touch (bisection on the SAT overlap), then dd further in
+    def sat(shift):
+        _, _, _, _, vc, tc = scene([A, B + shift * u])
+        return polygon_overlap(vc, tc, 0, len(A), len(A), len(B))
+    lo, hi = 0.0, 6.0
+    for _ in range(80):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if sat(mid) > 0 else (lo, mid)
+    size = min(_width(A), _width(B))
+    shift = hi - dd * size
+    shortest = min(np.hypot(*(np.roll(P, -1, axis=0) - P).T).min() for P in (A, B))
+    if dd * size > 0.2 * shortest:  # deeper than a fifth of an edge: edges may cross past each other
+        return
+    model_vertices = [A, B + shift * u]
+    _, _, voff, elen, vcur, tcur = scene(model_vertices)
+    ov = polygon_overlap(vcur, tcur, 0, len(A), len(A), len(B))
+    if ov <= 1e-9 * size:  # the slide along u met a sliver: not a shallow overlap
+        return
+    # every vertex inside the other polygon takes a contact edge; the deepest delta_n among them
+    # must carry the polygons' overlap
+    deepest, inside = 0.0, False
+    for (oX, nX, oY, nY) in ((0, len(A), len(A), len(B)), (len(A), len(B), 0, len(A))):
+        for k in range(oX, oX + nX):
+            if min(depth(vcur, tcur, j, *vcur[k]) for j in range(oY, oY + nY)) > 0:
+                inside = True
+                e = entry_edge(vcur, tcur, elen, oX, nX, k, oY, nY, 0.01 * size)
+                assert e >= 0
+                assert keeps_edge(vcur, tcur, elen, e, *vcur[k], 1e-12, 0.01 * size)
+                deepest = max(deepest, depth(vcur, tcur, e, *vcur[k]))
+    if not inside:
+        # two corners whose edges cross with neither vertex inside (1 case in 2000 here): beyond
+        # any vertex-to-edge method (UDEC rounds corners for it); the overlap check reports it
+        return
+    assert deepest >= ov * (1 - 1e-9) - 1e-12, (deepest, ov)

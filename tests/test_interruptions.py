@@ -20,10 +20,11 @@ from conftest import DATA, MPIRUN, run_mpi
 
 pytestmark = pytest.mark.mpi
 WALL = DATA / "mpi_wall.toml"
-# dt 1e-4 s: 13000 steps (1.3 s, before the wall's bricks leave the footing) take seconds, long
+# dt 1e-4 s: 10000 steps (1.0 s, before the heap presses soft corners 0.25 deep into the
+# footing) take seconds, long
 # enough to be interrupted three times
-RUN = ["--dt", "1e-4", "--steps", "13000"]
-RESTART = ["--steps", "13000"]  # a restart keeps the checkpoint's dt
+RUN = ["--dt", "1e-4", "--steps", "10000"]
+RESTART = ["--steps", "10000"]  # a restart keeps the checkpoint's dt
 
 
 def launch(n, tmp_path, *extra):
@@ -107,7 +108,7 @@ def test_a_chain_of_interruptions_ends_in_every_frame_bitwise(tmp_path):
     d.communicate(timeout=120)
     gone(pids.values())
     third = checkpoint_step(ckpt)
-    assert third >= second + 2000 and third < 13000
+    assert third >= second + 2000 and third < 10000
 
     r = run_mpi(1, WALL, "--out", out, "--restart", ckpt, *RESTART, cwd=tmp_path)  # 5. to the end, serial
     assert r.returncode == 0, r.stderr
@@ -116,7 +117,7 @@ def test_a_chain_of_interruptions_ends_in_every_frame_bitwise(tmp_path):
     with h5py.File(ref / "w.h5") as x, h5py.File(out) as y:
         assert y.attrs["status"] == "complete" and y.attrs["missing_frames"] == 0
         steps = y["frames/step"][()]
-        assert np.array_equal(steps, np.append(np.arange(0, 13000, 150), 13000)), steps  # every frame, and the last
+        assert np.array_equal(steps, np.append(np.arange(0, 10000, 150), 10000)), steps  # every frame, and the last
         assert np.array_equal(x["frames/step"][()], steps)
         for k in ("time", "position", "rotation", "velocity", "vertices"):
             assert np.array_equal(x["frames/" + k][()].view(np.uint64), y["frames/" + k][()].view(np.uint64)), k

@@ -37,6 +37,7 @@ class Watch:
     step: float         # largest vertex move in one step
     requested: bool     # a bond retired last step
     deepest: float      # deepest contact penetration of last step / the smaller block's size
+    unresisted: float   # largest overlap of two polygons no contact resists / the smaller block's size
 
     def due(self, margin):
         return self.drift > 0.5 * margin or self.requested
@@ -64,8 +65,8 @@ class ContactRebuild:
         self.migrations = 0   # blocks that changed rank
         self.time = 0.0       # wall time spent rebuilding
         self.time_broad = 0.0  # of which in the broad phase
-        self._local = np.zeros(4)
-        self._glob = np.zeros(4)
+        self._local = np.zeros(5)
+        self._glob = np.zeros(5)
         self._bonded = (None, None, None)  # (holding mask, bonded keys, bond graph) of the last rebuild
         self.qref = None      # (3, n_own) positions of own blocks at the last broad phase
         self.radius = None    # (n_own,) their bounding radii
@@ -85,12 +86,13 @@ class ContactRebuild:
         loc[1] = max_step(dom.v, self.radius, dom.n_own, ctx.dt)
         loc[2] = float(ctx.rebuild_requested)
         loc[3] = ctx.deepest
+        loc[4] = ctx.unresisted
         if self.comm.size > 1:
             self.comm.Allreduce(loc, self._glob, op=MPI.MAX)
             g = self._glob
         else:
             g = loc
-        return Watch(float(g[0]), float(g[1]), bool(g[2] > 0), float(g[3]))
+        return Watch(float(g[0]), float(g[1]), bool(g[2] > 0), float(g[3]), float(g[4]))
 
     def decompose(self, q):
         """New owner of every block (migration, and re-balancing when needed)."""

@@ -137,3 +137,15 @@ def too_deep(depth, pair, limit, ctx):
         f"{depth:.3g} of the smaller block's size, beyond the limit {limit:g} ([checks] penetration): the "
         "contact is too soft for this impact or load (raise [contact] kn or penalty, or the blocks' E)",
         step=ctx.step, blocks=pair or ())
+
+
+MISSED = 0.2  # an overlap no contact resists may reach this fraction of [checks] penetration
+
+
+def missed_overlap(depth, pair, limit, ctx):
+    where = f"blocks {pair[0]} and {pair[1]}" if pair else "two blocks"
+    return InstabilityError(
+        f"instability at step {ctx.step} (t = {ctx.time:.6g} s): {where} overlap by {depth:.3g} of the smaller "
+        f"block's size more than their contacts resist (limit {limit:g}, a fifth of [checks] penetration): the "
+        "contact detection missed them (the polygons' overlap is checked from their vertices)",
+        step=ctx.step, blocks=pair or ())

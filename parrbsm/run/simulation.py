@@ -26,7 +26,7 @@ from ..parallel.domain import Domain
 from ..parallel.rebuild import ContactRebuild
 from ..parallel.state import DOMAIN, allgather_columns, gather_states, local_states, restore
 from ..physics.stage import State
-from .checks import StabilityCheck, characteristic_energy, too_deep, too_fast
+from .checks import MISSED, StabilityCheck, characteristic_energy, missed_overlap, too_deep, too_fast
 from .dt import choose_dt
 from .output_stage import OutputStage
 from .pipeline import Pipeline, build_pipeline
@@ -66,6 +66,8 @@ class Context:
     stop: bool = False        # a stop signal reached some rank (set by the checks' reduction)
     penetration: float = 0.0  # deepest contact overlap so far / the smaller block's size (local)
     deepest: float = 0.0      # this step's deepest overlap (local)
+    unresisted: float = 0.0   # this step's largest polygon overlap no contact resists (local)
+    max_unresisted: float = 0.0  # and its largest so far
     rebuild_requested: bool = False  # a bond retired: new contact pairs at the next step
 
     name = "run"
@@ -323,6 +325,11 @@ class Simulation:
             mine = contact.deep_pair if ctx.deepest == w.deepest else None
             pairs = self.comm.allgather(mine) if self.comm.size > 1 else [mine]
             raise too_deep(w.deepest, next((p for p in pairs if p), None), limit, ctx)
+        if w.unresisted > MISSED * limit:
+            contact = self.pipeline.stage("contacts")
+            mine = contact.missed_pair if ctx.unresisted == w.unresisted else None
+            pairs = self.comm.allgather(mine) if self.comm.size > 1 else [mine]
+            raise missed_overlap(w.unresisted, next((p for p in pairs if p), None), MISSED * limit, ctx)
         if w.due(margin):
             t0 = _time.perf_counter()
             broad0 = self.rebuild.time_broad
@@ -401,13 +408,18 @@ class Simulation:
                 breaks = [b for part in self.comm.allgather(breaks) for b in part]
             if self.writer.is_master:
                 self.writer.write_breaks(sorted(breaks), self.model)
+        deepest, unresisted = self.ctx.penetration, self.ctx.max_unresisted
+        if self.comm.size > 1:
+            deepest, unresisted = (self.comm.allreduce(x, op=MPI.MAX) for x in (deepest, unresisted))
         self.writer.close("complete", wall_time=wall, setup_time=self.setup_time, steps=self.nsteps,
-                          balance_error=self.pipeline.stage("checks").max_error)
+                          balance_error=self.pipeline.stage("checks").max_error, max_penetration=deepest,
+                          max_unresisted_overlap=unresisted)
 
     def _summary(self, wall, status):
-        penetration = self.ctx.penetration
+        penetration, unresisted = self.ctx.penetration, self.ctx.max_unresisted
         if self.comm.size > 1:
             penetration = self.comm.allreduce(penetration, op=MPI.MAX)
+            unresisted = self.comm.allreduce(unresisted, op=MPI.MAX)
         check = self.pipeline.stage("checks")
         reb = self.rebuild
         timing = timing_table(self.comm, self.timer, wall) if self.timer is not None else None
@@ -420,7 +432,8 @@ class Simulation:
                           max_penetration=penetration, setup_time=self.setup_time, timing=timing,
                           phases=dict(self.timer.seconds) if self.timer is not None else None,
                           rebuilds=reb.count if reb else 0,
-                          free_edges=len(self.model.vertices) - 2 * self.model.bonds.count)
+                          free_edges=len(self.model.vertices) - 2 * self.model.bonds.count,
+                          max_unresisted=unresisted, contacts=self.rebuild is not None)
 
 
 def run_case(case, comm=None, **options):

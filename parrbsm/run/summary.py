@@ -28,6 +28,8 @@ class RunSummary:
     phases: dict = None           # this rank's seconds per phase (--timing)
     rebuilds: int = 0             # contact rebuilds (broad phases)
     free_edges: int = 0           # block edges no bond carries (the scene's free surface and joints)
+    max_unresisted: float = 0.0   # largest polygon overlap no contact resisted / the smaller block's size
+    contacts: bool = False        # whether the scene has the contact stage
 
     @property
     def block_steps_per_s(self):
@@ -36,6 +38,9 @@ class RunSummary:
     def line(self):
         out = f" -> {self.output}" if self.output else ""
         moved = f", {self.migrations} block migrations" if self.migrations else ""
+        if self.contacts:  # both as fractions of the smaller block's size, over the run
+            moved += (f", deepest contact {self.max_penetration:.3g}, unresisted overlap "
+                      f"{self.max_unresisted:.2g}")
         return (f"parrbsm {self.name}: {self.status}, {self.steps} steps, dt = {self.dt:.4g} s "
                 f"(bound {self.dt_bound:.4g} s), wall {self.wall:.2f} s, "
                 f"{self.block_steps_per_s:.3g} block-steps/s, {self.blocks} blocks, {self.bonds} bonds, "

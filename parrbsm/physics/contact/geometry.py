@@ -17,10 +17,11 @@ corner rounding): a contact keeps its edge while the vertex stays within eps of 
 within r = 1% of the block size of the edge's ends, its stiffness tapering linearly from full at
 r inside an end to zero at r outside (half at the end itself), so a vertex passing from an edge to
 the next collinear one, or off a corner, hands its force over continuously; a new contact takes
-the shallowest edge, except that near a corner of B (several edges within 1% of the block size of
-the shallowest) the edge most antiparallel to one of A's edges at the vertex wins, so faces meet
-faces: two aligned blocks touching corner on corner press on their common face and are never
-pushed apart through the edge they only graze.
+the shallowest of the edges its foot lies on and along whose normal the two polygons overlap
+least (so that pushing it out there frees the blocks), except that near a corner of B (several edges within 1%
+of the block size of the shallowest) the edge most antiparallel to one of A's edges at the vertex
+wins, so faces meet faces: two aligned blocks touching corner on corner press on their common face
+and are never pushed apart through the edge they only graze.
 """
 
 import math
@@ -90,22 +91,73 @@ def end_taper(u, length, corner):
     return min(1.0, max(0.0, taper)), side
 
 
+@njit(cache=True, inline="always")
+def foot_on(vcur, tcur, elen, j, mx, my, corner):
+    """Whether the foot of m on edge j lies within `corner` of the edge (what keeps_edge keeps)."""
+    u = (mx - vcur[j, 0]) * tcur[j, 0] + (my - vcur[j, 1]) * tcur[j, 1]
+    return not (u < -corner or u > elen[j] + corner)
+
+
+@njit(cache=True, inline="always")
+def _axis_overlap(vcur, tcur, j, oA, nA, oB, nB):
+    """Overlap of the projections of A and B on edge j's normal n_j = (t_y, -t_x): how far one
+    must move along n_j to free the other."""
+    nx, ny = tcur[j, 1], -tcur[j, 0]
+    amin, amax, bmin, bmax = np.inf, -np.inf, np.inf, -np.inf
+    for k in range(oA, oA + nA):
+        s = vcur[k, 0] * nx + vcur[k, 1] * ny
+        amin, amax = min(amin, s), max(amax, s)
+    for k in range(oB, oB + nB):
+        s = vcur[k, 0] * nx + vcur[k, 1] * ny
+        bmin, bmax = min(bmin, s), max(bmax, s)
+    return min(amax, bmax) - max(amin, bmin)
+
+
 @njit(cache=True)
 def entry_edge(vcur, tcur, elen, oA, nA, k, oB, nB, corner):
-    """Edge of B for a new contact of vertex k of A (inside B): the shallowest edge, except that
-    among edges within `corner` of the shallowest the one that faces an edge of A at the vertex
-    (antiparallel, weighted by how much of that edge of A lies along it) wins. A vertex at B's
-    corner is thus never pushed out through the neighbouring edge it only grazes."""
+    """Edge of B for a new contact of vertex k of A (inside B), in three sieves:
+    1. the edges the vertex's foot lies on (else keeps_edge would let go at once, and no force
+       would ever act on a vertex deep inside);
+    2. of those, the edges along whose normal the two polygons overlap least (_axis_overlap),
+       within `corner`: pushing the vertex out there frees the blocks. A vertex deep across one
+       face but just under the next edge (the crown hinge of an arch) goes out through the face,
+       not through the edge it sits under, since the blocks overlap along that edge's normal by
+       the whole block;
+    3. of those, the shallowest for the vertex, except that among edges within `corner` of it the
+       one that faces an edge of A at the vertex (antiparallel, weighted by how much of that edge
+       of A lies along it) wins: a vertex at B's corner is never pushed out through the
+       neighbouring edge it only grazes.
+    A sieve that would leave nothing is skipped."""
     mx, my = vcur[k, 0], vcur[k, 1]
     kp = oA + (k - oA - 1) % nA
     kn = oA + (k - oA + 1) % nA
+    on_any = False
+    for j in range(oB, oB + nB):
+        on_any = on_any or foot_on(vcur, tcur, elen, j, mx, my, corner)
+    # sieve 2 without projecting the polygons on every edge: the overlap along n_j is at least the
+    # vertex's depth there, so only edges no deeper than the shallowest edge's overlap can win
+    j0, d0 = -1, np.inf
+    for j in range(oB, oB + nB):
+        if foot_on(vcur, tcur, elen, j, mx, my, corner) or not on_any:
+            d = depth(vcur, tcur, j, mx, my)
+            if d < d0:
+                j0, d0 = j, d
+    bound = _axis_overlap(vcur, tcur, j0, oA, nA, oB, nB) + corner
+    omin = np.inf
+    for j in range(oB, oB + nB):
+        if (foot_on(vcur, tcur, elen, j, mx, my, corner) or not on_any) and depth(vcur, tcur, j, mx, my) <= bound:
+            omin = min(omin, _axis_overlap(vcur, tcur, j, oA, nA, oB, nB))
     dmin = np.inf
     for j in range(oB, oB + nB):
-        dmin = min(dmin, depth(vcur, tcur, j, mx, my))
+        if (foot_on(vcur, tcur, elen, j, mx, my, corner) or not on_any) and depth(vcur, tcur, j, mx, my) <= bound \
+                and _axis_overlap(vcur, tcur, j, oA, nA, oB, nB) <= omin + corner:
+            dmin = min(dmin, depth(vcur, tcur, j, mx, my))
     best, score, bestd = -1, -np.inf, np.inf
     for j in range(oB, oB + nB):
+        if not (foot_on(vcur, tcur, elen, j, mx, my, corner) or not on_any):
+            continue
         d = depth(vcur, tcur, j, mx, my)
-        if d > dmin + corner:
+        if d > dmin + corner or d > bound or _axis_overlap(vcur, tcur, j, oA, nA, oB, nB) > omin + corner:
             continue
         tx, ty = tcur[j, 0], tcur[j, 1]
         # facing: A's edge into k runs along t_kp, B's edge must run against it (and so for k's own)
@@ -125,6 +177,8 @@ def entry_edge(vcur, tcur, elen, oA, nA, k, oB, nB, corner):
 def keeps_edge(vcur, tcur, elen, e, mx, my, eps, corner):
     """Whether vertex m (mx, my) stays in contact with edge e: within eps of the edge's line on the
     inside, and its foot within `corner` of the edge's ends."""
+    # written out, not as depth(...) > -eps and foot_on(...): that form costs the contact kernel
+    # 80% more (measured on the 1e4-block heap of bench_contacts.py, numba 0.68)
     d = depth(vcur, tcur, e, mx, my)
     u = (mx - vcur[e, 0]) * tcur[e, 0] + (my - vcur[e, 1]) * tcur[e, 1]
     return not (d <= -eps or u < -corner or u > elen[e] + corner)
@@ -152,3 +206,23 @@ def gap(vcur, e, anchor, tx, ty, mx, my):
     """(delta_n, delta_s) of vertex m against edge e from its anchor c = b1 + anchor t."""
     cx, cy = vcur[e, 0] + anchor * tx, vcur[e, 1] + anchor * ty
     return (my - cy) * tx - (mx - cx) * ty, (mx - cx) * tx + (my - cy) * ty
+
+
+
+@njit(cache=True)
+def polygon_overlap(vcur, tcur, oA, nA, oB, nB):
+    """Depth of overlap of two convex polygons from their vertices alone (separating axis theorem):
+    the smallest overlap of their projections on any edge normal of either, the distance one must
+    move to free the other. <= 0: they are apart. Independent of the contacts' edge choices and
+    histories: the check that a contact was not missed."""
+    d = np.inf
+    for j in range(oA, oA + nA):
+        d = min(d, _axis_overlap(vcur, tcur, j, oA, nA, oB, nB))
+        if d <= 0.0:
+            return d
+    for j in range(oB, oB + nB):
+        d = min(d, _axis_overlap(vcur, tcur, j, oA, nA, oB, nB))
+        if d <= 0.0:
+            return d
+    return d
+

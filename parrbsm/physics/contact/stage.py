@@ -14,7 +14,7 @@ import numpy as np
 from numba import njit
 
 from ..stage import PairState, Stage, State, slot_ranges
-from .geometry import end_taper, find_edge, gap, keeps_edge, place_vertices, tributary_length
+from .geometry import end_taper, find_edge, gap, keeps_edge, place_vertices, polygon_overlap, tributary_length
 from .law import coulomb_law, stored_energy
 from .parameters import pair_springs
 
@@ -31,10 +31,11 @@ def stored_shear(vcur, tcur, elen, oA, nA, k, e, fs, ks, thickness, corner):
 
 @njit(cache=True)
 def contact_forces(q, v, vcur, tcur, elen, voff, radius, pa, pb, pslot, hedge, hanchor, hforce, hshear,
-                   mat, pkn, pks, pmeff, tan_phi, coh, xi, thickness, dt, eps, corner, contrib, work):
+                   mat, pkn, pks, pmeff, tan_phi, coh, xi, thickness, dt, eps, corner, contrib, work, pdepth):
     """Vertex-to-edge contact forces of every candidate pair into contrib[2p] (on a) and
     contrib[2p + 1] (on b); updates the history (edge, anchor, forces) per vertex slot. Edge
-    indices in the history are the domain's vertex indices of the edge's first vertex.
+    indices in the history are the domain's vertex indices of the edge's first vertex; pdepth[p]
+    gets the pair's deepest delta_n (0 without a contact).
     Returns (elastic energy, dissipated energy this step, number of active contacts, deepest
     penetration delta_n / (2 R) of the smaller block of its pair, that pair's index)."""
     energy = 0.0
@@ -51,6 +52,7 @@ def contact_forces(q, v, vcur, tcur, elen, voff, radius, pa, pb, pslot, hedge, h
         slot = pslot[p]
         nc = 0
         ktot = 0.0
+        pdepth[p] = 0.0
         for side in range(2):
             A, B = (a, b) if side == 0 else (b, a)
             oA, nA = voff[A], voff[A + 1] - voff[A]
@@ -129,6 +131,7 @@ def contact_forces(q, v, vcur, tcur, elen, voff, radius, pa, pb, pslot, hedge, h
             en, es = stored_energy(dn, ds, Kn, Ks)
             energy += en
             if dn > 0.0:
+                pdepth[p] = max(pdepth[p], dn)
                 rel = dn / (2.0 * min(radius[a], radius[b]))
                 if rel > deepest:
                     deepest, deep_pair = rel, p
@@ -149,6 +152,28 @@ def contact_forces(q, v, vcur, tcur, elen, voff, radius, pa, pb, pslot, hedge, h
             contrib[ib, 1] -= fy
             contrib[ib, 2] -= (mx - q[0, B]) * fy - (my - q[1, B]) * fx
     return energy, lost, active, deepest, deep_pair
+
+
+OVERLAP_EVERY = 10  # steps between checks of the contacts against the polygons (each costs ~1.5 steps)
+
+
+@njit(cache=True)
+def unresisted_overlap(vcur, tcur, voff, radius, pa, pb, pdepth):
+    """The check of the contacts against the polygons themselves: per candidate pair, the overlap
+    of the two polygons (polygon_overlap, from the vertices alone) less the deepest delta_n its
+    contacts carry; returns the largest / (2 R) of the smaller block, and its pair. Where the
+    contacts hold every vertex on the right edge this is <= 0 (a contact's delta_n along its
+    edge's normal is at least the polygons' overlap); a vertex held by the wrong edge, or by none,
+    shows as an overlap no force resists."""
+    worst, pair = 0.0, -1
+    for p in range(pa.size):
+        a, b = pa[p], pb[p]
+        d = polygon_overlap(vcur, tcur, voff[a], voff[a + 1] - voff[a], voff[b], voff[b + 1] - voff[b])
+        if d > pdepth[p]:
+            rel = (d - pdepth[p]) / (2.0 * min(radius[a], radius[b]))
+            if rel > worst:
+                worst, pair = rel, p
+    return worst, pair
 
 
 class ContactStage(Stage):
@@ -197,6 +222,9 @@ class ContactStage(Stage):
         self.count = 0
         self.deepest = 0.0  # this step's deepest penetration / (2 R) of the smaller block
         self.deep = -1      # and the index of its pair
+        self.pdepth = np.zeros(self.pa.size)  # each pair's deepest delta_n this step
+        self.unresisted = 0.0  # this step's largest overlap no contact carries / (2 R), and its pair
+        self.missed = -1
 
     def describe(self):
         return (f"contacts: vertex-to-edge, Coulomb friction, {self.pa.size} candidate pairs here "
@@ -209,7 +237,13 @@ class ContactStage(Stage):
         e, lost, n, self.deepest, self.deep = contact_forces(
             d.q, d.v, self.vcur, self.tcur, self.elen, self.voff, self.radius, self.pa, self.pb, self.pslot,
             self.hedge, self.hanchor, self.hforce, self.hshear, self.mat, self.pkn, self.pks, self.pmeff,
-            t.tan_phi, t.cohesion, t.xi, self.thickness, ctx.dt, self.eps, self.corner, self.contrib, self.work)
+            t.tan_phi, t.cohesion, t.xi, self.thickness, ctx.dt, self.eps, self.corner, self.contrib, self.work,
+            self.pdepth)
+        if ctx.step % OVERLAP_EVERY == 0:
+            self.unresisted, self.missed = unresisted_overlap(self.vcur, self.tcur, self.voff, self.radius, self.pa,
+                                                              self.pb, self.pdepth)
+        ctx.unresisted = self.unresisted
+        ctx.max_unresisted = max(ctx.max_unresisted, self.unresisted)
         ctx.ledger[1] += e
         ctx.work[3] -= lost  # friction, dashpots, the shear springs of cohesive contacts that open
         self.count = n
@@ -222,6 +256,12 @@ class ContactStage(Stage):
         """Global ids of the pair with this step's deepest penetration (None without one)."""
         g = self.dom.gid
         return (int(g[self.pa[self.deep]]), int(g[self.pb[self.deep]])) if self.deep >= 0 else None
+
+    @property
+    def missed_pair(self):
+        """Global ids of the pair with this step's largest unresisted overlap (None without one)."""
+        g = self.dom.gid
+        return (int(g[self.pa[self.missed]]), int(g[self.pb[self.missed]])) if self.missed >= 0 else None
 
     def strongest(self, gids, n=2):
         """(force, label) of the n strongest contacts touching the blocks gids (instability reports)."""
