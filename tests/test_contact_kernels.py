@@ -374,7 +374,9 @@ def test_contact_forces_of_a_half_offset_face_contact(contact, kn):
     assert stage.count == 2
     # energy: two springs of K_n = k_n t 0.25, each 0.5 K_n dn^2
     assert ctx.ledger[1] == pytest.approx(2 * 0.5 * kn * 0.5 * 0.25 * DEPTH ** 2, rel=2e-14)  # measured 1.8e-15
-    assert not ctx.work.any()  # nothing dissipated: no slip, restitution 1
+    # formed overlapping and at rest: nothing put it there, so its energy is booked as the
+    # contacts' work (the jump, so that the balance holds); nothing else (no slip, restitution 1)
+    assert ctx.work[3] == pytest.approx(ctx.ledger[1], rel=1e-14) and not ctx.work[[0, 1, 2, 4]].any()
     # dn / (2 R), R = sqrt(1/2): measured 8.9e-16 relative, the depth's own rounding
     assert ctx.deepest == pytest.approx(DEPTH / (2 * math.sqrt(0.5)), rel=1e-14)
 

@@ -320,3 +320,36 @@ def test_a_joint_through_a_voronoi_mass_follows_the_cells_it_crosses():
     c = whole.centroid
     crossing = _crosses_polyline(c[whole.bonds.a], c[whole.bonds.b], np.array([[0.0, 0.2], [2.0, 0.8]]))
     assert removed == crossing.sum()
+
+
+SLIDE = box(-2.0, -0.5, 4.0, 0.5) + box(0.0, 0.0, 0.4, 0.2) + """
+[materials.rock]
+E = 1.0e8
+nu = 0.2
+rho = 2500.0
+[contact]
+friction = 30.0
+[gravity]
+g = [0.0, -9.81]
+[[fixed]]
+select = { box = [-3.0, -1.0, 3.0, -0.1] }
+[[initial_velocity]]
+select = { box = [-0.1, -0.01, 0.5, 0.3] }
+velocity = [2.0, 0.0]
+[time]
+end_time = 0.6
+"""
+
+
+def test_the_contact_ledger_closes_to_second_order_in_dt():
+    """A block thrown along a fixed base: 400 J of kinetic energy go into friction as it skids to
+    rest. The per-slot trapezoid ledger (contact/stage.py) is second order: the balance error at
+    the automatic dt is 2.5e-4 of the largest energy and halving dt divides it by 5.6, then 3.3
+    (measured; the first-order F_s x slip booking before it gave 2.6e-4, 1.3e-4, 6.6e-5)."""
+    case = parse_case(SLIDE, "slide.toml")
+    auto = run_case(case, out=False, quiet=True)
+    assert auto.balance_error <= 1e-3
+    errors = [run_case(case, out=False, quiet=True, dt=auto.dt * f).balance_error for f in (1.0, 0.5, 0.25)]
+    assert errors[0] == auto.balance_error
+    assert errors[1] <= errors[0] / 3 and errors[2] <= errors[1] / 2.5, errors
+    assert abs(auto.energies[5]) == pytest.approx(0.5 * 2500 * 0.08 * 2.0 ** 2, rel=1e-3)  # all into friction

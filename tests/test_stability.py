@@ -137,12 +137,14 @@ def test_contact_bound_holds_for_the_contacts_that_form():
         if step % 500 != 499 or contact.count == 0:
             continue
         most = max(most, contact.count)
-        saved = [a.copy() for a in (contact.hedge, contact.hanchor, contact.hforce, contact.hshear)]
+        history = (contact.hedge, contact.hanchor, contact.hforce, contact.hshear, contact.hdn, contact.hds,
+                   contact.htan, contact.henergy, ctx.work, ctx.ledger)
+        saved = [a.copy() for a in history]
         q0 = dom.q.copy()
 
         def force(q):
             dom.q[:] = q
-            for a, b in zip((contact.hedge, contact.hanchor, contact.hforce, contact.hshear), saved):
+            for a, b in zip(history, saved):  # the probe is not a step: histories and ledger stay
                 a[:] = b
             contact(ctx)
             f = np.zeros((3, n))
@@ -158,6 +160,8 @@ def test_contact_bound_holds_for_the_contacts_that_form():
             K[:, col] = -(force(qp) - force(qm))[free] / (2 * h)
         force(q0)
         dom.q[:] = q0
+        for a, b in zip(history, saved):
+            a[:] = b
         minv = 1.0 / np.sqrt(model.mass.ravel()[free])
         A = minv[:, None] * 0.5 * (K + K.T) * minv[None, :]
         worst = max(worst, np.linalg.eigvalsh(A).max() / w ** 2)

@@ -25,6 +25,8 @@ import numpy as np
 from .. import __version__
 from ..errors import CaseError, OutputError
 from .paths import ensure_space
+
+FORMAT = 3  # 3: the contacts' ledger history per slot and the run's largest |balance error|
 from ..physics.stage import PairState, State
 
 
@@ -84,7 +86,7 @@ def _state_bytes(states):
 
 def _write(part, states, scalars, case, comm, chain):
     with h5py.File(part, "w") as h5:
-        h5.attrs.update({"parrbsm_checkpoint": 2, "version": __version__, "case_text": case["text"],
+        h5.attrs.update({"parrbsm_checkpoint": FORMAT, "version": __version__, "case_text": case["text"],
                          "case_name": case["name"], "ranks": comm.size, **scalars,
                          "sha256": state_digest(states, scalars), "chain": chain})
         root = h5.create_group("states")
@@ -116,7 +118,7 @@ def read_checkpoint(path, case):
         raise CaseError("command line", "--restart", f"no checkpoint {path}")
     try:
         with h5py.File(path, "r") as h5:
-            if h5.attrs.get("parrbsm_checkpoint") != 2:
+            if h5.attrs.get("parrbsm_checkpoint") != FORMAT:
                 raise CaseError("command line", "--restart", f"{path} is not a parrbsm checkpoint "
                                 "(or one of an older version)")
             text = h5.attrs["case_text"]

@@ -59,7 +59,11 @@ class Results:
 
     @property
     def energy_error(self):
-        """See energy_error(energies)."""
+        """The run's energy balance error as the solver measured it over every step (the
+        `balance_error` attribute: max |error| / max energy term, see run/checks.py), or, for an
+        output without it, energy_error(energies) over the written rows."""
+        if "balance_error" in self.attrs:
+            return float(self.attrs["balance_error"])
         return energy_error(self.energy)
 
     @property

@@ -525,10 +525,11 @@ def parse_case(text, source="<case>"):
     case["output"] = out
 
     k = c.sub("checks")
-    # contact scenes account friction and dashpot work to first order only: a looser default
+    # contact and fracture scenes: their ledger is second order (contact/stage.py) but hand-overs
+    # and rotations leave ~1e-3 (the collapsing wall 6e-3), so 1e-2; bonded scenes are exact
     loose = bool(case["blocks"]) or not case["geometry"]["bonded"] or bool(case["joints"]) or any(
         m["tensile_strength"] is not None or m["cohesion"] is not None for m in case["materials"].values())
-    tol = 0.15 if loose else 0.05
+    tol = 0.01 if loose else 0.05
     case["checks"] = {"energy_tolerance": tol, "growth_factor": 1e3, "penetration": 0.25}
     if k is not None:
         case["checks"]["energy_tolerance"] = k.number("energy_tolerance", tol, lo=0.0, lo_open=True)

@@ -2,8 +2,8 @@
 
 Balance (leapfrog, exact for a linear system with constant loads):
     E_k^n + E_s^n - (E_k^0 + E_s^0) - (W_ext^n + W_damp^n + W_bc^n + W_contact^n + W_fracture^n) = error^n
-(W_contact: friction, dashpots and opened cohesion of the contacts; W_fracture: the energy of the
-broken springs and the friction on broken Gauss points; both <= 0).
+(W_contact: friction, dashpots and the booked jumps of the contacts' springs, contact/stage.py;
+W_fracture: the energy of the broken springs and the friction on broken Gauss points).
 The run is stopped as unstable (exit 3) when any state is non-finite, when |error| exceeds
 `energy_tolerance` of the largest energy seen, or when 1/2 v^{n-1/2} M v^{n-1/2} + E_s exceeds
 `growth_factor` times the energy put in (E^0 + work of loads and supports): a diverging leapfrog
@@ -41,18 +41,27 @@ class StabilityCheck(Stage):
         self.e0 = None
         self.scale = 0.0
         self.supplied = 0.0
-        self.max_error = 0.0
+        self.max_error = 0.0      # largest running ratio |error^n| / largest energy so far (the stop test)
+        self.max_abs_error = 0.0  # largest |error^n|
         self.values = None
         self.good = good  # (step, time, q, v) of the last checked state
         self.reporters = list(reporters)
 
     def pack(self):  # the running figures of the balance: the same on every rank
         return State(values={"balance": (np.array([np.nan if self.e0 is None else self.e0, self.scale,
-                                                   self.supplied, self.max_error]), "same")})
+                                                   self.supplied, self.max_error, self.max_abs_error]), "same")})
 
     def unpack(self, state):
-        e0, self.scale, self.supplied, self.max_error = (float(x) for x in state.values["balance"])
+        e0, self.scale, self.supplied, self.max_error, self.max_abs_error = (float(x) for x in
+                                                                            state.values["balance"])
         self.e0 = None if math.isnan(e0) else e0
+
+    @property
+    def balance_error(self):
+        """THE energy balance error of a run (summary line, output attribute, Results):
+        max_n |error^n| / max_n (largest energy term at n), over the run so far."""
+        s = max(self.scale, self.floor)
+        return self.max_abs_error / s if s > 0 else 0.0
 
     def describe(self):
         return (f"checks: energy balance (tolerance {self.tolerance:g}), growth x{self.growth:g}, "
@@ -87,6 +96,7 @@ class StabilityCheck(Stage):
             return self._fail(ctx, f"energy grew to {ekp + es:.4g} J, {self.growth:g} times more than was "
                                    f"put in ({self.supplied:.4g} J)")
         self.max_error = max(self.max_error, rel)
+        self.max_abs_error = max(self.max_abs_error, abs(err))
         if ctx.step % self.snapshot_every == 0:
             d = self.dom
             # q, v now hold step n+1; they passed the checks on this step's energies

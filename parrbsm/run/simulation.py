@@ -412,7 +412,7 @@ class Simulation:
         if self.comm.size > 1:
             deepest, unresisted = (self.comm.allreduce(x, op=MPI.MAX) for x in (deepest, unresisted))
         self.writer.close("complete", wall_time=wall, setup_time=self.setup_time, steps=self.nsteps,
-                          balance_error=self.pipeline.stage("checks").max_error, max_penetration=deepest,
+                          balance_error=self.pipeline.stage("checks").balance_error, max_penetration=deepest,
                           max_unresisted_overlap=unresisted)
 
     def _summary(self, wall, status):
@@ -425,7 +425,7 @@ class Simulation:
         timing = timing_table(self.comm, self.timer, wall) if self.timer is not None else None
         return RunSummary(name=self.case["name"], steps=self.nsteps, dt=self.dt, dt_bound=self.dt_bound, wall=wall,
                           blocks=self.model.nblocks, bonds=self.model.bonds.count, ranks=self.comm.size,
-                          balance_error=check.max_error, output=str(self.writer.path) if self.writer else None,
+                          balance_error=check.balance_error, output=str(self.writer.path) if self.writer else None,
                           status=status, energies=check.values, pipeline=self.pipeline,
                           migrations=reb.migrations if reb else 0, rebalances=reb.rebalances if reb else 0,
                           decomposition_time=reb.time if reb else 0.0, dt_source=self.dt_source,

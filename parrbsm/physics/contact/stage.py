@@ -20,22 +20,25 @@ from .parameters import pair_springs
 
 
 @njit(cache=True)
-def stored_shear(vcur, tcur, elen, oA, nA, k, e, fs, ks, thickness, corner):
-    """Elastic energy fs^2 / (2 K_s) of vertex k's shear spring on edge e (tapered)."""
-    Lc = tributary_length(vcur, tcur, elen, oA, nA, k, e)
-    u = (vcur[k, 0] - vcur[e, 0]) * tcur[e, 0] + (vcur[k, 1] - vcur[e, 1]) * tcur[e, 1]
-    f, _ = end_taper(u, elen[e], corner)
-    Ks = ks * thickness * Lc * f
-    return 0.5 * fs * fs / Ks if Ks > 0.0 else 0.0
-
-
-@njit(cache=True)
 def contact_forces(q, v, vcur, tcur, elen, voff, radius, pa, pb, pslot, hedge, hanchor, hforce, hshear,
-                   mat, pkn, pks, pmeff, tan_phi, coh, xi, thickness, dt, eps, corner, contrib, work, pdepth):
+                   hdn, hds, htan, henergy, mat, pkn, pks, pmeff, tan_phi, coh, xi, thickness, dt, eps, corner,
+                   contrib, work, pdepth):
     """Vertex-to-edge contact forces of every candidate pair into contrib[2p] (on a) and
     contrib[2p + 1] (on b); updates the history (edge, anchor, forces) per vertex slot. Edge
     indices in the history are the domain's vertex indices of the edge's first vertex; pdepth[p]
     gets the pair's deepest delta_n (0 without a contact).
+
+    The energy ledger, per slot, in the form exact for the leapfrog (the kinetic energy
+    1/2 v^{n-1/2} M v^{n+1/2} changes by the trapezoid of the forces over x^{n-1} -> x^n): the
+    work the blocks do on the contact over the step is
+        W_in = (F_n^{n-1} + F_n^n)/2 (delta_n^n - delta_n^{n-1}) + (F_t^{n-1} + F_t^n)/2 (delta_s^n - delta_s^{n-1})
+    (F_t: the shear spring's force less the end taper's), and what it did not store,
+    W_in - (E^n - E^{n-1}) with E = K_n delta_n^2/2 + K_s delta_s^2/2, is dissipated: friction
+    (second order in dt, where booking F_s x slip is first order), the dashpots, the changes of
+    K with the contact length, and the energy of a contact formed overlapping or let go loaded
+    (their jumps, booked here). The history (hdn, hds, htan, henergy) is the last evaluation's
+    delta_n, elastic delta_s, F_t and E; a new contact starts from delta_n^{n-1} = delta_n^n +
+    v_n dt (where its vertex was a step ago), unloaded.
     Returns (elastic energy, dissipated energy this step, number of active contacts, deepest
     penetration delta_n / (2 R) of the smaller block of its pair, that pair's index)."""
     energy = 0.0
@@ -76,12 +79,12 @@ def contact_forces(q, v, vcur, tcur, elen, voff, radius, pa, pb, pslot, hedge, h
                     hedge[s] = e  # >= 0: the contact edge; <= -2: the edge that separated them
                 if e < 0:
                     if was >= 0:
-                        if hshear[s] != 0.0:
-                            # a cohesive contact that opens loses its shear spring's energy: to the
-                            # dissipated work, as a bond that breaks (friction alone leaves none)
-                            lost += stored_shear(vcur, tcur, elen, oA, nA, k, was, hshear[s], ks, thickness, corner)
+                        # let go: the last step unloads to zero (the trapezoid to delta = 0) and
+                        # whatever the springs still held is lost (a cohesive contact's shear)
+                        lost += henergy[s] - 0.5 * (hforce[s] * hdn[s] + htan[s] * hds[s])
                         hforce[s] = 0.0
                         hshear[s] = 0.0
+                        hdn[s] = hds[s] = htan[s] = henergy[s] = 0.0
                     continue
                 tx, ty = tcur[e, 0], tcur[e, 1]
                 if coh[ma, mb] == 0.0:
@@ -90,8 +93,10 @@ def contact_forces(q, v, vcur, tcur, elen, voff, radius, pa, pb, pslot, hedge, h
                     if dn <= 0.0:
                         hanchor[s] += ds
                         if was >= 0:
+                            lost += henergy[s] + 0.5 * (hforce[s] * (dn - hdn[s]) + htan[s] * (ds - hds[s]))
                             hforce[s] = 0.0
                             hshear[s] = 0.0
+                        hdn[s], hds[s], htan[s], henergy[s] = dn, 0.0, 0.0, 0.0
                         continue
                 # relative velocity of the material points of A and B at m (v^{n-1/2})
                 rvx = (v[0, A] - v[2, A] * (my - q[1, A])) - (v[0, B] - v[2, B] * (my - q[1, B]))
@@ -102,6 +107,7 @@ def contact_forces(q, v, vcur, tcur, elen, voff, radius, pa, pb, pslot, hedge, h
                 w[5] = rvx * ty - rvy * tx  # relative velocity along the outward normal: separating > 0
                 w[6] = side
                 w[7] = s
+                w[9] = 1.0 if was < 0 else 0.0  # formed this step: no history yet
                 u = (mx - vcur[e, 0]) * tx + (my - vcur[e, 1]) * ty
                 f, rising = end_taper(u, elen[e], corner)
                 w[4] = Lc * f
@@ -117,17 +123,21 @@ def contact_forces(q, v, vcur, tcur, elen, voff, radius, pa, pb, pslot, hedge, h
             A, B = (a, b) if side == 0 else (b, a)
             Kn = kn * thickness * Lc
             Ks = ks * thickness * Lc
-            if Kn <= 0.0:
+            dn, ds0 = gap(vcur, hedge[s], hanchor[s], tx, ty, mx, my)
+            if w[9] > 0.0:  # formed this step: a step ago its vertex was v_n dt further out, unloaded
+                dn_prev, ds_prev, fn_prev, ft_prev, e_prev = dn + vn * dt, ds0, 0.0, 0.0, 0.0
+            else:
+                dn_prev, ds_prev, fn_prev, ft_prev, e_prev = hdn[s], hds[s], hforce[s], htan[s], henergy[s]
+            if Kn <= 0.0:  # tapered out past an edge's end
+                lost += e_prev - 0.5 * (fn_prev * (dn_prev - dn) + ft_prev * (ds_prev - ds0))
                 hforce[s] = 0.0
                 hshear[s] = 0.0
+                hdn[s], hds[s], htan[s], henergy[s] = dn, 0.0, 0.0, 0.0
                 continue
-            dn, ds = gap(vcur, hedge[s], hanchor[s], tx, ty, mx, my)
-            fn, fs, ds, slip, friction, viscous = coulomb_law(dn, ds, vn, Kn, Ks, cfac, tan_phi[ma, mb],
+            fn, fs, ds, slip, friction, viscous = coulomb_law(dn, ds0, vn, Kn, Ks, cfac, tan_phi[ma, mb],
                                                               coh[ma, mb] * thickness * Lc, dt)
-            lost += friction
             if slip != 0.0:
                 hanchor[s] += slip
-            lost -= viscous
             en, es = stored_energy(dn, ds, Kn, Ks)
             energy += en
             if dn > 0.0:
@@ -141,6 +151,10 @@ def contact_forces(q, v, vcur, tcur, elen, voff, radius, pa, pb, pslot, hedge, h
             active += 1
             # the taper's own force along the edge, -dW/du: W = (k_n dn^2 + k_s ds^2) t L_c f / 2
             ft = -0.5 * thickness * (kn * (dn * dn if dn > 0.0 else 0.0) + ks * ds * ds) * w[8]
+            # the ledger (see the docstring): what the blocks put in and the springs did not keep
+            w_in = 0.5 * (fn_prev + fn) * (dn - dn_prev) + 0.5 * (ft_prev + fs - ft) * (ds0 - ds_prev)
+            lost += w_in - (en + es - e_prev)
+            hdn[s], hds[s], htan[s], henergy[s] = dn, ds, fs - ft, en + es
             fx = fn * ty - (fs - ft) * tx
             fy = -fn * tx - (fs - ft) * ty
             ia = 2 * p + (0 if side == 0 else 1)
@@ -205,7 +219,7 @@ class ContactStage(Stage):
         self.margin = model.contact_margin
         self.eps = 1e-9 * model.size
         self.corner = 0.01 * model.size  # "near a corner": within 1% of the block size of two edges
-        self.work = np.zeros((2 * int(counts.max()) if dom.n_local else 1, 9))
+        self.work = np.zeros((2 * int(counts.max()) if dom.n_local else 1, 10))
         self.nglobal = model.nblocks
         plan = dom.pairs
         self.pa, self.pb = plan.a.astype(np.int64), plan.b.astype(np.int64)
@@ -215,6 +229,8 @@ class ContactStage(Stage):
         n = int(self.pslot[-1])
         self.hedge = np.full(n, -1, np.int64)
         self.hanchor, self.hforce, self.hshear = np.zeros(n), np.zeros(n), np.zeros(n)
+        # the ledger's history: last delta_n, elastic delta_s, tangential force and stored energy
+        self.hdn, self.hds, self.htan, self.henergy = np.zeros(n), np.zeros(n), np.zeros(n), np.zeros(n)
         self.contrib, self.csr_ptr, self.csr_slot = plan.contrib, plan.csr_ptr, plan.csr_slot
         self.pkn, self.pks, self.pmeff = pair_springs(self.pa, self.pb, self.mat, self.E, self.nu, self.hsize,
                                                       self.mcon, tab.joint, tab.kn, tab.ks, tab.penalty,
@@ -236,7 +252,8 @@ class ContactStage(Stage):
         place_vertices(d.q, self.vrel, self.voff, self.elen, self.vcur, self.tcur, d.n_local)
         e, lost, n, self.deepest, self.deep = contact_forces(
             d.q, d.v, self.vcur, self.tcur, self.elen, self.voff, self.radius, self.pa, self.pb, self.pslot,
-            self.hedge, self.hanchor, self.hforce, self.hshear, self.mat, self.pkn, self.pks, self.pmeff,
+            self.hedge, self.hanchor, self.hforce, self.hshear, self.hdn, self.hds, self.htan, self.henergy,
+            self.mat, self.pkn, self.pks, self.pmeff,
             t.tan_phi, t.cohesion, t.xi, self.thickness, ctx.dt, self.eps, self.corner, self.contrib, self.work,
             self.pdepth)
         if ctx.step % OVERLAP_EVERY == 0:
@@ -285,7 +302,9 @@ class ContactStage(Stage):
                               np.repeat(self.pa, self.nslot))
         rel = np.where(self.hedge >= 0, self.hedge - self.voff[edge_block], -1)
         pairs = PairState(self.keys, self.nslot, {"edge": rel, "anchor": self.hanchor, "normal_force": self.hforce,
-                                                  "shear_force": self.hshear})
+                                                  "shear_force": self.hshear, "depth": self.hdn,
+                                                  "shear_gap": self.hds, "tangential_force": self.htan,
+                                                  "stored_energy": self.henergy})
         return State(pairs=pairs)
 
     def unpack(self, state):
@@ -308,6 +327,9 @@ class ContactStage(Stage):
         self.hanchor[dst] = hist.slots["anchor"][src]
         self.hforce[dst] = hist.slots["normal_force"][src]
         self.hshear[dst] = hist.slots["shear_force"][src]
+        for name, arr in (("depth", self.hdn), ("shear_gap", self.hds), ("tangential_force", self.htan),
+                          ("stored_energy", self.henergy)):
+            arr[dst] = hist.slots[name][src]
 
     def snapshot(self):
         """Active contacts of own pairs: (blocks gid (n, 2), point, outward normal on the vertex's
