@@ -353,3 +353,44 @@ def test_the_contact_ledger_closes_to_second_order_in_dt():
     assert errors[0] == auto.balance_error
     assert errors[1] <= errors[0] / 3 and errors[2] <= errors[1] / 2.5, errors
     assert abs(auto.energies[5]) == pytest.approx(0.5 * 2500 * 0.08 * 2.0 ** 2, rel=1e-3)  # all into friction
+
+
+SHEARED = """
+[geometry]
+kind = "grid"
+size = [1.0, 1.0]
+cells = [1, 2]
+[materials.m]
+E = 1.0e8
+nu = 0.2
+rho = 2000.0
+cohesion = 2.0e4
+friction = 30.0
+[contact]
+friction = 30.0
+[gravity]
+g = [0.0, -9.81]
+[[fixed]]
+select = { ids = [0] }
+[[initial_velocity]]
+select = { ids = [1] }
+velocity = [1.5, 0.0]
+[time]
+end_time = 0.5
+"""
+
+
+def test_a_bond_broken_in_shear_hands_over_to_sliding_contact_without_losing_the_balance():
+    """A block bonded on a fixed one, thrown sideways at 1.5 m/s (1125 J): the bond breaks in shear
+    at once, its broken Gauss points slide with friction, the bond retires and the contacts carry
+    the rest of the slide. Booked per Gauss point in the leapfrog-exact form (fracture.py), the
+    balance closes to 1.6e-3 of the largest energy at the automatic dt and falls 4.4x, then 3.8x,
+    with dt halved (measured; the trial-energy booking before it lost 49 J at the break step and
+    stopped the run at dt/2 and dt)."""
+    case = parse_case(SHEARED, "sheared.toml")
+    auto = run_case(case, out=False, quiet=True)
+    assert auto.status == "complete" and auto.balance_error <= 5e-3
+    errors = [run_case(case, out=False, quiet=True, dt=auto.dt * f).balance_error for f in (0.5, 0.25)]
+    assert errors[0] <= auto.balance_error / 3 and errors[1] <= errors[0] / 3, errors
+    # every joule of the throw ends in friction: on the broken bond, then on the contacts
+    assert -(auto.energies[5] + auto.energies[6]) == pytest.approx(1125.0, rel=5e-3)

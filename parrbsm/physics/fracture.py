@@ -9,7 +9,7 @@ from .stage import Stage, State
 
 @njit(cache=True)
 def bond_forces_fracture(q, la, lb, normal, arm_a, arm_b, weight, kn, ks, length, ft, coh, tan_phi, broken,
-                         slip, contrib, traction, events):
+                         slip, hgap, hstress, henergy, contrib, traction, events):
     """bond_forces with failure at the Gauss points (tension positive):
         tension cut-off  sigma >= f_t,   Mohr-Coulomb  |tau| >= c - sigma tan(phi).
     A broken Gauss point keeps only a frictional contact: sigma = k_n min(delta_n, 0),
@@ -18,7 +18,15 @@ def bond_forces_fracture(q, la, lb, normal, arm_a, arm_b, weight, kn, ks, length
     length (no force on either side, so the hand-over is continuous) or slid by more than half
     its length. New breaks are written to events
     (bond, gauss point, mode 1 tension / 2 shear). Returns (spring energy, dissipated energy,
-    number of events, number of bonds retired)."""
+    number of events, number of bonds retired).
+
+    The dissipated energy is booked per Gauss point as the contacts book theirs (contact/stage.py),
+    in the form exact for the leapfrog: the trapezoid the blocks put in over the step,
+    w [(sigma^{n-1} + sigma^n)/2 (delta_n^n - delta_n^{n-1}) + (tau^{n-1} + tau^n)/2 (delta_s^n - delta_s^{n-1})],
+    less the change of the stored energy w (sigma delta_n + tau (delta_s - slip))/2. That covers a
+    break (the energy the spring held at the step before, and what the step put in, not the
+    trial energy of a spring that never held it) and the friction of broken points, second order.
+    The history (hgap: delta_n, delta_s; hstress: sigma, tau; henergy) is the last evaluation's."""
     energy = 0.0
     lost = 0.0
     nev = 0
@@ -26,6 +34,11 @@ def bond_forces_fracture(q, la, lb, normal, arm_a, arm_b, weight, kn, ks, length
     for k in range(la.size):
         a, b = la[k], lb[k]
         if broken[k, 0] == 2:
+            for g in range(2):  # retired last step: its points unload to zero, the rest is lost
+                if henergy[k, g] != 0.0 or hstress[k, g, 0] != 0.0 or hstress[k, g, 1] != 0.0:
+                    lost += henergy[k, g] - 0.5 * weight[k] * (hstress[k, g, 0] * hgap[k, g, 0]
+                                                               + hstress[k, g, 1] * hgap[k, g, 1])
+                    henergy[k, g] = hstress[k, g, 0] = hstress[k, g, 1] = 0.0
             for r in range(3):
                 contrib[2 * k, r] = 0.0
                 contrib[2 * k + 1, r] = 0.0
@@ -58,7 +71,6 @@ def bond_forces_fracture(q, la, lb, normal, arm_a, arm_b, weight, kn, ks, length
                 elif abs(tau) >= coh[k] - sig * tan_phi[k]:
                     mode = 2
                 if mode > 0:
-                    e_before = 0.5 * w * (sig * dn + tau * ds)
                     broken[k, g] = 1
                     if nev < events.shape[0]:
                         events[nev, 0] = k
@@ -71,29 +83,33 @@ def bond_forces_fracture(q, la, lb, normal, arm_a, arm_b, weight, kn, ks, length
                     if abs(tau) > cap:
                         tau = cap if tau > 0.0 else -cap
                     slip[k, g] = ds - tau / ks[k] if ks[k] > 0.0 else ds
-                    lost += e_before - 0.5 * w * (sig * dn + tau * tau / ks[k])
             else:
                 if sig > 0.0:
                     sig = 0.0
                 cap = -sig * tan_phi[k]
                 if abs(tau) > cap:
                     tnew = cap if tau > 0.0 else -cap
-                    snew = ds - tnew / ks[k]
-                    lost += w * abs(tnew * (snew - slip[k, g]))
-                    slip[k, g] = snew
+                    slip[k, g] = ds - tnew / ks[k]
                     tau = tnew
             traction[k, g, 0] = sig
             traction[k, g, 1] = tau
             lx = w * (sig * nx + tau * tx)
             ly = w * (sig * ny + tau * ty)
             # rotating-frame term: -1/2 dW/dphi with d(delta_n)/dphi = delta_s, d(delta_s)/dphi = -delta_n
-            dse = ds - slip[k, g]
             frame = -0.5 * w * (sig * ds - tau * dn)
             fax += lx
             fay += ly
             ma += rax * ly - ray * lx + frame
             mb += -(rbx * ly - rby * lx) + frame
-            energy += 0.5 * w * (sig * dn + tau * dse)
+            eg = 0.5 * w * (sig * dn + tau * (ds - slip[k, g]))
+            energy += eg
+            # the ledger (see the docstring)
+            w_in = 0.5 * w * ((hstress[k, g, 0] + sig) * (dn - hgap[k, g, 0])
+                              + (hstress[k, g, 1] + tau) * (ds - hgap[k, g, 1]))
+            lost += w_in - (eg - henergy[k, g])
+            hgap[k, g, 0], hgap[k, g, 1] = dn, ds
+            hstress[k, g, 0], hstress[k, g, 1] = sig, tau
+            henergy[k, g] = eg
         # opening at the edge's ends, extrapolated from the Gauss points at -+L/(2 sqrt 3)
         mid, half = 0.5 * (dn_g0 + dn_g1), 0.5 * np.sqrt(3.0) * (dn_g1 - dn_g0)
         opened = mid - abs(half) > 0.0
@@ -119,6 +135,10 @@ class FractureBondStage(Stage):
         self.ft, self.coh, self.tan_phi = ft[dom.bond_gid].copy(), coh[dom.bond_gid].copy(), tp[dom.bond_gid].copy()
         self.broken = np.zeros((dom.bonds_local, 2), dtype=np.int8)
         self.slip = np.zeros((dom.bonds_local, 2))
+        # the ledger's history per Gauss point: last (delta_n, delta_s), (sigma, tau), stored energy
+        self.hgap = np.zeros((dom.bonds_local, 2, 2))
+        self.hstress = np.zeros((dom.bonds_local, 2, 2))
+        self.henergy = np.zeros((dom.bonds_local, 2))
         self.events = np.zeros((max(64, dom.bonds_local // 8), 3), dtype=np.int64)
         self.breaks = []  # (time, global bond id, gauss point, mode)
 
@@ -130,8 +150,8 @@ class FractureBondStage(Stage):
         d = self.dom
         e, lost, nev, retired = bond_forces_fracture(
             d.q, d.bond_a, d.bond_b, d.bond_normal, d.bond_arm_a, d.bond_arm_b, d.bond_weight, d.bond_kn,
-            d.bond_ks, self.length, self.ft, self.coh, self.tan_phi, self.broken, self.slip, d.contrib,
-            d.traction, self.events)
+            d.bond_ks, self.length, self.ft, self.coh, self.tan_phi, self.broken, self.slip, self.hgap,
+            self.hstress, self.henergy, d.contrib, d.traction, self.events)
         ctx.ledger[1] += e
         ctx.work[4] -= lost  # the springs' energy at the breaks, and friction on broken Gauss points
         if nev:
@@ -148,11 +168,13 @@ class FractureBondStage(Stage):
 
     def pack(self):
         breaks = np.array(self.breaks, dtype=float).reshape(-1, 4)
-        return State(bonds={"broken": self.broken, "slip": self.slip}, values={"breaks": (breaks, "rows")})
+        return State(bonds={"broken": self.broken, "slip": self.slip, "gap": self.hgap, "stress": self.hstress,
+                            "energy": self.henergy}, values={"breaks": (breaks, "rows")})
 
     def unpack(self, state):
         self.broken[:] = state.bonds["broken"]
         self.slip[:] = state.bonds["slip"]
+        self.hgap[:], self.hstress[:], self.henergy[:] = (state.bonds[k] for k in ("gap", "stress", "energy"))
         self.breaks = [(float(t), int(k), int(g), int(m)) for t, k, g, m in state.values["breaks"]]
 
     @property
