@@ -344,15 +344,16 @@ end_time = 0.6
 def test_the_contact_ledger_closes_to_second_order_in_dt():
     """A block thrown along a fixed base: 400 J of kinetic energy go into friction as it skids to
     rest. The per-slot trapezoid ledger (contact/stage.py) is second order: the balance error at
-    the automatic dt is 2.5e-4 of the largest energy and halving dt divides it by 5.6, then 3.3
+    the automatic dt is 6.0e-11 of the largest energy and halving dt divides it by 4.4, then 4.0
     (measured; the first-order F_s x slip booking before it gave 2.6e-4, 1.3e-4, 6.6e-5)."""
     case = parse_case(SLIDE, "slide.toml")
     auto = run_case(case, out=False, quiet=True)
-    assert auto.balance_error <= 1e-3
+    assert auto.balance_error <= 5e-10
     errors = [run_case(case, out=False, quiet=True, dt=auto.dt * f).balance_error for f in (1.0, 0.5, 0.25)]
     assert errors[0] == auto.balance_error
     assert errors[1] <= errors[0] / 3 and errors[2] <= errors[1] / 2.5, errors
-    assert abs(auto.energies[5]) == pytest.approx(0.5 * 2500 * 0.08 * 2.0 ** 2, rel=1e-3)  # all into friction
+    # all into friction (measured 399.998 J of 400: the rest rings in the soft contact)
+    assert abs(auto.energies[5]) == pytest.approx(0.5 * 2500 * 0.08 * 2.0 ** 2, rel=5e-5)
 
 
 SHEARED = """
@@ -384,13 +385,13 @@ def test_a_bond_broken_in_shear_hands_over_to_sliding_contact_without_losing_the
     """A block bonded on a fixed one, thrown sideways at 1.5 m/s (1125 J): the bond breaks in shear
     at once, its broken Gauss points slide with friction, the bond retires and the contacts carry
     the rest of the slide. Booked per Gauss point in the leapfrog-exact form (fracture.py), the
-    balance closes to 1.6e-3 of the largest energy at the automatic dt and falls 4.4x, then 3.8x,
+    balance closes to 2.4e-6 of the largest energy at the automatic dt and falls 4.2x, then 4.0x,
     with dt halved (measured; the trial-energy booking before it lost 49 J at the break step and
     stopped the run at dt/2 and dt)."""
     case = parse_case(SHEARED, "sheared.toml")
     auto = run_case(case, out=False, quiet=True)
-    assert auto.status == "complete" and auto.balance_error <= 5e-3
+    assert auto.status == "complete" and auto.balance_error <= 1e-5
     errors = [run_case(case, out=False, quiet=True, dt=auto.dt * f).balance_error for f in (0.5, 0.25)]
     assert errors[0] <= auto.balance_error / 3 and errors[1] <= errors[0] / 3, errors
     # every joule of the throw ends in friction: on the broken bond, then on the contacts
-    assert -(auto.energies[5] + auto.energies[6]) == pytest.approx(1125.0, rel=5e-3)
+    assert -(auto.energies[5] + auto.energies[6]) == pytest.approx(1125.0, rel=5e-5)  # measured 1124.994

@@ -525,8 +525,8 @@ def parse_case(text, source="<case>"):
     case["output"] = out
 
     k = c.sub("checks")
-    # contact and fracture scenes: their ledger is second order (contact/stage.py) but hand-overs
-    # and rotations leave ~1e-3 (the collapsing wall 6e-3), so 1e-2; bonded scenes are exact
+    # contact and fracture scenes: their ledger is second order (contact/stage.py); shipped scenes
+    # close to 1e-5 or better, 1e-2 leaves room for fast rotation; bonded scenes are exact
     loose = bool(case["blocks"]) or not case["geometry"]["bonded"] or bool(case["joints"]) or any(
         m["tensile_strength"] is not None or m["cohesion"] is not None for m in case["materials"].values())
     tol = 0.01 if loose else 0.05

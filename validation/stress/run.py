@@ -235,21 +235,24 @@ def main(argv=None):
     fams = [f for f in args.family if not (args.no_long and f == "long")]
     lines = ["# Stress suite", "", f"`python validation/stress/run.py{' --no-long' if args.no_long else ''}`; "
              "every run at the automatic dt (safety 0.9 of the bound). dt source: what set dt (the stiffness bound of "
-             "the bonds or contacts, or the speed bound); energy error: largest |balance error| / largest energy; "
-             "penetration: deepest contact overlap / the smaller block's size (bounding diameter).", ""]
+             "the bonds or contacts, or the speed bound); energy error: largest |balance error| / largest energy "
+             "(the solver's ledger); energy gain: energy the written frames show created, kinetic plus gravity "
+             "potential above their start over the energy in play, independent of the ledger (- where loads or "
+             "prescribed motion put energy in); penetration: deepest contact overlap / the smaller block's size (bounding diameter).", ""]
     failed = 0
     for fam in fams:
         lines += [f"## {TITLES[fam]}", "", "| scene | outcome | dt [s] | dt source | bound [s] | steps | energy error | "
-                  "penetration | wall [s] | message |", "|---|---|---:|---|---:|---:|---:|---:|---:|---|"]
+                  "energy gain | penetration | wall [s] | message |", "|---|---|---:|---|---:|---:|---:|---:|---:|---:|---|"]
         for label, text, steps, end in FAMILIES[fam]():
             r = run_outcome(text, fam, steps=steps, end_time=end)
             failed += r["outcome"] == "FAILED"
             print(f"{fam:9s} {r['outcome']:8s} {label}: dt {fmt(r['dt'])} ({r['dt_source']}), {r['steps']} steps, "
-                  f"energy {fmt(r['energy_error'])}, penetration {fmt(r['penetration'])}, wall {r['wall']:.2f} s"
+                  f"energy {fmt(r['energy_error'])}, gain {fmt(r['energy_gain'])}, penetration {fmt(r['penetration'])}, wall {r['wall']:.2f} s"
                   + (f"\n          {r['message']}" if r["message"] else ""))
             msg = r["message"].replace("|", "/").replace("\n", " ")
             lines.append(f"| {label} | {r['outcome']} | {fmt(r['dt'])} | {r['dt_source']} | {fmt(r['dt_bound'])} | "
-                         f"{r['steps']} | {fmt(r['energy_error'], '.2e')} | {fmt(r['penetration'], '.2e')} | "
+                         f"{r['steps']} | {fmt(r['energy_error'], '.2e')} | {fmt(r['energy_gain'], '.2e')} | "
+                         f"{fmt(r['penetration'], '.2e')} | "
                          f"{r['wall']:.2f} | {msg} |")
         lines.append("")
     lines.append(f"{failed} unnoticed blow-ups." if failed else "No unnoticed blow-up: every run is stable, refused "

@@ -79,9 +79,11 @@ def contact_forces(q, v, vcur, tcur, elen, voff, radius, pa, pb, pslot, hedge, h
                     hedge[s] = e  # >= 0: the contact edge; <= -2: the edge that separated them
                 if e < 0:
                     if was >= 0:
-                        # let go: the last step unloads to zero (the trapezoid to delta = 0) and
+                        # let go: its force fell to zero over this step, while the vertex moved to
+                        # where it is now against the edge it left (the trapezoid to the gap now);
                         # whatever the springs still held is lost (a cohesive contact's shear)
-                        lost += henergy[s] - 0.5 * (hforce[s] * hdn[s] + htan[s] * hds[s])
+                        gn, gs = gap(vcur, was, hanchor[s], tcur[was, 0], tcur[was, 1], mx, my)
+                        lost += henergy[s] + 0.5 * (hforce[s] * (gn - hdn[s]) + htan[s] * (gs - hds[s]))
                         hforce[s] = 0.0
                         hshear[s] = 0.0
                         hdn[s] = hds[s] = htan[s] = henergy[s] = 0.0
