@@ -34,10 +34,15 @@ def bond_forces_fracture(q, la, lb, normal, arm_a, arm_b, weight, kn, ks, length
     for k in range(la.size):
         a, b = la[k], lb[k]
         if broken[k, 0] == 2:
-            for g in range(2):  # retired last step: its points unload to zero, the rest is lost
-                if henergy[k, g] != 0.0 or hstress[k, g, 0] != 0.0 or hstress[k, g, 1] != 0.0:
-                    lost += henergy[k, g] - 0.5 * weight[k] * (hstress[k, g, 0] * hgap[k, g, 0]
-                                                               + hstress[k, g, 1] * hgap[k, g, 1])
+            if henergy[k, 0] != 0.0 or henergy[k, 1] != 0.0 or hstress[k, 0, 0] != 0.0 or hstress[k, 0, 1] != 0.0 \
+                    or hstress[k, 1, 0] != 0.0 or hstress[k, 1, 1] != 0.0:
+                # retired last step: its points' forces fell to zero over this step while the gaps
+                # moved on (the trapezoid to the gaps now); what the springs held is lost
+                nx, ny, tx, ty, ca, sa, cb, sb = interface_frame(q, a, b, normal[k])
+                for g in range(2):
+                    _, _, _, _, dn, ds = gauss_gap(q, a, b, arm_a[k, g], arm_b[k, g], ca, sa, cb, sb, nx, ny, tx, ty)
+                    lost += henergy[k, g] + 0.5 * weight[k] * (hstress[k, g, 0] * (dn - hgap[k, g, 0])
+                                                               + hstress[k, g, 1] * (ds - hgap[k, g, 1]))
                     henergy[k, g] = hstress[k, g, 0] = hstress[k, g, 1] = 0.0
             for r in range(3):
                 contrib[2 * k, r] = 0.0
