@@ -333,10 +333,10 @@ steps = 1
 DEPTH = 0.01
 
 
-def _pair(contact, theta=0.0):
+def _pair(contact, theta=0.0, step=0):
     """Block 0 = [0, 1]^2, block 1 = [0.5, 1.5] x [1, 2] pushed DEPTH down into it (the model is
     built touching; the overlap is set through q), the scene optionally turned by theta about the
-    origin. Returns the model, the stage and its context after one call."""
+    origin. Returns the model, the stage and its context after one call at `step`."""
     model = build_model(parse_case(TWO + contact, "two.toml"))
     dom = Domain(model, 0, 1, pairs=(np.array([0], np.int64), np.array([1], np.int64)))
     dom.q[1, 1] -= DEPTH
@@ -344,8 +344,8 @@ def _pair(contact, theta=0.0):
     x, y = dom.q[0].copy(), dom.q[1].copy()
     dom.q[0], dom.q[1], dom.q[2] = c * x - s * y, s * x + c * y, theta
     stage = ContactStage(model, dom)
-    ctx = types.SimpleNamespace(dt=1e-5, step=0, ledger=np.zeros(3), work=np.zeros(5), penetration=0.0, deepest=0.0,
-                                unresisted=0.0, max_unresisted=0.0)
+    ctx = types.SimpleNamespace(dt=1e-5, step=step, ledger=np.zeros(3), work=np.zeros(5), penetration=0.0,
+                                deepest=0.0, unresisted=0.0, max_unresisted=0.0)
     stage(ctx)
     return model, dom, stage, ctx
 
@@ -374,9 +374,12 @@ def test_contact_forces_of_a_half_offset_face_contact(contact, kn):
     assert stage.count == 2
     # energy: two springs of K_n = k_n t 0.25, each 0.5 K_n dn^2
     assert ctx.ledger[1] == pytest.approx(2 * 0.5 * kn * 0.5 * 0.25 * DEPTH ** 2, rel=2e-14)  # measured 1.8e-15
-    # formed overlapping and at rest: nothing put it there, so its energy is booked as the
+    # at step 0 an overlap is the initial state (the checks count it in E^0): nothing is booked
+    assert not ctx.work.any()
+    # formed overlapping later, at rest: nothing put it there, so its energy is booked as the
     # contacts' work (the jump, so that the balance holds); nothing else (no slip, restitution 1)
-    assert ctx.work[3] == pytest.approx(ctx.ledger[1], rel=1e-14) and not ctx.work[[0, 1, 2, 4]].any()
+    *_, later = _pair(contact, step=1)
+    assert later.work[3] == pytest.approx(later.ledger[1], rel=1e-14) and not later.work[[0, 1, 2, 4]].any()
     # dn / (2 R), R = sqrt(1/2): measured 8.9e-16 relative, the depth's own rounding
     assert ctx.deepest == pytest.approx(DEPTH / (2 * math.sqrt(0.5)), rel=1e-14)
 

@@ -264,7 +264,8 @@ class ContactStage(Stage):
         ctx.unresisted = self.unresisted
         ctx.max_unresisted = max(ctx.max_unresisted, self.unresisted)
         ctx.ledger[1] += e
-        ctx.work[3] -= lost  # friction, dashpots, the shear springs of cohesive contacts that open
+        if ctx.step > 0:  # at step 0 the springs' energy is the initial state's, counted in E^0 by the checks
+            ctx.work[3] -= lost  # friction, dashpots, the booked jumps of the springs
         self.count = n
         ctx.deepest = self.deepest
         if self.deepest > ctx.penetration:
