@@ -141,8 +141,8 @@ def chain_sources(path, parts_root, own, chain, offsets):
 def adopt_frames(writer, step, time, dt):
     """Into the writer's own part file: every frame of the chain up to `step` (each rank its own
     ranges; the merged contacts to rank 0) and the energy rows before `time`. Returns (adopted,
-    missing): the frame count taken over, and the steps of the frame schedule none of the sources
-    held."""
+    missing, unreadable): the frame count taken over, the steps of the frame schedule none of the
+    sources held, and the parts folders that could not be read."""
     own = writer.h5["frames"]
     sources, opened, unreadable = chain_sources(writer.path, writer.parts_root, writer.parts,
                                                 str(writer.meta["chain"]), writer.model.offsets)
@@ -164,9 +164,9 @@ def adopt_frames(writer, step, time, dt):
             by_source = {}
             for j, st in enumerate(batch):
                 s, i = pick[int(st)]
-                by_source.setdefault(id(s), (s, [], []))
-                by_source[id(s)][1].append(j)
-                by_source[id(s)][2].append(i)
+                _, js, idx = by_source.setdefault(id(s), (s, [], []))
+                js.append(j)
+                idx.append(i)
             times = np.empty(len(batch))
             frame_contacts = [_no_contacts() for _ in batch]
             buffers = {n: np.empty((len(batch),) + own[n].shape[1:], own[n].dtype) for n in names}

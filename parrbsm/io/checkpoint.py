@@ -24,7 +24,7 @@ import numpy as np
 
 from .. import __version__
 from ..errors import CaseError, OutputError
-from .paths import ensure_space
+from .paths import ensure_space, write_failure
 
 FORMAT = 3  # 3: the contacts' ledger history per slot and the run's largest |balance error|
 from ..physics.stage import PairState, State
@@ -70,7 +70,7 @@ def write_checkpoint(path, states, scalars, case, comm, chain=""):
         _write(part, states, scalars, case, comm, chain)
     except OSError as exc:
         part.unlink(missing_ok=True)
-        raise OutputError(part, "no space left on device" if "No space left" in str(exc) else str(exc)) from None
+        raise OutputError(part, write_failure(exc)) from None
     os.replace(part, path)
 
 

@@ -31,7 +31,7 @@ import numpy as np
 
 from .. import __version__
 from ..errors import OutputError
-from .paths import companion, ensure_space
+from .paths import companion, ensure_space, write_failure
 from .xdmf import xdmf_text
 
 ENERGY_FIELDS = ("kinetic", "spring", "external_work", "damping_work", "boundary_work", "friction_work",
@@ -76,16 +76,6 @@ class IgnoredWriteErrors:
     def restore(self):
         if sys.unraisablehook is self:
             sys.unraisablehook, sys.excepthook = self.previous, self.previous_print
-
-
-def _reason(exc):
-    """The cause of a failed HDF5 write in a few words (HDF5's message names time, buffer, offset)."""
-    import re
-    text = str(exc)
-    if "No space left" in text or getattr(exc, "errno", None) == 28:
-        return "no space left on device"
-    m = re.search(r"error message = '([^']*)'", text)
-    return m.group(1) if m else text
 
 
 class ResultsWriter:
@@ -183,13 +173,13 @@ class ResultsWriter:
         """Flush this rank's part; a write that failed (raised, or only reported at deallocation)
         becomes one OutputError naming the file. Checked before the flush too: HDF5 can crash
         flushing a file whose writes failed."""
-        for _ in range(2):
-            if self.ignored.first is not None:
-                raise OutputError(self.mine_part, _reason(self.ignored.first))
+        if self.ignored.first is None:
             try:
                 self.h5.flush()
             except OSError as exc:
-                raise OutputError(self.mine_part, _reason(exc)) from None
+                raise OutputError(self.mine_part, write_failure(exc)) from None
+        if self.ignored.first is not None:
+            raise OutputError(self.mine_part, write_failure(self.ignored.first))
 
     def _flush_frames(self):
         if not self._frames:
@@ -292,7 +282,7 @@ class ResultsWriter:
                 self._write_master(nf, status, attrs)
             except OSError as exc:
                 self.part.unlink(missing_ok=True)
-                raise OutputError(self.path, _reason(exc)) from None
+                raise OutputError(self.path, write_failure(exc)) from None
         self.comm.Barrier()
 
     def _write_master(self, nf, status, attrs):

@@ -118,6 +118,16 @@ def same_chain(out, checkpoint):
                         "continues: give --overwrite to replace it, or another --out")
 
 
+def write_failure(exc):
+    """The cause of a failed write in a few words (HDF5's message names time, buffer, offset)."""
+    import re
+    text = str(exc)
+    if "No space left" in text or getattr(exc, "errno", None) == errno.ENOSPC:
+        return "no space left on device"
+    m = re.search(r"error message = '([^']*)'", text)
+    return m.group(1) if m else text
+
+
 SPACE_MARGIN = 1 << 20  # bytes kept free beyond a write's estimate: HDF5's metadata, the XDMF file
 
 

@@ -4,6 +4,7 @@ import numpy as np
 from numba import njit
 
 from .bonds import gauss_gap, interface_frame, store_pair, strongest_bonds
+from .ledger import spring_dissipation
 from .stage import Stage, State
 
 
@@ -20,10 +21,9 @@ def bond_forces_fracture(q, la, lb, normal, arm_a, arm_b, weight, kn, ks, length
     (bond, gauss point, mode 1 tension / 2 shear). Returns (spring energy, dissipated energy,
     number of events, number of bonds retired).
 
-    The dissipated energy is booked per Gauss point as the contacts book theirs (contact/stage.py),
-    in the form exact for the leapfrog: the trapezoid the blocks put in over the step,
-    w [(sigma^{n-1} + sigma^n)/2 (delta_n^n - delta_n^{n-1}) + (tau^{n-1} + tau^n)/2 (delta_s^n - delta_s^{n-1})],
-    less the change of the stored energy w (sigma delta_n + tau (delta_s - slip))/2. That covers a
+    The dissipated energy is booked per Gauss point as the contacts book theirs,
+    physics/ledger.spring_dissipation with the forces w sigma, w tau over the gaps and the stored
+    energy w (sigma delta_n + tau (delta_s - slip))/2. That covers a
     break (the energy the spring held at the step before, and what the step put in, not the
     trial energy of a spring that never held it) and the friction of broken points, second order.
     The history (hgap: delta_n, delta_s; hstress: sigma, tau; henergy) is the last evaluation's."""
@@ -41,8 +41,9 @@ def bond_forces_fracture(q, la, lb, normal, arm_a, arm_b, weight, kn, ks, length
                 nx, ny, tx, ty, ca, sa, cb, sb = interface_frame(q, a, b, normal[k])
                 for g in range(2):
                     _, _, _, _, dn, ds = gauss_gap(q, a, b, arm_a[k, g], arm_b[k, g], ca, sa, cb, sb, nx, ny, tx, ty)
-                    lost += henergy[k, g] + 0.5 * weight[k] * (hstress[k, g, 0] * (dn - hgap[k, g, 0])
-                                                               + hstress[k, g, 1] * (ds - hgap[k, g, 1]))
+                    w = weight[k]
+                    lost += spring_dissipation(w * hstress[k, g, 0], w * hstress[k, g, 1], henergy[k, g],
+                                               hgap[k, g, 0], hgap[k, g, 1], 0.0, 0.0, 0.0, dn, ds)
                     henergy[k, g] = hstress[k, g, 0] = hstress[k, g, 1] = 0.0
             for r in range(3):
                 contrib[2 * k, r] = 0.0
@@ -109,9 +110,8 @@ def bond_forces_fracture(q, la, lb, normal, arm_a, arm_b, weight, kn, ks, length
             eg = 0.5 * w * (sig * dn + tau * (ds - slip[k, g]))
             energy += eg
             # the ledger (see the docstring)
-            w_in = 0.5 * w * ((hstress[k, g, 0] + sig) * (dn - hgap[k, g, 0])
-                              + (hstress[k, g, 1] + tau) * (ds - hgap[k, g, 1]))
-            lost += w_in - (eg - henergy[k, g])
+            lost += spring_dissipation(w * hstress[k, g, 0], w * hstress[k, g, 1], henergy[k, g], hgap[k, g, 0],
+                                       hgap[k, g, 1], w * sig, w * tau, eg, dn, ds)
             hgap[k, g, 0], hgap[k, g, 1] = dn, ds
             hstress[k, g, 0], hstress[k, g, 1] = sig, tau
             henergy[k, g] = eg

@@ -312,6 +312,19 @@ class Simulation:
                     last_tick = now
         ctx.step = self.nsteps
 
+    def _pair_named(self, which, mine):
+        """Collective: the contact stage's pair `which` (deep_pair, missed_pair) from the rank where
+        the maximum was found (mine), or None."""
+        pair = getattr(self.pipeline.stage("contacts"), which) if mine else None
+        pairs = self.comm.allgather(pair) if self.comm.size > 1 else [pair]
+        return next((p for p in pairs if p), None)
+
+    def _contact_extremes(self):
+        """Collective: the run's deepest contact and largest unresisted overlap (fractions of the
+        smaller block's size), maxima over the ranks."""
+        found = (self.ctx.penetration, self.ctx.max_unresisted)
+        return tuple(self.comm.allreduce(x, op=MPI.MAX) for x in found) if self.comm.size > 1 else found
+
     def _watch_contacts(self):
         """Contact scenes, each step (one collective reduction): stop on a block outrunning the
         margin or a contact too deep, and rebuild the pairs when due."""
@@ -321,15 +334,10 @@ class Simulation:
             raise too_fast(w.step, margin, ctx)
         limit = self.case["checks"]["penetration"]
         if w.deepest > limit:  # last step's forces; the deepest pair's rank names it
-            contact = self.pipeline.stage("contacts")
-            mine = contact.deep_pair if ctx.deepest == w.deepest else None
-            pairs = self.comm.allgather(mine) if self.comm.size > 1 else [mine]
-            raise too_deep(w.deepest, next((p for p in pairs if p), None), limit, ctx)
+            raise too_deep(w.deepest, self._pair_named("deep_pair", ctx.deepest == w.deepest), limit, ctx)
         if w.unresisted > MISSED * limit:
-            contact = self.pipeline.stage("contacts")
-            mine = contact.missed_pair if ctx.unresisted == w.unresisted else None
-            pairs = self.comm.allgather(mine) if self.comm.size > 1 else [mine]
-            raise missed_overlap(w.unresisted, next((p for p in pairs if p), None), MISSED * limit, ctx)
+            raise missed_overlap(w.unresisted, self._pair_named("missed_pair", ctx.unresisted == w.unresisted),
+                                 MISSED * limit, ctx)
         if w.due(margin):
             t0 = _time.perf_counter()
             broad0 = self.rebuild.time_broad
@@ -408,18 +416,13 @@ class Simulation:
                 breaks = [b for part in self.comm.allgather(breaks) for b in part]
             if self.writer.is_master:
                 self.writer.write_breaks(sorted(breaks), self.model)
-        deepest, unresisted = self.ctx.penetration, self.ctx.max_unresisted
-        if self.comm.size > 1:
-            deepest, unresisted = (self.comm.allreduce(x, op=MPI.MAX) for x in (deepest, unresisted))
+        deepest, unresisted = self._contact_extremes()
         self.writer.close("complete", wall_time=wall, setup_time=self.setup_time, steps=self.nsteps,
                           balance_error=self.pipeline.stage("checks").balance_error, max_penetration=deepest,
                           max_unresisted_overlap=unresisted)
 
     def _summary(self, wall, status):
-        penetration, unresisted = self.ctx.penetration, self.ctx.max_unresisted
-        if self.comm.size > 1:
-            penetration = self.comm.allreduce(penetration, op=MPI.MAX)
-            unresisted = self.comm.allreduce(unresisted, op=MPI.MAX)
+        penetration, unresisted = self._contact_extremes()
         check = self.pipeline.stage("checks")
         reb = self.rebuild
         timing = timing_table(self.comm, self.timer, wall) if self.timer is not None else None

@@ -113,6 +113,20 @@ def _axis_overlap(vcur, tcur, j, oA, nA, oB, nB):
     return min(amax, bmax) - max(amin, bmin)
 
 
+@njit(cache=True, inline="always")
+def _sieve1(vcur, tcur, elen, j, mx, my, corner, on_any):
+    """Edge j passes entry_edge's first sieve: the vertex's foot is on it (or on none of B's)."""
+    return foot_on(vcur, tcur, elen, j, mx, my, corner) or not on_any
+
+
+@njit(cache=True, inline="always")
+def _sieve2(vcur, tcur, elen, j, mx, my, corner, on_any, bound, omin, oA, nA, oB, nB):
+    """Edge j passes entry_edge's second sieve too: no deeper than `bound` for the vertex, and
+    the polygons' overlap along its normal within `corner` of the least, omin."""
+    return (_sieve1(vcur, tcur, elen, j, mx, my, corner, on_any) and depth(vcur, tcur, j, mx, my) <= bound
+            and _axis_overlap(vcur, tcur, j, oA, nA, oB, nB) <= omin + corner)
+
+
 @njit(cache=True)
 def entry_edge(vcur, tcur, elen, oA, nA, k, oB, nB, corner):
     """Edge of B for a new contact of vertex k of A (inside B), in three sieves:
@@ -138,26 +152,25 @@ def entry_edge(vcur, tcur, elen, oA, nA, k, oB, nB, corner):
     # vertex's depth there, so only edges no deeper than the shallowest edge's overlap can win
     j0, d0 = -1, np.inf
     for j in range(oB, oB + nB):
-        if foot_on(vcur, tcur, elen, j, mx, my, corner) or not on_any:
+        if _sieve1(vcur, tcur, elen, j, mx, my, corner, on_any):
             d = depth(vcur, tcur, j, mx, my)
             if d < d0:
                 j0, d0 = j, d
     bound = _axis_overlap(vcur, tcur, j0, oA, nA, oB, nB) + corner
     omin = np.inf
     for j in range(oB, oB + nB):
-        if (foot_on(vcur, tcur, elen, j, mx, my, corner) or not on_any) and depth(vcur, tcur, j, mx, my) <= bound:
+        if _sieve1(vcur, tcur, elen, j, mx, my, corner, on_any) and depth(vcur, tcur, j, mx, my) <= bound:
             omin = min(omin, _axis_overlap(vcur, tcur, j, oA, nA, oB, nB))
     dmin = np.inf
     for j in range(oB, oB + nB):
-        if (foot_on(vcur, tcur, elen, j, mx, my, corner) or not on_any) and depth(vcur, tcur, j, mx, my) <= bound \
-                and _axis_overlap(vcur, tcur, j, oA, nA, oB, nB) <= omin + corner:
+        if _sieve2(vcur, tcur, elen, j, mx, my, corner, on_any, bound, omin, oA, nA, oB, nB):
             dmin = min(dmin, depth(vcur, tcur, j, mx, my))
     best, score, bestd = -1, -np.inf, np.inf
     for j in range(oB, oB + nB):
-        if not (foot_on(vcur, tcur, elen, j, mx, my, corner) or not on_any):
+        if not _sieve2(vcur, tcur, elen, j, mx, my, corner, on_any, bound, omin, oA, nA, oB, nB):
             continue
         d = depth(vcur, tcur, j, mx, my)
-        if d > dmin + corner or d > bound or _axis_overlap(vcur, tcur, j, oA, nA, oB, nB) > omin + corner:
+        if d > dmin + corner:
             continue
         tx, ty = tcur[j, 0], tcur[j, 1]
         # facing: A's edge into k runs along t_kp, B's edge must run against it (and so for k's own)

@@ -15,6 +15,7 @@ from numba import njit
 
 from ..stage import PairState, Stage, State, slot_ranges
 from .geometry import end_taper, find_edge, gap, keeps_edge, place_vertices, polygon_overlap, tributary_length
+from ..ledger import spring_dissipation
 from .law import coulomb_law, stored_energy
 from .parameters import pair_springs
 
@@ -28,12 +29,9 @@ def contact_forces(q, v, vcur, tcur, elen, voff, radius, pa, pb, pslot, hedge, h
     indices in the history are the domain's vertex indices of the edge's first vertex; pdepth[p]
     gets the pair's deepest delta_n (0 without a contact).
 
-    The energy ledger, per slot, in the form exact for the leapfrog (the kinetic energy
-    1/2 v^{n-1/2} M v^{n+1/2} changes by the trapezoid of the forces over x^{n-1} -> x^n): the
-    work the blocks do on the contact over the step is
-        W_in = (F_n^{n-1} + F_n^n)/2 (delta_n^n - delta_n^{n-1}) + (F_t^{n-1} + F_t^n)/2 (delta_s^n - delta_s^{n-1})
-    (F_t: the shear spring's force less the end taper's), and what it did not store,
-    W_in - (E^n - E^{n-1}) with E = K_n delta_n^2/2 + K_s delta_s^2/2, is dissipated: friction
+    The energy ledger, per slot, is physics/ledger.spring_dissipation over the gaps delta_n,
+    delta_s, with F_t the shear spring's force less the end taper's and
+    E = K_n delta_n^2/2 + K_s delta_s^2/2. What it books is dissipated: friction
     (second order in dt, where booking F_s x slip is first order), the dashpots, the changes of
     K with the contact length, and the energy of a contact formed overlapping or let go loaded
     (their jumps, booked here). The history (hdn, hds, htan, henergy) is the last evaluation's
@@ -83,7 +81,8 @@ def contact_forces(q, v, vcur, tcur, elen, voff, radius, pa, pb, pslot, hedge, h
                         # where it is now against the edge it left (the trapezoid to the gap now);
                         # whatever the springs still held is lost (a cohesive contact's shear)
                         gn, gs = gap(vcur, was, hanchor[s], tcur[was, 0], tcur[was, 1], mx, my)
-                        lost += henergy[s] + 0.5 * (hforce[s] * (gn - hdn[s]) + htan[s] * (gs - hds[s]))
+                        lost += spring_dissipation(hforce[s], htan[s], henergy[s], hdn[s], hds[s],
+                                                   0.0, 0.0, 0.0, gn, gs)
                         hforce[s] = 0.0
                         hshear[s] = 0.0
                         hdn[s] = hds[s] = htan[s] = henergy[s] = 0.0
@@ -95,7 +94,8 @@ def contact_forces(q, v, vcur, tcur, elen, voff, radius, pa, pb, pslot, hedge, h
                     if dn <= 0.0:
                         hanchor[s] += ds
                         if was >= 0:
-                            lost += henergy[s] + 0.5 * (hforce[s] * (dn - hdn[s]) + htan[s] * (ds - hds[s]))
+                            lost += spring_dissipation(hforce[s], htan[s], henergy[s], hdn[s], hds[s],
+                                                       0.0, 0.0, 0.0, dn, ds)
                             hforce[s] = 0.0
                             hshear[s] = 0.0
                         hdn[s], hds[s], htan[s], henergy[s] = dn, 0.0, 0.0, 0.0
@@ -131,7 +131,7 @@ def contact_forces(q, v, vcur, tcur, elen, voff, radius, pa, pb, pslot, hedge, h
             else:
                 dn_prev, ds_prev, fn_prev, ft_prev, e_prev = hdn[s], hds[s], hforce[s], htan[s], henergy[s]
             if Kn <= 0.0:  # tapered out past an edge's end
-                lost += e_prev - 0.5 * (fn_prev * (dn_prev - dn) + ft_prev * (ds_prev - ds0))
+                lost += spring_dissipation(fn_prev, ft_prev, e_prev, dn_prev, ds_prev, 0.0, 0.0, 0.0, dn, ds0)
                 hforce[s] = 0.0
                 hshear[s] = 0.0
                 hdn[s], hds[s], htan[s], henergy[s] = dn, 0.0, 0.0, 0.0
@@ -154,8 +154,7 @@ def contact_forces(q, v, vcur, tcur, elen, voff, radius, pa, pb, pslot, hedge, h
             # the taper's own force along the edge, -dW/du: W = (k_n dn^2 + k_s ds^2) t L_c f / 2
             ft = -0.5 * thickness * (kn * (dn * dn if dn > 0.0 else 0.0) + ks * ds * ds) * w[8]
             # the ledger (see the docstring): what the blocks put in and the springs did not keep
-            w_in = 0.5 * (fn_prev + fn) * (dn - dn_prev) + 0.5 * (ft_prev + fs - ft) * (ds0 - ds_prev)
-            lost += w_in - (en + es - e_prev)
+            lost += spring_dissipation(fn_prev, ft_prev, e_prev, dn_prev, ds_prev, fn, fs - ft, en + es, dn, ds0)
             hdn[s], hds[s], htan[s], henergy[s] = dn, ds, fs - ft, en + es
             fx = fn * ty - (fs - ft) * tx
             fy = -fn * tx - (fs - ft) * ty
