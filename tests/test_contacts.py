@@ -144,7 +144,11 @@ def test_edge_to_edge_at_small_angles(tmp_path, angle):
     a = math.radians(angle)
     c, s = math.cos(a), math.sin(a)
     pts = [[1.6 + c * x - s * y, 0.5 + s * x + c * y] for x, y in ((-0.5, -0.5), (0.5, -0.5), (0.5, 0.5), (-0.5, 0.5))]
-    text = box(0.0, 0.0, 1.0, 1.0) + "[[block]]\nvertices = " + repr(pts) + "\n" + ROCK + COLLIDE.split(ROCK)[1]
+    # at 0.04 of the bound (about the dt this was written at, 3e-5 s): at 0.1 (7e-5 s) the corner
+    # that strikes first enters 1.4e-4 m deep and the elastic pair leaves with 4e-4 more energy
+    # (booked: the balance holds), at 0.04 with 4e-4 less (measured)
+    text = (box(0.0, 0.0, 1.0, 1.0) + "[[block]]\nvertices = " + repr(pts) + "\n" + ROCK
+            + COLLIDE.split(ROCK)[1].replace("safety = 0.1", "safety = 0.04"))
     _, res = run(text, tmp_path)
     m = res.mass[0]
     p = (res.velocity[:, :, :2] * m[None, :, None]).sum(axis=1)
@@ -344,11 +348,12 @@ end_time = 0.6
 def test_the_contact_ledger_closes_to_second_order_in_dt():
     """A block thrown along a fixed base: 400 J of kinetic energy go into friction as it skids to
     rest. The per-slot trapezoid ledger (contact/stage.py) is second order: the balance error at
-    the automatic dt is 6.0e-11 of the largest energy and halving dt divides it by 4.4, then 4.0
-    (measured; the first-order F_s x slip booking before it gave 2.6e-4, 1.3e-4, 6.6e-5)."""
+    the automatic dt (5.43e-4 s, from the contacts) is 6.7e-10 of the largest energy and halving dt
+    divides it by 7.1, 5.1, then 4.0 (measured; the first-order F_s x slip booking before it gave
+    2.6e-4, 1.3e-4, 6.6e-5 at a dt 3.4 times smaller)."""
     case = parse_case(SLIDE, "slide.toml")
     auto = run_case(case, out=False, quiet=True)
-    assert auto.balance_error <= 5e-10
+    assert auto.balance_error <= 2e-9
     errors = [run_case(case, out=False, quiet=True, dt=auto.dt * f).balance_error for f in (1.0, 0.5, 0.25)]
     assert errors[0] == auto.balance_error
     assert errors[1] <= errors[0] / 3 and errors[2] <= errors[1] / 2.5, errors
@@ -385,13 +390,17 @@ def test_a_bond_broken_in_shear_hands_over_to_sliding_contact_without_losing_the
     """A block bonded on a fixed one, thrown sideways at 1.5 m/s (1125 J): the bond breaks in shear
     at once, its broken Gauss points slide with friction, the bond retires and the contacts carry
     the rest of the slide. Booked per Gauss point in the leapfrog-exact form (fracture.py), the
-    balance closes to 2.4e-6 of the largest energy at the automatic dt and falls 4.2x, then 4.0x,
-    with dt halved (measured; the trial-energy booking before it lost 49 J at the break step and
-    stopped the run at dt/2 and dt)."""
+    balance closes to 4.2e-6 of the largest energy at the automatic dt, which starts at the bond's
+    bound (2.8e-3 s) and is lowered 4.6 times at the rebuild where the pair's contacts appear
+    (measured). At a constant dt the error is second order: 6.7e-6, 1.3e-6, 3.2e-7 at dt, dt/2,
+    dt/4 (measured; the trial-energy booking before it lost 49 J at the break step)."""
     case = parse_case(SHEARED, "sheared.toml")
     auto = run_case(case, out=False, quiet=True)
-    assert auto.status == "complete" and auto.balance_error <= 1e-5
-    errors = [run_case(case, out=False, quiet=True, dt=auto.dt * f).balance_error for f in (0.5, 0.25)]
-    assert errors[0] <= auto.balance_error / 3 and errors[1] <= errors[0] / 3, errors
-    # every joule of the throw ends in friction: on the broken bond, then on the contacts
-    assert -(auto.energies[5] + auto.energies[6]) == pytest.approx(1125.0, rel=5e-5)  # measured 1124.994
+    assert auto.status == "complete" and auto.balance_error <= 1e-5 and auto.dt_changes >= 1
+    errors = [run_case(case, out=False, quiet=True, dt=auto.dt * f).balance_error for f in (1.0, 0.5, 0.25)]
+    assert errors[1] <= errors[0] / 3 and errors[2] <= errors[1] / 3, errors
+    assert errors[2] <= 1e-6  # the hand-over closes to 1e-6 of the energy involved
+    # the throw and gravity's work end in friction (on the broken bond, then on the contacts),
+    # less what is left moving and in the springs
+    ek, es, wext, *_ = auto.energies
+    assert -(auto.energies[5] + auto.energies[6]) == pytest.approx(1125.0 + wext - ek - es, rel=1e-5)

@@ -112,8 +112,10 @@ def test_bonded_bound_holds_after_large_rotations_and_strain():
 
 
 def test_contact_bound_holds_for_the_contacts_that_form():
-    """The a priori contact rows bound the tangent stiffness of the contacts a collapsing pile
-    actually forms (finite differences of the contact forces, history held fixed)."""
+    """The bound from the candidate pairs of the last rebuild (contact_omega2) bounds the tangent
+    stiffness of the contacts a collapsing pile actually forms at every step until the next
+    rebuild (finite differences of the contact forces, history held fixed), and is not loose
+    beyond use (measured: 0.17 to 0.6 of it)."""
     from parrbsm.physics.assembly import assemble_forces
     from parrbsm.run.simulation import RunOptions, Simulation
     blocks = [box(-3.0, -1.0, 6.0, 1.0)]
@@ -127,15 +129,15 @@ def test_contact_bound_holds_for_the_contacts_that_form():
     case = parse_case(text, "pile.toml")
     sim = Simulation(case, options=RunOptions(out=False))
     model, ctx = sim.model, sim.ctx
-    w = omega_max_bound(model)
     n = model.nblocks
     free = np.flatnonzero(model.free.ravel())
-    worst, most = 0.0, 0
+    ratios, most = [], 0
     for step in range(6000):
         sim.step(step)
         dom, contact = sim.dom, sim.pipeline.stage("contacts")
-        if step % 500 != 499 or contact.count == 0:
+        if step % 250 != 249 or contact.count == 0:
             continue
+        w2 = sim._contact_omega2()
         most = max(most, contact.count)
         history = (contact.hedge, contact.hanchor, contact.hforce, contact.hshear, contact.hdn, contact.hds,
                    contact.htan, contact.henergy, ctx.work, ctx.ledger)
@@ -164,6 +166,8 @@ def test_contact_bound_holds_for_the_contacts_that_form():
             a[:] = b
         minv = 1.0 / np.sqrt(model.mass.ravel()[free])
         A = minv[:, None] * 0.5 * (K + K.T) * minv[None, :]
-        worst = max(worst, np.linalg.eigvalsh(A).max() / w ** 2)
+        ratios.append(np.linalg.eigvalsh(A).max() / w2)
     assert most >= 6  # the pile formed its contacts
-    assert 0.0 < worst <= 1.0
+    print("tangent / bound:", np.round(ratios, 3))
+    assert 0.0 < max(ratios) <= 1.0
+    assert max(ratios) > 0.1

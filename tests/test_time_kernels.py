@@ -23,7 +23,7 @@ def test_constant_force_from_rest_is_exact():
     q, v = np.zeros((3, 2)), np.zeros((3, 2))
     N = 1000
     for n in range(N):
-        ek, ekp = integrate_free(q, v, f, mass, DT)
+        ek, ekp = integrate_free(q, v, f, mass, DT, DT)
         assert ek == (0.5 * mass * (DT * a) ** 2).sum() * n * (n + 1)
         assert ekp == (0.5 * mass * (DT * a) ** 2).sum() * n * n
     assert np.array_equal(v, N * DT * a)
@@ -39,7 +39,7 @@ def _oscillator(m, k, dt, steps, x0, v0):
     for n in range(steps):
         xn = q[0, 0]
         f[0, 0] = -k * xn
-        ek, _ = integrate_free(q, v, f, mass, dt)
+        ek, _ = integrate_free(q, v, f, mass, dt, dt)
         H[n] = ek + 0.5 * k * xn * xn    # 1/2 m v^{n-1/2} v^{n+1/2} + 1/2 k x_n^2
         x[n + 1] = q[0, 0]
     return H, x
@@ -73,7 +73,7 @@ def test_constrained_dofs_keep_their_velocity_and_report_the_reaction():
     f = np.array([[6.0, -4.0], [-2.0, 12.0], [1.0, 2.0]])
     rprev = np.zeros((3, 2))
     v_old = v.copy()
-    ek, ekp, dw = integrate_constrained(q, v, f, mass, free, vpres, rprev, DT, True)
+    ek, ekp, dw = integrate_constrained(q, v, f, mass, free, vpres, rprev, DT, DT, DT, True)
     # free DOFs: v + dt F / m; constrained: the prescribed value
     expect = v_old + DT * f / mass
     expect[0, 1], expect[2, 1] = 0.25, 0.0
@@ -85,7 +85,7 @@ def test_constrained_dofs_keep_their_velocity_and_report_the_reaction():
     assert dw == 0.0  # first step: no trapezoid yet
     assert ek == (0.5 * mass * v_old * expect).sum() and ekp == (0.5 * mass * v_old ** 2).sum()
     # second step: the velocity is already the prescribed one, R = -F; work 1/2 (R_prev + R) dt v^{n-1/2}
-    ek, ekp, dw = integrate_constrained(q, v, f, mass, free, vpres, rprev, DT, False)
+    ek, ekp, dw = integrate_constrained(q, v, f, mass, free, vpres, rprev, DT, DT, DT, False)
     assert rprev[0, 1] == 4.0 and rprev[2, 1] == -2.0
     assert dw == 0.5 * (-1020.0 + 4.0) * DT * 0.25 + 0.5 * (-16386.0 - 2.0) * DT * 0.0
     assert v[0, 1] == 0.25 and v[2, 1] == 0.0
@@ -111,11 +111,11 @@ def test_mass_proportional_damping_decays_by_the_central_difference_factor_and_b
     for n in range(20):
         f = np.zeros((3, 1))
         vo = v.copy()
-        dw = damping_forces(f, v, mass, alpha, 0.0, dt, fprev, n == 0)
+        dw = damping_forces(f, v, mass, alpha, 0.0, dt, dt, fprev, n == 0)
         # F_d = -alpha M (v^{n-1/2} + v^{n+1/2}) / 2 solved for F_d
         assert np.abs(f / (-alpha * mass * vo * (1.0 + r) / 2.0) - 1.0).max() <= 4e-15  # measured 4.4e-16
         W += dw
-        ek, _ = integrate_free(q, v, f, mass, dt)
+        ek, _ = integrate_free(q, v, f, mass, dt, dt)
         K.append(ek)
         # one step multiplies v by (1 - alpha dt / 2) / (1 + alpha dt / 2): measured <= 1.1e-16 relative
         assert np.abs(v / vo / r - 1.0).max() <= 1e-15
@@ -130,7 +130,7 @@ def test_cundall_local_damping_opposes_the_velocity_with_a_fraction_of_the_force
     v = np.array([[1.0, 1.0], [-4.0, -1.0], [0.0, 2.0]])
     fprev = np.zeros((3, 2))
     F0 = f.copy()
-    damping_forces(f, v, np.ones((3, 2)), 0.0, 0.25, 1e-3, fprev, True)
+    damping_forces(f, v, np.ones((3, 2)), 0.0, 0.25, 1e-3, 1e-3, fprev, True)
     # F_d = -alpha_L |F| sign(v): by hand per DOF
     expect = np.array([[-0.75, -0.5], [1.25, 2.0], [0.0, -1.0]])
     assert np.array_equal(fprev, expect) and np.array_equal(f, F0 + expect)

@@ -26,7 +26,8 @@ from .. import __version__
 from ..errors import CaseError, OutputError
 from .paths import ensure_space, write_failure
 
-FORMAT = 3  # 3: the contacts' ledger history per slot and the run's largest |balance error|
+FORMAT = 4  # 3: the contacts' ledger history per slot and the run's largest |balance error|; 4: the
+            # run's clock (dt_prev, the epoch of dt) and the step work of dt's changes
 from ..physics.stage import PairState, State
 
 
@@ -55,6 +56,11 @@ def state_digest(states, scalars):
             for f in sorted(s.pairs.slots):
                 add(f"{name}/pairs/slots/{f}", s.pairs.slots[f])
     return h.hexdigest()
+
+
+# the run's clock: dt now, the last step's and the epoch where dt last changed (t = t_e + (n - n_e) dt)
+# and the output's schedule in steps, which a restart keeps
+SCALARS = ("step", "time", "dt", "dt_prev", "dt_auto", "epoch_step", "epoch_time", "frame_every", "energy_every")
 
 
 def write_checkpoint(path, states, scalars, case, comm, chain=""):
@@ -135,7 +141,7 @@ def read_checkpoint(path, case):
                     p = g["pairs"]
                     s.pairs = PairState(p["keys"][()], p["nslot"][()], {f: a[()] for f, a in p["slots"].items()})
                 states[name] = s
-            scalars = {k: h5.attrs[k] for k in ("step", "time", "dt")}
+            scalars = {k: h5.attrs[k] for k in SCALARS if k in h5.attrs}
             chain = h5.attrs.get("chain", "")
             chain = chain.decode() if isinstance(chain, bytes) else str(chain)
             ranks = int(h5.attrs["ranks"])

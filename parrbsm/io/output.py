@@ -14,7 +14,8 @@ leaves a file that looks whole. Layout of the master (nf frames, nb blocks, ni i
   /interfaces/blocks (ni, 2), midpoint, normal, length
   /frames/traction (nf, ni, 2, 2) [Gauss point, (sigma_n, tau)], /frames/intact (nf, ni)
   /energy/time, kinetic, spring, external_work, damping_work, boundary_work, friction_work (contacts:
-                  friction, dashpots, booked spring jumps), fracture_work (broken bonds), balance_error
+                  friction, dashpots, booked spring jumps), fracture_work (broken bonds), step_work
+                  (the energy changes of dt moved, run/dt.py), balance_error
   /contacts/offset (nf+1), blocks, point, normal, normal_force, shear_force   (contact scenes)
   /fracture/time, bond, gauss_point, mode (1 tension, 2 shear), point         (fracture scenes)
   /last_good                      state saved when an instability stopped the run
@@ -35,7 +36,7 @@ from .paths import companion, ensure_space, write_failure
 from .xdmf import xdmf_text
 
 ENERGY_FIELDS = ("kinetic", "spring", "external_work", "damping_work", "boundary_work", "friction_work",
-                 "fracture_work", "balance_error")
+                 "fracture_work", "step_work", "balance_error")
 
 
 def current_vertices(model, q, lo=0, hi=None):

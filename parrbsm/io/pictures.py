@@ -208,7 +208,7 @@ def energy_figure(rf, size=(1200, 900)):
     t = e["time"]
     labels = {"kinetic": "kinetic", "spring": "spring", "external_work": "work of loads",
               "damping_work": "damping", "boundary_work": "work of supports", "friction_work": "friction and dashpots",
-              "fracture_work": "fracture"}
+              "fracture_work": "fracture", "step_work": "changes of dt"}
     for k, lab in labels.items():
         if k in e and np.any(e[k] != 0.0):
             top.plot(t, e[k], label=lab)

@@ -6,7 +6,7 @@ import h5py
 import numpy as np
 
 
-WORK_FIELDS = ("external_work", "damping_work", "boundary_work", "friction_work", "fracture_work")
+WORK_FIELDS = ("external_work", "damping_work", "boundary_work", "friction_work", "fracture_work", "step_work")
 
 
 def energy_terms(e):

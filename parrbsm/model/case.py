@@ -279,7 +279,7 @@ def _geometry(c, source_dir, required=True):
 
 # [reference]: the analytic checks of run/reference.py
 REFERENCE_KINDS = ("cantilever_static", "cantilever_frequency", "pwave", "energy_balance", "support_reaction",
-         "sliding_block", "stack_forces", "fracture_zones")
+         "sliding_block", "sliding_mass", "stack_forces", "fracture_zones")
 
 
 def validate_reference(r):
@@ -309,6 +309,11 @@ def validate_reference(r):
         r.number("friction", required=True, lo=0.0, hi=90.0)
         r.number("rest_tolerance", 1e-6, lo=0.0, lo_open=True)
         keys += ["block", "slope", "friction", "rest_tolerance"]
+    elif kind == "sliding_mass":
+        r.vector("box", n=4, required=True)
+        r.number("slope", required=True, lo=0.0, hi=90.0)
+        r.number("friction", required=True, lo=0.0, hi=90.0)
+        keys += ["box", "slope", "friction"]
     elif kind == "stack_forces":
         ids = r.raw("blocks")
         if not (isinstance(ids, list) and len(ids) >= 2 and all(isinstance(i, int) for i in ids)):
@@ -505,7 +510,8 @@ def parse_case(text, source="<case>"):
         t.fail("dt", f"must be \"auto\" or a number > 0 (seconds), got {dt!r}")
     tm["dt"] = dt if dt == "auto" else float(dt)
     tm["safety"] = t.number("safety", 0.9, lo=0.0, hi=1.0, lo_open=True)
-    t.done(["end_time", "steps", "dt", "safety"])
+    tm["contact_steps"] = t.number("contact_steps", 10.0, lo=2.0 * math.pi / 2.0)
+    t.done(["end_time", "steps", "dt", "safety", "contact_steps"])
     case["time"] = tm
 
     o = c.sub("output")

@@ -70,6 +70,7 @@ class ContactRebuild:
         self._bonded = (None, None, None)  # (holding mask, bonded keys, bond graph) of the last rebuild
         self.qref = None      # (3, n_own) positions of own blocks at the last broad phase
         self.radius = None    # (n_own,) their bounding radii
+        self.q = self.pairs = None  # global positions and (lo, hi) pairs of the last broad phase
 
     def pack(self):
         return State(blocks={"qref": self.qref}, values={"count": (np.array([self.count], np.int64), "max")})
@@ -123,6 +124,7 @@ class ContactRebuild:
             pairs_from = contact_pairs(q, model.radius, model.relative_vertices, model.offsets, self.active,
                                        model.contact_margin, keys, graph, self.corner_keys)
             self.time_broad += time.perf_counter() - t0
+        self.q, self.pairs = q, pairs_from  # global: the time step's contact bound reads them (run/dt.py)
         dom = Domain(self.model, self.comm.rank, self.comm.size, owner=owner, state=(q, v), pairs=pairs_from)
         self.follow(dom)
         return dom

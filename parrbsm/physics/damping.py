@@ -2,7 +2,8 @@
 
 Mass-proportional damping uses the central-difference form F_d = -alpha M (v^{n-1/2} + v^{n+1/2})/2,
 solved for F_d before the update:
-    F_d = -alpha (M v^{n-1/2} + dt F / 2) / (1 + alpha dt / 2)
+    F_d = -alpha (M v^{n-1/2} + h F / 2) / (1 + alpha h / 2)
+(h the kick, physics/integrate.py; its work over the last step is (F_d^{n-1} + F_d^n) / 2 . dt^{n-1} v^{n-1/2})
 (stable up to dt <= 2/omega_max (sqrt(1 + xi^2) - xi), xi = alpha / (2 omega_max)).
 Cundall local damping adds F_L = -alpha_L |F| sign(v) per DOF (quasi-static runs).
 """
@@ -14,10 +15,10 @@ from .stage import Stage, State
 
 
 @njit(cache=True)
-def damping_forces(f, v, mass, alpha, alpha_local, dt, fprev, first):
+def damping_forces(f, v, mass, alpha, alpha_local, h, dt_prev, fprev, first):
     """Adds the damping force to f; returns the damping work increment (negative)."""
     dw = 0.0
-    c = 1.0 / (1.0 + 0.5 * alpha * dt)
+    c = 1.0 / (1.0 + 0.5 * alpha * h)
     for i in range(f.shape[1]):
         for d in range(3):
             F = f[d, i]
@@ -29,9 +30,9 @@ def damping_forces(f, v, mass, alpha, alpha_local, dt, fprev, first):
                 elif vv < 0.0:
                     fd = alpha_local * abs(F)
             if alpha > 0.0:
-                fd += -alpha * (mass[d, i] * v[d, i] + 0.5 * dt * (F + fd)) * c
+                fd += -alpha * (mass[d, i] * v[d, i] + 0.5 * h * (F + fd)) * c
             if not first:
-                dw += 0.5 * (fprev[d, i] + fd) * dt * v[d, i]
+                dw += 0.5 * (fprev[d, i] + fd) * dt_prev * v[d, i]
             fprev[d, i] = fd
             f[d, i] = F + fd
     return dw
@@ -60,8 +61,8 @@ class DampingStage(Stage):
         d = self.dom
         if self.reset:
             d.f.fill(0.0)
-        ctx.work[1] += damping_forces(d.f, d.v, d.mass, self.alpha, self.alpha_local, ctx.dt, self.fprev,
-                                      ctx.step == ctx.first_step)
+        ctx.work[1] += damping_forces(d.f, d.v, d.mass, self.alpha, self.alpha_local, 0.5 * (ctx.dt_prev + ctx.dt),
+                                      ctx.dt_prev, self.fprev, ctx.step == ctx.first_step)
 
     def pack(self):  # the damping work's trapezoid rule needs last step's forces
         return State(blocks={"fprev": self.fprev})

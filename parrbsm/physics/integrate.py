@@ -1,7 +1,9 @@
 """Integration stage: the paper's explicit update, element by element,
     Udd^{n+1} = M^{-1} P~^n,  Ud^{n+1} = Ud^n + Udd^{n+1} dt,  U^{n+1} = U^n + Ud^{n+1} dt
 (symplectic Euler, i.e. leapfrog with Ud^{n+1} = v^{n+1/2}). The mass matrix is diagonal
-(reference point at the centroid), so the update is per block and per DOF.
+(reference point at the centroid), so the update is per block and per DOF. Where dt changes (at
+a contact rebuild, run/dt.py) the kick spans the two half steps, h = (dt^{n-1} + dt^n) / 2 (the
+variable-step leapfrog, still second order); with a constant dt, h = dt exactly.
 
 Kinetic energy at t^n is taken as 1/2 v^{n-1/2} . M v^{n+1/2}: with the spring energy at t^n this
 is the quantity leapfrog conserves exactly on a linear system.
@@ -14,14 +16,15 @@ from .stage import Stage, State
 
 
 @njit(cache=True)
-def integrate_free(q, v, f, mass, dt):
-    """Returns the kinetic energy 1/2 v^{n-1/2} M v^{n+1/2} and the plain 1/2 v^{n-1/2} M v^{n-1/2}."""
+def integrate_free(q, v, f, mass, h, dt):
+    """v^{n+1/2} = v^{n-1/2} + h M^{-1} F^n, q^{n+1} = q^n + dt v^{n+1/2}. Returns the kinetic
+    energy 1/2 v^{n-1/2} M v^{n+1/2} and the plain 1/2 v^{n-1/2} M v^{n-1/2}."""
     ek = 0.0
     ekp = 0.0
     for i in range(f.shape[1]):
         for d in range(3):
             vo = v[d, i]
-            vn = vo + dt * f[d, i] / mass[d, i]
+            vn = vo + h * f[d, i] / mass[d, i]
             ek += 0.5 * mass[d, i] * vo * vn
             ekp += 0.5 * mass[d, i] * vo * vo
             v[d, i] = vn
@@ -30,9 +33,10 @@ def integrate_free(q, v, f, mass, dt):
 
 
 @njit(cache=True)
-def integrate_constrained(q, v, f, mass, free, vpres, rprev, dt, first):
+def integrate_constrained(q, v, f, mass, free, vpres, rprev, h, dt, dt_prev, first):
     """As integrate_free, but constrained DOFs take their prescribed velocity; the reaction
-    R = M (v^{n+1/2} - v^{n-1/2}) / dt - F does work on the system (returned last)."""
+    R = M (v^{n+1/2} - v^{n-1/2}) / h - F does work on the system (returned last; over the last
+    step, (R^{n-1} + R^n) / 2 . dt^{n-1} v^{n-1/2})."""
     ek = 0.0
     ekp = 0.0
     dw = 0.0
@@ -40,12 +44,12 @@ def integrate_constrained(q, v, f, mass, free, vpres, rprev, dt, first):
         for d in range(3):
             vo = v[d, i]
             if free[d, i]:
-                vn = vo + dt * f[d, i] / mass[d, i]
+                vn = vo + h * f[d, i] / mass[d, i]
             else:
                 vn = vpres[d, i]
-                r = mass[d, i] * (vn - vo) / dt - f[d, i]
+                r = mass[d, i] * (vn - vo) / h - f[d, i]
                 if not first:
-                    dw += 0.5 * (rprev[d, i] + r) * dt * vo
+                    dw += 0.5 * (rprev[d, i] + r) * dt_prev * vo
                 rprev[d, i] = r
             ek += 0.5 * mass[d, i] * vo * vn
             ekp += 0.5 * mass[d, i] * vo * vo
@@ -93,15 +97,42 @@ class IntegrationStage(Stage):
 
     def __call__(self, ctx):
         d = self.dom
+        if ctx.dt_carry:
+            ctx.work[5] += ctx.dt_carry
+            ctx.dt_carry = 0.0
+        changed = ctx.dt != ctx.dt_prev and ctx.step != ctx.first_step
+        if changed:
+            v_old = d.v[:, :d.n_own].copy()
+        self._update(ctx)
+        if changed:
+            self._book_step_change(ctx, v_old)
+
+    def _book_step_change(self, ctx, v_old):
+        """Where dt changes at step n the discrete energy 1/2 v^{n-1/2} M v^{n+1/2} + U is no
+        longer exactly balanced by the trapezoid works: by the variable-step identity it moves by
+        (h - dt^{n-1})/2 F^n . v^{n-1/2} over the last step and (h - dt^n)/2 F^n . v^{n+1/2} over
+        the next (h the kick). Both are booked as the step work (the energy's step_work column),
+        the second at the next step."""
+        d = self.dom
+        h = 0.5 * (ctx.dt_prev + ctx.dt)
+        free = d.free if self.constrained else True
+        fv_old = float((np.where(free, d.f * v_old, 0.0)).sum())
+        fv_new = float((np.where(free, d.f * d.v[:, :d.n_own], 0.0)).sum())
+        ctx.work[5] += 0.5 * (h - ctx.dt_prev) * fv_old
+        ctx.dt_carry = 0.5 * (h - ctx.dt) * fv_new
+
+    def _update(self, ctx):
+        d = self.dom
         if not self.constrained:
-            ctx.ledger[0], ctx.ledger[2] = integrate_free(d.q, d.v, d.f, d.mass, ctx.dt)
+            ctx.ledger[0], ctx.ledger[2] = integrate_free(d.q, d.v, d.f, d.mass, 0.5 * (ctx.dt_prev + ctx.dt), ctx.dt)
             return
         if self.moving:
             t_half = ctx.time + 0.5 * ctx.dt
             for k, fn in enumerate(self.functions):
                 self.mult[k] = fn(t_half)
             prescribed_velocities(self.vpres, d.prescribed_base, d.prescribed_group, self.mult)
-        ek, ekp, dw = integrate_constrained(d.q, d.v, d.f, d.mass, d.free, self.vpres, self.rprev, ctx.dt,
+        ek, ekp, dw = integrate_constrained(d.q, d.v, d.f, d.mass, d.free, self.vpres, self.rprev,
+                                            0.5 * (ctx.dt_prev + ctx.dt), ctx.dt, ctx.dt_prev,
                                             ctx.step == ctx.first_step)
         ctx.ledger[0], ctx.ledger[2] = ek, ekp
         ctx.work[2] += dw

@@ -14,9 +14,9 @@ from .stage import Stage, State
 
 @njit(cache=True)
 def external_forces(f, q, v, mass, gravity, has_gravity, gscale, lblock, lforce, lmoment, larm, lfn, mult,
-                    fprev, dt, first):
+                    fprev, dt_prev, first):
     """f = m g f_g(t) + sum_l f_l(t) F_l (moment r_l x F_l about the centroid, r_l rotated with
-    the block); returns the external work increment of this step."""
+    the block); returns the external work over the last step, (F^{n-1} + F^n) / 2 . dt^{n-1} v^{n-1/2}."""
     n = f.shape[1]
     for i in range(n):
         if has_gravity:
@@ -41,7 +41,7 @@ def external_forces(f, q, v, mass, gravity, has_gravity, gscale, lblock, lforce,
     for i in range(n):
         for d in range(3):
             if not first:
-                dw += 0.5 * (fprev[d, i] + f[d, i]) * dt * v[d, i]
+                dw += 0.5 * (fprev[d, i] + f[d, i]) * dt_prev * v[d, i]
             fprev[d, i] = f[d, i]
     return dw
 
@@ -75,7 +75,7 @@ class ExternalForceStage(Stage):
         gscale = self.mult[self.gravity_function] if self.gravity_function >= 0 else 1.0
         ctx.work[0] += external_forces(d.f, d.q, d.v, d.mass, self.gravity, self.has_gravity, gscale, d.load_block,
                                        d.load_force, d.load_moment, d.load_arm, d.load_fn, self.mult,
-                                       self.fprev, ctx.dt, ctx.step == ctx.first_step)
+                                       self.fprev, ctx.dt_prev, ctx.step == ctx.first_step)
 
     def pack(self):  # the trapezoid rule needs last step's forces
         return State(blocks={"fprev": self.fprev})

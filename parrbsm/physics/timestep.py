@@ -1,9 +1,11 @@
 """Critical time step from a guaranteed bound on the highest frequency.
 
-Gershgorin on M^{-1/2} K M^{-1/2} (free DOFs only, rotations included):
-    omega_max^2 <= max_i sum_j |K_ij| / sqrt(M_i M_j)
+Bonds: Gershgorin on M^{-1/2} K M^{-1/2} (free DOFs only, rotations included):
+    omega_b^2 <= max_i sum_j |K_ij| / sqrt(M_i M_j)
 with K the bond stiffness in the reference configuration; the diagonal 3x3 block of each block
-is summed exactly before taking absolute values. Then
+is summed exactly before taking absolute values. Contacts: at every rebuild, a block Gershgorin
+bound omega_c^2 over the vertex contacts the candidate pairs can form before the next rebuild
+(contact_gershgorin_rows). The two add, omega_max^2 <= omega_b^2 + omega_c^2 (Weyl). Then
     dt_crit = 2 / (omega_max sqrt(1 + alpha_L)) * (sqrt(1 + xi^2) - xi),   xi = alpha / (2 omega_max)
 for mass-proportional damping alpha (or the contact dashpots' damping ratio, if larger) and
 Cundall local damping alpha_L (which raises the restoring
@@ -78,22 +80,91 @@ def gershgorin_rows(nblocks, a, b, normal, arm_a, arm_b, weight, kn, ks, mass, f
     return out
 
 
-def contact_rows(model):
-    """A priori Gershgorin rows of the contact springs, per block (0 where none can act).
+@njit(cache=True)
+def contact_gershgorin_rows(q, vcur, tcur, voff, elen, radius, pa, pb, kpair, inv_m, inv_I, margin, thickness):
+    """Upper bound of omega^2 per block from the vertex contacts the candidate pairs can form
+    before the next rebuild (block Gershgorin on M^{-1/2} K M^{-1/2}):
+        lambda_max <= max_i ( lambda_max(A_ii) + sum_j ||A_ij||_2 ).
+    A vertex contact c at point x with springs K_n, K_s (normal n, tangent t) adds
+    K_n b_n b_n^T + K_s b_t b_t^T, b_e = (e / sqrt(m_i), (r_i x e) / sqrt(I_i), -e / sqrt(m_j), ...),
+    whose part on block i is bounded by
+        tau_ic = max(K_n, K_s) (1/m_i + |r_i|^2 / I_i)          (kpair: max(k_n, k_s), law.max_stiffness)
+    (|n| = |t| = 1, (r x n)^2 + (r x t)^2 = |r|^2), so lambda_max(A_ii) <= sum_c tau_ic and, for a
+    pair p, ||A_ij|| <= sqrt(T_ip T_jp) with T_ip the sum of tau_ic over the pair's contacts.
+    Counted: one contact per vertex of either block within `margin` of the other polygon (a
+    vertex has one contact per pair, and no vertex moves margin/2 between rebuilds, so the
+    others cannot touch), each as long as it can be, L_c <= half the shorter of the vertex's
+    longer edge and the other block's longest edge (tributary_length), K = k t L_c. The arm is
+    exact on the vertex's block, |r| <= R on the edge's. inv_m, inv_I are 0 for constrained
+    blocks (their DOFs are not part of the system)."""
+    n = radius.size
+    diag = np.zeros(n)
+    off = np.zeros(n)
+    for p in range(pa.size):
+        a, b = pa[p], pb[p]
+        kmax = kpair[p] * thickness
+        ta = 0.0
+        tb = 0.0
+        for side in range(2):
+            A, B = (a, b) if side == 0 else (b, a)
+            oA, eA, oB, eB = voff[A], voff[A + 1], voff[B], voff[B + 1]
+            longest = 0.0
+            for j in range(oB, eB):
+                longest = max(longest, elen[j])
+            for k in range(oA, eA):
+                mx, my = vcur[k, 0], vcur[k, 1]
+                near = np.inf
+                inside = True
+                for j in range(oB, eB):
+                    dx, dy = mx - vcur[j, 0], my - vcur[j, 1]
+                    u = min(max(dx * tcur[j, 0] + dy * tcur[j, 1], 0.0), elen[j])
+                    near = min(near, math.hypot(dx - u * tcur[j, 0], dy - u * tcur[j, 1]))
+                    if tcur[j, 0] * dy - tcur[j, 1] * dx < 0.0:  # right of a CCW edge: outside
+                        inside = False
+                if near > margin and not inside:
+                    continue
+                kp = k - 1 if k > oA else eA - 1
+                K = kmax * 0.5 * min(max(elen[k], elen[kp]), longest)
+                rA2 = (mx - q[0, A]) ** 2 + (my - q[1, A]) ** 2
+                tA = K * (inv_m[A] + rA2 * inv_I[A])
+                tB = K * (inv_m[B] + radius[B] ** 2 * inv_I[B])
+                if side == 0:
+                    ta += tA
+                    tb += tB
+                else:
+                    ta += tB
+                    tb += tA
+        diag[a] += ta
+        diag[b] += tb
+        o = math.sqrt(ta * tb)
+        off[a] += o
+        off[b] += o
+    return diag + off
 
-    Assumes at most 2 n_v contacts on a block of n_v vertices (its own vertices on other edges, one
-    foreign vertex per edge), each a normal and a tangential spring K = k t L_c with the stiffest
-    k the block can meet and L_c half the block's longest edge (a contact's length is half an
-    overlap along one of the block's edges). A contact spring along unit e
-    at arms r_i, r_j adds K b b^T, b = (e, r_i x e, -e, -r_j x e), so its row for a DOF of block i
-    is at most K max(1/sqrt(m_i), R_i/sqrt(I_i)) (sqrt2/sqrt(m_i) + R_i/sqrt(I_i) + S_j), with
-    S_j the same sum for the lightest free partner."""
-    if model.contacts is None or model.nblocks == 0:
-        return np.zeros(model.nblocks)
-    K, counts, m, I, R, free = contact_springs(model)
-    S = np.where(free, math.sqrt(2.0) / np.sqrt(m) + R / np.sqrt(I), 0.0)
-    rows = 2 * counts * K * np.maximum(1.0 / np.sqrt(m), R / np.sqrt(I)) * (S + S.max())
-    return np.where(free, rows, 0.0)
+
+def contact_omega2(model, q, lo, hi):
+    """Bound on omega_max^2 from the contacts candidate pairs (lo, hi) (global ids) can form
+    before the next rebuild, at global positions q (contact_gershgorin_rows; 0 without pairs).
+    The same on every rank: the pairs and positions are the rebuild's global ones."""
+    from .contact.geometry import place_vertices
+    from .contact.parameters import pair_springs
+    if model.contacts is None or len(lo) == 0:
+        return 0.0
+    tab = model.contacts
+    q = np.ascontiguousarray(q, dtype=float)
+    vrel, voff, elen = model.relative_vertices, model.offsets.astype(np.int64), model.edge_length
+    vcur, tcur = np.empty_like(vrel), np.empty_like(vrel)
+    place_vertices(q, vrel, voff, elen, vcur, tcur, model.nblocks)
+    mcon = np.where((~model.free).any(axis=0), np.inf, model.mass[0])
+    lo, hi = np.asarray(lo, np.int64), np.asarray(hi, np.int64)
+    kn, ks, _ = pair_springs(lo, hi, model.material, model.E, model.nu, 0.5 * np.sqrt(model.area), mcon, tab.joint,
+                             tab.kn, tab.ks, tab.penalty, model.case["model"]["formulation"] == "plane_strain")
+    free = model.free
+    inv_m = np.where(free[0] | free[1], 1.0 / np.minimum(model.mass[0], model.mass[1]), 0.0)
+    inv_I = np.where(free[2], 1.0 / model.mass[2], 0.0)
+    rows = contact_gershgorin_rows(q, vcur, tcur, voff, elen, model.radius, lo, hi, max_stiffness(kn, ks), inv_m, inv_I,
+                                   model.contact_margin, model.case["model"]["thickness"])
+    return float(rows.max())
 
 
 def contact_springs(model):
@@ -156,21 +227,18 @@ def impact_penetration(model):
     return float(frac[i]), i, float(v[i]), float(delta[i])
 
 
-def omega_max_bound(model, blocks=None, parts=False):
-    """Bound on the highest angular frequency over the given blocks (all by default); with
-    parts=True, also the bound from the bonds alone and from the contacts alone."""
+def omega_max_bound(model, blocks=None):
+    """Bound on the highest angular frequency of the bonds over the given blocks (all by
+    default); the contacts' part comes from contact_omega2 at each rebuild, and the two add as
+    omega^2 (Weyl: lambda_max(K_b + K_c) <= lambda_max(K_b) + lambda_max(K_c))."""
     bd = model.bonds
-    if bd.count:
-        rows = gershgorin_rows(model.nblocks, bd.a, bd.b, bd.normal, bd.arm_a, bd.arm_b, bd.weight, bd.kn,
-                               bd.ks, np.ascontiguousarray(model.mass), np.ascontiguousarray(model.free))
-    else:
-        rows = np.zeros(model.nblocks)
-    crow = contact_rows(model)
+    if not bd.count:
+        return 0.0
+    rows = gershgorin_rows(model.nblocks, bd.a, bd.b, bd.normal, bd.arm_a, bd.arm_b, bd.weight, bd.kn,
+                           bd.ks, np.ascontiguousarray(model.mass), np.ascontiguousarray(model.free))
     if blocks is not None:
-        rows, crow = rows[blocks], crow[blocks]
-    top = lambda r: math.sqrt(r.max()) if r.size else 0.0
-    total = top(rows + crow)
-    return (total, top(rows), top(crow)) if parts else total
+        rows = rows[blocks]
+    return math.sqrt(rows.max()) if rows.size else 0.0
 
 
 def speed_bound(model):

@@ -1,9 +1,10 @@
 """Checks stage: the energy balance and blow-up detection, every step, collectively.
 
 Balance (leapfrog, exact for a linear system with constant loads):
-    E_k^n + E_s^n - (E_k^0 + E_s^0) - (W_ext^n + W_damp^n + W_bc^n + W_contact^n + W_fracture^n) = error^n
+    E_k^n + E_s^n - (E_k^0 + E_s^0) - (W_ext^n + W_damp^n + W_bc^n + W_contact^n + W_fracture^n + W_step^n) = error^n
 (W_contact: friction, dashpots and the booked jumps of the contacts' springs, contact/stage.py;
-W_fracture: the energy of the broken springs and the friction on broken Gauss points).
+W_fracture: the energy of the broken springs and the friction on broken Gauss points; W_step:
+what the changes of an automatic dt moved, physics/integrate.py).
 The run is stopped as unstable (exit 3) when any state is non-finite, when |error| exceeds
 `energy_tolerance` of the largest energy seen, or when 1/2 v^{n-1/2} M v^{n-1/2} + E_s exceeds
 `growth_factor` times the energy put in (E^0 + work of loads and supports): a diverging leapfrog
@@ -35,8 +36,8 @@ class StabilityCheck(Stage):
         self.tolerance = tolerance
         self.growth = growth
         self.snapshot_every = snapshot_every
-        self.local = np.zeros(9)  # the eight energy terms, and 1 where a stop signal arrived
-        self.total = np.zeros(9)
+        self.local = np.zeros(10)  # the nine energy terms, and 1 where a stop signal arrived
+        self.total = np.zeros(10)
         self.stop_requested = stop_requested or (lambda: False)
         self.e0 = None
         self.scale = 0.0
@@ -70,21 +71,22 @@ class StabilityCheck(Stage):
     def __call__(self, ctx):
         loc = self.local
         loc[0], loc[1], loc[2] = ctx.ledger[0], ctx.ledger[1], ctx.ledger[2]
-        loc[3:8] = ctx.work
-        loc[8] = 1.0 if self.stop_requested() else 0.0
+        loc[3:9] = ctx.work
+        loc[9] = 1.0 if self.stop_requested() else 0.0
         if self.comm.size > 1:
             self.comm.Allreduce(loc, self.total, op=MPI.SUM)
             tot = self.total
         else:
             tot = loc
-        ek, es, ekp, wext, wd, wbc, wc, wf = tot[:8]
-        if tot[8] > 0.0:
+        ek, es, ekp, wext, wd, wbc, wc, wf, wdt = tot[:9]
+        if tot[9] > 0.0:
             ctx.stop = True
         if self.e0 is None:
             self.e0 = ek + es
-        err = ek + es - self.e0 - (wext + wd + wbc + wc + wf)
-        self.values = (ek, es, wext, wd, wbc, wc, wf, err)
-        self.scale = max(self.scale, abs(ek + es), abs(wext), abs(wd), abs(wbc), abs(wc), abs(wf), abs(self.e0))
+        err = ek + es - self.e0 - (wext + wd + wbc + wc + wf + wdt)
+        self.values = (ek, es, wext, wd, wbc, wc, wf, wdt, err)
+        self.scale = max(self.scale, abs(ek + es), abs(wext), abs(wd), abs(wbc), abs(wc), abs(wf), abs(wdt),
+                         abs(self.e0))
         self.supplied = max(self.supplied, abs(self.e0) + abs(wext) + abs(wbc))
         rel = abs(err) / max(self.scale, self.floor) if max(self.scale, self.floor) > 0 else 0.0
         if not math.isfinite(err) or not math.isfinite(ekp):

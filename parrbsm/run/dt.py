@@ -1,63 +1,151 @@
-"""Choosing the time step: the automatic dt, or a user's dt checked against the stability bound."""
+"""The run's time step: automatic (safety x the stability bound of the bonds and of the contacts
+that can act before the next rebuild, recomputed at every rebuild) or the user's (checked against
+the same bound at every rebuild).
+
+Why no contact escapes the bound: a rebuild comes before any force is computed with a vertex
+moved more than margin/2 since the last broad phase (rebuild.Watch.due); so the vertices that can
+touch another block before the next rebuild are those within `margin` of it now, and those are
+the ones contact_omega2 counts, each at the stiffest it can be (physics/timestep.py). Bonds only
+retire, and a retired bond asks for a rebuild before its pair's contacts act.
+"""
 
 import math
 
 import numpy as np
 from mpi4py import MPI
 
-from ..errors import CaseError
+from ..errors import CaseError, InstabilityError
 from ..physics.timestep import critical_dt, impact_penetration, omega_max_bound, speed_bound
 
+# An automatic dt changes only when it must: each change moves leapfrog's discrete energy by
+# (dt^n - dt^{n-1}) / 4 F . (v^{n-1/2} - v^{n+1/2}) (booked, physics/integrate.py), which in a
+# stressed body is not negligible (beam_impact broke 6 bonds outside its zones when dt followed
+# every 2% fall of the bound during the impact, none at either dt held constant).
+LOWER_AT = 1.05  # lowered when dt exceeds the target by 5% (at safety 0.9: 0.95 of the bound)
+RAISE_AT = 1.2   # raised when the target allows 20% more
 
-def choose_dt(case, model, dom, comm, dt_override=None, unsafe=False):
-    """(dt, bound, source): the automatic dt is safety * bound, the stiffness bound from the bonds
-    or the contacts, or less where the a priori speed bound would move a vertex more than a
-    quarter of the contact margin per step (source "velocity"); a user dt above the stiffness
-    bound is refused."""
-    own = dom.gid[:dom.n_own]
-    local = np.array(omega_max_bound(model, own, parts=True))
-    if comm.size > 1:
-        glob = np.empty(3)
-        comm.Allreduce(local, glob, op=MPI.MAX)
-        local = glob
-    w, w_bonds, w_contacts = local
-    src = case["source"]
-    alpha = case["damping"]["mass"]
-    if not (math.isfinite(w) and w >= 0.0):
-        raise CaseError(src, "time.dt", f"the stability bound is not a number (omega_max = {w:g}): a stiffness, "
-                        "mass, penalty or damping of the case is out of range")
-    if w > 0 and alpha / (2.0 * w) > 1e8:  # overdamped beyond any use: the bound would underflow
-        raise CaseError(src, "damping.mass", f"alpha = {alpha:g} 1/s is {alpha / (2.0 * w):.3g} times critical "
-                        "damping of the stiffest mode: lower it (a static solution needs about the lowest "
-                        "frequency, not this)")
-    xi_c = float(model.contacts.xi.max()) if model.contacts is not None else 0.0
-    bound = critical_dt(w, alpha, case["damping"]["local"], xi_c)
-    source = "contacts" if w_contacts > w_bonds else "bonds"
-    dt = dt_override if dt_override is not None else case["time"]["dt"]
-    if dt == "auto":
-        if not math.isfinite(bound):
-            raise CaseError(src, "time.dt", "nothing in the scene bounds the time step (no bonds, no contacts): "
-                            "give dt in seconds")
-        dt = case["time"]["safety"] * bound
-        if model.contacts is not None:
-            frac, blk, v, delta = impact_penetration(model)
-            limit = case["checks"]["penetration"]
-            if frac > limit:
-                raise CaseError(src, "initial_velocity", (
-                    f"block {blk} reaches {v:.4g} m/s (its initial speed and fall): even its stiffest contact "
-                    f"would let it overlap what it hits by about {delta:.3g} m, {frac:.2g} of its size, beyond "
-                    f"[checks] penetration = {limit:g}; make the contact {(frac / limit) ** 2:.3g} times stiffer "
-                    "([contact] kn or penalty, or the blocks' E), or lower the speed"))
+
+def ringing_dt(omega, steps):
+    """An undamped penalty contact rings at its own frequency for ever, and leapfrog stretches a
+    ringing's amplitude by 1 / sqrt(1 - (omega dt / 2)^2): near the stability bound a block that
+    rests on its contacts lifts off and strikes again (a block on a slope slid 18% too far at
+    0.9 of the bound). So where no dashpot damps the contacts, the automatic dt also gives the
+    stiffest contact mode `steps` steps per period: dt = 2 pi / (steps omega) ([time]
+    contact_steps, default 10: omega dt = 0.63, the amplitude stretched 5%)."""
+    return 2.0 * math.pi / (steps * omega) if omega > 0 else math.inf
+
+
+class TimeStep:
+    """dt now, its bound and what sets it ("bonds", "contacts", "velocity", "user",
+    "checkpoint"); `first` on the set-up's pairs, `after_rebuild` at every rebuild."""
+
+    def __init__(self, case, model, dom, comm, dt_override=None, unsafe=False):
+        self.case, self.model, self.unsafe = case, model, unsafe
+        own = dom.gid[:dom.n_own]
+        wb = omega_max_bound(model, own)
+        self.w_bonds = comm.allreduce(wb, op=MPI.MAX) if comm.size > 1 else wb
+        self.alpha = case["damping"]["mass"]
+        self.alpha_local = case["damping"]["local"]
+        self.xi = float(model.contacts.xi.max()) if model.contacts is not None else 0.0
+        dt = dt_override if dt_override is not None else case["time"]["dt"]
+        self.auto = dt == "auto"
+        self.user = None if self.auto else float(dt)
+        self.cap = math.inf  # the a priori speed bound's limit: no vertex moves margin/4 per step
+        if self.auto and model.contacts is not None:
+            self._check_impact()
             vmax = speed_bound(model)
-            margin = model.contact_margin
-            if vmax > 0 and 0.25 * margin / vmax < dt:
-                dt, source = 0.25 * margin / vmax, "velocity"
-        return dt, bound, source
-    if dt > bound and not unsafe:
-        why = (f"contact stiffness ([contact] kn/ks or the blocks' E) alone limits it to "
-               f"{critical_dt(w_contacts):.6g} s" if w_contacts >= w_bonds and w_contacts > 0
-               else f"the bonds alone limit it to {critical_dt(w_bonds):.6g} s")
-        raise CaseError(src, "time.dt", f"dt = {dt:.6g} s exceeds the stability bound {bound:.6g} s "
-                        f"(2/omega_max, omega_max <= {w:.6g} rad/s; {why}); use dt <= {bound:.6g} "
-                        "or \"auto\", or soften the contacts")
-    return float(dt), bound, "user"
+            if vmax > 0:
+                self.cap = 0.25 * model.contact_margin / vmax
+        self.dt = self.bound = None
+        self.source = None
+        self.changes = 0
+        self.low = self.high = None  # smallest and largest dt of the run
+
+    def _bound(self, w_contacts2):
+        src = self.case["source"]
+        w2 = self.w_bonds ** 2 + w_contacts2
+        w = math.sqrt(w2) if w2 >= 0 else math.nan
+        if not (math.isfinite(w) and w >= 0.0):
+            raise CaseError(src, "time.dt", f"the stability bound is not a number (omega_max = {w:g}): a stiffness, "
+                            "mass, penalty or damping of the case is out of range")
+        if w > 0 and self.alpha / (2.0 * w) > 1e8:  # overdamped beyond any use: the bound would underflow
+            raise CaseError(src, "damping.mass", f"alpha = {self.alpha:g} 1/s is {self.alpha / (2.0 * w):.3g} "
+                            "times critical damping of the stiffest mode: lower it (a static solution needs about "
+                            "the lowest frequency, not this)")
+        bound = critical_dt(w, self.alpha, self.alpha_local, self.xi)
+        return bound, ("contacts" if w_contacts2 > self.w_bonds ** 2 else "bonds")
+
+    def _check_impact(self):
+        model = self.model
+        frac, blk, v, delta = impact_penetration(model)
+        limit = self.case["checks"]["penetration"]
+        if frac > limit:
+            raise CaseError(self.case["source"], "initial_velocity", (
+                f"block {blk} reaches {v:.4g} m/s (its initial speed and fall): even its stiffest contact "
+                f"would let it overlap what it hits by about {delta:.3g} m, {frac:.2g} of its size, beyond "
+                f"[checks] penetration = {limit:g}; make the contact {(frac / limit) ** 2:.3g} times stiffer "
+                "([contact] kn or penalty, or the blocks' E), or lower the speed"))
+
+    def _auto(self, bound, source, w_contacts2):
+        dt = self.case["time"]["safety"] * bound
+        if self.xi == 0.0 and w_contacts2 > 0.0:
+            ring = ringing_dt(math.sqrt(self.w_bonds ** 2 + w_contacts2), self.case["time"]["contact_steps"])
+            if ring < dt:
+                dt, source = ring, "contacts (ringing)"
+        return (self.cap, "velocity") if self.cap < dt else (dt, source)
+
+    def first(self, w_contacts2):
+        """The first dt, from the bonds and the contacts the set-up's pairs can form; a user dt
+        above the bound is refused (CaseError)."""
+        bound, source = self._bound(w_contacts2)
+        self.bound = bound
+        if self.auto:
+            if not math.isfinite(bound) and not math.isfinite(self.cap):
+                raise CaseError(self.case["source"], "time.dt", "nothing in the scene bounds the time step (no bonds, "
+                                "no contacts): give dt in seconds")
+            if not math.isfinite(bound):  # loose blocks not yet near each other: the speed bound alone
+                self.dt, self.source = self.cap, "velocity"
+            else:
+                self.dt, self.source = self._auto(bound, source, w_contacts2)
+        else:
+            if self.user > bound and not self.unsafe:
+                raise CaseError(self.case["source"], "time.dt", self._too_large(self.user, bound, w_contacts2))
+            self.dt, self.source = self.user, "user"
+        self.low = self.high = self.dt
+        return self.dt
+
+    def resume(self, dt, auto, w_contacts2):
+        """At a restart: the checkpoint's dt goes on, automatic or the user's as it was; the
+        bound is that of its pairs."""
+        self.bound, _ = self._bound(w_contacts2)
+        self.auto = auto
+        self.user = None if auto else dt
+        self.dt, self.source = dt, "checkpoint"
+        self.low = self.high = dt
+        return dt
+
+    def after_rebuild(self, w_contacts2, step, time):
+        """dt for the steps after a rebuild: lowered at once when the new pairs need it (dt above
+        LOWER_AT times the target), raised when the target allows RAISE_AT times more (automatic
+        dt); a user dt the contacts no longer allow stops the run (unless --unsafe-dt)."""
+        bound, source = self._bound(w_contacts2)
+        self.bound = bound
+        if not self.auto:
+            if self.user > bound and not self.unsafe:
+                raise InstabilityError(f"at step {step} (t = {time:.6g} s) {self._too_large(self.user, bound, w_contacts2)}",
+                                       step=step)
+            return self.dt
+        want, why = self._auto(bound, source, w_contacts2) if math.isfinite(bound) else (self.cap, "velocity")
+        if self.dt > LOWER_AT * want or want > RAISE_AT * self.dt:
+            self.dt, self.source = want, why
+            self.changes += 1
+            self.low, self.high = min(self.low, want), max(self.high, want)
+        return self.dt
+
+    def _too_large(self, dt, bound, w_contacts2):
+        wc = math.sqrt(w_contacts2)
+        why = (f"contact stiffness ([contact] kn/ks or the blocks' E) of the pairs within the margin alone limits it "
+               f"to {critical_dt(wc):.6g} s" if wc >= self.w_bonds
+               else f"the bonds alone limit it to {critical_dt(self.w_bonds):.6g} s")
+        return (f"dt = {dt:.6g} s exceeds the stability bound {bound:.6g} s ({why}); use dt <= {bound:.6g} "
+                "or \"auto\", or soften the contacts ([contact] kn/ks, penalty or the blocks' E)")

@@ -13,6 +13,10 @@ kinds:
   support_reaction      at rest under gravity: the supports carry the weight of the free blocks
   sliding_block         block on a slope of angle beta with friction phi (gravity along the slope
                         frame): s = g (sin beta - cos beta tan phi) t^2 / 2, or rest if tan beta <= tan phi
+  sliding_mass          a mass of loose blocks (initial centroids in `box`) sliding on a planar joint
+                        of angle beta and friction phi: its centre of mass moves s = g (sin beta - cos beta tan phi) t^2 / 2 (the
+                        joints inside it exchange only internal forces; the plane carries the
+                        whole weight, so its friction is tan phi M g cos beta while all of it slides)
   stack_forces          a stack at rest: the contact force at each joint equals the weight above it
   fracture_zones        bonds break, and only inside the given x-ranges (e.g. impact and supports)
 Each check returns rows (observable, value, expected, relative error, tolerance, ok).
@@ -136,6 +140,15 @@ def check_reference(case, res):
                      "ok": drift / size <= ref["rest_tolerance"]}]
         a = g * (math.sin(beta) - math.cos(beta) * math.tan(phi))
         return [_row("distance slid [m]", float(np.linalg.norm(d)), a * t * t / 2, tol)]
+    if kind == "sliding_mass":
+        ids = _in_box(res.centroid0, ref["box"])
+        beta, phi = math.radians(ref["slope"]), math.radians(ref["friction"])
+        g = float(np.linalg.norm(case["gravity"]))
+        t = res.time[-1]
+        m = res.mass[0, ids]
+        d = (res.displacement[-1, ids] * m[:, None]).sum(axis=0) / m.sum()
+        a = g * (math.sin(beta) - math.cos(beta) * math.tan(phi))
+        return [_row("centre of mass slid [m]", float(np.linalg.norm(d)), a * t * t / 2, tol)]
     if kind == "stack_forces":
         import h5py
         ids = ref["blocks"]

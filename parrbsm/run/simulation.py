@@ -26,8 +26,9 @@ from ..parallel.domain import Domain
 from ..parallel.rebuild import ContactRebuild
 from ..parallel.state import DOMAIN, allgather_columns, gather_states, local_states, restore
 from ..physics.stage import State
+from ..physics.timestep import contact_omega2
 from .checks import MISSED, StabilityCheck, characteristic_energy, missed_overlap, too_deep, too_fast
-from .dt import choose_dt
+from .dt import TimeStep
 from .output_stage import OutputStage
 from .pipeline import Pipeline, build_pipeline
 from .signals import Interrupted, StopSignals, agreed_signal
@@ -57,11 +58,14 @@ class Context:
     """What the stages of one step share: time, the energy ledger, and the run's flags."""
     step: int = 0
     time: float = 0.0
-    dt: float = 0.0
+    dt: float = 0.0           # this step's, t^n -> t^{n+1}
+    dt_prev: float = 0.0      # the last step's, t^{n-1} -> t^n (work over the last step: dt_prev v^{n-1/2})
+    dt_carry: float = 0.0     # the second half of a dt change's booking, for the next step (physics/integrate.py)
     first_step: int = 0
     ledger: np.ndarray = field(default_factory=lambda: np.zeros(3))   # ek, es, ek_plain (local)
-    # work done so far (local): external, damping, supports, contacts (friction and dashpots), fracture
-    work: np.ndarray = field(default_factory=lambda: np.zeros(5))
+    # work done so far (local): external, damping, supports, contacts (friction and dashpots), fracture,
+    # and the energy the time step's changes moved (physics/integrate.py)
+    work: np.ndarray = field(default_factory=lambda: np.zeros(6))
     failure: object = None
     stop: bool = False        # a stop signal reached some rank (set by the checks' reduction)
     penetration: float = 0.0  # deepest contact overlap so far / the smaller block's size (local)
@@ -74,11 +78,12 @@ class Context:
 
     def pack(self):
         """The run's own state: work done so far (per-rank sums) and the rebuild request."""
-        return State(values={"work": (self.work.copy(), "sum"),
+        return State(values={"work": (self.work.copy(), "sum"), "dt_carry": (np.array([self.dt_carry]), "sum"),
                              "rebuild_requested": (np.array([int(self.rebuild_requested)]), "max")})
 
     def unpack(self, state):
         self.work[:] = state.values["work"]
+        self.dt_carry = float(state.values["dt_carry"][0])
         self.rebuild_requested = bool(state.values["rebuild_requested"][0])
 
 
@@ -123,15 +128,21 @@ class Simulation:
         self.chain = str(restart[1].get("chain", self.run_id)) if restart is not None else self.run_id
         self.rebuild = ContactRebuild(self.model, self.comm) if self.model.contacts is not None else None
         self.dom = self._first_domain(restart)
-        self.dt, self.dt_bound, self.dt_source = choose_dt(case, self.model, self.dom, self.comm, self.opts.dt,
-                                                           self.opts.unsafe_dt)
-        if restart is not None:
-            self.dt, self.dt_source = float(restart[1]["dt"]), "checkpoint"
+        self.timestep = TimeStep(case, self.model, self.dom, self.comm, self.opts.dt, self.opts.unsafe_dt)
+        if restart is None:
+            self.dt = self.timestep.first(self._contact_omega2())
+            self.dt_last = self.dt
+            self.epoch = (0, 0.0)  # (step, time) where the current dt began: t^n = t_e + (n - n_e) dt
+        else:
+            sc = restart[1]
+            self.dt = self.timestep.resume(float(sc["dt"]), bool(sc["dt_auto"]), self._contact_omega2())
+            self.dt_last = float(sc["dt_prev"])
+            self.epoch = (int(sc["epoch_step"]), float(sc["epoch_time"]))
         self.nsteps = self._steps()
         if restart is not None and int(restart[1]["step"]) >= self.nsteps:  # before any file is made
             raise CaseError("command line", "--restart", f"the checkpoint is at step {int(restart[1]['step'])}, at or "
                             f"past the run's {self.nsteps} steps: give a later --end-time or more --steps")
-        self.ctx = Context(dt=self.dt)
+        self.ctx = Context(dt=self.dt, dt_prev=self.dt_last)
         self.signals = StopSignals()
         self.timer = PhaseTimer() if self.opts.timing else None
         self.energy_floor = 1e-9 * characteristic_energy(self.model)  # below it: round-off, not instability
@@ -181,9 +192,12 @@ class Simulation:
         rank count (with its contact pairs)."""
         model, comm = self.model, self.comm
         if restart is None:
-            dom = Domain(model, comm.rank, comm.size)
-            if self.rebuild is not None:
-                self.rebuild.follow(dom)
+            if self.rebuild is None:
+                return Domain(model, comm.rank, comm.size)
+            # the first broad phase: its pairs give the first dt (the step-0 rebuild it replaces)
+            q0 = np.stack([model.centroid[:, 0], model.centroid[:, 1], np.zeros(model.nblocks)])
+            dom = self.rebuild.domain(q0, model.velocity0, np.ones(model.bonds.count, dtype=bool))
+            self.rebuild.count = 1
             return dom
         states = restart[0]
         q, v = states[DOMAIN].blocks["q"], states[DOMAIN].blocks["v"]
@@ -191,12 +205,28 @@ class Simulation:
             return Domain(model, comm.rank, comm.size, state=(q, v))
         return self.rebuild.domain(q, v, None, pairs_from=pairs_of(states, model.nblocks))
 
+    def _contact_omega2(self):
+        """The contacts' omega_max^2 bound for the pairs of the last broad phase (0 without)."""
+        if self.rebuild is None or self.rebuild.pairs is None:
+            return 0.0
+        return contact_omega2(self.model, self.rebuild.q, *self.rebuild.pairs)
+
     def _steps(self):
+        """The last step: the given count, or the first step at or past end_time with the
+        current dt from its epoch (recounted whenever dt changes)."""
         tm = self.case["time"]
         steps, end_time = self.opts.steps, self.opts.end_time
         if steps is None and end_time is None:
             steps, end_time = tm["steps"], tm["end_time"]
-        return int(steps) if steps is not None else max(1, int(math.ceil(end_time / self.dt - 1e-9)))
+        if steps is not None:
+            return int(steps)
+        n0, t0 = self.epoch
+        return max(1, n0 + int(math.ceil((end_time - t0) / self.dt - 1e-9)))
+
+    def time_at(self, n):
+        """t^n = t_e + (n - n_e) dt within the current dt's epoch (n dt exactly while dt never changed)."""
+        n0, t0 = self.epoch
+        return t0 + (n - n0) * self.dt
 
     def _out_path(self):
         oc = self.case["output"]
@@ -206,20 +236,23 @@ class Simulation:
         if self.opts.out is False:
             return None
         oc = self.case["output"]
-        if oc["every"]:
-            self.frame_every = oc["every"]
-        elif oc["interval"]:
-            self.frame_every = max(1, int(round(oc["interval"] / self.dt)))
-        else:
-            self.frame_every = max(1, self.nsteps // 100)
-        self.energy_every = oc["energy_every"] or max(1, self.nsteps // 2000)
+        if restart is not None and int(restart[1].get("frame_every", 0)) > 0:  # the chain's schedule goes on
+            self.frame_every, self.energy_every = int(restart[1]["frame_every"]), int(restart[1]["energy_every"])
+        else:  # in steps of the first dt
+            if oc["every"]:
+                self.frame_every = oc["every"]
+            elif oc["interval"]:
+                self.frame_every = max(1, int(round(oc["interval"] / self.dt)))
+            else:
+                self.frame_every = max(1, self.nsteps // 100)
+            self.energy_every = oc["energy_every"] or max(1, self.nsteps // 2000)
         meta = {"case_text": self.case["text"], "case_name": self.case["name"], "run_id": self.run_id,
                 "chain": self.chain, "dt": self.dt,
-                "dt_bound": self.dt_bound, "dt_source": self.dt_source, "steps_planned": self.nsteps,
+                "dt_bound": self.timestep.bound, "dt_source": self.timestep.source, "steps_planned": self.nsteps,
                 "thickness": self.case["model"]["thickness"], "frame_every": self.frame_every}
         writer = ResultsWriter(self._out_path(), self.model, oc, self.comm, self.comm.size, meta)
         if restart is not None:  # the frames before the restart come from the chain's earlier runs
-            _, missing, unreadable = writer.adopt(int(restart[1]["step"]), float(restart[1]["time"]), self.dt)
+            _, missing, unreadable = writer.adopt(int(restart[1]["step"]), float(restart[1]["time"]), self.dt_last)
             if self.comm.rank == 0 and (missing or unreadable):
                 lost = f"{len(missing)} frames (steps {missing[0]}..{missing[-1]})" if missing else "no frames"
                 why = f"; unreadable: {', '.join(str(d) for d in unreadable)}" if unreadable else ""
@@ -286,18 +319,21 @@ class Simulation:
         """Step n (from t = n dt to (n + 1) dt): rebuild the contacts if due, then the pipeline."""
         ctx = self.ctx
         ctx.step = n
-        ctx.time = n * self.dt
+        ctx.time = self.time_at(n)
+        ctx.dt, ctx.dt_prev = self.dt, self.dt_last
         ctx.ledger[:] = 0.0
         if self.rebuild is not None:
             self._watch_contacts()
         self.pipeline.run(ctx, self.timer)
+        self.dt_last = ctx.dt
         if ctx.failure is not None:
             raise InstabilityError(ctx.failure[0], step=n, blocks=ctx.failure[1])
 
     def _loop(self, bar):
-        ctx, dt = self.ctx, self.dt
+        ctx = self.ctx
         last_tick = _time.perf_counter()
-        for n in range(self.start, self.nsteps):
+        n = self.start
+        while n < self.nsteps:  # nsteps is recounted when dt changes
             self.step(n)
             if ctx.stop:  # every rank has seen the signal (the checks' reduction carries it)
                 self._timed("checkpoint", lambda: self.save_checkpoint(n + 1))
@@ -308,8 +344,10 @@ class Simulation:
                 now = _time.perf_counter()
                 if now - last_tick > 0.2:
                     bar.n = n + 1
-                    bar.set_postfix_str(f"t = {ctx.time + dt:.4g} s")
+                    bar.total = self.nsteps
+                    bar.set_postfix_str(f"t = {ctx.time + ctx.dt:.4g} s")
                     last_tick = now
+            n += 1
         ctx.step = self.nsteps
 
     def _pair_named(self, which, mine):
@@ -349,6 +387,11 @@ class Simulation:
             self.dom, stages = self.rebuild.rebuild(self.dom, self.pipeline.stages, build)
             self.pipeline = Pipeline(stages)
             ctx.rebuild_requested = False
+            dt = self.timestep.after_rebuild(self._contact_omega2(), ctx.step, ctx.time)
+            if dt != self.dt:  # a new epoch from this step on
+                self.epoch = (ctx.step, ctx.time)
+                self.dt = ctx.dt = dt
+                self.nsteps = self._steps()
             if self.timer is not None:
                 broad = self.rebuild.time_broad - broad0
                 self.timer.add("rebuild: broad phase", broad)
@@ -377,9 +420,14 @@ class Simulation:
         """Collective: the whole state between steps `step - 1` and `step` into the checkpoint."""
         if self.writer is not None:
             self.writer.flush()
-        self.ctx.step, self.ctx.time = step, step * self.dt
+        self.ctx.step, self.ctx.time = step, self.time_at(step)
         states = gather_states(self.comm, self.model, self.dom, self._stateful())
-        write_checkpoint(self.ckpt_path, states, {"step": step, "time": step * self.dt, "dt": self.dt},
+        write_checkpoint(self.ckpt_path, states, {"step": step, "time": self.time_at(step), "dt": self.dt,
+                                                  "dt_prev": self.dt_last, "epoch_step": self.epoch[0],
+                                                  "epoch_time": self.epoch[1],
+                                                  "dt_auto": int(self.timestep.auto),
+                                                  "frame_every": self.frame_every if self.writer else 0,
+                                                  "energy_every": self.energy_every if self.writer else 0},
                          self.case, self.comm, chain=self.chain)
 
     # -- the end -------------------------------------------------------------------------------
@@ -408,7 +456,7 @@ class Simulation:
             return
         output = self._output()
         if self.nsteps % self.frame_every != 0:
-            output.frame(self.nsteps, self.nsteps * self.dt)
+            output.frame(self.nsteps, self.time_at(self.nsteps))
         fracture = output.fracture
         if fracture is not None:
             breaks = fracture.breaks
@@ -417,7 +465,9 @@ class Simulation:
             if self.writer.is_master:
                 self.writer.write_breaks(sorted(breaks), self.model)
         deepest, unresisted = self._contact_extremes()
+        ts = self.timestep
         self.writer.close("complete", wall_time=wall, setup_time=self.setup_time, steps=self.nsteps,
+                          dt_min=ts.low, dt_max=ts.high, dt_changes=ts.changes, dt_last=self.dt,
                           balance_error=self.pipeline.stage("checks").balance_error, max_penetration=deepest,
                           max_unresisted_overlap=unresisted)
 
@@ -426,12 +476,14 @@ class Simulation:
         check = self.pipeline.stage("checks")
         reb = self.rebuild
         timing = timing_table(self.comm, self.timer, wall) if self.timer is not None else None
-        return RunSummary(name=self.case["name"], steps=self.nsteps, dt=self.dt, dt_bound=self.dt_bound, wall=wall,
+        ts = self.timestep
+        return RunSummary(name=self.case["name"], steps=self.nsteps, dt=self.dt, dt_bound=ts.bound, wall=wall,
                           blocks=self.model.nblocks, bonds=self.model.bonds.count, ranks=self.comm.size,
                           balance_error=check.balance_error, output=str(self.writer.path) if self.writer else None,
                           status=status, energies=check.values, pipeline=self.pipeline,
                           migrations=reb.migrations if reb else 0, rebalances=reb.rebalances if reb else 0,
-                          decomposition_time=reb.time if reb else 0.0, dt_source=self.dt_source,
+                          decomposition_time=reb.time if reb else 0.0, dt_source=ts.source,
+                          dt_range=(ts.low, ts.high), dt_changes=ts.changes,
                           max_penetration=penetration, setup_time=self.setup_time, timing=timing,
                           phases=dict(self.timer.seconds) if self.timer is not None else None,
                           rebuilds=reb.count if reb else 0,

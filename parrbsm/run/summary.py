@@ -30,6 +30,8 @@ class RunSummary:
     free_edges: int = 0           # block edges no bond carries (the scene's free surface and joints)
     max_unresisted: float = 0.0   # largest polygon overlap no contact resisted / the smaller block's size
     contacts: bool = False        # whether the scene has the contact stage
+    dt_range: tuple = None        # smallest and largest dt of the run (dt from the contacts changes at rebuilds)
+    dt_changes: int = 0
 
     @property
     def block_steps_per_s(self):
@@ -41,8 +43,12 @@ class RunSummary:
         if self.contacts:  # both as fractions of the smaller block's size, over the run
             moved += (f", deepest contact {self.max_penetration:.3g}, unresisted overlap "
                       f"{self.max_unresisted:.2g}")
-        return (f"parrbsm {self.name}: {self.status}, {self.steps} steps, dt = {self.dt:.4g} s "
-                f"(bound {self.dt_bound:.4g} s), wall {self.wall:.2f} s, "
+        if self.dt_changes:
+            lo, hi = self.dt_range
+            dt = f"dt = {lo:.4g}..{hi:.4g} s ({self.dt_changes} changes, last {self.dt:.4g} s, bound {self.dt_bound:.4g} s)"
+        else:
+            dt = f"dt = {self.dt:.4g} s (bound {self.dt_bound:.4g} s)"
+        return (f"parrbsm {self.name}: {self.status}, {self.steps} steps, {dt}, wall {self.wall:.2f} s, "
                 f"{self.block_steps_per_s:.3g} block-steps/s, {self.blocks} blocks, {self.bonds} bonds, "
                 f"{self.free_edges} free edges, "
                 f"{self.ranks} rank{'s' if self.ranks > 1 else ''}, energy balance error "

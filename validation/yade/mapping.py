@@ -115,8 +115,10 @@ def scene(name, young=Y, small=False, variant=None):
 
 
 # dt of the comparison runs, as a fraction of each code's own bound (the sweep covers the rest):
-# the collision lasts only 6 steps at 0.5, so it is compared at 0.1
-BASE_FRACTION = {"slide": 0.5, "collide": 0.1, "rocking": 0.5, "stack": 0.5, "wall": 0.5}
+# the collision lasts only 6 steps at 0.5, so it is compared at 0.1; the undamped slide rings on
+# its contacts (docs/stability.md) and at 0.5 of parrbsm's bound from its contacts (7e-4 s) it
+# slides 1.3% further than YADE, so it is compared at 0.15
+BASE_FRACTION = {"slide": 0.15, "collide": 0.1, "rocking": 0.5, "stack": 0.5, "wall": 0.5}
 
 # The runs a case consists of (a case name and its variants).
 RUNS = {"slide": ["slide", "stick"], "collide": [None], "rocking": ["return", "topple"], "stack": [None],
@@ -191,7 +193,9 @@ def twin_case(s, safety=0.9):
         lines += ["[[initial_velocity]]", f"select = {{ ids = [{int(bid)}] }}", f"velocity = [{v[0]!r}, {v[1]!r}]", ""]
     if s["damping"]:
         lines += ["[damping]", f"local = {s['damping']!r}", ""]
-    lines += ["[time]", f"end_time = {s['end_time']!r}", f"safety = {safety!r}", ""]
+    # dt is this fraction of the stability bound, as YADE's is of its own: no ringing limit
+    # (contact_steps = pi never binds below the bound, docs/stability.md)
+    lines += ["[time]", f"end_time = {s['end_time']!r}", f"safety = {safety!r}", "contact_steps = 3.1416", ""]
     if s["record"] is None:  # a few frames: the observables are the final state
         frames = f"interval = {s['end_time'] / 10!r}"
     elif s["record"] == 0.0:  # every step

@@ -12,6 +12,7 @@ and the friction work |F_s| x slip is dissipated. A contact that does not overla
 normal force (the dashpot cannot pull either).
 """
 
+import numpy as np
 from numba import njit
 
 
@@ -46,6 +47,7 @@ def stored_energy(dn, ds, Kn, Ks):
 
 
 def max_stiffness(kn, ks):
-    """The stiffest the law's springs can act on a vertex, per unit area (Pa/m): the normal and
-    the shear spring at once (the time-step bound's contact rows use it)."""
-    return kn + ks
+    """The stiffest the law's springs act on a vertex, per unit area (Pa/m): the largest
+    eigenvalue of k_n n n^T + k_s t t^T, n and t orthogonal (the time-step bound and the impact
+    check use it)."""
+    return np.maximum(kn, ks)

@@ -22,7 +22,7 @@ from .parameters import pair_springs
 
 @njit(cache=True)
 def contact_forces(q, v, vcur, tcur, elen, voff, radius, pa, pb, pslot, hedge, hanchor, hforce, hshear,
-                   hdn, hds, htan, henergy, mat, pkn, pks, pmeff, tan_phi, coh, xi, thickness, dt, eps, corner,
+                   hdn, hds, htan, henergy, mat, pkn, pks, pmeff, tan_phi, coh, xi, thickness, dt_prev, eps, corner,
                    contrib, work, pdepth):
     """Vertex-to-edge contact forces of every candidate pair into contrib[2p] (on a) and
     contrib[2p + 1] (on b); updates the history (edge, anchor, forces) per vertex slot. Edge
@@ -36,7 +36,7 @@ def contact_forces(q, v, vcur, tcur, elen, voff, radius, pa, pb, pslot, hedge, h
     K with the contact length, and the energy of a contact formed overlapping or let go loaded
     (their jumps, booked here). The history (hdn, hds, htan, henergy) is the last evaluation's
     delta_n, elastic delta_s, F_t and E; a new contact starts from delta_n^{n-1} = delta_n^n +
-    v_n dt (where its vertex was a step ago), unloaded.
+    v_n dt^{n-1} (where its vertex was a step ago), unloaded.
     Returns (elastic energy, dissipated energy this step, number of active contacts, deepest
     penetration delta_n / (2 R) of the smaller block of its pair, that pair's index)."""
     energy = 0.0
@@ -127,7 +127,7 @@ def contact_forces(q, v, vcur, tcur, elen, voff, radius, pa, pb, pslot, hedge, h
             Ks = ks * thickness * Lc
             dn, ds0 = gap(vcur, hedge[s], hanchor[s], tx, ty, mx, my)
             if w[9] > 0.0:  # formed this step: a step ago its vertex was v_n dt further out, unloaded
-                dn_prev, ds_prev, fn_prev, ft_prev, e_prev = dn + vn * dt, ds0, 0.0, 0.0, 0.0
+                dn_prev, ds_prev, fn_prev, ft_prev, e_prev = dn + vn * dt_prev, ds0, 0.0, 0.0, 0.0
             else:
                 dn_prev, ds_prev, fn_prev, ft_prev, e_prev = hdn[s], hds[s], hforce[s], htan[s], henergy[s]
             if Kn <= 0.0:  # tapered out past an edge's end
@@ -137,7 +137,7 @@ def contact_forces(q, v, vcur, tcur, elen, voff, radius, pa, pb, pslot, hedge, h
                 hdn[s], hds[s], htan[s], henergy[s] = dn, 0.0, 0.0, 0.0
                 continue
             fn, fs, ds, slip, friction, viscous = coulomb_law(dn, ds0, vn, Kn, Ks, cfac, tan_phi[ma, mb],
-                                                              coh[ma, mb] * thickness * Lc, dt)
+                                                              coh[ma, mb] * thickness * Lc, dt_prev)
             if slip != 0.0:
                 hanchor[s] += slip
             en, es = stored_energy(dn, ds, Kn, Ks)
@@ -255,7 +255,7 @@ class ContactStage(Stage):
             d.q, d.v, self.vcur, self.tcur, self.elen, self.voff, self.radius, self.pa, self.pb, self.pslot,
             self.hedge, self.hanchor, self.hforce, self.hshear, self.hdn, self.hds, self.htan, self.henergy,
             self.mat, self.pkn, self.pks, self.pmeff,
-            t.tan_phi, t.cohesion, t.xi, self.thickness, ctx.dt, self.eps, self.corner, self.contrib, self.work,
+            t.tan_phi, t.cohesion, t.xi, self.thickness, ctx.dt_prev, self.eps, self.corner, self.contrib, self.work,
             self.pdepth)
         if ctx.step % OVERLAP_EVERY == 0:
             self.unresisted, self.missed = unresisted_overlap(self.vcur, self.tcur, self.voff, self.radius, self.pa,
