@@ -29,6 +29,10 @@ BAD = [
     ("not TOML", "geometry = [", None, "not valid TOML"),
     ("unknown group", BASE + "\n[[fixed]]\nselect = { group = \"base\" }\n", "fixed[0].select.group",
      "unknown group"),
+    ("sliding mass without its blocks", BASE + "\n[reference]\nkind = \"sliding_mass\"\nslope = 35.0\n"
+     "friction = 20.0\ntolerance = 0.01\n", "reference.box", "missing"),
+    ("contact_steps below pi", _replace(BASE, "steps = 10", "steps = 10\ncontact_steps = 2.0"), "time.contact_steps",
+     ">= 3.14"),
 ]
 
 

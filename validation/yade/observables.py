@@ -94,9 +94,14 @@ def measure(s, tr):
         v0 = 1.0
         p = max(abs(m[0] * row[0] + m[1] * row[1]) for row in tr["vx"]) / (m[0] * v0)
         vx = [row[0] for row in tr["vx"]]
-        changing = sum(1 for k in range(1, len(vx)) if vx[k] != vx[k - 1])
+        # a linear contact's force is a half sine of duration T, so the velocity changes by
+        # dv = 2 a_max T / pi: T from dv and the largest acceleration between records (every
+        # step), second order in dt where counting the steps that change v is first order
+        t = tr["time"]
+        acc = max(abs(vx[k] - vx[k - 1]) / (t[k] - t[k - 1]) for k in range(1, len(vx)))
+        duration = math.pi * abs(vx[-1] - vx[0]) / (2.0 * acc) if acc > 0 else 0.0
         return {"velocity of block 0 after [m/s]": tr["vx"][-1][0], "velocity of block 1 after [m/s]": tr["vx"][-1][1],
-                "momentum error (of m v0)": p, "contact duration [s]": changing * tr["dt"]}
+                "momentum error (of m v0)": p, "contact duration [s]": duration}
     if name.startswith("rocking"):
         b = s["block"]
         tilt = [s["theta0"] + row[b] for row in tr["rot"]]
