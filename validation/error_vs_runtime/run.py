@@ -100,7 +100,7 @@ def main(argv=None):
     ap.add_argument("--out", default=str(ROOT / "validation" / "error_vs_runtime"))
     args = ap.parse_args(argv)
     from parrbsm.model.case import load_case
-from parrbsm.model.cases import find_case
+    from parrbsm.model.cases import find_case
     from parrbsm.errors import CaseError
     try:
         case = load_case(find_case(args.case))
