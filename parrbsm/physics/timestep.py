@@ -100,6 +100,7 @@ def contact_gershgorin_rows(q, vcur, tcur, voff, elen, radius, pa, pb, kpair, in
     n = radius.size
     diag = np.zeros(n)
     off = np.zeros(n)
+    margin2 = margin * margin
     for p in range(pa.size):
         a, b = pa[p], pb[p]
         kmax = kpair[p] * thickness
@@ -111,17 +112,22 @@ def contact_gershgorin_rows(q, vcur, tcur, voff, elen, radius, pa, pb, kpair, in
             longest = 0.0
             for j in range(oB, eB):
                 longest = max(longest, elen[j])
+            reach2 = (radius[B] + margin) ** 2
             for k in range(oA, eA):
                 mx, my = vcur[k, 0], vcur[k, 1]
-                near = np.inf
-                inside = True
+                if (mx - q[0, B]) ** 2 + (my - q[1, B]) ** 2 > reach2:  # beyond B's circle and the margin
+                    continue
+                near = False
+                outside = False
                 for j in range(oB, eB):
                     dx, dy = mx - vcur[j, 0], my - vcur[j, 1]
                     u = min(max(dx * tcur[j, 0] + dy * tcur[j, 1], 0.0), elen[j])
-                    near = min(near, math.hypot(dx - u * tcur[j, 0], dy - u * tcur[j, 1]))
+                    if (dx - u * tcur[j, 0]) ** 2 + (dy - u * tcur[j, 1]) ** 2 <= margin2:
+                        near = True
+                        break
                     if tcur[j, 0] * dy - tcur[j, 1] * dx < 0.0:  # right of a CCW edge: outside
-                        inside = False
-                if near > margin and not inside:
+                        outside = True
+                if not near and outside:
                     continue
                 kp = k - 1 if k > oA else eA - 1
                 K = kmax * 0.5 * min(max(elen[k], elen[kp]), longest)
