@@ -43,6 +43,43 @@ def test_restart_on_another_rank_count_is_bitwise(tmp_path):
     assert same_frames(tmp_path / "full.h5", tmp_path / "cut.h5") == "complete"
 
 
+def test_restart_across_changes_of_the_automatic_dt_is_bitwise(tmp_path):
+    """The pebble's stiff joint lowers the automatic dt three times (at steps 4027, 7331 and
+    17830, measured): a run cut at step 6000 on 2 ranks and restarted on 1 goes through the
+    later changes as the uninterrupted run does, with the first run's frame schedule."""
+    pebble = DATA / "falling_pebble.toml"
+    assert run_mpi(2, pebble, "--out", tmp_path / "full.h5", "-q", cwd=tmp_path).returncode == 0
+    r = run_mpi(2, pebble, "--out", tmp_path / "cut.h5", "--checkpoint-every", "6000", "--steps", "6100", "-q",
+                cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    r = run_mpi(1, pebble, "--out", tmp_path / "cut.h5", "--restart", tmp_path / "cut.ckpt.h5", "-q", cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    assert same_frames(tmp_path / "full.h5", tmp_path / "cut.h5") == "complete"
+    with h5py.File(tmp_path / "full.h5") as x, h5py.File(tmp_path / "cut.h5") as y:
+        assert x.attrs["dt_changes"] == y.attrs["dt_changes"] == 3
+        assert x.attrs["dt_min"] == y.attrs["dt_min"] and x.attrs["dt_last"] == y.attrs["dt_last"]
+        assert np.array_equal(x["frames/time"][()], y["frames/time"][()])
+        assert np.abs(x["energy/step_work"][()]).max() > 0.0  # the changes moved energy, booked
+        assert x.attrs["balance_error"] < 1e-5  # measured 2.3e-6
+
+
+def test_unsafe_dt_holds_across_a_restart(tmp_path):
+    """A user dt above the bound of the contacts that come (1.9e-6 s against 1.44e-6 s when the
+    pebble lands) stops the run at that rebuild; with --unsafe-dt it runs on, also after a
+    restart, which cannot repeat the flag (the checkpoint carries it)."""
+    pebble = DATA / "falling_pebble.toml"
+    r = run_mpi(1, pebble, "--out", tmp_path / "safe.h5", "--dt", "1.9e-6", "-q", cwd=tmp_path)
+    assert r.returncode == 3 and "exceeds the stability bound" in r.stderr, r.stderr
+    assert run_mpi(1, pebble, "--out", tmp_path / "full.h5", "--dt", "1.9e-6", "--unsafe-dt", "-q",
+                   cwd=tmp_path).returncode == 0
+    r = run_mpi(1, pebble, "--out", tmp_path / "cut.h5", "--dt", "1.9e-6", "--unsafe-dt", "--checkpoint-every",
+                "20000", "--steps", "20100", "-q", cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    r = run_mpi(1, pebble, "--out", tmp_path / "cut.h5", "--restart", tmp_path / "cut.ckpt.h5", "-q", cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    assert same_frames(tmp_path / "full.h5", tmp_path / "cut.h5") == "complete"
+
+
 def test_restart_of_a_fractured_beam_is_bitwise(tmp_path):
     beam = CASES / "beam_impact.toml"  # bonds break during the run: damage and breaks carried over
     assert run_mpi(1, beam, "--out", tmp_path / "full.h5", "-q", cwd=tmp_path).returncode == 0

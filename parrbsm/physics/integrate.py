@@ -115,9 +115,10 @@ class IntegrationStage(Stage):
         the second at the next step."""
         d = self.dom
         h = 0.5 * (ctx.dt_prev + ctx.dt)
-        free = d.free if self.constrained else True
-        fv_old = float((np.where(free, d.f * v_old, 0.0)).sum())
-        fv_new = float((np.where(free, d.f * d.v[:, :d.n_own], 0.0)).sum())
+        v_new = d.v[:, :d.n_own]
+        total = d.mass * (v_new - v_old) / h  # F on free DOFs, F + R on constrained ones
+        fv_old = float((total * v_old).sum())
+        fv_new = float((total * v_new).sum())
         ctx.work[5] += 0.5 * (h - ctx.dt_prev) * fv_old
         ctx.dt_carry = 0.5 * (h - ctx.dt) * fv_new
 

@@ -96,7 +96,10 @@ def contact_gershgorin_rows(q, vcur, tcur, voff, elen, radius, pa, pb, kpair, in
     others cannot touch), each as long as it can be, L_c <= half the shorter of the vertex's
     longer edge and the other block's longest edge (tributary_length), K = k t L_c. The arm is
     exact on the vertex's block, |r| <= R on the edge's. inv_m, inv_I are 0 for constrained
-    blocks (their DOFs are not part of the system)."""
+    blocks (their DOFs are not part of the system). Not counted: the end taper's coupling of a
+    contact whose foot is within `corner` of an edge's end, d^2W / d delta_n du = K delta_n /
+    (2 corner), below K while the overlap is under twice the corner (2% of the block size; the
+    run's penetration check stops far deeper ones)."""
     n = radius.size
     diag = np.zeros(n)
     off = np.zeros(n)
@@ -168,8 +171,11 @@ def contact_omega2(model, q, lo, hi):
     free = model.free
     inv_m = np.where(free[0] | free[1], 1.0 / np.minimum(model.mass[0], model.mass[1]), 0.0)
     inv_I = np.where(free[2], 1.0 / model.mass[2], 0.0)
+    # a contact keeps its edge while its foot is within `corner` of it and forms within eps
+    # (contact/stage.py): count every vertex that close too, whatever the margin
+    reach = max(model.contact_margin, 0.01 * model.size) + 1e-9 * model.size
     rows = contact_gershgorin_rows(q, vcur, tcur, voff, elen, model.radius, lo, hi, max_stiffness(kn, ks), inv_m, inv_I,
-                                   model.contact_margin, model.case["model"]["thickness"])
+                                   reach, model.case["model"]["thickness"])
     return float(rows.max())
 
 

@@ -39,7 +39,9 @@ class TimeStep:
     """dt now, its bound and what sets it ("bonds", "contacts", "velocity", "user",
     "checkpoint"); `first` on the set-up's pairs, `after_rebuild` at every rebuild."""
 
-    def __init__(self, case, model, dom, comm, dt_override=None, unsafe=False):
+    def __init__(self, case, model, dom, comm, dt_override=None, unsafe=False, resuming=False):
+        """resuming: a restart, whose first run passed the set-up checks (its checkpoint says
+        whether dt is automatic, see resume)."""
         self.case, self.model, self.unsafe = case, model, unsafe
         own = dom.gid[:dom.n_own]
         wb = omega_max_bound(model, own)
@@ -51,15 +53,20 @@ class TimeStep:
         self.auto = dt == "auto"
         self.user = None if self.auto else float(dt)
         self.cap = math.inf  # the a priori speed bound's limit: no vertex moves margin/4 per step
-        if self.auto and model.contacts is not None:
-            self._check_impact()
-            vmax = speed_bound(model)
-            if vmax > 0:
-                self.cap = 0.25 * model.contact_margin / vmax
+        if self.auto and not resuming:
+            if model.contacts is not None:
+                self._check_impact()
+            self._speed_cap()
         self.dt = self.bound = None
         self.source = None
         self.changes = 0
         self.low = self.high = None  # smallest and largest dt of the run
+
+    def _speed_cap(self):
+        if self.model.contacts is not None:
+            vmax = speed_bound(self.model)
+            if vmax > 0:
+                self.cap = 0.25 * self.model.contact_margin / vmax
 
     def _bound(self, w_contacts2):
         src = self.case["source"]
@@ -88,8 +95,8 @@ class TimeStep:
 
     def _auto(self, bound, source, w_contacts2):
         dt = self.case["time"]["safety"] * bound
-        if self.xi == 0.0 and w_contacts2 > 0.0:
-            ring = ringing_dt(math.sqrt(self.w_bonds ** 2 + w_contacts2), self.case["time"]["contact_steps"])
+        if self.xi == 0.0 and w_contacts2 > 0.0:  # the contacts' modes ring, not the bonds'
+            ring = ringing_dt(math.sqrt(w_contacts2), self.case["time"]["contact_steps"])
             if ring < dt:
                 dt, source = ring, "contacts (ringing)"
         return (self.cap, "velocity") if self.cap < dt else (dt, source)
@@ -114,21 +121,35 @@ class TimeStep:
         self.low = self.high = self.dt
         return self.dt
 
-    def resume(self, dt, auto, w_contacts2):
-        """At a restart: the checkpoint's dt goes on, automatic or the user's as it was; the
-        bound is that of its pairs."""
+    def resume(self, scalars, w_contacts2):
+        """At a restart: the checkpoint's dt goes on, automatic or the user's (and --unsafe-dt)
+        as it was, with the run's dt range so far; the bound is that of its pairs."""
         self.bound, _ = self._bound(w_contacts2)
-        self.auto = auto
-        self.user = None if auto else dt
+        dt = float(scalars["dt"])
+        self.auto = bool(scalars["dt_auto"])
+        self.unsafe = bool(scalars["dt_unsafe"])
+        self.user = None if self.auto else dt
+        self.cap = math.inf
+        if self.auto:
+            self._speed_cap()
         self.dt, self.source = dt, "checkpoint"
-        self.low = self.high = dt
+        self.low, self.high = float(scalars["dt_min"]), float(scalars["dt_max"])
+        self.changes = int(scalars["dt_changes"])
         return dt
+
+    def state(self):
+        """What a checkpoint carries of the time step (resume reads it back)."""
+        return {"dt_auto": int(self.auto), "dt_unsafe": int(self.unsafe), "dt_min": self.low, "dt_max": self.high,
+                "dt_changes": self.changes}
 
     def after_rebuild(self, w_contacts2, step, time):
         """dt for the steps after a rebuild: lowered at once when the new pairs need it (dt above
         LOWER_AT times the target), raised when the target allows RAISE_AT times more (automatic
         dt); a user dt the contacts no longer allow stops the run (unless --unsafe-dt)."""
-        bound, source = self._bound(w_contacts2)
+        try:
+            bound, source = self._bound(w_contacts2)
+        except CaseError as exc:  # a stiffness the contacts now meet is out of range: the run stops
+            raise InstabilityError(f"at step {step} (t = {time:.6g} s) {exc.message}", step=step) from None
         self.bound = bound
         if not self.auto:
             if self.user > bound and not self.unsafe:
@@ -136,7 +157,9 @@ class TimeStep:
                                        step=step)
             return self.dt
         want, why = self._auto(bound, source, w_contacts2) if math.isfinite(bound) else (self.cap, "velocity")
-        if self.dt > LOWER_AT * want or want > RAISE_AT * self.dt:
+        if not math.isfinite(want):  # nothing bounds dt any more (the pairs left, no speed bound): keep it
+            return self.dt
+        if self.dt > min(LOWER_AT * want, bound) or want > RAISE_AT * self.dt:
             self.dt, self.source = want, why
             self.changes += 1
             self.low, self.high = min(self.low, want), max(self.high, want)

@@ -128,14 +128,15 @@ class Simulation:
         self.chain = str(restart[1].get("chain", self.run_id)) if restart is not None else self.run_id
         self.rebuild = ContactRebuild(self.model, self.comm) if self.model.contacts is not None else None
         self.dom = self._first_domain(restart)
-        self.timestep = TimeStep(case, self.model, self.dom, self.comm, self.opts.dt, self.opts.unsafe_dt)
+        self.timestep = TimeStep(case, self.model, self.dom, self.comm, self.opts.dt, self.opts.unsafe_dt,
+                                 resuming=restart is not None)
         if restart is None:
             self.dt = self.timestep.first(self._contact_omega2())
             self.dt_last = self.dt
             self.epoch = (0, 0.0)  # (step, time) where the current dt began: t^n = t_e + (n - n_e) dt
         else:
             sc = restart[1]
-            self.dt = self.timestep.resume(float(sc["dt"]), bool(sc["dt_auto"]), self._contact_omega2())
+            self.dt = self.timestep.resume(sc, self._contact_omega2())
             self.dt_last = float(sc["dt_prev"])
             self.epoch = (int(sc["epoch_step"]), float(sc["epoch_time"]))
         self.nsteps = self._steps()
@@ -221,7 +222,7 @@ class Simulation:
         if steps is not None:
             return int(steps)
         n0, t0 = self.epoch
-        return max(1, n0 + int(math.ceil((end_time - t0) / self.dt - 1e-9)))
+        return max(n0 + 1, n0 + int(math.ceil((end_time - t0) / self.dt - 1e-9)))
 
     def time_at(self, n):
         """t^n = t_e + (n - n_e) dt within the current dt's epoch (n dt exactly while dt never changed)."""
@@ -425,7 +426,7 @@ class Simulation:
         write_checkpoint(self.ckpt_path, states, {"step": step, "time": self.time_at(step), "dt": self.dt,
                                                   "dt_prev": self.dt_last, "epoch_step": self.epoch[0],
                                                   "epoch_time": self.epoch[1],
-                                                  "dt_auto": int(self.timestep.auto),
+                                                  **self.timestep.state(),
                                                   "frame_every": self.frame_every if self.writer else 0,
                                                   "energy_every": self.energy_every if self.writer else 0},
                          self.case, self.comm, chain=self.chain)
