@@ -27,7 +27,9 @@ def parser():
     g = p.add_mutually_exclusive_group()
     g.add_argument("--end-time", type=float, help="simulated time to run, seconds (overrides the case)")
     g.add_argument("--steps", type=int, help="number of steps to run (overrides the case)")
-    p.add_argument("--dt", type=float, help="time step in seconds (refused above the stability bound)")
+    p.add_argument("--dt", type=float, help="a constant time step in seconds (refused above the stability bound, "
+                   "and the run stopped at a contact rebuild whose contacts need less); default: the case's dt, "
+                   "\"auto\" unless it says otherwise, recomputed at every contact rebuild")
     p.add_argument("--unsafe-dt", action="store_true",
                    help="accept --dt above the stability bound (the run is then watched for blow-up)")
     p.add_argument("--no-output", action="store_true", help="write no output file")
@@ -207,7 +209,7 @@ def main(argv=None):
         if args.dry_run or args.pipeline:
             pipe = scene_pipeline(case, comm)
             if rank == 0:
-                print(f"pipeline of {case['name']} (rank 0 of {comm.size}):\n{pipe}")
+                print(f"pipeline of {case['name']} (rank 0 of {comm.size}):\n{pipe}\n{pipe.time_step}")
             if args.dry_run:
                 return 0
         every = _every(args.checkpoint_every)

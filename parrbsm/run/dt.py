@@ -137,6 +137,12 @@ class TimeStep:
         self.changes = int(scalars["dt_changes"])
         return dt
 
+    def describe(self):
+        """One line for the printed pipeline: dt, its bound and what sets it."""
+        how = ("automatic, recomputed at every contact rebuild" if self.model.contacts is not None else "automatic") \
+            if self.auto else "the user's, constant"
+        return f"time step: {how}; dt = {self.dt:.4g} s ({self.source}), stability bound {self.bound:.4g} s"
+
     def state(self):
         """What a checkpoint carries of the time step (resume reads it back)."""
         return {"dt_auto": int(self.auto), "dt_unsafe": int(self.unsafe), "dt_min": self.low, "dt_max": self.high,

@@ -503,4 +503,5 @@ def scene_pipeline(case, comm=None):
     sim = Simulation(case, comm, RunOptions(out=False))
     sim.pipeline.close()
     sim.lock.release()
+    sim.pipeline.time_step = sim.timestep.describe()
     return sim.pipeline
