@@ -43,19 +43,26 @@ def test_restart_on_another_rank_count_is_bitwise(tmp_path):
     assert same_frames(tmp_path / "full.h5", tmp_path / "cut.h5") == "complete"
 
 
+def whole_and_restarted(tmp_path, case, ranks, cut, args=()):
+    """The case run whole, and run cut (`cut`: where it checkpoints and stops) then restarted;
+    ranks: the rank counts of the three runs. Returns the two outputs."""
+    full, part = tmp_path / "full.h5", tmp_path / "cut.h5"
+    assert run_mpi(ranks[0], case, "--out", full, *args, "-q", cwd=tmp_path).returncode == 0
+    r = run_mpi(ranks[1], case, "--out", part, *args, *cut, "-q", cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    r = run_mpi(ranks[2], case, "--out", part, "--restart", tmp_path / "cut.ckpt.h5", "-q", cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    return full, part
+
+
 def test_restart_across_changes_of_the_automatic_dt_is_bitwise(tmp_path):
     """The pebble's stiff joint lowers the automatic dt three times (at steps 4027, 7331 and
     17830, measured): a run cut at step 6000 on 2 ranks and restarted on 1 goes through the
     later changes as the uninterrupted run does, with the first run's frame schedule."""
-    pebble = DATA / "falling_pebble.toml"
-    assert run_mpi(2, pebble, "--out", tmp_path / "full.h5", "-q", cwd=tmp_path).returncode == 0
-    r = run_mpi(2, pebble, "--out", tmp_path / "cut.h5", "--checkpoint-every", "6000", "--steps", "6100", "-q",
-                cwd=tmp_path)
-    assert r.returncode == 0, r.stderr
-    r = run_mpi(1, pebble, "--out", tmp_path / "cut.h5", "--restart", tmp_path / "cut.ckpt.h5", "-q", cwd=tmp_path)
-    assert r.returncode == 0, r.stderr
-    assert same_frames(tmp_path / "full.h5", tmp_path / "cut.h5") == "complete"
-    with h5py.File(tmp_path / "full.h5") as x, h5py.File(tmp_path / "cut.h5") as y:
+    full, part = whole_and_restarted(tmp_path, DATA / "falling_pebble.toml", (2, 2, 1),
+                                     ("--checkpoint-every", "6000", "--steps", "6100"))
+    assert same_frames(full, part) == "complete"
+    with h5py.File(full) as x, h5py.File(part) as y:
         assert x.attrs["dt_changes"] == y.attrs["dt_changes"] == 3
         assert x.attrs["dt_min"] == y.attrs["dt_min"] and x.attrs["dt_last"] == y.attrs["dt_last"]
         assert np.array_equal(x["frames/time"][()], y["frames/time"][()])
@@ -70,26 +77,17 @@ def test_unsafe_dt_holds_across_a_restart(tmp_path):
     pebble = DATA / "falling_pebble.toml"
     r = run_mpi(1, pebble, "--out", tmp_path / "safe.h5", "--dt", "1.9e-6", "-q", cwd=tmp_path)
     assert r.returncode == 3 and "exceeds the stability bound" in r.stderr, r.stderr
-    assert run_mpi(1, pebble, "--out", tmp_path / "full.h5", "--dt", "1.9e-6", "--unsafe-dt", "-q",
-                   cwd=tmp_path).returncode == 0
-    r = run_mpi(1, pebble, "--out", tmp_path / "cut.h5", "--dt", "1.9e-6", "--unsafe-dt", "--checkpoint-every",
-                "20000", "--steps", "20100", "-q", cwd=tmp_path)
-    assert r.returncode == 0, r.stderr
-    r = run_mpi(1, pebble, "--out", tmp_path / "cut.h5", "--restart", tmp_path / "cut.ckpt.h5", "-q", cwd=tmp_path)
-    assert r.returncode == 0, r.stderr
-    assert same_frames(tmp_path / "full.h5", tmp_path / "cut.h5") == "complete"
+    full, part = whole_and_restarted(tmp_path, pebble, (1, 1, 1), ("--checkpoint-every", "20000", "--steps", "20100"),
+                                     args=("--dt", "1.9e-6", "--unsafe-dt"))
+    assert same_frames(full, part) == "complete"
 
 
 def test_restart_of_a_fractured_beam_is_bitwise(tmp_path):
-    beam = CASES / "beam_impact.toml"  # bonds break during the run: damage and breaks carried over
-    assert run_mpi(1, beam, "--out", tmp_path / "full.h5", "-q", cwd=tmp_path).returncode == 0
-    r = run_mpi(1, beam, "--out", tmp_path / "cut.h5", "--checkpoint-every", "0.03s", "--steps", "4000", "-q",
-                cwd=tmp_path)
-    assert r.returncode == 0, r.stderr
-    r = run_mpi(2, beam, "--out", tmp_path / "cut.h5", "--restart", tmp_path / "cut.ckpt.h5", "-q", cwd=tmp_path)
-    assert r.returncode == 0, r.stderr
-    same_frames(tmp_path / "full.h5", tmp_path / "cut.h5")
-    with h5py.File(tmp_path / "full.h5") as x, h5py.File(tmp_path / "cut.h5") as y:
+    # bonds break during the run: damage and breaks carried over
+    full, part = whole_and_restarted(tmp_path, CASES / "beam_impact.toml", (1, 1, 2),
+                                     ("--checkpoint-every", "0.03s", "--steps", "4000"))
+    same_frames(full, part)
+    with h5py.File(full) as x, h5py.File(part) as y:
         assert x["fracture/bond"].size > 0
         for k in ("time", "bond", "gauss_point", "mode"):
             assert np.array_equal(x["fracture/" + k][()], y["fracture/" + k][()]), k
