@@ -176,5 +176,8 @@ class TimeStep:
         why = (f"contact stiffness ([contact] kn/ks or the blocks' E) of the pairs within the margin alone limits it "
                f"to {critical_dt(wc):.6g} s" if wc >= self.w_bonds
                else f"the bonds alone limit it to {critical_dt(self.w_bonds):.6g} s")
+        undamped = critical_dt(math.sqrt(self.w_bonds ** 2 + w_contacts2))
+        if bound < 0.999 * undamped:
+            why += f"; damping ([contact] restitution, [damping]) lowers {undamped:.6g} s to the bound"
         return (f"dt = {dt:.6g} s exceeds the stability bound {bound:.6g} s ({why}); use dt <= {bound:.6g} "
                 "or \"auto\", or soften the contacts ([contact] kn/ks, penalty or the blocks' E)")
