@@ -65,7 +65,11 @@ def test_restart_across_changes_of_the_automatic_dt_is_bitwise(tmp_path):
     with h5py.File(full) as x, h5py.File(part) as y:
         assert x.attrs["dt_changes"] == y.attrs["dt_changes"] == 3
         assert x.attrs["dt_min"] == y.attrs["dt_min"] and x.attrs["dt_last"] == y.attrs["dt_last"]
-        assert np.array_equal(x["frames/time"][()], y["frames/time"][()])
+        t = x["frames/time"][()]
+        assert np.array_equal(t, y["frames/time"][()])
+        # [output] interval = 0.01 s: frame k at the first step at or past k T, whatever dt does
+        assert np.array_equal(np.floor(t / 0.01 + 1e-9), np.arange(len(t))) and len(t) == 11
+        assert np.all(t - 0.01 * np.arange(len(t)) < 2e-5)  # within a step (dt <= 1.85e-5 s)
         assert np.abs(x["energy/step_work"][()]).max() > 0.0  # the changes moved energy, booked
         assert x.attrs["balance_error"] < 1e-5  # measured 2.3e-6
 

@@ -10,6 +10,7 @@ in each, and the first source that has it is read. The sources may have been wri
 rank count than the restart's: block, vertex and bond ranges are read across the old ranks' files.
 """
 
+import math
 from pathlib import Path
 
 import h5py
@@ -32,6 +33,7 @@ class MasterSource:
         self.h5, self.label = h5, h5.filename
         self.steps = h5["frames/step"][()]
         self.frame_every = h5.attrs.get("frame_every")
+        self.frame_interval = h5.attrs.get("frame_interval")
         self.has_contacts = "contacts" in h5
 
     def times(self, idx):
@@ -60,6 +62,7 @@ class PartsSource:
         self.files, self.offsets, self.label = files, offsets, str(Path(files[0].filename).parent)
         f0 = files[0]
         self.frame_every = f0.attrs.get("frame_every")
+        self.frame_interval = f0.attrs.get("frame_interval")
         n = min(ds.shape[0] for f in files for ds in f["frames"].values())
         for f in files:
             if "contacts" in f:
@@ -193,11 +196,17 @@ def adopt_frames(writer, step, time, dt):
     finally:
         for f in opened:
             f.close()
-    every = writer.meta.get("frame_every")
-    expected = set(range(0, step + 1, every)) if every else set()
-    if any(s.frame_every is not None and s.frame_every != every for s in sources):
-        expected = set()  # the chain changed its output interval: no schedule to check against
-    missing = sorted(expected - set(int(x) for x in steps))
+    every, interval = writer.meta.get("frame_every"), writer.meta.get("frame_interval")
+    if any((s.frame_every is not None and s.frame_every != every)
+           or (s.frame_interval is not None and s.frame_interval != interval) for s in sources):
+        return len(steps), [], unreadable  # the chain changed its output schedule: none to check against
+    if every:
+        missing = sorted(set(range(0, step + 1, every)) - set(int(x) for x in steps))
+    elif interval:  # frame k lies at t in [kT, kT + dt): the multiples of T up to the restart
+        have = {math.floor(t / interval + 1e-9) for t in own["time"][()]}
+        missing = [k * interval for k in range(0, math.floor(time / interval + 1e-9) + 1) if k not in have]
+    else:
+        missing = []
     return len(steps), missing, unreadable
 
 

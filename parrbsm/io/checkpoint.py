@@ -61,7 +61,7 @@ def state_digest(states, scalars):
 # the run's clock: dt now, the last step's and the epoch where dt last changed (t = t_e + (n - n_e) dt)
 # and the output's schedule in steps, which a restart keeps
 SCALARS = ("step", "time", "dt", "dt_prev", "dt_auto", "dt_unsafe", "dt_min", "dt_max", "dt_changes", "epoch_step",
-           "epoch_time", "frame_every", "energy_every")
+           "epoch_time", "frame_every", "frame_interval", "energy_every")
 
 
 def write_checkpoint(path, states, scalars, case, comm, chain=""):

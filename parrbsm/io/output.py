@@ -118,7 +118,8 @@ class ResultsWriter:
         h5 = self.h5 = h5py.File(self.mine_part, "w")
         h5.attrs.update({"rank": r, "ranks": size, "blocks": [self.blo, self.bhi], "bonds": [self.ilo, self.ihi],
                          "chain": str(meta["chain"]), "run_id": str(meta["run_id"]),
-                         "frame_every": int(meta.get("frame_every", 0))})
+                         "frame_every": int(meta.get("frame_every", 0)),
+                         "frame_interval": float(meta.get("frame_interval", 0.0))})
         fr = h5.create_group("frames")
         fr.create_dataset("time", (0,), maxshape=(None,), dtype="f8", chunks=(256,))
         fr.create_dataset("step", (0,), maxshape=(None,), dtype="i8", chunks=(256,))

@@ -1,5 +1,7 @@
 """Output stage: frames and energies of the run into the results writer (io/output.py)."""
 
+import math
+
 import numpy as np
 
 from ..io.frames import FramePlan, sorted_contacts
@@ -9,17 +11,20 @@ from ..physics.stage import Stage
 class OutputStage(Stage):
     name = "output"
 
-    def __init__(self, writer, comm, dom, model, check, frame_every, energy_every, energies, contacts=None,
+    def __init__(self, writer, comm, dom, model, check, schedule, energy_every, energies, contacts=None,
                  fracture=None):
-        """contacts: the stage whose contacts go into frames; fracture: the bond stage whose
-        intact Gauss points do (None where the scene has none)."""
+        """schedule: (every, interval), frames every N steps or (N = 0) every T seconds;
+        contacts: the stage whose contacts go into frames; fracture: the bond stage whose intact
+        Gauss points do (None where the scene has none)."""
         self.writer, self.dom, self.check = writer, dom, check
         self.plan = FramePlan(comm, dom, model)
-        self.frame_every, self.energy_every, self.energies = frame_every, energy_every, energies
+        (self.frame_every, self.frame_interval), self.energy_every = schedule, energy_every
+        self.energies = energies
         self.contacts, self.fracture = contacts, fracture
 
     def describe(self):
-        parts = [f"frames every {self.frame_every} steps"]
+        parts = [f"frames every {self.frame_every} steps" if self.frame_every else
+                 f"frames every {self.frame_interval:g} s"]
         if self.energies:
             parts.append(f"energies every {self.energy_every} steps")
         return "output: " + ", ".join(parts) + f" -> {self.writer.path.name}"
@@ -38,5 +43,13 @@ class OutputStage(Stage):
     def __call__(self, ctx):
         if self.energies and ctx.step % self.energy_every == 0 and self.writer.is_master:
             self.writer.write_energy(ctx.time, self.check.values)
-        if (ctx.step + 1) % self.frame_every == 0:
+        if self.due(ctx.step, ctx.time, ctx.time + ctx.dt):
             self.frame(ctx.step + 1, ctx.time + ctx.dt)
+
+    def due(self, step, t0, t1):
+        """Whether the frame after step `step` (from t0 to t1) is on the schedule: every N steps,
+        or where t passes a multiple of T (the frame k of an interval lies at t in [kT, kT + dt))."""
+        if self.frame_every:
+            return (step + 1) % self.frame_every == 0
+        T = self.frame_interval
+        return math.floor(t1 / T + 1e-9) > math.floor(t0 / T + 1e-9)

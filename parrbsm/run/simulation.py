@@ -212,6 +212,15 @@ class Simulation:
             return 0.0
         return contact_omega2(self.model, self.rebuild.q, *self.rebuild.pairs)
 
+    def _end_time(self):
+        """The run's end time, or None where it runs a number of steps."""
+        tm = self.case["time"]
+        if self.opts.steps is not None:
+            return None
+        if self.opts.end_time is not None:
+            return self.opts.end_time
+        return tm["end_time"] if tm["steps"] is None else None
+
     def _steps(self):
         """The last step: the given count, or the first step at or past end_time with the
         current dt from its epoch (recounted whenever dt changes)."""
@@ -237,25 +246,33 @@ class Simulation:
         if self.opts.out is False:
             return None
         oc = self.case["output"]
-        if restart is not None and int(restart[1].get("frame_every", 0)) > 0:  # the chain's schedule goes on
-            self.frame_every, self.energy_every = int(restart[1]["frame_every"]), int(restart[1]["energy_every"])
-        else:  # in steps of the first dt
+        if restart is not None and int(restart[1]["energy_every"]) > 0:  # the chain's schedule goes on
+            sc = restart[1]
+            self.frame_every, self.frame_interval = int(sc["frame_every"]), float(sc["frame_interval"])
+            self.energy_every = int(sc["energy_every"])
+        else:  # frames every N steps, or every T seconds (where t crosses a multiple of T; dt may change)
+            end = self._end_time()
+            self.frame_every, self.frame_interval = 0, 0.0
             if oc["every"]:
                 self.frame_every = oc["every"]
             elif oc["interval"]:
-                self.frame_every = max(1, int(round(oc["interval"] / self.dt)))
+                self.frame_interval = float(oc["interval"])
+            elif end is not None:
+                self.frame_interval = end / 100.0
             else:
                 self.frame_every = max(1, self.nsteps // 100)
             self.energy_every = oc["energy_every"] or max(1, self.nsteps // 2000)
         meta = {"case_text": self.case["text"], "case_name": self.case["name"], "run_id": self.run_id,
                 "chain": self.chain, "dt": self.dt,
                 "dt_bound": self.timestep.bound, "dt_source": self.timestep.source, "steps_planned": self.nsteps,
-                "thickness": self.case["model"]["thickness"], "frame_every": self.frame_every}
+                "thickness": self.case["model"]["thickness"], "frame_every": self.frame_every,
+                "frame_interval": self.frame_interval}
         writer = ResultsWriter(self._out_path(), self.model, oc, self.comm, self.comm.size, meta)
         if restart is not None:  # the frames before the restart come from the chain's earlier runs
             _, missing, unreadable = writer.adopt(int(restart[1]["step"]), float(restart[1]["time"]), self.dt_last)
             if self.comm.rank == 0 and (missing or unreadable):
-                lost = f"{len(missing)} frames (steps {missing[0]}..{missing[-1]})" if missing else "no frames"
+                at = f"steps {missing[0]}..{missing[-1]}" if self.frame_every else f"t = {missing[0]:g}..{missing[-1]:g} s"
+                lost = f"{len(missing)} frames ({at})" if missing else "no frames"
                 why = f"; unreadable: {', '.join(str(d) for d in unreadable)}" if unreadable else ""
                 print(f"parrbsm: warning: the chain's earlier runs left {lost} missing from {writer.path.name}{why}",
                       file=sys.stderr, flush=True)
@@ -270,7 +287,8 @@ class Simulation:
                                reporters=[s for s in physics if hasattr(s, "strongest")], good=good)
         stages = physics + [check]
         if self.writer is not None:
-            stages.append(OutputStage(self.writer, self.comm, dom, self.model, check, self.frame_every,
+            stages.append(OutputStage(self.writer, self.comm, dom, self.model, check,
+                                      (self.frame_every, self.frame_interval),
                                       self.energy_every, self.case["output"]["energies"],
                                       contacts=next((s for s in physics if hasattr(s, "snapshot")), None),
                                       fracture=next((s for s in physics if hasattr(s, "intact")), None)))
@@ -428,6 +446,7 @@ class Simulation:
                                                   "epoch_time": self.epoch[1],
                                                   **self.timestep.state(),
                                                   "frame_every": self.frame_every if self.writer else 0,
+                                                  "frame_interval": self.frame_interval if self.writer else 0.0,
                                                   "energy_every": self.energy_every if self.writer else 0},
                          self.case, self.comm, chain=self.chain)
 
@@ -456,7 +475,8 @@ class Simulation:
         if self.writer is None:
             return
         output = self._output()
-        if self.nsteps % self.frame_every != 0:
+        ctx = self.ctx  # its time and dt are the last step's
+        if not output.due(self.nsteps - 1, ctx.time, ctx.time + ctx.dt):
             output.frame(self.nsteps, self.time_at(self.nsteps))
         fracture = output.fracture
         if fracture is not None:
