@@ -115,9 +115,9 @@ def test_contact_bound_holds_for_the_contacts_that_form():
     """The bound from the candidate pairs of the last rebuild (contact_omega2) bounds the tangent
     stiffness of the contacts a collapsing pile actually forms at every step until the next
     rebuild (finite differences of the contact forces, history held fixed), and is not loose
-    beyond use (measured: 0.17 to 0.6 of it)."""
-    from parrbsm.physics.assembly import assemble_forces
+    beyond use (measured: 0.085 to 0.19 of it, every 250 steps)."""
     from parrbsm.run.simulation import RunOptions, Simulation
+    from parrbsm.run.tangent import contact_tangent_eigenvalue
     blocks = [box(-3.0, -1.0, 6.0, 1.0)]
     rng = np.random.default_rng(4)
     for k in range(6):  # tilted, offset blocks falling onto each other
@@ -128,45 +128,14 @@ def test_contact_bound_holds_for_the_contacts_that_form():
             "velocity = [0.3, -2.0]\nangular = 3.0\n[time]\nsteps = 1\n")
     case = parse_case(text, "pile.toml")
     sim = Simulation(case, options=RunOptions(out=False))
-    model, ctx = sim.model, sim.ctx
-    n = model.nblocks
-    free = np.flatnonzero(model.free.ravel())
     ratios, most = [], 0
     for step in range(6000):
         sim.step(step)
-        dom, contact = sim.dom, sim.pipeline.stage("contacts")
-        if step % 250 != 249 or contact.count == 0:
+        if step % 250 != 249 or sim.pipeline.stage("contacts").count == 0:
             continue
-        w2 = sim._contact_omega2()
-        most = max(most, contact.count)
-        history = (contact.hedge, contact.hanchor, contact.hforce, contact.hshear, contact.hdn, contact.hds,
-                   contact.htan, contact.henergy, ctx.work, ctx.ledger)
-        saved = [a.copy() for a in history]
-        q0 = dom.q.copy()
-
-        def force(q):
-            dom.q[:] = q
-            for a, b in zip(history, saved):  # the probe is not a step: histories and ledger stay
-                a[:] = b
-            contact(ctx)
-            f = np.zeros((3, n))
-            assemble_forces(f, contact.contrib, contact.csr_ptr, contact.csr_slot)
-            return f.ravel()
-
-        h = 1e-9
-        K = np.zeros((free.size, free.size))
-        for col, j in enumerate(free):
-            qp, qm = q0.copy(), q0.copy()
-            qp.ravel()[j] += h
-            qm.ravel()[j] -= h
-            K[:, col] = -(force(qp) - force(qm))[free] / (2 * h)
-        force(q0)
-        dom.q[:] = q0
-        for a, b in zip(history, saved):
-            a[:] = b
-        minv = 1.0 / np.sqrt(model.mass.ravel()[free])
-        A = minv[:, None] * 0.5 * (K + K.T) * minv[None, :]
-        ratios.append(np.linalg.eigvalsh(A).max() / w2)
+        lam, active = contact_tangent_eigenvalue(sim)
+        most = max(most, active)
+        ratios.append(lam / sim._contact_omega2())
     assert most >= 6  # the pile formed its contacts
     print("tangent / bound:", np.round(ratios, 3))
     assert 0.0 < max(ratios) <= 1.0
