@@ -151,10 +151,10 @@ class Simulation:
         self.pipeline = Pipeline(self._stages(self.dom))
         self.start = self._restore(restart) if restart is not None else 0
         self.ckpt_path = self._checkpoint_path()
-        self.ckpt_every = None
+        self.ckpt_every = None  # ("steps", N) or ("time", T): where t passes a multiple of T (dt may change)
         if self.opts.checkpoint_every is not None:
             kind, value = self.opts.checkpoint_every
-            self.ckpt_every = int(value) if kind == "steps" else max(1, int(round(value / self.dt)))
+            self.ckpt_every = (kind, int(value) if kind == "steps" else float(value))
         self.setup_time = _time.perf_counter() - t0
 
     # -- set-up ------------------------------------------------------------------------------------
@@ -357,7 +357,7 @@ class Simulation:
             if ctx.stop:  # every rank has seen the signal (the checks' reduction carries it)
                 self._timed("checkpoint", lambda: self.save_checkpoint(n + 1))
                 raise Interrupted(agreed_signal(self.comm, self.signals), n + 1, str(self.ckpt_path))
-            if self.ckpt_every and (n + 1) % self.ckpt_every == 0 and n + 1 < self.nsteps:
+            if self.ckpt_every and self._checkpoint_due(n) and n + 1 < self.nsteps:
                 self._timed("checkpoint", lambda: self.save_checkpoint(n + 1))
             if bar is not None and (n & 63) == 0:
                 now = _time.perf_counter()
@@ -368,6 +368,14 @@ class Simulation:
                     last_tick = now
             n += 1
         ctx.step = self.nsteps
+
+    def _checkpoint_due(self, n):
+        """Whether a checkpoint follows step n: every N steps, or where t passes a multiple of T."""
+        kind, every = self.ckpt_every
+        if kind == "steps":
+            return (n + 1) % every == 0
+        t0 = self.ctx.time
+        return math.floor((t0 + self.ctx.dt) / every + 1e-9) > math.floor(t0 / every + 1e-9)
 
     def _pair_named(self, which, mine):
         """Collective: the contact stage's pair `which` (deep_pair, missed_pair) from the rank where
