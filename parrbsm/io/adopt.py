@@ -10,11 +10,12 @@ in each, and the first source that has it is read. The sources may have been wri
 rank count than the restart's: block, vertex and bond ranges are read across the old ranks' files.
 """
 
-import math
 from pathlib import Path
 
 import h5py
 import numpy as np
+
+from .schedule import multiples
 
 SERIES = {"position": "blocks", "rotation": "blocks", "velocity": "blocks", "rank": "blocks",
           "vertices": "vertices", "traction": "bonds", "intact": "bonds"}
@@ -203,8 +204,8 @@ def adopt_frames(writer, step, time, dt):
     if every:
         missing = sorted(set(range(0, step + 1, every)) - set(int(x) for x in steps))
     elif interval:  # frame k lies at t in [kT, kT + dt): the multiples of T up to the restart
-        have = {math.floor(t / interval + 1e-9) for t in own["time"][()]}
-        missing = [k * interval for k in range(0, math.floor(time / interval + 1e-9) + 1) if k not in have]
+        have = {multiples(t, interval) for t in own["time"][()]}
+        missing = [k * interval for k in range(0, multiples(time, interval) + 1) if k not in have]
     else:
         missing = []
     return len(steps), missing, unreadable

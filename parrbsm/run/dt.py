@@ -94,6 +94,8 @@ class TimeStep:
                 "([contact] kn or penalty, or the blocks' E), or lower the speed"))
 
     def _auto(self, bound, source, w_contacts2):
+        """The automatic target: safety x bound, the ringing limit, the speed cap (which alone
+        bounds loose blocks not yet near each other: an infinite bound)."""
         dt = self.case["time"]["safety"] * bound
         if self.xi == 0.0 and w_contacts2 > 0.0:  # the contacts' modes ring, not the bonds'
             ring = ringing_dt(math.sqrt(w_contacts2), self.case["time"]["contact_steps"])
@@ -107,13 +109,10 @@ class TimeStep:
         bound, source = self._bound(w_contacts2)
         self.bound = bound
         if self.auto:
-            if not math.isfinite(bound) and not math.isfinite(self.cap):
+            self.dt, self.source = self._auto(bound, source, w_contacts2)
+            if not math.isfinite(self.dt):
                 raise CaseError(self.case["source"], "time.dt", "nothing in the scene bounds the time step (no bonds, "
                                 "no contacts): give dt in seconds")
-            if not math.isfinite(bound):  # loose blocks not yet near each other: the speed bound alone
-                self.dt, self.source = self.cap, "velocity"
-            else:
-                self.dt, self.source = self._auto(bound, source, w_contacts2)
         else:
             if self.user > bound and not self.unsafe:
                 raise CaseError(self.case["source"], "time.dt", self._too_large(self.user, bound, w_contacts2))
@@ -162,7 +161,7 @@ class TimeStep:
                 raise InstabilityError(f"at step {step} (t = {time:.6g} s) {self._too_large(self.user, bound, w_contacts2)}",
                                        step=step)
             return self.dt
-        want, why = self._auto(bound, source, w_contacts2) if math.isfinite(bound) else (self.cap, "velocity")
+        want, why = self._auto(bound, source, w_contacts2)
         if not math.isfinite(want):  # nothing bounds dt any more (the pairs left, no speed bound): keep it
             return self.dt
         if self.dt > min(LOWER_AT * want, bound) or want > RAISE_AT * self.dt:

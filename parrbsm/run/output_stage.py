@@ -1,10 +1,9 @@
 """Output stage: frames and energies of the run into the results writer (io/output.py)."""
 
-import math
-
 import numpy as np
 
 from ..io.frames import FramePlan, sorted_contacts
+from ..io.schedule import passes_multiple
 from ..physics.stage import Stage
 
 
@@ -51,5 +50,4 @@ class OutputStage(Stage):
         or where t passes a multiple of T (the frame k of an interval lies at t in [kT, kT + dt))."""
         if self.frame_every:
             return (step + 1) % self.frame_every == 0
-        T = self.frame_interval
-        return math.floor(t1 / T + 1e-9) > math.floor(t0 / T + 1e-9)
+        return passes_multiple(t0, t1, self.frame_interval)

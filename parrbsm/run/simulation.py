@@ -21,6 +21,7 @@ from ..errors import CaseError, InstabilityError
 from ..io.checkpoint import pairs_of, read_checkpoint, write_checkpoint
 from ..io.output import ResultsWriter
 from ..io.paths import OutputLock, check_target, companion, same_chain
+from ..io.schedule import passes_multiple
 from ..model.build import build_model
 from ..parallel.domain import Domain
 from ..parallel.rebuild import ContactRebuild
@@ -224,12 +225,9 @@ class Simulation:
     def _steps(self):
         """The last step: the given count, or the first step at or past end_time with the
         current dt from its epoch (recounted whenever dt changes)."""
-        tm = self.case["time"]
-        steps, end_time = self.opts.steps, self.opts.end_time
-        if steps is None and end_time is None:
-            steps, end_time = tm["steps"], tm["end_time"]
-        if steps is not None:
-            return int(steps)
+        end_time = self._end_time()
+        if end_time is None:
+            return int(self.opts.steps if self.opts.steps is not None else self.case["time"]["steps"])
         n0, t0 = self.epoch
         return max(n0 + 1, n0 + int(math.ceil((end_time - t0) / self.dt - 1e-9)))
 
@@ -374,8 +372,7 @@ class Simulation:
         kind, every = self.ckpt_every
         if kind == "steps":
             return (n + 1) % every == 0
-        t0 = self.ctx.time
-        return math.floor((t0 + self.ctx.dt) / every + 1e-9) > math.floor(t0 / every + 1e-9)
+        return passes_multiple(self.ctx.time, self.ctx.time + self.ctx.dt, every)
 
     def _pair_named(self, which, mine):
         """Collective: the contact stage's pair `which` (deep_pair, missed_pair) from the rank where
