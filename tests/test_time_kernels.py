@@ -111,7 +111,7 @@ def test_mass_proportional_damping_decays_by_the_central_difference_factor_and_b
     for n in range(20):
         f = np.zeros((3, 1))
         vo = v.copy()
-        dw = damping_forces(f, v, mass, np.ones((3, 1), bool), alpha, 0.0, dt, dt, fprev, n == 0)
+        dw = damping_forces(f, v, mass * v, np.ones((3, 1), bool), alpha, 0.0, dt, dt, fprev, n == 0)
         # F_d = -alpha M (v^{n-1/2} + v^{n+1/2}) / 2 solved for F_d
         assert np.abs(f / (-alpha * mass * vo * (1.0 + r) / 2.0) - 1.0).max() <= 4e-15  # measured 4.4e-16
         W += dw

@@ -114,11 +114,12 @@ def morton_order(points, bits=16):
     return np.argsort(key, kind="stable")
 
 
-def voronoi_blocks(origin, size, blocks, seed=0, relax=0, domain=None):
+def voronoi_blocks(origin, size, blocks, seed=0, relax=0, domain=None, sites=False):
     """A random Voronoi tessellation with `blocks` cells, reproducible from `seed`, of the
     rectangle (origin, size) or of the convex polygon `domain` (CCW corners; generators drawn
     uniformly in its bounding box and kept inside). `relax` Lloyd iterations move each generator
-    to its cell's centroid (more uniform cells)."""
+    to its cell's centroid (more uniform cells). sites: also return the generators (n, 2), one per
+    cell, whose offsets are normal to the shared edges."""
     from .polygons import polygon_properties
 
     rng = np.random.default_rng(seed)
@@ -138,6 +139,8 @@ def voronoi_blocks(origin, size, blocks, seed=0, relax=0, domain=None):
     pts = pts[morton_order(pts)]
     # neighbours index the same Voronoi vertex, so their copies agree bit for bit
     vertices, offsets, _ = _voronoi_cells(pts, domain)
+    if sites:
+        return vertices, offsets, pts
     return vertices, offsets
 
 

@@ -53,12 +53,16 @@ ENERGY_FIELDS = ("kinetic", "spring", "external_work", "damping_work", "boundary
 
 
 def current_vertices(model, q, lo=0, hi=None):
-    """Vertex positions of blocks lo..hi for their kinematics q (3, hi - lo):
-    x = x_c + R(theta)(X - X_c0)."""
+    """Vertex positions of blocks lo..hi for their kinematics q (3 or 6, hi - lo):
+    x = x_c + R(theta)(X - X_c0), or x_c + R(theta)(I + E)(X - X_c0) for linear elements."""
     hi = model.nblocks if hi is None else hi
     v0, v1 = model.offsets[lo], model.offsets[hi]
     owner = np.repeat(np.arange(hi - lo), np.diff(model.offsets[lo:hi + 1]))
     rel = model.vertices[v0:v1] - model.centroid[lo:hi][owner]
+    if q.shape[0] == 6:
+        exx, eyy, g = q[3, owner], q[4, owner], 0.5 * q[5, owner]
+        rel = np.stack([rel[:, 0] + exx * rel[:, 0] + g * rel[:, 1], rel[:, 1] + g * rel[:, 0] + eyy * rel[:, 1]],
+                       axis=1)
     c, s = np.cos(q[2, owner]), np.sin(q[2, owner])
     return np.stack([q[0, owner] + c * rel[:, 0] - s * rel[:, 1],
                      q[1, owner] + s * rel[:, 0] + c * rel[:, 1]], axis=1)
@@ -150,6 +154,8 @@ class ResultsWriter:
             series("rotation", (n,))
             series("velocity", (n, 3))
             series("rank", (n,), "i2")
+            if model.element is not None:
+                series("strain", (n, 3))
         if settings["vertices"]:
             series("vertices", (nv, 2))
         if settings["interfaces"] and ni:
@@ -177,8 +183,10 @@ class ResultsWriter:
         fr = self.h5["frames"]
         row = {"time": time, "step": step}
         if self.settings["blocks"]:
-            row.update(position=q[:2].T.copy(), rotation=q[2].copy(), velocity=v.T.copy(),
+            row.update(position=q[:2].T.copy(), rotation=q[2].copy(), velocity=v[:3].T.copy(),
                        rank=rank.astype(np.int16) if rank is not None else np.zeros(q.shape[1], np.int16))
+            if q.shape[0] == 6:
+                row["strain"] = q[3:].T.copy()
         if self.settings["vertices"]:
             row["vertices"] = current_vertices(self.model, q, self.blo, self.bhi)
         if "traction" in fr:
@@ -332,12 +340,13 @@ class ResultsWriter:
             fr["time"], fr["step"] = own["frames/time"][()], own["frames/step"][()]
             glob = {"position": (m.nblocks, 2), "rotation": (m.nblocks,), "velocity": (m.nblocks, 3), "rank": (m.nblocks,),
                     "vertices": (len(m.vertices), 2), "traction": (m.bonds.count, 2, 2), "intact": (m.bonds.count,),
-                    "damage": (m.bonds.count, 2)}
+                    "damage": (m.bonds.count, 2), "strain": (m.nblocks, 3)}
             split = {"position": self.bb, "rotation": self.bb, "velocity": self.bb, "rank": self.bb,
                      "vertices": m.offsets[self.bb], "traction": self.ib, "intact": self.ib,
-                     "damage": self.ib}
+                     "damage": self.ib, "strain": self.bb}
             st = self.settings
             written = {"position": st["blocks"], "rotation": st["blocks"], "velocity": st["blocks"], "rank": st["blocks"],
+                       "strain": st["blocks"] and m.element is not None,
                        "vertices": st["vertices"], "traction": st["interfaces"] and m.bonds.count > 0,
                        "intact": st["interfaces"] and m.bonds.count > 0,
                        "damage": st["interfaces"] and m.bonds.count > 0 and m.strength is not None}
@@ -369,7 +378,9 @@ class ResultsWriter:
                 step, time, q, v = self._last_good
                 g = h5.create_group("last_good")
                 g.attrs["step"], g.attrs["time"] = step, time
-                g["position"], g["rotation"], g["velocity"] = q[:2].T, q[2], v.T
+                g["position"], g["rotation"], g["velocity"] = q[:2].T, q[2], v[:3].T
+                if q.shape[0] == 6:
+                    g["strain"] = q[3:].T
             times = fr["time"][()]
             damage = "block_damage" in fr
             stress = "block_stress" in fr
@@ -515,13 +526,16 @@ def _writes_stresses(settings, m, nf):
 
 def _block_stress(h5, fr, m, nf, parts):
     """/frames/block_stress (nf, nb, 3) and principal_stress (nf, nb, 2): each block's average
-    stress from the forces on its boundary (physics/block_stress.py), computed on the master from
+    stress from the forces on its boundary (physics/block_stress.py), and for linear elements
+    element_stress (nf, nb, 3), D' eps, computed on the master from
     the written frames (positions, bond tractions, the merged contacts), frame by frame, so it
     is the same for any rank count."""
-    from ..physics.block_stress import block_stress, principal_stresses
+    from ..physics.block_stress import block_stress, element_stress, principal_stresses
     chunks = (1, max(1, min(m.nblocks, 2 ** 15)), 3)
     out = fr.create_dataset("block_stress", (nf, m.nblocks, 3), dtype="f8", chunks=chunks)
     main = fr.create_dataset("principal_stress", (nf, m.nblocks, 2), dtype="f8", chunks=chunks[:2] + (2,))
+    if m.element is not None:
+        strain_stress = fr.create_dataset("element_stress", (nf, m.nblocks, 3), dtype="f8", chunks=chunks)
     files = [p if isinstance(p, h5py.File) else h5py.File(p, "r") for p in parts]
     contacts = h5["contacts"] if "contacts" in h5 else None
     times = fr["time"][()]
@@ -531,6 +545,9 @@ def _block_stress(h5, fr, m, nf, parts):
             pos = np.concatenate([h["frames/position"][f] for h in files if "position" in h["frames"]])
             rot = np.concatenate([h["frames/rotation"][f] for h in files if "rotation" in h["frames"]])
             q = np.vstack([pos.T, rot[None, :]])
+            if m.element is not None:
+                q = np.vstack([q, np.concatenate([h["frames/strain"][f] for h in files if "strain" in h["frames"]]).T])
+                strain_stress[f] = element_stress(m, q)
             tr = (np.concatenate([h["frames/traction"][f] for h in files if "traction" in h["frames"]])
                   if m.bonds.count else None)
             c = None

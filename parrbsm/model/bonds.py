@@ -56,3 +56,23 @@ def build_bonds(a, b, p, q, centroid, E, nu, formulation, penalty, thickness, so
     arm_b = gp - centroid[b][:, None, :]
     return Bonds(a=a.astype(np.int64), b=b.astype(np.int64), normal=n, length=length,
                  arm_a=arm_a, arm_b=arm_b, weight=thickness * 0.5 * length, kn=kn, ks=ks)
+
+
+def build_linear_bonds(a, b, p, q, centroid, sites, kappa, thickness, source=""):
+    """Bonds of linear elements (physics/element.py): the same Gauss points and arms, with the
+    hybrid method's isotropic penalty k_n = k_s = 1 / (h_a / kappa_a + h_b / kappa_b), h_a the
+    distance from a's site to the edge's line along the normal (the two halves in series)."""
+    bonds = build_bonds(a, b, p, q, centroid, np.ones(len(centroid)), np.zeros(len(centroid)), "plane_stress",
+                        1.0, thickness, source)
+    mid = 0.5 * (p + q)
+    n = bonds.normal
+    ha = np.abs(np.einsum("ij,ij->i", mid - sites[a], n))
+    hb = np.abs(np.einsum("ij,ij->i", mid - sites[b], n))
+    if (ha + hb <= 1e-12 * bonds.length).any():
+        k = int(np.flatnonzero(ha + hb <= 1e-12 * bonds.length)[0])
+        raise CaseError(source, "geometry", f"blocks {a[k]} and {b[k]}: both sites lie on their shared edge "
+                        "(degenerate interface)")
+    with np.errstate(over="ignore"):
+        k = 1.0 / (ha / kappa[a] + hb / kappa[b])
+    bonds.kn, bonds.ks = k, k.copy()
+    return bonds

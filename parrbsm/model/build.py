@@ -15,7 +15,9 @@ from ..geometry.generators import brick_blocks, disc_polygon, grid_blocks, voron
 from ..geometry.meshes import read_mesh_blocks
 from ..geometry.polygons import bounding_radius, check_blocks, polygon_properties
 from ..physics.contact.parameters import contact_table
-from .bonds import Bonds, build_bonds
+from ..physics.element import (compensated_elasticity, elasticity_matrix, largest_modulus, rotation_strain_mass,
+                               second_moments)
+from .bonds import Bonds, build_bonds, build_linear_bonds
 from .functions import TimeFunction
 
 DOF_INDEX = {"x": 0, "y": 1, "rz": 2}
@@ -63,6 +65,20 @@ class Model:
     part: np.ndarray = None       # (nb,) 0 generated part, k the k-th [[block]]
     strength: object = None       # None, or per-bond (tensile, cohesion, tan phi, G_I, G_II)
     contacts: object = None       # None (no loose blocks: no contact stage), or ContactTable
+    element: object = None        # None (rigid blocks), or LinearElement
+
+    @property
+    def ndof(self):
+        """DOFs per block: 3 (rigid: x, y, theta) or 6 (linear: and eps_xx, eps_yy, gamma_xy)."""
+        return 3 if self.element is None else 6
+
+    def reference_state(self):
+        """(q, v), each (ndof, nb): the centroids unrotated and unstrained, the initial velocities."""
+        q = np.zeros((self.ndof, self.nblocks))
+        q[0], q[1] = self.centroid[:, 0], self.centroid[:, 1]
+        v = np.zeros((self.ndof, self.nblocks))
+        v[:3] = self.velocity0
+        return q, v
 
     @property
     def nblocks(self):
@@ -104,12 +120,44 @@ class Model:
         return self.functions[self.gravity_function].peak if self.gravity_function >= 0 else 1.0
 
 
+@dataclass
+class LinearElement:
+    """Per-block data of linear elements (physics/element.py), global numbering."""
+    sites: np.ndarray      # (nb, 2) the points the interfaces' heights are measured from
+    kappa: np.ndarray      # (nb,) interface penalty modulus p max eig(D), Pa
+    stiffness: np.ndarray  # (nb, 3, 3) A t D' (compensated), N m
+    m4: np.ndarray         # (nb, 4, 4) mass of (theta, eps_xx, eps_yy, gamma)
+    minv4: np.ndarray      # (nb, 4, 4) its inverse
+    minv_ee: np.ndarray    # (nb, 3, 3) inverse of its strain block (theta held)
+    elasticity: np.ndarray  # (nb, 3, 3) the material's D (for stresses D eps_total)
+
+
+def linear_element(case, vertices, offsets, centroid, E, nu, rho, area, part, sites):
+    """Mass, compensated elasticity and sites of linear elements: the Voronoi generators where the
+    generated part is a tessellation, the centroids elsewhere."""
+    t = case["model"]["thickness"]
+    form = case["model"]["formulation"]
+    nb = len(area)
+    site = centroid.copy()
+    if sites is not None:
+        site[part == 0] = sites
+    kappa = case["model"]["penalty"] * largest_modulus(E, nu, form)
+    owner = np.repeat(np.arange(nb), np.diff(offsets))
+    moments = second_moments(vertices - centroid[owner], offsets)
+    m4 = rotation_strain_mass(moments, rho * t)
+    D = compensated_elasticity(E, nu, form, kappa)
+    return LinearElement(sites=site, kappa=kappa, stiffness=(area * t)[:, None, None] * D, m4=m4,
+                         minv4=np.linalg.inv(m4), minv_ee=np.linalg.inv(m4[:, 1:, 1:]),
+                         elasticity=elasticity_matrix(E, nu, form))
+
+
 def block_geometry(case):
     """All blocks: the generated or meshed part first, then the explicit [[block]] polygons.
-    Returns vertices, offsets, groups and the part of each block (0: generated, k: block k-1)."""
-    v, o, groups = _generated_part(case)
+    Returns vertices, offsets, groups, the part of each block (0: generated, k: block k-1) and the
+    Voronoi generators of the generated part (None where it is not a tessellation)."""
+    v, o, groups, sites = _generated_part(case)
     if case["deletes"]:
-        v, o, groups = _deleted(case, v, o, groups)
+        v, o, groups, sites = _deleted(case, v, o, groups, sites)
     n0 = len(o) - 1
     extra = case["blocks"]
     if extra:
@@ -117,36 +165,37 @@ def block_geometry(case):
         v = np.concatenate([v] + ev)
         o = np.concatenate([o, o[-1] + np.cumsum([len(e) for e in ev])]).astype(np.int64)
     part = np.concatenate([np.zeros(n0, np.int64), 1 + np.arange(len(extra), dtype=np.int64)])
-    return np.ascontiguousarray(v, dtype=float), o, groups, part
+    return np.ascontiguousarray(v, dtype=float), o, groups, part, sites
 
 
 def _generated_part(case):
     g = case["geometry"]
     src = case["source"]
     groups = {}
+    sites = None
     if g["kind"] is None:
-        return np.zeros((0, 2)), np.zeros(1, np.int64), groups
+        return np.zeros((0, 2)), np.zeros(1, np.int64), groups, sites
     try:
         if g["kind"] == "grid":
             v, o = grid_blocks(g["origin"], g["size"], g["cells"])
         elif g["kind"] == "voronoi":
-            v, o = voronoi_blocks(g["origin"], g["size"], g["blocks"], g["seed"], g["relax"])
+            v, o, sites = voronoi_blocks(g["origin"], g["size"], g["blocks"], g["seed"], g["relax"], sites=True)
         elif g["kind"] == "voronoi_disc":
             # sides: about three per boundary cell, so the rim is round on the cells' scale
             # (a multiple of 4: vertices at the top, bottom and sides, where platens load a disc)
             sides = g["sides"] or 4 * max(4, int(round(1.5 * np.sqrt(np.pi * g["blocks"]))))
-            v, o = voronoi_blocks(None, None, g["blocks"], g["seed"], g["relax"],
-                                  domain=disc_polygon(g["center"], g["radius"], sides))
+            v, o, sites = voronoi_blocks(None, None, g["blocks"], g["seed"], g["relax"],
+                                         domain=disc_polygon(g["center"], g["radius"], sides), sites=True)
         elif g["kind"] == "bricks":
             v, o = brick_blocks(g["origin"], g["brick"], g["courses"], g["bricks_per_course"])
         else:
             v, o, groups = read_mesh_blocks(g["file"], g["scale"], source=src)
     except RuntimeError as exc:
         raise CaseError(src, "geometry", str(exc)) from None
-    return np.ascontiguousarray(v, dtype=float), o.astype(np.int64), groups
+    return np.ascontiguousarray(v, dtype=float), o.astype(np.int64), groups, sites
 
 
-def _deleted(case, v, o, groups):
+def _deleted(case, v, o, groups, sites):
     """The generated part without the blocks that the [[delete]] entries select (by their
     centroids or groups); the groups renumbered."""
     _, centroid, _ = polygon_properties(v, o)
@@ -159,7 +208,8 @@ def _deleted(case, v, o, groups):
     keep_v = np.repeat(~gone, np.diff(o))
     new_id = np.cumsum(~gone) - 1
     groups = {k: new_id[ids[~gone[ids]]] for k, ids in groups.items()}
-    return v[keep_v], np.concatenate([[0], np.cumsum(counts)]).astype(np.int64), groups
+    sites = sites[~gone] if sites is not None else None
+    return v[keep_v], np.concatenate([[0], np.cumsum(counts)]).astype(np.int64), groups, sites
 
 
 def select_blocks(sel, centroid, groups, source, key, polygons):
@@ -209,7 +259,7 @@ def _point_in_block(vertices, offsets, point):
 
 def build_model(case):
     src = case["source"]
-    vertices, offsets, groups, part = block_geometry(case)
+    vertices, offsets, groups, part, sites = block_geometry(case)
     check_blocks(vertices, offsets, src, "geometry" if not case["blocks"] else "geometry/block")
     area, centroid, polar = polygon_properties(vertices, offsets)
     nb = len(area)
@@ -237,8 +287,15 @@ def build_model(case):
     keep = (part[a] == 0) & (part[b] == 0) & bool(case["geometry"]["bonded"])
     keep &= ~joint_cut(case, groups, a, b, p, q, np.sqrt(np.median(area)), centroid)
     a, b, p, q = a[keep], b[keep], p[keep], q[keep]
-    bonds = build_bonds(a, b, p, q, centroid, E, nu, case["model"]["formulation"],
-                        case["model"]["penalty"], t, src)
+    linear = case["model"]["element"] == "linear"
+    element = None
+    if linear:
+        element = linear_element(case, vertices, offsets, centroid, E, nu, rho, area, part, sites)
+        mass[2] = element.m4[:, 0, 0]
+        bonds = build_linear_bonds(a, b, p, q, centroid, element.sites, element.kappa, t, src)
+    else:
+        bonds = build_bonds(a, b, p, q, centroid, E, nu, case["model"]["formulation"],
+                            case["model"]["penalty"], t, src)
     springs = np.concatenate([bonds.kn, bonds.ks, bonds.weight * bonds.kn])
     if not np.isfinite(springs).all():
         raise CaseError(src, "model.penalty", f"the bond springs overflow (penalty = {case['model']['penalty']:g}, "
@@ -333,7 +390,7 @@ def build_model(case):
                  boundary=boundary, free=free, prescribed_group=pgroup, prescribed_velocity=pvel,
                  support=support, support_names=[e["name"] for e in case["fixed"] + case["prescribed_velocity"]],
                  gravity=gravity, gravity_function=gravity_function, loads=loads, functions=functions, velocity0=v0, part=part,
-                 strength=strength, contacts=contact_table(names, case["contact"], case["contact_pairs"], case["contact"]["margin"]) if loose
+                 strength=strength, element=element, contacts=contact_table(names, case["contact"], case["contact_pairs"], case["contact"]["margin"]) if loose
                  else None)
 
 

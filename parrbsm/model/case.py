@@ -16,6 +16,8 @@ from ..errors import CaseError
 
 GEOMETRY_KINDS = ("grid", "voronoi", "voronoi_disc", "bricks", "mesh")
 FORMULATIONS = ("plane_strain", "plane_stress")
+ELEMENTS = ("rigid", "linear")
+LINEAR_PENALTY = 10.0  # interface penalty of linear elements, kappa = p M_b (physics/element.py)
 FUNCTION_KINDS = ("constant", "ramp", "table", "sine", "step")
 DOF_NAMES = ("x", "y", "rz")
 
@@ -504,12 +506,17 @@ def parse_case(text, source="<case>"):
         case["contact_pairs"].append(props)
 
     m = c.sub("model")
-    model = {"thickness": 1.0, "formulation": "plane_strain", "penalty": 1.0}
+    model = {"thickness": 1.0, "formulation": "plane_strain", "penalty": 1.0, "element": "rigid"}
     if m is not None:
         model["thickness"] = m.number("thickness", 1.0, lo=0.0, lo_open=True)
         model["formulation"] = m.string("formulation", "plane_strain", FORMULATIONS)
-        model["penalty"] = m.number("penalty", 1.0, lo=0.0, lo_open=True)
-        m.done(["thickness", "formulation", "penalty"])
+        model["element"] = m.string("element", "rigid", ELEMENTS)
+        if model["element"] == "linear":
+            # the interfaces' penalty over the element's stiffness; p > 1 keeps D' positive (element.py)
+            model["penalty"] = m.number("penalty", LINEAR_PENALTY, lo=1.0, lo_open=True)
+        else:
+            model["penalty"] = m.number("penalty", 1.0, lo=0.0, lo_open=True)
+        m.done(["thickness", "formulation", "penalty", "element"])
     case["model"] = model
 
     gr = c.sub("gravity")

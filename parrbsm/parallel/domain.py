@@ -22,7 +22,7 @@ class InteractionPlan:
     its contributions sorted by `order` (global bond id, or partner id for contacts).
     """
 
-    def __init__(self, a, b, order_a, order_b, owner, rank, size, g2l, n_own):
+    def __init__(self, a, b, order_a, order_b, owner, rank, size, g2l, n_own, ndof=3):
         mine = np.flatnonzero(owner[a] == rank)
         self.index = mine            # positions in the global list (ascending)
         self.count = len(mine)
@@ -44,7 +44,7 @@ class InteractionPlan:
                 remote.append(inc)
                 first += inc.size
         remote = np.concatenate(remote) if remote else np.zeros(0, np.int64)
-        self.contrib = np.zeros((first, 3))
+        self.contrib = np.zeros((first, ndof))  # force, moment (and strain forces of linear elements)
         blk = np.concatenate([g2l[a[mine]], g2l[b[mine]], g2l[b[remote]]])
         key = np.concatenate([order_a[mine], order_b[mine], order_b[remote]])
         slot = np.concatenate([2 * np.arange(len(mine)), 2 * np.arange(len(mine)) + 1,
@@ -87,24 +87,28 @@ class Domain:
         g2l[self.gid] = np.arange(self.n_local)
         self.g2l = g2l
 
-        # state, structure of arrays: row 0 x, row 1 y, row 2 rotation; ghosts after own blocks
-        if state is None:
-            q = np.stack([model.centroid[:, 0], model.centroid[:, 1], np.zeros(nb)])
-            v = model.velocity0
-        else:
-            q, v = state
+        # state, structure of arrays: row 0 x, row 1 y, row 2 rotation (rows 3-5 the strains of
+        # linear elements); ghosts after own blocks
+        q, v = model.reference_state() if state is None else state
+        self.ndof = model.ndof
         self.q = np.ascontiguousarray(q[:, self.gid])
         self.v = np.ascontiguousarray(v[:, self.gid])  # ghost velocities serve contact damping
-        self.f = np.zeros((3, self.n_own))
+        self.f = np.zeros((self.ndof, self.n_own))
         self.mass = np.ascontiguousarray(model.mass[:, own])
         self.free = np.ascontiguousarray(model.free[:, own])
+        el = model.element
+        if el is not None:
+            self.element_stiffness = np.ascontiguousarray(el.stiffness[own])
+            self.m4 = np.ascontiguousarray(el.m4[own])
+            self.minv4 = np.ascontiguousarray(el.minv4[own])
+            self.minv_ee = np.ascontiguousarray(el.minv_ee[own])
         self.prescribed_group = model.prescribed_group[own].copy()
         self.support = np.ascontiguousarray(model.support[:, own])
         self.prescribed_base = np.ascontiguousarray(model.prescribed_velocity[:, own])
 
         # bonds owned here
         plan = InteractionPlan(bonds.a, bonds.b, np.arange(bonds.count), np.arange(bonds.count), owner, rank,
-                               size, g2l, self.n_own)
+                               size, g2l, self.n_own, self.ndof)
         lbonds = plan.index
         self.bond_gid = lbonds
         self.bonds_local = len(lbonds)
@@ -120,7 +124,7 @@ class Domain:
         self.reverse_send, self.reverse_recv = plan.send, plan.recv
 
         # contact pairs owned here: a pair belongs to the rank of its lower-id block
-        self.pairs = InteractionPlan(pa, pb, pb, pa, owner, rank, size, g2l, self.n_own)
+        self.pairs = InteractionPlan(pa, pb, pb, pa, owner, rank, size, g2l, self.n_own, self.ndof)
 
         # loads on own blocks, in global (block, case order) order
         L = model.loads

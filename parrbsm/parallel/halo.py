@@ -1,8 +1,8 @@
 """Halo exchange between neighbouring ranks, LAMMPS style, over a plan built once.
 
-forward: owners send the kinematics (x, y, theta, and in contact scenes the velocities the
-         contact dashpots need) of their blocks to the ranks that hold them as ghosts, before the
-         bonds and contacts are evaluated;
+forward: owners send the kinematics (x, y, theta, the strains of linear elements, and in contact
+         scenes the velocities the contact dashpots need) of their blocks to the ranks that hold
+         them as ghosts, before the bonds and contacts are evaluated;
 reverse: owners of cross-rank bonds (and, in a second stage, of cross-rank contact pairs) send the
          interface force lambda on the far block back to that block's owner, before forces are
          assembled.
@@ -44,7 +44,8 @@ class HaloForward(Stage):
     def __init__(self, comm, dom, with_velocity=False):
         self.dom = dom
         self.with_velocity = with_velocity  # contacts damp on the relative velocity: ghosts need v
-        w = 6 if with_velocity else 3
+        self.ndof = dom.q.shape[0]  # 3, or 6 with the strains of linear elements
+        w = 2 * self.ndof if with_velocity else self.ndof
         self.sends = [(idx, np.zeros((idx.size, w))) for _, idx in sorted(dom.forward_send.items())]
         self.recvs = [(idx, np.zeros((idx.size, w))) for _, idx in sorted(dom.forward_recv.items())]
         self.requests = ([comm.Recv_init(buf, source=r, tag=FORWARD_TAG)
@@ -66,16 +67,17 @@ class HaloForward(Stage):
     def __call__(self, ctx):
         from mpi4py import MPI
         q, v = self.dom.q, self.dom.v
+        k = self.ndof
         for idx, buf in self.sends:
-            pack_columns(q, idx, buf[:, :3])
+            pack_columns(q, idx, buf[:, :k])
             if self.with_velocity:
-                pack_columns(v, idx, buf[:, 3:])
+                pack_columns(v, idx, buf[:, k:])
         MPI.Prequest.Startall(self.requests)
         MPI.Request.Waitall(self.requests)
         for idx, buf in self.recvs:
-            unpack_columns(buf[:, :3], idx, q)
+            unpack_columns(buf[:, :k], idx, q)
             if self.with_velocity:
-                unpack_columns(buf[:, 3:], idx, v)
+                unpack_columns(buf[:, k:], idx, v)
 
 
 class HaloReverse(Stage):
@@ -83,7 +85,7 @@ class HaloReverse(Stage):
 
     def __init__(self, comm, send, recv, contrib, what="interface forces of", tag=REVERSE_TAG):
         self.send_plan, self.recv_plan, self.contrib, self.what = send, recv, contrib, what
-        self.sends = [(slots, np.zeros((slots.size, 3))) for _, slots in sorted(send.items())]
+        self.sends = [(slots, np.zeros((slots.size, contrib.shape[1]))) for _, slots in sorted(send.items())]
         # received contributions land straight in their rows of contrib
         self.requests = [comm.Recv_init(contrib[first:first + n], source=r, tag=tag)
                          for r, (first, n) in sorted(recv.items())]

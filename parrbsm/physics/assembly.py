@@ -27,6 +27,11 @@ def assemble_forces(f, contrib, ptr, slot):
         f[0, i] = fx
         f[1, i] = fy
         f[2, i] = m
+        for r in range(3, f.shape[0]):  # strain forces of linear elements
+            e = f[r, i]
+            for k in range(ptr[i], ptr[i + 1]):
+                e += contrib[slot[k], r]
+            f[r, i] = e
 
 
 class AssemblyStage(Stage):

@@ -21,6 +21,8 @@ Components (xx, yy, xy), tension positive.
 import numpy as np
 from numba import njit
 
+from .element import stretched_arm
+
 
 @njit(cache=True)
 def add_sym(out, i, rx, ry, fx, fy):
@@ -48,10 +50,15 @@ def bond_stress_sums(q, la, lb, normal, arm_a, arm_b, weight, traction, out):
                 continue
             fx = w * (sig * nx + tau * tx)
             fy = w * (sig * ny + tau * ty)
-            rax = ca * arm_a[k, g, 0] - sa * arm_a[k, g, 1]
-            ray = sa * arm_a[k, g, 0] + ca * arm_a[k, g, 1]
-            rbx = cb * arm_b[k, g, 0] - sb * arm_b[k, g, 1]
-            rby = sb * arm_b[k, g, 0] + cb * arm_b[k, g, 1]
+            sax, say = arm_a[k, g, 0], arm_a[k, g, 1]
+            sbx, sby = arm_b[k, g, 0], arm_b[k, g, 1]
+            if q.shape[0] == 6:  # linear elements: the Gauss point moved with the strain
+                sax, say = stretched_arm(q, a, sax, say)
+                sbx, sby = stretched_arm(q, b, sbx, sby)
+            rax = ca * sax - sa * say
+            ray = sa * sax + ca * say
+            rbx = cb * sbx - sb * sby
+            rby = sb * sbx + cb * sby
             add_sym(out, a, rax, ray, fx, fy)
             add_sym(out, b, rbx, rby, -fx, -fy)
 
@@ -66,7 +73,7 @@ def point_stress_sums(q, block, point, force, out):
 
 def block_stress(model, q, traction=None, contacts=None, load_scale=None):
     """(nb, 3) average stress of every block (see the module's docstring) from a frame: q (3, nb)
-    positions and rotations, traction (ni, 2, 2) of the bonds or None, contacts {blocks, point,
+    positions and rotations (6 rows with the strains of linear elements), traction (ni, 2, 2) of the bonds or None, contacts {blocks, point,
     normal, normal_force, shear_force} or None, load_scale (nl,) the time functions' values of
     the point and edge loads at the frame, or None for no loads."""
     out = np.zeros((model.nblocks, 3))
@@ -86,10 +93,21 @@ def block_stress(model, q, traction=None, contacts=None, load_scale=None):
     if load_scale is not None and L.block.size:
         th = q[2, L.block]
         c, s = np.cos(th), np.sin(th)
-        arm = np.stack([c * L.arm[:, 0] - s * L.arm[:, 1], s * L.arm[:, 0] + c * L.arm[:, 1]], axis=1)
+        ax, ay = L.arm[:, 0], L.arm[:, 1]
+        if q.shape[0] == 6:
+            e = q[3:, L.block]
+            ax, ay = ax + e[0] * ax + 0.5 * e[2] * ay, ay + 0.5 * e[2] * ax + e[1] * ay
+        arm = np.stack([c * ax - s * ay, s * ax + c * ay], axis=1)
         pts = np.ascontiguousarray(q[:2, L.block].T + arm)
         point_stress_sums(q, L.block, pts, np.ascontiguousarray(load_scale[:, None] * L.force), out)
     return out / (model.area * model.case["model"]["thickness"])[:, None]
+
+
+def element_stress(model, q):
+    """(nb, 3) the stress D' eps of linear elements (their own strain DOFs q[3:6], in each block's
+    rotated frame), which equals the boundary average (block_stress) at equilibrium, to O(eps)."""
+    el = model.element
+    return np.einsum("bij,jb->bi", el.stiffness, q[3:6]) / (model.area * model.case["model"]["thickness"])[:, None]
 
 
 def principal_stresses(s):

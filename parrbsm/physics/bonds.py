@@ -10,12 +10,15 @@ For Gauss point g of the bond between blocks a and b (arms r_a0, r_b0 in the ref
 The forces are the exact gradient of W (the paper's - oint N_d^T t dGamma on each block):
     F_a = +w lambda, F_b = -w lambda, M_a = r_a x w lambda, M_b = -r_b x w lambda,
     plus -w (k_n - k_s) delta_n delta_s / 2 on each block from the rotating frame,
-so a rigid motion of any size gives no force and the undamped energy balance stays exact.
+so a rigid motion of any size gives no force and the undamped energy balance stays exact. For
+linear elements the arms are R (I + E) r_0 and the strain DOFs take F . R dE r_0
+(physics/element.py); the same kernels serve both.
 """
 
 import numpy as np
 from numba import njit
 
+from .element import strain_forces, stretched_arm
 from .stage import Stage
 
 
@@ -35,14 +38,34 @@ def interface_frame(q, a, b, n0):
 @njit(cache=True)
 def gauss_gap(q, a, b, arm_a, arm_b, ca, sa, cb, sb, nx, ny, tx, ty):
     """Current arms of the Gauss point on both blocks and the relative displacement of its two
-    material points, delta = (x_b + R_b r_b0) - (x_a + R_a r_a0), as (delta_n, delta_s)."""
-    rax = ca * arm_a[0] - sa * arm_a[1]
-    ray = sa * arm_a[0] + ca * arm_a[1]
-    rbx = cb * arm_b[0] - sb * arm_b[1]
-    rby = sb * arm_b[0] + cb * arm_b[1]
+    material points, delta = (x_b + R_b r_b0) - (x_a + R_a r_a0), as (delta_n, delta_s); for
+    linear elements (q has six rows) the arms are R (I + E) r_0."""
+    sax, say = arm_a[0], arm_a[1]
+    sbx, sby = arm_b[0], arm_b[1]
+    if q.shape[0] == 6:
+        sax, say = stretched_arm(q, a, sax, say)
+        sbx, sby = stretched_arm(q, b, sbx, sby)
+    rax = ca * sax - sa * say
+    ray = sa * sax + ca * say
+    rbx = cb * sbx - sb * sby
+    rby = sb * sbx + cb * sby
     dx = (q[0, b] + rbx) - (q[0, a] + rax)
     dy = (q[1, b] + rby) - (q[1, a] + ray)
     return rax, ray, rbx, rby, dx * nx + dy * ny, dx * tx + dy * ty
+
+
+@njit(cache=True)
+def pair_strain_forces(contrib, k, g, lx, ly, ca, sa, cb, sb, arm_a, arm_b):
+    """Linear elements: the strain forces of Gauss point g's force (lx, ly) on a and -(lx, ly) on
+    b into contrib[2k, 3:6] and contrib[2k+1, 3:6] (cleared at g = 0); nothing for rigid blocks."""
+    if contrib.shape[1] != 6:
+        return
+    if g == 0:
+        for r in range(3, 6):
+            contrib[2 * k, r] = 0.0
+            contrib[2 * k + 1, r] = 0.0
+    strain_forces(contrib, 2 * k, lx, ly, ca, sa, arm_a[0], arm_a[1])
+    strain_forces(contrib, 2 * k + 1, -lx, -ly, cb, sb, arm_b[0], arm_b[1])
 
 
 @njit(cache=True)
@@ -79,6 +102,7 @@ def bond_forces(q, la, lb, normal, arm_a, arm_b, weight, kn, ks, contrib, tracti
             lx = w * (sig * nx + tau * tx)
             ly = w * (sig * ny + tau * ty)
             frame = -0.5 * w * (kn[k] - ks[k]) * dn * ds
+            pair_strain_forces(contrib, k, g, lx, ly, ca, sa, cb, sb, arm_a[k, g], arm_b[k, g])
             fax += lx
             fay += ly
             ma += rax * ly - ray * lx + frame

@@ -1,6 +1,7 @@
 """Damping stage: mass-proportional (Rayleigh alpha) and Cundall local damping.
 
-Mass-proportional damping uses the central-difference form F_d = -alpha M (v^{n-1/2} + v^{n+1/2})/2,
+Mass-proportional damping uses the central-difference form F_d = -alpha M (v^{n-1/2} + v^{n+1/2})/2
+(M the full mass matrix of linear elements, whose (theta, eps) block couples),
 solved for F_d before the update:
     F_d = -alpha (M v^{n-1/2} + h F / 2) / (1 + alpha h / 2)
 (h the kick, physics/integrate.py; its work over the last step is (F_d^{n-1} + F_d^n) / 2 . dt^{n-1} v^{n-1/2})
@@ -15,19 +16,21 @@ a force -alpha h F / (2 + alpha h), and a damped plate's base reported 0.978 of 
 import numpy as np
 from numba import njit
 
+from .element import mass_times
 from .stage import Stage, State
 
 
 @njit(cache=True)
-def damping_forces(f, v, mass, free, alpha, alpha_local, h, dt_prev, fprev, first):
-    """Adds the damping force to f; returns the damping work increment (negative)."""
+def damping_forces(f, v, mv, free, alpha, alpha_local, h, dt_prev, fprev, first):
+    """Adds the damping force to f (mv = M v^{n-1/2}); returns the damping work increment
+    (negative). The strain DOFs of linear elements (rows 3-5) are always free."""
     dw = 0.0
     c = 1.0 / (1.0 + 0.5 * alpha * h)
     for i in range(f.shape[1]):
-        for d in range(3):
+        for d in range(f.shape[0]):
             F = f[d, i]
             fd = 0.0
-            if free[d, i]:  # a constrained DOF moves as prescribed: no damping (the docstring)
+            if d >= 3 or free[d, i]:  # a constrained DOF moves as prescribed: no damping (the docstring)
                 if alpha_local > 0.0:
                     vv = v[d, i]
                     if vv > 0.0:
@@ -35,7 +38,7 @@ def damping_forces(f, v, mass, free, alpha, alpha_local, h, dt_prev, fprev, firs
                     elif vv < 0.0:
                         fd = alpha_local * abs(F)
                 if alpha > 0.0:
-                    fd += -alpha * (mass[d, i] * v[d, i] + 0.5 * h * (F + fd)) * c
+                    fd += -alpha * (mv[d, i] + 0.5 * h * (F + fd)) * c
             if not first:
                 dw += 0.5 * (fprev[d, i] + fd) * dt_prev * v[d, i]
             fprev[d, i] = fd
@@ -51,7 +54,8 @@ class DampingStage(Stage):
         self.dom = dom
         self.alpha = alpha
         self.alpha_local = alpha_local
-        self.fprev = np.zeros((3, dom.n_own))
+        self.fprev = np.zeros((dom.ndof, dom.n_own))
+        self.mv = np.zeros((dom.ndof, dom.n_own))
         self.reset = reset
 
     def describe(self):
@@ -66,7 +70,12 @@ class DampingStage(Stage):
         d = self.dom
         if self.reset:
             d.f.fill(0.0)
-        ctx.work[1] += damping_forces(d.f, d.v, d.mass, d.free, self.alpha, self.alpha_local, 0.5 * (ctx.dt_prev + ctx.dt),
+        v = d.v[:, :d.n_own]
+        if d.ndof == 6:
+            mass_times(d.m4, d.mass, v, self.mv)
+        else:
+            np.multiply(d.mass, v, out=self.mv)
+        ctx.work[1] += damping_forces(d.f, d.v, self.mv, d.free, self.alpha, self.alpha_local, 0.5 * (ctx.dt_prev + ctx.dt),
                                       ctx.dt_prev, self.fprev, ctx.step == ctx.first_step)
 
     def pack(self):  # the damping work's trapezoid rule needs last step's forces

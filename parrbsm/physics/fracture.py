@@ -3,7 +3,7 @@
 import numpy as np
 from numba import njit
 
-from .bonds import gauss_gap, interface_frame, store_pair, strongest_bonds
+from .bonds import gauss_gap, interface_frame, pair_strain_forces, store_pair, strongest_bonds
 from .ledger import spring_dissipation
 from .stage import Stage, State
 
@@ -22,7 +22,7 @@ def retire_released(q, a, b, normal, arm_a, arm_b, w, hgap, hstress, henergy, co
             lost += spring_dissipation(w * hstress[g, 0], w * hstress[g, 1], henergy[g],
                                        hgap[g, 0], hgap[g, 1], 0.0, 0.0, 0.0, dn, ds)
             henergy[g] = hstress[g, 0] = hstress[g, 1] = 0.0
-    for r in range(3):
+    for r in range(contrib.shape[1]):
         contrib[2 * k, r] = 0.0
         contrib[2 * k + 1, r] = 0.0
     traction[k, 0, 0] = traction[k, 0, 1] = traction[k, 1, 0] = traction[k, 1, 1] = 0.0
@@ -151,6 +151,7 @@ def bond_forces_fracture(q, la, lb, normal, arm_a, arm_b, weight, kn, ks, length
             traction[k, g, 0] = sig
             traction[k, g, 1] = tau
             lx, ly, dma, dmb = point_forces(w, sig, tau, dn, ds, nx, ny, tx, ty, rax, ray, rbx, rby)
+            pair_strain_forces(contrib, k, g, lx, ly, ca, sa, cb, sb, arm_a[k, g], arm_b[k, g])
             fax += lx
             fay += ly
             ma += dma

@@ -1,7 +1,8 @@
 """Integration stage: the paper's explicit update, element by element,
     Udd^{n+1} = M^{-1} P~^n,  Ud^{n+1} = Ud^n + Udd^{n+1} dt,  U^{n+1} = U^n + Ud^{n+1} dt
-(symplectic Euler, i.e. leapfrog with Ud^{n+1} = v^{n+1/2}). The mass matrix is diagonal
-(reference point at the centroid), so the update is per block and per DOF. Where dt changes (at
+(symplectic Euler, i.e. leapfrog with Ud^{n+1} = v^{n+1/2}). The mass matrix of a rigid block is
+diagonal (reference point at the centroid), so the update is per block and per DOF; a linear
+element's (theta, eps) block is solved by its inverse 4x4 mass (physics/element.py). Where dt changes (at
 a contact rebuild, run/dt.py) the kick spans the two half steps, h = (dt^{n-1} + dt^n) / 2 (the
 variable-step leapfrog, still second order); with a constant dt, h = dt exactly.
 
@@ -12,6 +13,7 @@ is the quantity leapfrog conserves exactly on a linear system.
 import numpy as np
 from numba import njit
 
+from .element import integrate_linear, mass_times
 from .stage import Stage, State
 
 
@@ -105,6 +107,9 @@ class IntegrationStage(Stage):
             self.mult = np.ones(max(len(functions), 1))
             self.moving = moving
             self.supported = np.flatnonzero((dom.support[:, :dom.n_own] >= 0).any(axis=0))
+        elif dom.ndof == 6:  # the linear kernel serves free scenes too (nothing is prescribed)
+            self.vpres = np.zeros((3, dom.n_own))
+            self.rprev = np.zeros((3, dom.n_own))
 
     def pack(self):  # the supports' work needs last step's reactions
         return State(blocks={"rprev": self.rprev}) if self.constrained else None
@@ -140,7 +145,11 @@ class IntegrationStage(Stage):
         d = self.dom
         h = 0.5 * (ctx.dt_prev + ctx.dt)
         v_new = d.v[:, :d.n_own]
-        total = d.mass * (v_new - v_old) / h  # F on free DOFs, F + R on constrained ones
+        if d.ndof == 6:
+            total = np.empty_like(v_old)
+            mass_times(d.m4, d.mass, (v_new - v_old) / h, total)
+        else:
+            total = d.mass * (v_new - v_old) / h  # F on free DOFs, F + R on constrained ones
         fv_old = float((total * v_old).sum())
         fv_new = float((total * v_new).sum())
         ctx.work[5] += 0.5 * (h - ctx.dt_prev) * fv_old
@@ -148,6 +157,9 @@ class IntegrationStage(Stage):
 
     def _update(self, ctx):
         d = self.dom
+        if d.ndof == 6:
+            self._update_linear(ctx)
+            return
         if not self.constrained:
             ctx.ledger[0], ctx.ledger[2] = integrate_free(d.q, d.v, d.f, d.mass, 0.5 * (ctx.dt_prev + ctx.dt), ctx.dt)
             return
@@ -162,3 +174,19 @@ class IntegrationStage(Stage):
         ctx.ledger[0], ctx.ledger[2] = ek, ekp
         ctx.work[2] += dw
         support_reactions(d.q, d.v, self.rprev, ctx.dt, self.supported, d.support, ctx.reactions)
+
+    def _update_linear(self, ctx):
+        """Linear elements: one kernel for free and constrained blocks (physics/element.py)."""
+        d = self.dom
+        if self.constrained and self.moving:
+            t_half = ctx.time + 0.5 * ctx.dt
+            for k, fn in enumerate(self.functions):
+                self.mult[k] = fn(t_half)
+            prescribed_velocities(self.vpres, d.prescribed_base, d.prescribed_group, self.mult)
+        ek, ekp, dw = integrate_linear(d.q, d.v, d.f, d.mass, d.m4, d.minv4, d.minv_ee, d.free, self.vpres,
+                                       self.rprev, 0.5 * (ctx.dt_prev + ctx.dt), ctx.dt, ctx.dt_prev,
+                                       ctx.step == ctx.first_step)
+        ctx.ledger[0], ctx.ledger[2] = ek, ekp
+        if self.constrained:
+            ctx.work[2] += dw
+            support_reactions(d.q, d.v, self.rprev, ctx.dt, self.supported, d.support, ctx.reactions)

@@ -9,6 +9,7 @@ which makes the discrete energy balance exact for constant loads on a linear sys
 import numpy as np
 from numba import njit
 
+from .element import stretched_arm
 from .stage import Stage, State
 
 
@@ -16,7 +17,7 @@ from .stage import Stage, State
 def external_forces(f, q, v, mass, gravity, has_gravity, gscale, lblock, lforce, lmoment, larm, lfn, mult,
                     fprev, dt_prev, first):
     """f = m g f_g(t) + sum_l f_l(t) F_l (moment r_l x F_l about the centroid, r_l rotated with
-    the block); returns the external work over the last step, (F^{n-1} + F^n) / 2 . dt^{n-1} v^{n-1/2}."""
+    the block; for linear elements the strain forces F . R dE r as well, physics/element.py); returns the external work over the last step, (F^{n-1} + F^n) / 2 . dt^{n-1} v^{n-1/2}."""
     n = f.shape[1]
     for i in range(n):
         if has_gravity:
@@ -25,21 +26,31 @@ def external_forces(f, q, v, mass, gravity, has_gravity, gscale, lblock, lforce,
         else:
             f[0, i] = 0.0
             f[1, i] = 0.0
-        f[2, i] = 0.0
+        for d in range(2, f.shape[0]):
+            f[d, i] = 0.0
     for l in range(lblock.size):
         b = lblock[l]
         s = mult[lfn[l]]
         c, sn = np.cos(q[2, b]), np.sin(q[2, b])
-        rx = c * larm[l, 0] - sn * larm[l, 1]
-        ry = sn * larm[l, 0] + c * larm[l, 1]
+        ax, ay = larm[l, 0], larm[l, 1]
+        if f.shape[0] == 6:  # a linear element: the load's material point moves with the strain
+            ax, ay = stretched_arm(q, b, ax, ay)
+        rx = c * ax - sn * ay
+        ry = sn * ax + c * ay
         fx = s * lforce[l, 0]
         fy = s * lforce[l, 1]
         f[0, b] += fx
         f[1, b] += fy
         f[2, b] += rx * fy - ry * fx + s * lmoment[l]
+        if f.shape[0] == 6:
+            bx = c * fx + sn * fy
+            by = -sn * fx + c * fy
+            f[3, b] += bx * larm[l, 0]
+            f[4, b] += by * larm[l, 1]
+            f[5, b] += 0.5 * (bx * larm[l, 1] + by * larm[l, 0])
     dw = 0.0
     for i in range(n):
-        for d in range(3):
+        for d in range(f.shape[0]):
             if not first:
                 dw += 0.5 * (fprev[d, i] + f[d, i]) * dt_prev * v[d, i]
             fprev[d, i] = f[d, i]
@@ -56,7 +67,7 @@ class ExternalForceStage(Stage):
         self.has_gravity = gravity is not None
         self.gravity_function = gravity_function
         self.functions = functions
-        self.fprev = np.zeros((3, dom.n_own))
+        self.fprev = np.zeros((dom.ndof, dom.n_own))
         self.mult = np.ones(max(len(functions), 1))
 
     def describe(self):

@@ -38,7 +38,7 @@ both points) is retired to the contact stage as the brittle one (physics/fractur
 import numpy as np
 from numba import njit
 
-from .bonds import gauss_gap, interface_frame, store_pair
+from .bonds import gauss_gap, interface_frame, pair_strain_forces, store_pair
 from .fracture import FractureBondStage, book_point, point_forces, record_break, retire_released, retire_when_free
 
 
@@ -145,6 +145,7 @@ def bond_forces_softening(q, la, lb, normal, arm_a, arm_b, weight, kn, ks, lengt
             traction[k, g, 0] = sig
             traction[k, g, 1] = tau
             lx, ly, dma, dmb = point_forces(w, sig, tau, dn, ds, nx, ny, tx, ty, rax, ray, rbx, rby)
+            pair_strain_forces(contrib, k, g, lx, ly, ca, sa, cb, sb, arm_a[k, g], arm_b[k, g])
             fax += lx
             fay += ly
             ma += dma

@@ -20,6 +20,7 @@ from numba import njit
 
 from ..geometry.edges import block_edges
 from .contact.law import max_stiffness
+from .element import contact_inertia, linear_rows
 from .springs import kawai_constants
 
 
@@ -171,6 +172,8 @@ def contact_omega2(model, q, lo, hi):
     free = model.free
     inv_m = np.where(free[0] | free[1], 1.0 / np.minimum(model.mass[0], model.mass[1]), 0.0)
     inv_I = np.where(free[2], 1.0 / model.mass[2], 0.0)
+    if model.element is not None:  # a linear element's strains move its vertices too
+        inv_I = contact_inertia(model.element)
     # a contact keeps its edge while its foot is within `corner` of it and forms within eps
     # (contact/stage.py): count every vertex that close too, whatever the margin
     reach = max(model.contact_margin, 0.01 * model.size) + 1e-9 * model.size
@@ -244,6 +247,11 @@ def omega_max_bound(model, blocks=None):
     default); the contacts' part comes from contact_omega2 at each rebuild, and the two add as
     omega^2 (Weyl: lambda_max(K_b + K_c) <= lambda_max(K_b) + lambda_max(K_c))."""
     bd = model.bonds
+    if model.element is not None:  # linear elements: the bonds and the elements' own D (element.py)
+        rows = linear_rows(model)
+        if blocks is not None:
+            rows = rows[blocks]
+        return math.sqrt(rows.max()) if rows.size else 0.0
     if not bd.count:
         return 0.0
     rows = gershgorin_rows(model.nblocks, bd.a, bd.b, bd.normal, bd.arm_a, bd.arm_b, bd.weight, bd.kn,

@@ -1,7 +1,7 @@
 """The stage list of a scene, built from only what the scene needs (like YADE's engine list).
 
-    halo-forward -> external -> bonds -> contacts -> halo-reverse -> assembly -> damping -> integrate
-    -> checks -> output
+    halo-forward -> external -> bonds -> contacts -> halo-reverse -> assembly -> elements -> damping
+    -> integrate -> checks -> output
 
 A stage that the scene does not need is not in the list and allocates nothing: no gravity and no
 loads, no external stage; no damping, no damping stage; one rank, no halo stages; no loose blocks,
@@ -16,6 +16,7 @@ from ..physics.assembly import AssemblyStage
 from ..physics.bonds import BondStage
 from ..physics.contact.stage import ContactStage
 from ..physics.damping import DampingStage
+from ..physics.element import ElementStage
 from ..physics.fracture import FractureBondStage
 from ..physics.softening import SofteningBondStage
 from ..physics.integrate import IntegrationStage
@@ -84,9 +85,13 @@ def build_pipeline(model, dom, comm):
                                   tag=REVERSE_TAG + 1))
     if sources:
         stages.append(AssemblyStage(dom, sources, reset=not has_external))
+    wrote = has_external or bool(sources)
+    if model.element is not None:
+        stages.append(ElementStage(dom, reset=not wrote))
+        wrote = True
     damp = model.case["damping"]
     if damp["mass"] > 0 or damp["local"] > 0:
-        stages.append(DampingStage(dom, damp["mass"], damp["local"], reset=not has_external and not sources))
+        stages.append(DampingStage(dom, damp["mass"], damp["local"], reset=not wrote))
     stages.append(IntegrationStage(dom, model.functions, constrained=not model.free.all(),
                                    moving=bool((model.prescribed_group >= 0).any())))
     return stages

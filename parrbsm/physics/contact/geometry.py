@@ -29,22 +29,32 @@ import math
 import numpy as np
 from numba import njit
 
+from ..element import stretched_arm
+
 
 @njit(cache=True)
 def place_vertices(q, vrel, voff, elen, vcur, tcur, n):
-    """Current vertices of the first n blocks, x = x_c + R(theta) X, and the unit tangent of the
-    edge leaving each vertex (edge lengths never change: the blocks are rigid)."""
+    """Current vertices of the first n blocks, x = x_c + R(theta) X (x_c + R(theta)(I + E) X for
+    linear elements), and the unit tangent of the edge leaving each vertex (a rigid block's edge
+    lengths never change; a linear element's change by its strain, O(eps), which the edge
+    lengths elen of the contact geometry leave out)."""
+    linear = q.shape[0] == 6
     for b in range(n):
         c, s = math.cos(q[2, b]), math.sin(q[2, b])
         o, e = voff[b], voff[b + 1]
         for k in range(o, e):
             x, y = vrel[k, 0], vrel[k, 1]
+            if linear:
+                x, y = stretched_arm(q, b, x, y)
             vcur[k, 0] = q[0, b] + c * x - s * y
             vcur[k, 1] = q[1, b] + s * x + c * y
         for k in range(o, e):
             k1 = k + 1 if k + 1 < e else o
-            tcur[k, 0] = (vcur[k1, 0] - vcur[k, 0]) / elen[k]
-            tcur[k, 1] = (vcur[k1, 1] - vcur[k, 1]) / elen[k]
+            L = elen[k]
+            if linear:
+                L = math.hypot(vcur[k1, 0] - vcur[k, 0], vcur[k1, 1] - vcur[k, 1])
+            tcur[k, 0] = (vcur[k1, 0] - vcur[k, 0]) / L
+            tcur[k, 1] = (vcur[k1, 1] - vcur[k, 1]) / L
 
 
 @njit(cache=True, inline="always")  # per vertex slot: inlined into the contact kernel

@@ -13,9 +13,10 @@ import math
 import numpy as np
 from numba import njit
 
+from ..element import strain_forces_at
+from ..ledger import spring_dissipation
 from ..stage import PairState, Stage, State, slot_ranges
 from .geometry import end_taper, find_edge, gap, keeps_edge, place_vertices, polygon_overlap, tributary_length
-from ..ledger import spring_dissipation
 from .law import coulomb_law, stored_energy
 from .parameters import pair_springs
 
@@ -48,8 +49,9 @@ def contact_forces(q, v, vcur, tcur, elen, voff, radius, pa, pb, pslot, hedge, h
         a, b = pa[p], pb[p]
         ma, mb = mat[a], mat[b]
         kn, ks, meff = pkn[p], pks[p], pmeff[p]
-        for r in range(6):
-            contrib[2 * p + r // 3, r % 3] = 0.0
+        for r in range(contrib.shape[1]):
+            contrib[2 * p, r] = 0.0
+            contrib[2 * p + 1, r] = 0.0
         slot = pslot[p]
         nc = 0
         ktot = 0.0
@@ -166,6 +168,9 @@ def contact_forces(q, v, vcur, tcur, elen, voff, radius, pa, pb, pslot, hedge, h
             contrib[ib, 0] -= fx
             contrib[ib, 1] -= fy
             contrib[ib, 2] -= (mx - q[0, B]) * fy - (my - q[1, B]) * fx
+            if contrib.shape[1] == 6:  # linear elements: the force's work on their strains
+                strain_forces_at(contrib, ia, fx, fy, q, A, mx, my)
+                strain_forces_at(contrib, ib, -fx, -fy, q, B, mx, my)
     return energy, lost, active, deepest, deep_pair
 
 
