@@ -131,7 +131,7 @@ class ContactRebuild:
 
     def follow(self, dom):
         """Reference positions for the drift: the domain's own blocks as they are now."""
-        self.qref = dom.q[:3, :dom.n_own].copy()
+        self.qref = dom.q[:, :dom.n_own].copy()
         self.radius = np.ascontiguousarray(self.model.radius[dom.gid])
 
     def bonded(self, holding):
@@ -163,7 +163,7 @@ class ContactRebuild:
         kin = allgather_columns(self.comm, np.concatenate([dom.q[:, :dom.n_own], dom.v[:, :dom.n_own]]), own,
                                 self.model.nblocks)
         before = self.owner
-        new = self.domain(kin[:3], kin[3:], self.holding(dom, stages))
+        new = self.domain(kin[:dom.ndof], kin[dom.ndof:], self.holding(dom, stages))
         if before is not None and np.array_equal(before, self.owner):
             states = kept_states(stage_states(dom, stages))  # same own blocks and bonds, in the same order
         else:

@@ -143,6 +143,23 @@ def strain_forces_at(contrib, row, fx, fy, q, i, px, py):
 
 
 @njit(cache=True)
+def point_velocity(q, v, i, px, py):
+    """Velocity of the material point of linear element i now at p: v_c + omega x (p - x_c) +
+    R E' s, s = (I + E)^-1 R^T (p - x_c) its reference arm."""
+    c, sn = math.cos(q[2, i]), math.sin(q[2, i])
+    dx, dy = px - q[0, i], py - q[1, i]
+    bx = c * dx + sn * dy
+    by = -sn * dx + c * dy
+    a11, a22, a12 = 1.0 + q[3, i], 1.0 + q[4, i], 0.5 * q[5, i]
+    det = a11 * a22 - a12 * a12
+    sx = (a22 * bx - a12 * by) / det
+    sy = (a11 * by - a12 * bx) / det
+    ex = v[3, i] * sx + 0.5 * v[5, i] * sy
+    ey = 0.5 * v[5, i] * sx + v[4, i] * sy
+    return (v[0, i] - v[2, i] * dy + c * ex - sn * ey, v[1, i] + v[2, i] * dx + sn * ex + c * ey)
+
+
+@njit(cache=True)
 def element_forces(q, f, stiff, n_own):
     """f_e -= A t D' eps per block (the paper's element term, D in the element's frame); returns
     the strain energy 1/2 eps . A t D' eps."""

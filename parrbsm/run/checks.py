@@ -115,7 +115,7 @@ class StabilityCheck(Stage):
     def _fail(self, ctx, why):
         d = self.dom
         v = d.v[:, :d.n_own]
-        e = 0.5 * (d.mass * v * v).sum(axis=0)
+        e = 0.5 * (d.mass * v[:3] * v[:3]).sum(axis=0)  # the rigid part (linear elements: strain rates left out)
         e[~np.isfinite(e)] = np.inf
         top = np.argsort(-e)[:3]
         cand = [(float(e[i]), int(d.gid[i])) for i in top]

@@ -198,8 +198,8 @@ class Simulation:
             if self.rebuild is None:
                 return Domain(model, comm.rank, comm.size)
             # the first broad phase: its pairs give the first dt (the step-0 rebuild it replaces)
-            q0 = np.stack([model.centroid[:, 0], model.centroid[:, 1], np.zeros(model.nblocks)])
-            dom = self.rebuild.domain(q0, model.velocity0, np.ones(model.bonds.count, dtype=bool))
+            q0, v0 = model.reference_state()
+            dom = self.rebuild.domain(q0, v0, np.ones(model.bonds.count, dtype=bool))
             self.rebuild.count = 1
             return dom
         states = restart[0]

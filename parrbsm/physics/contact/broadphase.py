@@ -12,6 +12,8 @@ import math
 import numpy as np
 from numba import njit
 
+from ..element import stretched_arm
+
 
 @njit(cache=True)
 def candidate_pairs(q, radius, margin, active, n):
@@ -74,11 +76,16 @@ def candidate_pairs(q, radius, margin, active, n):
 
 @njit(cache=True)
 def max_drift(q, qref, radius, n):
-    """Largest vertex displacement since the last rebuild, bounded by |dx_c| + R |d theta|."""
+    """Largest vertex displacement since the last rebuild, bounded by |dx_c| + R |d theta| (+ R
+    |dE|_F for linear elements, whose strains move their vertices by dE s)."""
     best = 0.0
+    linear = q.shape[0] == 6
     for i in range(n):
-        best = max(best, math.hypot(q[0, i] - qref[0, i], q[1, i] - qref[1, i])
-                   + radius[i] * abs(q[2, i] - qref[2, i]))
+        d = math.hypot(q[0, i] - qref[0, i], q[1, i] - qref[1, i]) + radius[i] * abs(q[2, i] - qref[2, i])
+        if linear:
+            d += radius[i] * math.sqrt((q[3, i] - qref[3, i]) ** 2 + (q[4, i] - qref[4, i]) ** 2
+                                       + 0.5 * (q[5, i] - qref[5, i]) ** 2)
+        best = max(best, d)
     return best
 
 
@@ -91,8 +98,11 @@ def boxes_overlap(q, vrel, voff, pairs, margin):
         c, s = math.cos(q[2, b]), math.sin(q[2, b])
         x0, y0, x1, y1 = np.inf, np.inf, -np.inf, -np.inf
         for k in range(voff[b], voff[b + 1]):
-            x = q[0, b] + c * vrel[k, 0] - s * vrel[k, 1]
-            y = q[1, b] + s * vrel[k, 0] + c * vrel[k, 1]
+            ax, ay = vrel[k, 0], vrel[k, 1]
+            if q.shape[0] == 6:
+                ax, ay = stretched_arm(q, b, ax, ay)
+            x = q[0, b] + c * ax - s * ay
+            y = q[1, b] + s * ax + c * ay
             x0, x1 = min(x0, x), max(x1, x)
             y0, y1 = min(y0, y), max(y1, y)
         box[b, 0], box[b, 1], box[b, 2], box[b, 3] = x0, y0, x1, y1

@@ -37,7 +37,8 @@ def place_vertices(q, vrel, voff, elen, vcur, tcur, n):
     """Current vertices of the first n blocks, x = x_c + R(theta) X (x_c + R(theta)(I + E) X for
     linear elements), and the unit tangent of the edge leaving each vertex (a rigid block's edge
     lengths never change; a linear element's change by its strain, O(eps), which the edge
-    lengths elen of the contact geometry leave out)."""
+    lengths elen of the contact geometry leave out, except that where tcur has a third column it
+    gets the stretch L / L_0, by which an anchor, kept in L_0 units, follows the material)."""
     linear = q.shape[0] == 6
     for b in range(n):
         c, s = math.cos(q[2, b]), math.sin(q[2, b])
@@ -55,6 +56,8 @@ def place_vertices(q, vrel, voff, elen, vcur, tcur, n):
                 L = math.hypot(vcur[k1, 0] - vcur[k, 0], vcur[k1, 1] - vcur[k, 1])
             tcur[k, 0] = (vcur[k1, 0] - vcur[k, 0]) / L
             tcur[k, 1] = (vcur[k1, 1] - vcur[k, 1]) / L
+            if tcur.shape[1] == 3:  # the edge's stretch L / L_0: anchors are kept in L_0 units
+                tcur[k, 2] = L / elen[k]
 
 
 @njit(cache=True, inline="always")  # per vertex slot: inlined into the contact kernel

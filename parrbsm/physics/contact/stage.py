@@ -13,7 +13,7 @@ import math
 import numpy as np
 from numba import njit
 
-from ..element import strain_forces_at
+from ..element import point_velocity, strain_forces_at
 from ..ledger import spring_dissipation
 from ..stage import PairState, Stage, State, slot_ranges
 from .geometry import end_taper, find_edge, gap, keeps_edge, place_vertices, polygon_overlap, tributary_length
@@ -74,7 +74,7 @@ def contact_forces(q, v, vcur, tcur, elen, voff, radius, pa, pb, pslot, hedge, h
                     e = find_edge(vcur, tcur, elen, oA, nA, k, voff[B], voff[B + 1] - voff[B], was, mx, my, eps,
                                   corner)
                     if e >= 0:  # a new contact: its anchor is the vertex's foot on the edge
-                        hanchor[s] = (mx - vcur[e, 0]) * tcur[e, 0] + (my - vcur[e, 1]) * tcur[e, 1]
+                        hanchor[s] = ((mx - vcur[e, 0]) * tcur[e, 0] + (my - vcur[e, 1]) * tcur[e, 1]) / tcur[e, 2]
                 if e != was:  # stores only on change: most slots are far apart and stay so
                     hedge[s] = e  # >= 0: the contact edge; <= -2: the edge that separated them
                 if e < 0:
@@ -82,7 +82,7 @@ def contact_forces(q, v, vcur, tcur, elen, voff, radius, pa, pb, pslot, hedge, h
                         # let go: its force fell to zero over this step, while the vertex moved to
                         # where it is now against the edge it left (the trapezoid to the gap now);
                         # whatever the springs still held is lost (a cohesive contact's shear)
-                        gn, gs = gap(vcur, was, hanchor[s], tcur[was, 0], tcur[was, 1], mx, my)
+                        gn, gs = gap(vcur, was, hanchor[s] * tcur[was, 2], tcur[was, 0], tcur[was, 1], mx, my)
                         lost += spring_dissipation(hforce[s], htan[s], henergy[s], hdn[s], hds[s],
                                                    0.0, 0.0, 0.0, gn, gs)
                         hforce[s] = 0.0
@@ -92,9 +92,9 @@ def contact_forces(q, v, vcur, tcur, elen, voff, radius, pa, pb, pslot, hedge, h
                 tx, ty = tcur[e, 0], tcur[e, 1]
                 if coh[ma, mb] == 0.0:
                     # touching without overlap carries no force: the anchor just follows the vertex
-                    dn, ds = gap(vcur, e, hanchor[s], tx, ty, mx, my)
+                    dn, ds = gap(vcur, e, hanchor[s] * tcur[e, 2], tx, ty, mx, my)
                     if dn <= 0.0:
-                        hanchor[s] += ds
+                        hanchor[s] += ds / tcur[e, 2]
                         if was >= 0:
                             lost += spring_dissipation(hforce[s], htan[s], henergy[s], hdn[s], hds[s],
                                                        0.0, 0.0, 0.0, dn, ds)
@@ -103,8 +103,14 @@ def contact_forces(q, v, vcur, tcur, elen, voff, radius, pa, pb, pslot, hedge, h
                         hdn[s], hds[s], htan[s], henergy[s] = dn, 0.0, 0.0, 0.0
                         continue
                 # relative velocity of the material points of A and B at m (v^{n-1/2})
-                rvx = (v[0, A] - v[2, A] * (my - q[1, A])) - (v[0, B] - v[2, B] * (my - q[1, B]))
-                rvy = (v[1, A] + v[2, A] * (mx - q[0, A])) - (v[1, B] + v[2, B] * (mx - q[0, B]))
+                if q.shape[0] == 6:  # linear elements: the strain rates move the points too
+                    dn_now = (my - vcur[e, 1]) * tx - (mx - vcur[e, 0]) * ty
+                    vax, vay = point_velocity(q, v, A, mx, my)
+                    vbx, vby = point_velocity(q, v, B, mx + dn_now * ty, my - dn_now * tx)
+                    rvx, rvy = vax - vbx, vay - vby
+                else:
+                    rvx = (v[0, A] - v[2, A] * (my - q[1, A])) - (v[0, B] - v[2, B] * (my - q[1, B]))
+                    rvy = (v[1, A] + v[2, A] * (mx - q[0, A])) - (v[1, B] + v[2, B] * (mx - q[0, B]))
                 Lc = tributary_length(vcur, tcur, elen, oA, nA, k, e)
                 w = work[nc]
                 w[0], w[1], w[2], w[3] = mx, my, tx, ty
@@ -127,7 +133,7 @@ def contact_forces(q, v, vcur, tcur, elen, voff, radius, pa, pb, pslot, hedge, h
             A, B = (a, b) if side == 0 else (b, a)
             Kn = kn * thickness * Lc
             Ks = ks * thickness * Lc
-            dn, ds0 = gap(vcur, hedge[s], hanchor[s], tx, ty, mx, my)
+            dn, ds0 = gap(vcur, hedge[s], hanchor[s] * tcur[hedge[s], 2], tx, ty, mx, my)
             if w[9] > 0.0:  # formed this step: a step ago its vertex was v_n dt further out, unloaded
                 dn_prev, ds_prev, fn_prev, ft_prev, e_prev = dn + vn * dt_prev, ds0, 0.0, 0.0, 0.0
             else:
@@ -141,7 +147,7 @@ def contact_forces(q, v, vcur, tcur, elen, voff, radius, pa, pb, pslot, hedge, h
             fn, fs, ds, slip, friction, viscous = coulomb_law(dn, ds0, vn, Kn, Ks, cfac, tan_phi[ma, mb],
                                                               coh[ma, mb] * thickness * Lc, dt_prev)
             if slip != 0.0:
-                hanchor[s] += slip
+                hanchor[s] += slip / tcur[hedge[s], 2]
             en, es = stored_energy(dn, ds, Kn, Ks)
             energy += en
             if dn > 0.0:
@@ -168,9 +174,16 @@ def contact_forces(q, v, vcur, tcur, elen, voff, radius, pa, pb, pslot, hedge, h
             contrib[ib, 0] -= fx
             contrib[ib, 1] -= fy
             contrib[ib, 2] -= (mx - q[0, B]) * fy - (my - q[1, B]) * fx
-            if contrib.shape[1] == 6:  # linear elements: the force's work on their strains
+            if contrib.shape[1] == 6:  # linear elements: the force's work on their strains,
+                # on B the normal force at the vertex's foot on the edge, the material point whose
+                # motion with B's strain changes delta_n (n_in = (-t_y, t_x), the vertex dn inside),
+                # and the shear force at the anchor, whose motion changes delta_s
                 strain_forces_at(contrib, ia, fx, fy, q, A, mx, my)
-                strain_forces_at(contrib, ib, -fx, -fy, q, B, mx, my)
+                fnx, fny = fn * ty, -fn * tx
+                strain_forces_at(contrib, ib, -fnx, -fny, q, B, mx + dn * ty, my - dn * tx)
+                e = hedge[s]
+                an = hanchor[s] * tcur[e, 2]
+                strain_forces_at(contrib, ib, fnx - fx, fny - fy, q, B, vcur[e, 0] + an * tx, vcur[e, 1] + an * ty)
     return energy, lost, active, deepest, deep_pair
 
 
@@ -213,7 +226,7 @@ class ContactStage(Stage):
         self.radius = model.radius[g].copy()
         self.elen = model.edge_length[take].copy()
         self.vcur = np.zeros_like(self.vrel)
-        self.tcur = np.zeros_like(self.vrel)
+        self.tcur = np.ones((self.vrel.shape[0], 3))  # unit tangent, and the edge's stretch (1: rigid)
         self.mat = model.material[g].copy()
         self.E, self.nu = model.E[g].copy(), model.nu[g].copy()
         self.hsize = 0.5 * np.sqrt(model.area[g])
