@@ -18,7 +18,7 @@ import numpy as np
 from .schedule import multiples
 
 SERIES = {"position": "blocks", "rotation": "blocks", "velocity": "blocks", "rank": "blocks",
-          "vertices": "vertices", "traction": "bonds", "intact": "bonds", "damage": "bonds"}
+          "strain": "blocks", "vertices": "vertices", "traction": "bonds", "intact": "bonds", "damage": "bonds"}
 CONTACT_FIELDS = ("blocks", "point", "normal", "normal_force", "shear_force")
 BATCH = 64  # frames read and written at a time: the adopted history never has to fit in memory
 

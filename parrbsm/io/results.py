@@ -58,6 +58,8 @@ class Results:
             self.intact = get("intact")
             self.damage = get("damage")
             self.block_damage = get("block_damage")
+            self.strain = get("strain")                  # linear elements: (nf, nb, 3) eps_xx, eps_yy, gamma_xy
+            self.element_stress = get("element_stress")  # linear elements: D' eps (nf, nb, 3)
             self.block_stress = get("block_stress")
             self.principal_stress = get("principal_stress")
             b = h5["blocks"]

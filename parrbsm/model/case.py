@@ -326,7 +326,8 @@ def validate_reference(r, supports=()):
         r.number("distance", required=True, lo=0.0, lo_open=True)
         r.number("stress", required=True)
         r.number("velocity_tolerance", required=True, lo=0.0, lo_open=True)
-        keys += ["gauge", "distance", "stress", "velocity_tolerance"]
+        r.string("wave", "bar", ("bar", "p"))
+        keys += ["gauge", "distance", "stress", "velocity_tolerance", "wave"]
     elif kind == "support_reaction":
         r.vector("support", n=4, required=True)
         keys += ["support"]

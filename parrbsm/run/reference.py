@@ -7,8 +7,10 @@ kinds:
                         start) to the loaded end x = end_x, whose deflection is measured
   cantilever_frequency  first bending frequency (Euler-Bernoulli):
                         omega_1 = 1.8751^2 sqrt(E I / (rho A L^4))
-  pwave                 step load sigma_0 on a bar: front speed c = sqrt(E / rho) (nu = 0) and
-                        particle velocity sigma_0 / (rho c) behind the front
+  pwave                 step load sigma_0 on a bar: front speed c = sqrt(E / rho) (plane stress;
+                        E / (1 - nu^2) in plane strain) and particle velocity sigma_0 / (rho c)
+                        behind the front; wave = "p": a plane front in a wide plate, the P-wave
+                        modulus E (1 - nu) / ((1 + nu)(1 - 2 nu)) (plane strain), E / (1 - nu^2)
   energy_balance        undamped run: energy balance error below a tolerance (conservation)
   support_reaction      at rest under gravity: the supports carry the weight of the free blocks
   sliding_block         block on a slope of angle beta with friction phi (gravity along the slope
@@ -107,7 +109,13 @@ def check_reference(case, res):
         return [_row("first bending frequency [Hz]", value, expected, tol)]
     if kind == "pwave":
         m = _material(case)
-        c = math.sqrt(m["E"] / m["rho"])
+        E, nu = m["E"], m["nu"]
+        if ref.get("wave", "bar") == "p":  # a plane front, the medium held laterally: the P-wave modulus
+            modulus = E * (1 - nu) / ((1 + nu) * (1 - 2 * nu)) if case["model"]["formulation"] == "plane_strain" \
+                else E / (1 - nu ** 2)
+        else:  # a bar free at its sides: E (plane stress), E / (1 - nu^2) (plane strain)
+            modulus = E if case["model"]["formulation"] == "plane_stress" else E / (1 - nu ** 2)
+        c = math.sqrt(modulus / m["rho"])
         v_exp = abs(ref["stress"]) / (m["rho"] * c)
         g = _in_box(res.centroid0, ref["gauge"])
         v = np.abs(res.velocity[:, g, 0].mean(axis=1))
