@@ -8,6 +8,7 @@ this Python); set-up and numba compilation are outside the timed loop.
     python scripts/bench_bonds.py                    # 1e4 1e5 1e6 blocks
     python scripts/bench_bonds.py --sizes 10000 --ranks 1 2 4
     python scripts/bench_bonds.py --sizes 100000 --ranks 1 --bonds softening
+    python scripts/bench_bonds.py --sizes 100000 --ranks 1 2 --element linear
 
 --bonds: elastic (no strength), brittle (tension cut-off and Mohr-Coulomb at every Gauss point) or
 softening (with fracture energy); the strengths are far above what gravity loads, so no bond
@@ -38,6 +39,9 @@ g = [0.0, -9.81]
 [[fixed]]
 select = {{ box = [0.0, 0.0, {w}, {fix}] }}
 
+[model]
+element = "{element}"
+
 [time]
 steps = {steps}
 """
@@ -48,13 +52,13 @@ STRENGTH = {"elastic": "",
             "softening": "tensile_strength = 1.0e9\ncohesion = 2.0e9\nfracture_energy = 1.0e7"}
 
 
-def worker(n, steps, bonds="elastic"):
+def worker(n, steps, bonds="elastic", element="rigid"):
     from parrbsm.model.case import parse_case
     from parrbsm.run.simulation import run_case, world
 
     comm = world()
     w = (n / 1e4) ** 0.5  # blocks of about 1 cm
-    case = parse_case(CASE.format(n=n, w=w, fix=0.02 * w, steps=steps, strength=STRENGTH[bonds]))
+    case = parse_case(CASE.format(n=n, w=w, fix=0.02 * w, steps=steps, strength=STRENGTH[bonds], element=element))
     run_case(case, comm, out=False, steps=5)  # compile and warm caches
     best = min((run_case(case, comm, out=False, steps=steps) for _ in range(3)), key=lambda s: s.wall)
     if comm.rank == 0:
@@ -69,10 +73,12 @@ def main():
     p.add_argument("--steps", type=int, default=0, help="steps per run (default: about 3e7 bond updates); "
                    "each figure is the best of 3 runs")
     p.add_argument("--bonds", choices=tuple(STRENGTH), default="elastic")
+    p.add_argument("--element", choices=("rigid", "linear"), default="rigid",
+                   help="rigid blocks or linear elements ([model] element)")
     p.add_argument("--worker", type=int, help=argparse.SUPPRESS)
     a = p.parse_args()
     if a.worker:
-        return worker(a.worker, a.steps, a.bonds)
+        return worker(a.worker, a.steps, a.bonds, a.element)
     rows = []
     print(f"{'blocks':>9} {'bonds':>9} {'ranks':>5} {'steps':>6} {'ms/step':>9} {'bond-upd/s':>11} "
           f"{'block-st/s':>11} {'efficiency':>10}")
@@ -81,7 +87,7 @@ def main():
         steps = a.steps or max(10, int(3e7 / (3 * n)))
         base = None
         for r in a.ranks:
-            row = run_worker(__file__, r, n, "--steps", steps, "--bonds", a.bonds)
+            row = run_worker(__file__, r, n, "--steps", steps, "--bonds", a.bonds, "--element", a.element)
             per_step = row["wall"] / row["steps"]
             base = per_step if r == 1 else base
             eff = base / (r * per_step) if base else float("nan")

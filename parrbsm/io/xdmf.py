@@ -46,6 +46,14 @@ def xdmf_text(h5name, model, times, settings, damage=False, stress=False):
             for c, name in enumerate(("sigma_1", "sigma_2")):
                 attrs.append(f'<Attribute Name="{name}" Center="Cell">'
                              f'{_slab(h5name, "principal_stress", i, frames, (nb, 2), comp=c)}</Attribute>')
+            if model.element is not None:
+                for c, name in enumerate(("element_sigma_xx", "element_sigma_yy", "element_tau_xy")):
+                    attrs.append(f'<Attribute Name="{name}" Center="Cell">'
+                                 f'{_slab(h5name, "element_stress", i, frames, (nb, 3), comp=c)}</Attribute>')
+        if model.element is not None and settings["blocks"]:
+            for c, name in enumerate(("eps_xx", "eps_yy", "gamma_xy")):
+                attrs.append(f'<Attribute Name="{name}" Center="Cell">'
+                             f'{_slab(h5name, "strain", i, frames, (nb, 3), comp=c)}</Attribute>')
         grids.append(
             f'<Grid Name="frame{i}" GridType="Uniform"><Time Value="{float(t)!r}"/>'
             f'<Topology TopologyType="Mixed" NumberOfElements="{nb}">'

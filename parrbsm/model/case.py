@@ -17,7 +17,7 @@ from ..errors import CaseError
 GEOMETRY_KINDS = ("grid", "voronoi", "voronoi_disc", "bricks", "mesh")
 FORMULATIONS = ("plane_strain", "plane_stress")
 ELEMENTS = ("rigid", "linear")
-LINEAR_PENALTY = 10.0  # interface penalty of linear elements, kappa = p M_b (physics/element.py)
+LINEAR_PENALTY = 1.5  # interface penalty of linear elements, kappa = p M_b (physics/element.py)
 FUNCTION_KINDS = ("constant", "ramp", "table", "sine", "step")
 DOF_NAMES = ("x", "y", "rz")
 
@@ -306,7 +306,7 @@ def _geometry(c, source_dir, required=True):
 # [reference]: the analytic checks of run/reference.py
 REFERENCE_KINDS = ("cantilever_static", "cantilever_frequency", "pwave", "energy_balance", "support_reaction",
          "sliding_block", "sliding_mass", "stack_forces", "fracture_zones", "splitting_strength",
-         "crack_angle", "notched_beam")
+         "crack_angle", "notched_beam", "elastic_constants")
 
 
 def validate_reference(r, supports=()):
@@ -362,6 +362,11 @@ def validate_reference(r, supports=()):
         r.number("tensile_strength", required=True, lo=0.0, lo_open=True)
         r.number("angle_tolerance", 10.0, lo=0.0, lo_open=True, hi=90.0)
         keys += ["platen", "diameter", "tensile_strength", "angle_tolerance"]
+    elif kind == "elastic_constants":
+        if r.number("stress", required=True) == 0.0:
+            r.fail("stress", "must be the uniaxial traction along x pulling the specimen, not 0")
+        r.vector("box", n=4)
+        keys += ["stress", "box"]
     elif kind == "notched_beam":
         if not supports:
             r.fail("platen", "names the loading platen's support group, but the case has no [[fixed]] or "

@@ -12,6 +12,8 @@ kinds:
                         behind the front; wave = "p": a plane front in a wide plate, the P-wave
                         modulus E (1 - nu) / ((1 + nu)(1 - 2 nu)) (plane strain), E / (1 - nu^2)
   energy_balance        undamped run: energy balance error below a tolerance (conservation)
+  elastic_constants     a specimen pulled by a traction along x, at rest: E and nu from a linear fit
+                        of the blocks' displacements, against the material's
   support_reaction      at rest under gravity: the supports carry the weight of the free blocks
   sliding_block         block on a slope of angle beta with friction phi (gravity along the slope
                         frame): s = g (sin beta - cos beta tan phi) t^2 / 2, or rest if tan beta <= tan phi
@@ -81,6 +83,24 @@ def upward_crossings(t, y):
     return t[i] - y[i] * (t[i + 1] - t[i]) / (y[i + 1] - y[i])
 
 
+def apparent_elastic_constants(case, res, stress, box=None):
+    """E and nu of a specimen pulled by the traction `stress` along x, at rest in the last frame:
+    the strains eps_xx, eps_yy of a least-squares linear fit u = eps x + c to the blocks'
+    displacements (those with centroids in box, default all), E = stress / eps_xx, nu = -eps_yy /
+    eps_xx; in plane strain these are E / (1 - nu^2) and nu / (1 - nu), converted back."""
+    x0 = res.centroid0
+    sel = _in_box(x0, box) if box is not None else np.arange(len(x0))
+    u = res.position[-1][sel] - x0[sel]
+    A = np.column_stack([x0[sel], np.ones(sel.size)])
+    exx = np.linalg.lstsq(A, u[:, 0], rcond=None)[0][0]
+    eyy = np.linalg.lstsq(A, u[:, 1], rcond=None)[0][1]
+    E, nu = stress / exx, -eyy / exx
+    if case["model"]["formulation"] == "plane_strain":
+        nu = nu / (1.0 + nu)
+        E = E * (1.0 - nu * nu)
+    return float(E), float(nu)
+
+
 def check_reference(case, res):
     ref = case.get("reference")
     if not ref:
@@ -128,6 +148,11 @@ def check_reference(case, res):
         window = (t > 1.25 * t_arr) & (t < 1.75 * t_arr)
         return [_row("wave speed [m/s]", c_meas, c, tol),
                 _row("particle velocity [m/s]", v[window].mean(), v_exp, ref["velocity_tolerance"])]
+    if kind == "elastic_constants":
+        E_app, nu_app = apparent_elastic_constants(case, res, ref["stress"], ref.get("box"))
+        m = _material(case)
+        return [_row("apparent Young's modulus [Pa]", E_app, m["E"], tol),
+                _row("apparent Poisson's ratio", nu_app, m["nu"], tol)]
     if kind == "support_reaction":
         t = case["model"]["thickness"]
         sup = np.zeros(res.centroid0.shape[0], dtype=bool)
