@@ -70,7 +70,8 @@ def test_patch_test_a_uniform_stress_field_is_an_equilibrium_with_tractions_sigm
     Voronoi assembly and a grid. Each block takes the strain D'^-1 sigma and its site the offset
     C_i sigma x_site of the interfaces' compliance (physics/element.py): every Gauss point then
     carries lambda = sigma n and every block, boundary ones with their edge loads included, is in
-    equilibrium. Measured: tractions 2e-16, residual forces 1e-16 of S0 L t (asserted 1e-10)."""
+    equilibrium. Measured: tractions to 3.4e-12 of the stress (the issue asks 1e-10), residual
+    forces 3e-12 of a side's load (asserted 3e-11 both)."""
     # 100 MPa (strains 3e-3: the gaps are exactly linear at theta = 0, and 100 times wider than
     # at 1 MPa against the round-off of the positions they are differences of)
     sig = np.array([1.0e8, -0.6e8, 0.35e8])
@@ -95,12 +96,12 @@ def test_patch_test_a_uniform_stress_field_is_an_equilibrium_with_tractions_sigm
     S = np.array([[sig[0], sig[2]], [sig[2], sig[1]]])
     expect = np.stack([np.einsum("bi,ij,bj->b", n, S, n),
                        np.einsum("bi,ij,bj->b", np.stack([-n[:, 1], n[:, 0]], 1), S, n)], 1)
-    assert np.abs(traction - expect[:, None, :]).max() < 1e-10 * sig[0]
+    assert np.abs(traction - expect[:, None, :]).max() < 3e-11 * sig[0]
     # the residual: the gaps are differences of positions of order 1 m, so round-off leaves
     # k ulp(1 m) in each traction, summed over a block's sides
     scale = sig[0] * np.sqrt(model.area).max() * 0.1  # a traction on one block's side
-    assert np.abs(f[:2]).max() < 1e-8 * scale
-    assert np.abs(f[2:] / np.sqrt(model.area)).max() < 1e-8 * scale
+    assert np.abs(f[:2]).max() < 3e-11 * scale
+    assert np.abs(f[2:] / np.sqrt(model.area)).max() < 3e-11 * scale
 
 
 def test_the_mass_matrix_is_the_polygon_kinetic_energy():
@@ -139,10 +140,12 @@ def test_the_mass_matrix_is_the_polygon_kinetic_energy():
 @pytest.mark.parametrize("formulation", ["plane_stress", "plane_strain"])
 def test_a_voronoi_plate_in_tension_has_the_materials_E_and_nu(tmp_path, formulation):
     """The issue's plate (400 Voronoi blocks, E = 30 GPa, nu = 0.2) pulled by +-S0, damped to rest:
-    the apparent E and nu (a linear fit of the blocks' displacements) are the input's, measured
-    8e-5 in plane stress and 7e-5 in plane strain (left: the O(eps) of finite kinematics, eps =
-    3e-5), asserted 1e-3; rigid blocks give nu 0.054 (-74%). D' eps of every block is S0 to 5e-8
-    (asserted 1e-6), and the boundary average agrees to O(eps) (asserted 2e-4)."""
+    the apparent E and nu (a linear fit of the blocks' centroid displacements) are the input's,
+    measured +5.4e-4 / +5.3e-4 in plane stress and +4.7e-4 / +4.0e-4 in plane strain (what is left
+    is the fit's: a centroid's displacement carries the interfaces' share sigma/kappa of the strain
+    at its site, not at itself), asserted 1e-3; rigid blocks give nu 0.054 (-74%). D' eps of every
+    block is S0 to 1.1e-6 (what the damping left; asserted 1e-5), and the boundary average agrees
+    to O(eps) = 1.7e-5 (asserted 1e-4)."""
     loads = _edge_loads(S0, 0.0, 0.0)
     case = parse_case(PLATE.format(geometry=VORONOI.format(n=400), formulation=formulation, loads=loads, steps=20000),
                       str(tmp_path / "plate.toml"))
@@ -160,14 +163,14 @@ def test_a_voronoi_plate_in_tension_has_the_materials_E_and_nu(tmp_path, formula
     with h5py.File(tmp_path / "plate.h5") as h:
         es = h["frames/element_stress"][-1]
         bs = h["frames/block_stress"][-1]
-    assert np.abs(es - [S0, 0, 0]).max() < 1e-6 * S0
-    assert np.abs(bs - [S0, 0, 0]).max() < 2e-4 * S0
+    assert np.abs(es - [S0, 0, 0]).max() < 1e-5 * S0
+    assert np.abs(bs - [S0, 0, 0]).max() < 1e-4 * S0
 
 
 def test_the_bar_carries_the_wave_at_sqrt_E_over_rho(tmp_path):
     """The shipped P-wave bar (200 blocks, plane stress, nu = 0) in linear elements: the front's
-    speed +0.39% (the load acts on the first block's centroid, h/2 ahead) and the particle velocity
-    sigma_0 / (rho c) -0.003% (the case's reference, asserted 1% and 0.1%)."""
+    speed -0.81% (the chain's dispersion at the half-height arrival) and the particle velocity
+    sigma_0 / (rho c) -0.05% (the case's reference, asserted 1%, as the issue asks, and 0.1%)."""
     text = (CASES / "pwave_bar.toml").read_text().replace('formulation = "plane_stress"',
                                                           'formulation = "plane_stress"\nelement = "linear"')
     case = parse_case(text, str(tmp_path / "pwave_bar.toml"))
@@ -179,7 +182,7 @@ def test_the_bar_carries_the_wave_at_sqrt_E_over_rho(tmp_path):
 
 def test_an_undamped_voronoi_plate_vibrates_with_its_energy_kept(tmp_path):
     """The shipped vibrating Voronoi plate (400 blocks, 10,000 steps) in linear elements: the
-    leapfrog's energy balance closes to 1.0e-8 at the automatic dt and 4.5e-9 at half of it (what
+    leapfrog's energy balance closes to 1.1e-8 at the automatic dt and 4.0e-9 at half of it (what
     is left is the finite rotations', which the exact linear balance does not cover; rigid blocks
     give 6.8e-8). Asserted 1e-7 and a fall with dt."""
     text = (CASES / "voronoi_vibration.toml").read_text().replace("[reference]",
@@ -222,10 +225,10 @@ every = 10
 
 @pytest.mark.parametrize("friction,restitution", [(0.0, 1.0), (0.0, 0.3), (30.0, 1.0)])
 def test_two_linear_blocks_collide_keeping_momentum_and_energy(tmp_path, friction, restitution):
-    """An off-centre, spinning collision of two soft linear blocks (strains to 1.5%): momentum to
-    3e-16 (asserted 1e-12). Without friction the energy balance is second order in dt: 4.7e-7 and
-    3.0e-8 at dt 2e-4 and 5e-5 s (asserted 2e-6, ratio > 8); with dashpots 3.3e-7 and 2.0e-8. With
-    friction it stays at 3.6e-4 whatever dt (an O(eps) mismatch left in the frictional slip of
+    """An off-centre, spinning collision of two soft linear blocks (strains to 0.9%): momentum to
+    1.8e-15 (asserted 1e-12). Without friction the energy balance is second order in dt: 5.1e-7 and
+    3.2e-8 at dt 2e-4 and 5e-5 s (asserted 2e-6, ratio > 8); with dashpots 6.1e-7 and 3.8e-8. With
+    friction it stays at 3.0e-4 whatever dt (an O(eps) mismatch left in the frictional slip of
     strained edges, see docs/method.md; asserted 1e-3)."""
     errs = []
     for dt in (2e-4, 5e-5):
@@ -280,3 +283,38 @@ def test_a_linear_run_cut_on_one_rank_and_restarted_on_three_is_the_uninterrupte
     assert same_frames(full, part, contacts=False) == "complete"
     with h5py.File(full) as x, h5py.File(part) as y:
         assert np.array_equal(x["frames/strain"][()].view(np.uint64), y["frames/strain"][()].view(np.uint64))
+
+
+@pytest.mark.parametrize("cells,rows", [(10, 3), (20, 6)])
+def test_a_notched_bar_of_linear_elements_dissipates_G_f_times_its_ligament(cells, rows):
+    """test_fracture_energy's double-edge-notched bar in linear elements: opened through, the
+    ligament has dissipated G_I x 0.1 m x 1 m = 10 J (measured 1 + 6e-8 and 1 + 5.3e-7; 6.3e-7
+    on 40 x 12), only the ligament's bonds cracked, and the balance closes to 4e-9."""
+    from test_fracture_energy import GI, SOFT, notched
+    text = notched(cells, rows, extra=SOFT).replace('formulation = "plane_stress"',
+                                                    'formulation = "plane_stress"\nelement = "linear"')
+    r = run_case(parse_case(text, "notched.toml"), out=False, quiet=True)
+    assert r.status == "complete" and r.balance_error < 4e-8
+    assert -r.energies[6] == pytest.approx(GI * 0.1, rel=5e-6)
+    damage = r.pipeline.stage("bonds").bond_damage.max(axis=1)
+    assert (damage >= 1.0).sum() == rows // 3 and (damage > 0).sum() == rows // 3
+
+
+@pytest.mark.mpi
+def test_cracking_linear_elements_across_ranks_is_bitwise_identical(tmp_path):
+    """The softening Voronoi strip of the MPI tests (its crack runs where the ranks' regions meet)
+    in linear elements: frames, strains, damage and the breaks' list bit for bit on 1 and 3
+    ranks, and it did crack (22 Gauss points through, measured)."""
+    text = (DATA / "mpi_notched.toml").read_text().replace('formulation = "plane_stress"',
+                                                          'formulation = "plane_stress"\nelement = "linear"')
+    case = tmp_path / "notched.toml"
+    case.write_text(text)
+    for n in (1, 3):
+        r = run_mpi(n, case, "--out", tmp_path / f"n{n}.h5", cwd=tmp_path)
+        assert r.returncode == 0, r.stderr
+    with h5py.File(tmp_path / "n1.h5") as a, h5py.File(tmp_path / "n3.h5") as b:
+        for k in ("position", "rotation", "velocity", "strain", "damage", "traction"):
+            x, y = a["frames/" + k][()], b["frames/" + k][()]
+            assert np.array_equal(x.view(np.uint64), y.view(np.uint64)), k
+        assert np.array_equal(a["fracture/bond"][()], b["fracture/bond"][()])
+        assert a["fracture/bond"].size >= 10

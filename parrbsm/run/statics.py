@@ -14,9 +14,11 @@ are smooth, so the differences are exact to O(h^2) in the (vanishing) third deri
 round-off of positions of order one (1e-16) over h.
 """
 
+import warnings
+
 import numpy as np
 import scipy.sparse as sp
-from scipy.sparse.linalg import spsolve
+from scipy.sparse.linalg import MatrixRankWarning, spsolve
 
 from ..parallel.domain import Domain
 from .pipeline import build_pipeline
@@ -88,8 +90,11 @@ def static_solution(model, time=0.0, h=1e-5):
     free[:3] = model.free
     f = free.ravel()
     u = np.zeros(ndof * nb)
-    with np.errstate(all="ignore"):
-        u[f] = spsolve(K[f][:, f].tocsc(), f_ext.ravel()[f])
-    if not np.isfinite(u).all():
+    Kf, rhs = K[f][:, f].tocsc(), f_ext.ravel()[f]
+    with np.errstate(all="ignore"), warnings.catch_warnings():
+        warnings.simplefilter("ignore", MatrixRankWarning)
+        u[f] = spsolve(Kf, rhs)
+    # a singular K (a rigid-body motion left free) shows as a solution that does not solve
+    if not np.isfinite(u).all() or np.linalg.norm(Kf @ u[f] - rhs) > 1e-6 * max(np.linalg.norm(rhs), 1e-300):
         raise ValueError("the stiffness is singular: the supports leave a rigid-body motion free")
     return q0 + u.reshape(ndof, nb), np.zeros_like(v0)
