@@ -38,13 +38,23 @@ def interface_frame(q, a, b, n0):
 @njit(cache=True)
 def gauss_gap(q, a, b, arm_a, arm_b, ca, sa, cb, sb, nx, ny, tx, ty):
     """Current arms of the Gauss point on both blocks and the relative displacement of its two
-    material points, delta = (x_b + R_b r_b0) - (x_a + R_a r_a0), as (delta_n, delta_s); for
-    linear elements (q has six rows) the arms are R (I + E) r_0."""
-    sax, say = arm_a[0], arm_a[1]
-    sbx, sby = arm_b[0], arm_b[1]
-    if q.shape[0] == 6:
-        sax, say = stretched_arm(q, a, sax, say)
-        sbx, sby = stretched_arm(q, b, sbx, sby)
+    material points, delta = (x_b + R_b r_b0) - (x_a + R_a r_a0), as (delta_n, delta_s), for
+    rigid blocks; linear elements call gauss_gap_linear (a branch in here keeps LLVM from
+    inlining it, and the rigid kernels slow down 3 times)."""
+    rax = ca * arm_a[0] - sa * arm_a[1]
+    ray = sa * arm_a[0] + ca * arm_a[1]
+    rbx = cb * arm_b[0] - sb * arm_b[1]
+    rby = sb * arm_b[0] + cb * arm_b[1]
+    dx = (q[0, b] + rbx) - (q[0, a] + rax)
+    dy = (q[1, b] + rby) - (q[1, a] + ray)
+    return rax, ray, rbx, rby, dx * nx + dy * ny, dx * tx + dy * ty
+
+
+@njit(cache=True)
+def gauss_gap_linear(q, a, b, arm_a, arm_b, ca, sa, cb, sb, nx, ny, tx, ty):
+    """gauss_gap of linear elements: the arms R (I + E) r_0."""
+    sax, say = stretched_arm(q, a, arm_a[0], arm_a[1])
+    sbx, sby = stretched_arm(q, b, arm_b[0], arm_b[1])
     rax = ca * sax - sa * say
     ray = sa * sax + ca * say
     rbx = cb * sbx - sb * sby
@@ -54,18 +64,18 @@ def gauss_gap(q, a, b, arm_a, arm_b, ca, sa, cb, sb, nx, ny, tx, ty):
     return rax, ray, rbx, rby, dx * nx + dy * ny, dx * tx + dy * ty
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")  # per Gauss point: inlined into the bond kernels
 def pair_strain_forces(contrib, k, g, lx, ly, ca, sa, cb, sb, arm_a, arm_b):
-    """Linear elements: the strain forces of Gauss point g's force (lx, ly) on a and -(lx, ly) on
-    b into contrib[2k, 3:6] and contrib[2k+1, 3:6] (cleared at g = 0); nothing for rigid blocks."""
-    if contrib.shape[1] != 6:
-        return
+    """Linear elements (the caller checks contrib.shape[1] == 6): the strain forces of bond k's
+    Gauss point g's force (lx, ly) on a and -(lx, ly) on b into contrib[2k, 3:6] and
+    contrib[2k+1, 3:6] (cleared at g = 0). arm_a, arm_b: the bonds' whole arrays (a view per
+    point would cost the rigid kernels a reference count each)."""
     if g == 0:
         for r in range(3, 6):
             contrib[2 * k, r] = 0.0
             contrib[2 * k + 1, r] = 0.0
-    strain_forces(contrib, 2 * k, lx, ly, ca, sa, arm_a[0], arm_a[1])
-    strain_forces(contrib, 2 * k + 1, -lx, -ly, cb, sb, arm_b[0], arm_b[1])
+    strain_forces(contrib, 2 * k, lx, ly, ca, sa, arm_a[k, g, 0], arm_a[k, g, 1])
+    strain_forces(contrib, 2 * k + 1, -lx, -ly, cb, sb, arm_b[k, g, 0], arm_b[k, g, 1])
 
 
 @njit(cache=True)
@@ -84,6 +94,7 @@ def bond_forces(q, la, lb, normal, arm_a, arm_b, weight, kn, ks, contrib, tracti
     """Writes each bond's force and moment on a (contrib[2k]) and on b (contrib[2k+1]) and the
     tractions (sigma, tau) at its two Gauss points; returns the spring energy."""
     energy = 0.0
+    linear = contrib.shape[1] == 6
     for k in range(la.size):
         a, b = la[k], lb[k]
         nx, ny, tx, ty, ca, sa, cb, sb = interface_frame(q, a, b, normal[k])
@@ -93,8 +104,12 @@ def bond_forces(q, la, lb, normal, arm_a, arm_b, weight, kn, ks, contrib, tracti
         ma = 0.0
         mb = 0.0
         for g in range(2):
-            rax, ray, rbx, rby, dn, ds = gauss_gap(q, a, b, arm_a[k, g], arm_b[k, g], ca, sa, cb, sb,
-                                                   nx, ny, tx, ty)
+            if linear:
+                rax, ray, rbx, rby, dn, ds = gauss_gap_linear(q, a, b, arm_a[k, g], arm_b[k, g], ca, sa, cb, sb,
+                                                              nx, ny, tx, ty)
+            else:
+                rax, ray, rbx, rby, dn, ds = gauss_gap(q, a, b, arm_a[k, g], arm_b[k, g], ca, sa, cb, sb,
+                                                       nx, ny, tx, ty)
             sig = kn[k] * dn
             tau = ks[k] * ds
             traction[k, g, 0] = sig
@@ -102,7 +117,8 @@ def bond_forces(q, la, lb, normal, arm_a, arm_b, weight, kn, ks, contrib, tracti
             lx = w * (sig * nx + tau * tx)
             ly = w * (sig * ny + tau * ty)
             frame = -0.5 * w * (kn[k] - ks[k]) * dn * ds
-            pair_strain_forces(contrib, k, g, lx, ly, ca, sa, cb, sb, arm_a[k, g], arm_b[k, g])
+            if linear:
+                pair_strain_forces(contrib, k, g, lx, ly, ca, sa, cb, sb, arm_a, arm_b)
             fax += lx
             fay += ly
             ma += rax * ly - ray * lx + frame

@@ -108,14 +108,14 @@ def rotation_strain_mass(moments, rho_t):
     return M
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")  # per Gauss point or contact: inlined into the kernels
 def stretched_arm(q, i, sx, sy):
     """(I + E_i) s: the arm in the block's rotated frame before R(theta_i)."""
     exx, eyy, g = q[3, i], q[4, i], 0.5 * q[5, i]
     return sx + exx * sx + g * sy, sy + g * sx + eyy * sy
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")  # per Gauss point or contact: inlined into the kernels
 def strain_forces(contrib, row, fx, fy, c, s, sx, sy):
     """Adds to contrib[row, 3:6] the strain forces of the force (fx, fy) at reference arm s on a
     block rotated by (c, s) = (cos theta, sin theta): F_b = R^T F, (F_bx s_x, F_by s_y,
@@ -127,7 +127,7 @@ def strain_forces(contrib, row, fx, fy, c, s, sx, sy):
     contrib[row, 5] += 0.5 * (bx * sy + by * sx)
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")  # per Gauss point or contact: inlined into the kernels
 def strain_forces_at(contrib, row, fx, fy, q, i, px, py):
     """strain_forces of the force (fx, fy) at the current point p of block i, whose reference arm
     is s = (I + E)^-1 R^T (p - x_c) (contacts: the point is where the force acts on the block)."""
@@ -142,7 +142,7 @@ def strain_forces_at(contrib, row, fx, fy, q, i, px, py):
     strain_forces(contrib, row, fx, fy, c, sn, sx, sy)
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")  # per Gauss point or contact: inlined into the kernels
 def point_velocity(q, v, i, px, py):
     """Velocity of the material point of linear element i now at p: v_c + omega x (p - x_c) +
     R E' s, s = (I + E)^-1 R^T (p - x_c) its reference arm."""

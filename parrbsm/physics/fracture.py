@@ -3,7 +3,7 @@
 import numpy as np
 from numba import njit
 
-from .bonds import gauss_gap, interface_frame, pair_strain_forces, store_pair, strongest_bonds
+from .bonds import gauss_gap, gauss_gap_linear, interface_frame, pair_strain_forces, store_pair, strongest_bonds
 from .ledger import spring_dissipation
 from .stage import Stage, State
 
@@ -18,7 +18,10 @@ def retire_released(q, a, b, normal, arm_a, arm_b, w, hgap, hstress, henergy, co
             or hstress[1, 0] != 0.0 or hstress[1, 1] != 0.0:
         nx, ny, tx, ty, ca, sa, cb, sb = interface_frame(q, a, b, normal)
         for g in range(2):
-            _, _, _, _, dn, ds = gauss_gap(q, a, b, arm_a[g], arm_b[g], ca, sa, cb, sb, nx, ny, tx, ty)
+            if q.shape[0] == 6:
+                _, _, _, _, dn, ds = gauss_gap_linear(q, a, b, arm_a[g], arm_b[g], ca, sa, cb, sb, nx, ny, tx, ty)
+            else:
+                _, _, _, _, dn, ds = gauss_gap(q, a, b, arm_a[g], arm_b[g], ca, sa, cb, sb, nx, ny, tx, ty)
             lost += spring_dissipation(w * hstress[g, 0], w * hstress[g, 1], henergy[g],
                                        hgap[g, 0], hgap[g, 1], 0.0, 0.0, 0.0, dn, ds)
             henergy[g] = hstress[g, 0] = hstress[g, 1] = 0.0
@@ -97,6 +100,7 @@ def bond_forces_fracture(q, la, lb, normal, arm_a, arm_b, weight, kn, ks, length
     The history (hgap: delta_n, delta_s; hstress: sigma, tau; henergy) is the last evaluation's."""
     energy = 0.0
     lost = 0.0
+    linear = contrib.shape[1] == 6  # linear elements (physics/element.py)
     nev = 0
     retired = 0
     for k in range(la.size):
@@ -115,8 +119,12 @@ def bond_forces_fracture(q, la, lb, normal, arm_a, arm_b, weight, kn, ks, length
         dn_g1 = 0.0
         slid = 0
         for g in range(2):
-            rax, ray, rbx, rby, dn, ds = gauss_gap(q, a, b, arm_a[k, g], arm_b[k, g], ca, sa, cb, sb,
-                                                   nx, ny, tx, ty)
+            if linear:
+                rax, ray, rbx, rby, dn, ds = gauss_gap_linear(q, a, b, arm_a[k, g], arm_b[k, g], ca, sa, cb, sb,
+                                                              nx, ny, tx, ty)
+            else:
+                rax, ray, rbx, rby, dn, ds = gauss_gap(q, a, b, arm_a[k, g], arm_b[k, g], ca, sa, cb, sb,
+                                                       nx, ny, tx, ty)
             if g == 0:
                 dn_g0 = dn
             else:
@@ -151,7 +159,8 @@ def bond_forces_fracture(q, la, lb, normal, arm_a, arm_b, weight, kn, ks, length
             traction[k, g, 0] = sig
             traction[k, g, 1] = tau
             lx, ly, dma, dmb = point_forces(w, sig, tau, dn, ds, nx, ny, tx, ty, rax, ray, rbx, rby)
-            pair_strain_forces(contrib, k, g, lx, ly, ca, sa, cb, sb, arm_a[k, g], arm_b[k, g])
+            if linear:
+                pair_strain_forces(contrib, k, g, lx, ly, ca, sa, cb, sb, arm_a, arm_b)
             fax += lx
             fay += ly
             ma += dma

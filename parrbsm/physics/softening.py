@@ -38,7 +38,7 @@ both points) is retired to the contact stage as the brittle one (physics/fractur
 import numpy as np
 from numba import njit
 
-from .bonds import gauss_gap, interface_frame, pair_strain_forces, store_pair
+from .bonds import gauss_gap, gauss_gap_linear, interface_frame, pair_strain_forces, store_pair
 from .fracture import FractureBondStage, book_point, point_forces, record_break, retire_released, retire_when_free
 
 
@@ -91,6 +91,7 @@ def bond_forces_softening(q, la, lb, normal, arm_a, arm_b, weight, kn, ks, lengt
     events, number of bonds retired)."""
     energy = 0.0
     lost = 0.0
+    linear = contrib.shape[1] == 6  # linear elements (physics/element.py)
     nev = 0
     retired = 0
     for k in range(la.size):
@@ -109,8 +110,12 @@ def bond_forces_softening(q, la, lb, normal, arm_a, arm_b, weight, kn, ks, lengt
         dn_g1 = 0.0
         slid = 0
         for g in range(2):
-            rax, ray, rbx, rby, dn, ds = gauss_gap(q, a, b, arm_a[k, g], arm_b[k, g], ca, sa, cb, sb,
-                                                   nx, ny, tx, ty)
+            if linear:
+                rax, ray, rbx, rby, dn, ds = gauss_gap_linear(q, a, b, arm_a[k, g], arm_b[k, g], ca, sa, cb, sb,
+                                                              nx, ny, tx, ty)
+            else:
+                rax, ray, rbx, rby, dn, ds = gauss_gap(q, a, b, arm_a[k, g], arm_b[k, g], ca, sa, cb, sb,
+                                                       nx, ny, tx, ty)
             if g == 0:
                 dn_g0 = dn
             else:
@@ -145,7 +150,8 @@ def bond_forces_softening(q, la, lb, normal, arm_a, arm_b, weight, kn, ks, lengt
             traction[k, g, 0] = sig
             traction[k, g, 1] = tau
             lx, ly, dma, dmb = point_forces(w, sig, tau, dn, ds, nx, ny, tx, ty, rax, ray, rbx, rby)
-            pair_strain_forces(contrib, k, g, lx, ly, ca, sa, cb, sb, arm_a[k, g], arm_b[k, g])
+            if linear:
+                pair_strain_forces(contrib, k, g, lx, ly, ca, sa, cb, sb, arm_a, arm_b)
             fax += lx
             fay += ly
             ma += dma
