@@ -58,20 +58,56 @@ def build_bonds(a, b, p, q, centroid, E, nu, formulation, penalty, thickness, so
                  arm_a=arm_a, arm_b=arm_b, weight=thickness * 0.5 * length, kn=kn, ks=ks)
 
 
+def site_heights(normal, p, q, sites, a, b):
+    """Signed heights (h_a, h_b) of the sites of a and b over their shared edge p-q, along the
+    normal out of a: h_a = n . (mid - site_a), h_b = n . (site_b - mid)."""
+    mid = 0.5 * (p + q)
+    return np.einsum("ij,ij->i", mid - sites[a], normal), np.einsum("ij,ij->i", sites[b] - mid, normal)
+
+
+def linear_sites(vertices, offsets, centroid, part, generators, a, b, p, q, kappa):
+    """The points the interfaces' heights are measured from: the Voronoi generators of a
+    tessellation, the circumcentres of triangles (whose offsets are normal to the shared edges
+    too), the centroids of other polygons. A pair whose sites would give it no positive height
+    (h_a / kappa_a + h_b / kappa_b <= 1e-3 L / kappa, a badly obtuse pair of triangles) takes its
+    two blocks' centroids instead, and so on until none is left."""
+    site = centroid.copy()
+    if generators is not None:
+        site[part == 0] = generators
+    else:
+        counts = np.diff(offsets)
+        tri = np.flatnonzero(counts == 3)
+        if tri.size:
+            A, B, C = (vertices[offsets[tri] + k] for k in range(3))
+            b_, c_ = B - A, C - A
+            d = 2.0 * (b_[:, 0] * c_[:, 1] - b_[:, 1] * c_[:, 0])
+            bb, cc = (b_ ** 2).sum(1), (c_ ** 2).sum(1)
+            ux = (c_[:, 1] * bb - b_[:, 1] * cc) / d
+            uy = (b_[:, 0] * cc - c_[:, 0] * bb) / d
+            site[tri] = A + np.stack([ux, uy], axis=1)
+    e = q - p
+    length = np.hypot(e[:, 0], e[:, 1])
+    n = np.stack([e[:, 1], -e[:, 0]], axis=1) / length[:, None]
+    while True:
+        ha, hb = site_heights(n, p, q, site, a, b)
+        bad = ha / kappa[a] + hb / kappa[b] <= 1e-3 * length / np.minimum(kappa[a], kappa[b])
+        bad &= (site[a] != centroid[a]).any(axis=1) | (site[b] != centroid[b]).any(axis=1)
+        if not bad.any():
+            return site
+        site[a[bad]] = centroid[a[bad]]
+        site[b[bad]] = centroid[b[bad]]
+
+
 def build_linear_bonds(a, b, p, q, centroid, sites, kappa, thickness, source=""):
     """Bonds of linear elements (physics/element.py): the same Gauss points and arms, with the
     hybrid method's isotropic penalty k_n = k_s = 1 / (h_a / kappa_a + h_b / kappa_b), h_a the
-    distance from a's site to the edge's line along the normal (the two halves in series)."""
+    signed distance from a's site to the edge's line along the normal out of a (the two halves
+    in series; a triangle's circumcentre can lie beyond its edge, h_a < 0, where its neighbour's
+    makes up for it). `sites` must give every bond h_a / kappa_a + h_b / kappa_b > 0
+    (linear_sites)."""
     bonds = build_bonds(a, b, p, q, centroid, np.ones(len(centroid)), np.zeros(len(centroid)), "plane_stress",
                         1.0, thickness, source)
-    mid = 0.5 * (p + q)
-    n = bonds.normal
-    ha = np.abs(np.einsum("ij,ij->i", mid - sites[a], n))
-    hb = np.abs(np.einsum("ij,ij->i", mid - sites[b], n))
-    if (ha + hb <= 1e-12 * bonds.length).any():
-        k = int(np.flatnonzero(ha + hb <= 1e-12 * bonds.length)[0])
-        raise CaseError(source, "geometry", f"blocks {a[k]} and {b[k]}: both sites lie on their shared edge "
-                        "(degenerate interface)")
+    ha, hb = site_heights(bonds.normal, p, q, sites, a, b)
     with np.errstate(over="ignore"):
         k = 1.0 / (ha / kappa[a] + hb / kappa[b])
     bonds.kn, bonds.ks = k, k.copy()

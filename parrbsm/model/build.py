@@ -17,7 +17,7 @@ from ..geometry.polygons import bounding_radius, check_blocks, polygon_propertie
 from ..physics.contact.parameters import contact_table
 from ..physics.element import (compensated_elasticity, elasticity_matrix, largest_modulus, rotation_strain_mass,
                                second_moments)
-from .bonds import Bonds, build_bonds, build_linear_bonds
+from .bonds import Bonds, build_bonds, build_linear_bonds, linear_sites
 from .functions import TimeFunction
 
 DOF_INDEX = {"x": 0, "y": 1, "rz": 2}
@@ -132,16 +132,14 @@ class LinearElement:
     elasticity: np.ndarray  # (nb, 3, 3) the material's D (for stresses D eps_total)
 
 
-def linear_element(case, vertices, offsets, centroid, E, nu, rho, area, part, sites):
-    """Mass, compensated elasticity and sites of linear elements: the Voronoi generators where the
-    generated part is a tessellation, the centroids elsewhere."""
+def linear_element(case, vertices, offsets, centroid, E, nu, rho, area, part, sites, bonds):
+    """Mass, compensated elasticity and sites (model/bonds.linear_sites) of linear elements;
+    bonds: the (a, b, p, q) of the bonded edges."""
     t = case["model"]["thickness"]
     form = case["model"]["formulation"]
     nb = len(area)
-    site = centroid.copy()
-    if sites is not None:
-        site[part == 0] = sites
     kappa = case["model"]["penalty"] * largest_modulus(E, nu, form)
+    site = linear_sites(vertices, offsets, centroid, part, sites, *bonds, kappa)
     owner = np.repeat(np.arange(nb), np.diff(offsets))
     moments = second_moments(vertices - centroid[owner], offsets)
     m4 = rotation_strain_mass(moments, rho * t)
@@ -290,7 +288,7 @@ def build_model(case):
     linear = case["model"]["element"] == "linear"
     element = None
     if linear:
-        element = linear_element(case, vertices, offsets, centroid, E, nu, rho, area, part, sites)
+        element = linear_element(case, vertices, offsets, centroid, E, nu, rho, area, part, sites, (a, b, p, q))
         mass[2] = element.m4[:, 0, 0]
         bonds = build_linear_bonds(a, b, p, q, centroid, element.sites, element.kappa, t, src)
     else:
