@@ -204,18 +204,17 @@ def test_the_bar_carries_the_wave_at_sqrt_E_over_rho(tmp_path):
 
 def test_an_undamped_voronoi_plate_vibrates_with_its_energy_kept(tmp_path):
     """The shipped vibrating Voronoi plate (400 blocks, 10,000 steps) in linear elements: the
-    leapfrog's energy balance closes to 1.1e-8 at the automatic dt and 4.0e-9 at half of it (what
-    is left is the finite rotations', which the exact linear balance does not cover; rigid blocks
-    give 6.8e-8). Asserted 1e-7 and a fall with dt."""
+    leapfrog's energy balance closes to 1.41e-8 (rigid blocks: 6.8e-8), and to 1.42e-9 when the
+    plate is set moving ten times slower. The balance is exact for a linear system; what is left
+    is the finite rotations' nonlinearity, which falls with the amplitude. Asserted 1e-7, and a
+    ratio between 5 and 20 for the tenfold amplitude."""
     text = (CASES / "voronoi_vibration.toml").read_text().replace("[reference]",
                                                                    '[model]\nelement = "linear"\n\n[reference]')
     errs = []
-    for k, f in enumerate((1.0, 0.5)):
-        case = parse_case(text, str(tmp_path / "vib.toml"))
-        r = run_case(case, out=False, quiet=True, dt=None if k == 0 else 3.877e-7, steps=None if k == 0 else 20000,
-                     unsafe_dt=False)
-        errs.append(r.balance_error)
-    assert errs[0] < 1e-7 and errs[0] / errs[1] > 1.5
+    for speed in ("1.0", "0.1"):
+        src = text.replace("velocity = [0.0, 1.0]", f"velocity = [0.0, {speed}]")
+        errs.append(run_case(parse_case(src, str(tmp_path / "vib.toml")), out=False, quiet=True).balance_error)
+    assert errs[0] < 1e-7 and 5 < errs[0] / errs[1] < 20
 
 
 COLLIDE = """
@@ -250,8 +249,9 @@ def test_two_linear_blocks_collide_keeping_momentum_and_energy(tmp_path, frictio
     """An off-centre, spinning collision of two soft linear blocks (strains to 0.9%): momentum to
     1.8e-15 (asserted 1e-12). Without friction the energy balance is second order in dt: 5.1e-7 and
     3.2e-8 at dt 2e-4 and 5e-5 s (asserted 2e-6, ratio > 8); with dashpots 6.1e-7 and 3.8e-8. With
-    friction it stays at 3.0e-4 whatever dt (an O(eps) mismatch left in the frictional slip of
-    strained edges, see docs/method.md; asserted 1e-3)."""
+    friction it stays at 2.9e-6 and 2.7e-6 (an O(eps) mismatch left where a contact sits in an
+    edge's end taper, whose length is the reference one, see docs/method.md; asserted 3e-5; it
+    was 3.0e-4 with the shear force's strain work at the anchor instead of its mirror)."""
     errs = []
     for dt in (2e-4, 5e-5):
         case = parse_case(COLLIDE.format(friction=friction, restitution=restitution), str(tmp_path / "c.toml"))
@@ -264,20 +264,20 @@ def test_two_linear_blocks_collide_keeping_momentum_and_energy(tmp_path, frictio
     if friction == 0.0:
         assert errs[0] < 2e-6 and errs[0] / errs[1] > 8
     else:
-        assert errs[1] < 1e-3
+        assert errs[1] < 3e-5
 
 
 @pytest.mark.mpi
-def test_linear_elements_give_the_same_bits_on_one_two_and_three_ranks(tmp_path):
+def test_linear_elements_give_the_same_bits_on_one_to_four_ranks(tmp_path):
     """The MPI plate (bonds, gravity, supports, loads, both dampings) and the dry-stone wall
     (contacts that migrate) in linear elements: every frame, strains and stresses included, bit
-    for bit on 1, 2 and 3 ranks."""
+    for bit on 1, 2, 3 and 4 ranks."""
     for name in ("mpi_plate", "mpi_wall"):
         src = (DATA / f"{name}.toml").read_text() + '\n[model]\nelement = "linear"\n'
         path = tmp_path / f"{name}.toml"
         path.write_text(src)
         out = {}
-        for n in (1, 2, 3):
+        for n in (1, 2, 3, 4):
             out[n] = tmp_path / f"{name}_{n}.h5"
             r = run_mpi(n, path, "--out", out[n], cwd=tmp_path)
             assert r.returncode == 0, r.stderr
@@ -286,7 +286,7 @@ def test_linear_elements_give_the_same_bits_on_one_two_and_three_ranks(tmp_path)
             keys += ["traction", "element_stress"]
         with h5py.File(out[1]) as a:
             assert np.abs(a["frames/strain"][-1]).max() > 1e-5
-            for n in (2, 3):
+            for n in (2, 3, 4):
                 with h5py.File(out[n]) as b:
                     for k in keys:
                         x, y = a["frames/" + k][()], b["frames/" + k][()]

@@ -177,13 +177,16 @@ def contact_forces(q, v, vcur, tcur, elen, voff, radius, pa, pb, pslot, hedge, h
             if contrib.shape[1] == 6:  # linear elements: the force's work on their strains,
                 # on B the normal force at the vertex's foot on the edge, the material point whose
                 # motion with B's strain changes delta_n (n_in = (-t_y, t_x), the vertex dn inside),
-                # and the shear force at the anchor, whose motion changes delta_s
+                # and the shear force at the anchor's mirror c - delta_n n_in, where B's strain rate
+                # D does the work F_s delta_n n.D t that the turning, stretching edge gives delta_s
+                # (the spin's part acts at the vertex, as for rigid blocks)
                 strain_forces_at(contrib, ia, fx, fy, q, A, mx, my)
                 fnx, fny = fn * ty, -fn * tx
                 strain_forces_at(contrib, ib, -fnx, -fny, q, B, mx + dn * ty, my - dn * tx)
                 e = hedge[s]
                 an = hanchor[s] * tcur[e, 2]
-                strain_forces_at(contrib, ib, fnx - fx, fny - fy, q, B, vcur[e, 0] + an * tx, vcur[e, 1] + an * ty)
+                strain_forces_at(contrib, ib, fnx - fx, fny - fy, q, B, vcur[e, 0] + an * tx + dn * ty,
+                                 vcur[e, 1] + an * ty - dn * tx)
     return energy, lost, active, deepest, deep_pair
 
 
