@@ -27,7 +27,8 @@ from ..physics.contact.broadphase import bond_graph, contact_pairs, corner_pairs
 from ..physics.stage import State
 from .domain import Domain
 from .partition import recursive_bisection, region_of
-from .state import allgather_columns, allgather_flat, gather_states, local_states, kept_states, restore, stage_states
+from .state import (RECEIVED, allgather_columns, allgather_flat, gather_states, kept_states, local_states, restore,
+                    stage_states)
 
 
 @dataclass
@@ -65,6 +66,7 @@ class ContactRebuild:
         self.migrations = 0   # blocks that changed rank
         self.time = 0.0       # wall time spent rebuilding
         self.time_broad = 0.0  # of which in the broad phase
+        self.received = 0.0    # bytes this rank received in the rebuilds' gathers
         self._local = np.zeros(5)
         self._glob = np.zeros(5)
         self._bonded = (None, None, None)  # (holding mask, bonded keys, bond graph) of the last rebuild
@@ -159,6 +161,7 @@ class ContactRebuild:
         on one rank) each stage takes back its own packed state; otherwise the states are gathered
         and cut down to the new domains."""
         t0 = time.perf_counter()
+        received0 = RECEIVED[0]
         own = dom.gid[:dom.n_own]
         kin = allgather_columns(self.comm, np.concatenate([dom.q[:, :dom.n_own], dom.v[:, :dom.n_own]]), own,
                                 self.model.nblocks)
@@ -172,4 +175,5 @@ class ContactRebuild:
         restore(new_stages, states)
         self.count += 1
         self.time += time.perf_counter() - t0
+        self.received += RECEIVED[0] - received0
         return new, new_stages

@@ -15,6 +15,10 @@ from ..physics.stage import PairState, State, slot_ranges
 
 DOMAIN = "domain"
 
+# bytes this rank has received from the others in the gathers below (the rebuilds' cost in
+# messages: scripts/bench_flow.py prints it per rebuild)
+RECEIVED = np.zeros(1)
+
 
 def allgather_columns(comm, local, gid, n):
     """(k, n_own) arrays of every rank -> (k, n) in global order on every rank."""
@@ -25,6 +29,7 @@ def allgather_columns(comm, local, gid, n):
     comm.Allgatherv(send, [recv, counts * k])
     gids = np.empty(counts.sum(), dtype=np.int64)
     comm.Allgatherv(np.ascontiguousarray(gid, dtype=np.int64), [gids, counts])
+    RECEIVED[0] += (counts.sum() - local.shape[1]) * (8 * k + 8)
     out = np.zeros((k, n))
     out[:, gids] = recv.T
     return out
@@ -36,6 +41,7 @@ def allgather_flat(comm, arr, dtype):
     counts = np.array(comm.allgather(arr.size))
     out = np.empty(counts.sum(), dtype=dtype)
     comm.Allgatherv(arr, [out, counts])
+    RECEIVED[0] += (counts.sum() - arr.size) * out.itemsize
     return out
 
 

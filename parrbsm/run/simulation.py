@@ -514,7 +514,7 @@ class Simulation:
                           dt_range=(ts.low, ts.high), dt_changes=ts.changes,
                           max_penetration=penetration, setup_time=self.setup_time, timing=timing,
                           phases=dict(self.timer.seconds) if self.timer is not None else None,
-                          rebuilds=reb.count if reb else 0,
+                          rebuilds=reb.count if reb else 0, rebuild_bytes=reb.received if reb else 0.0,
                           free_edges=len(self.model.vertices) - 2 * self.model.bonds.count,
                           max_unresisted=unresisted, contacts=self.rebuild is not None)
 

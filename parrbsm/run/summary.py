@@ -27,6 +27,7 @@ class RunSummary:
     timing: list = None           # lines of the per-phase breakdown (--timing), rank 0
     phases: dict = None           # this rank's seconds per phase (--timing)
     rebuilds: int = 0             # contact rebuilds (broad phases)
+    rebuild_bytes: float = 0.0    # bytes this rank received from the others in the rebuilds
     free_edges: int = 0           # block edges no bond carries (the scene's free surface and joints)
     max_unresisted: float = 0.0   # largest polygon overlap no contact resisted / the smaller block's size
     contacts: bool = False        # whether the scene has the contact stage

@@ -1,0 +1,128 @@
+#!/usr/bin/env python
+"""Contact benchmark that moves: a column of loose blocks slumping on a floor, every phase timed.
+
+A column of 1 cm squares, four times as tall as wide, stands on a floor of fixed squares and
+slumps under gravity (friction 5 degrees, restitution 0.5, joint stiffness k_n = rho g H / 1e-4
+so that the column's weight presses its contacts about 1% of a block together). The timed window
+is a fixed span of simulated time in which the blocks travel more than their own size (printed:
+the median and largest travel) and the contacts are rebuilt many times as they move. Inside it is
+everything a user's run does: the rebuilds (broad phase, migration of blocks between ranks, the
+new domain and stages), the contacts, the output (10 frames), the checks.
+
+Prints per size and rank count: steps, wall time per step, rebuilds and migrations, the share of
+the loop in the rebuilds' broad phase and in their exchange and set-up (the gather of the global
+state, the new decomposition, migration), in the contacts and in the output, the bytes a rank
+received per rebuild, and the parallel efficiency t_1 / (P t_P). Each run is its own
+`mpirun -n P` job; set-up and compilation are outside the timed loop.
+
+    python scripts/bench_flow.py                      # 1e4 and 1e5 blocks on 1 and 2 ranks
+    python scripts/bench_flow.py --sizes 10000 --ranks 1 2 4
+"""
+
+import argparse
+import json
+import tempfile
+from pathlib import Path
+
+from mpi_launch import run_worker
+
+SPAN = 0.12  # simulated seconds: the column's top falls about 7 cm, the median block moves > 1 cm
+
+
+def slump_case(n, steps=None, end_time=SPAN):
+    """The case text of a slumping column of about n loose blocks."""
+    nx = max(2, int(round((n / 4) ** 0.5)))
+    ny = 4 * nx
+    w, h = 0.01 * nx, 0.01 * ny
+    side = int(round(1.5 * ny))  # floor blocks beside the column on each side
+    W, x0 = 0.01 * (nx + 2 * side), -0.01 * side
+    when = f"steps = {steps}" if steps else f"end_time = {end_time!r}"
+    return f"""
+[case]
+name = "slump"
+[geometry]
+kind = "grid"
+origin = [{x0!r}, -0.01]
+size = [{W!r}, {h + 0.01!r}]
+cells = [{nx + 2 * side}, {ny + 1}]
+bonded = false
+[[delete]]
+select = {{ box = [{x0 - 1!r}, 0.0, -0.001, {h + 1!r}] }}
+[[delete]]
+select = {{ box = [{w + 0.001!r}, 0.0, {x0 + W + 1!r}, {h + 1!r}] }}
+[materials.rock]
+E = 10.0e9
+nu = 0.25
+rho = 2600.0
+[contact]
+kn = {2600 * 9.81 * h / 1e-4:.6g}
+friction = 5.0
+restitution = 0.5
+[gravity]
+g = [0.0, -9.81]
+[[fixed]]
+select = {{ box = [{x0 - 1!r}, -0.02, {x0 + W + 1!r}, 0.0] }}
+[time]
+{when}
+[output]
+interval = {end_time / 10!r}
+"""
+
+
+def worker(n, out):
+    import numpy as np
+    from mpi4py import MPI
+    from parrbsm import open_results
+    from parrbsm.model.case import parse_case
+    from parrbsm.run.simulation import run_case, world
+
+    comm = world()
+    run_case(parse_case(slump_case(n, steps=3)), comm, out=False)  # compile and warm caches
+    s = run_case(parse_case(slump_case(n), str(Path(out) / "slump.toml")), comm, out=Path(out) / "slump.h5",
+                 overwrite=True, timing=True)
+    ph = {k: comm.allreduce(v, op=MPI.MAX) for k, v in sorted(s.phases.items())}
+    received = comm.allreduce(s.rebuild_bytes, op=MPI.MAX)
+    if comm.rank == 0:
+        r = open_results(s.output)
+        moving = r.mass[0] > 0  # every block: the floor's travel is 0
+        d = np.hypot(*(r.position[-1] - r.centroid0).T)[moving & (r.support[1] < 0)]
+        print(json.dumps({"blocks": s.blocks, "steps": s.steps, "wall": s.wall, "ranks": comm.size,
+                          "rebuilds": s.rebuilds, "migrations": s.migrations, "phases": ph,
+                          "received": received, "travel_median": float(np.median(d)),
+                          "travel_max": float(d.max())}))
+
+
+def main():
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--sizes", type=float, nargs="+", default=[1e4, 1e5])
+    p.add_argument("--ranks", type=int, nargs="+", default=[1, 2])
+    p.add_argument("--worker", type=int, help=argparse.SUPPRESS)
+    p.add_argument("--out", help=argparse.SUPPRESS)
+    a = p.parse_args()
+    if a.worker:
+        return worker(a.worker, a.out)
+    print(f"{'blocks':>7} {'ranks':>5} {'steps':>6} {'ms/step':>8} {'rebuilds':>8} {'migrated':>8} "
+          f"{'broad':>6} {'exchange':>8} {'contacts':>8} {'output':>6} {'kB/rebuild':>10} {'travel':>13} "
+          f"{'efficiency':>10}")
+    rows = []
+    for size in a.sizes:
+        base = None
+        for r in a.ranks:
+            with tempfile.TemporaryDirectory() as tmp:
+                row = run_worker(__file__, r, int(size), "--out", tmp)
+            per = row["wall"] / row["steps"]
+            base = per if r == 1 else base
+            eff = f"{base / (r * per):.1%}" if base else "n/a"
+            ph, wall = row["phases"], row["wall"]
+            share = lambda k: ph.get(k, 0.0) / wall  # noqa: E731
+            travel = f"{100 * row['travel_median']:.1f}/{100 * row['travel_max']:.1f} cm"
+            print(f"{row['blocks']:>7} {r:>5} {row['steps']:>6} {1e3 * per:>8.2f} {row['rebuilds']:>8} "
+                  f"{row['migrations']:>8} {share('rebuild: broad phase'):>6.1%} "
+                  f"{share('rebuild: exchange and set-up'):>8.1%} {share('contacts'):>8.1%} {share('output'):>6.1%} "
+                  f"{row['received'] / max(row['rebuilds'], 1) / 1e3:>10.1f} {travel:>13} {eff:>10}", flush=True)
+            rows.append(row)
+    return rows
+
+
+if __name__ == "__main__":
+    main()
