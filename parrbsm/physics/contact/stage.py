@@ -190,6 +190,30 @@ def contact_forces(q, v, vcur, tcur, elen, voff, radius, pa, pb, pslot, hedge, h
     return energy, lost, active, deepest, deep_pair
 
 
+@njit(cache=True)
+def copy_histories(same, src_start, nslot, pslot, pa, pb, voff, edge, anchor, fn, fs, dn, ds, ft, energy,
+                   hedge, hanchor, hforce, hshear, hdn, hds, htan, henergy):
+    """The histories of the pairs `same` (this stage's indices) from a packed state whose slots
+    start at src_start: slot k of pair p is a's vertex k (its edge on b) for k < n_a, else b's
+    (its edge on a); the packed edge is relative to the edge's block. One pass, no temporaries
+    (the rebuilds' set-up: 0.43 s per rebuild at 10^5 blocks as numpy fancy indexing)."""
+    for i in range(same.size):
+        p = same[i]
+        a, b = pa[p], pb[p]
+        na = voff[a + 1] - voff[a]
+        for k in range(nslot[p]):
+            src, dst = src_start[i] + k, pslot[p] + k
+            rel = edge[src]
+            hedge[dst] = voff[b if k < na else a] + rel if rel >= 0 else -1
+            hanchor[dst] = anchor[src]
+            hforce[dst] = fn[src]
+            hshear[dst] = fs[src]
+            hdn[dst] = dn[src]
+            hds[dst] = ds[src]
+            htan[dst] = ft[src]
+            henergy[dst] = energy[src]
+
+
 OVERLAP_EVERY = 10  # steps between checks of the contacts against the polygons (each costs ~1.5 steps)
 
 
@@ -339,20 +363,11 @@ class ContactStage(Stage):
         same = np.flatnonzero(hist.keys[pos] == self.keys)
         if not same.size:
             return
-        lens = self.nslot[same]
-        src = np.repeat(hist.starts[pos[same]], lens) + slot_ranges(lens)
-        dst = np.repeat(self.pslot[same], lens) + slot_ranges(lens)
-        rel = hist.slots["edge"][src]
-        na = np.diff(self.voff)[self.pa[same]]
-        k = slot_ranges(lens)
-        edge_block = np.where(k < np.repeat(na, lens), np.repeat(self.pb[same], lens), np.repeat(self.pa[same], lens))
-        self.hedge[dst] = np.where(rel >= 0, self.voff[edge_block] + rel, -1)
-        self.hanchor[dst] = hist.slots["anchor"][src]
-        self.hforce[dst] = hist.slots["normal_force"][src]
-        self.hshear[dst] = hist.slots["shear_force"][src]
-        for name, arr in (("depth", self.hdn), ("shear_gap", self.hds), ("tangential_force", self.htan),
-                          ("stored_energy", self.henergy)):
-            arr[dst] = hist.slots[name][src]
+        h = hist.slots
+        copy_histories(same, hist.starts[pos[same]], self.nslot, self.pslot, self.pa, self.pb, self.voff,
+                       h["edge"], h["anchor"], h["normal_force"], h["shear_force"], h["depth"], h["shear_gap"],
+                       h["tangential_force"], h["stored_energy"], self.hedge, self.hanchor, self.hforce,
+                       self.hshear, self.hdn, self.hds, self.htan, self.henergy)
 
     def snapshot(self):
         """Active contacts of own pairs: (blocks gid (n, 2), point, outward normal on the vertex's
