@@ -122,6 +122,8 @@ class IntegrationStage(Stage):
         if self.constrained:
             nfix = int((~self.dom.free).any(axis=0).sum())
             extra = f", {nfix} constrained blocks here" + (" (prescribed velocity)" if self.moving else "")
+        if self.dom.ndof == 6:
+            extra += ", (theta, eps) of each linear element by its inverse 4x4 mass"
         return f"integrate: symplectic Euler (paper's explicit update){extra}"
 
     def __call__(self, ctx):
