@@ -111,7 +111,7 @@ def test_mass_proportional_damping_decays_by_the_central_difference_factor_and_b
     for n in range(20):
         f = np.zeros((3, 1))
         vo = v.copy()
-        dw = damping_forces(f, v, mass * v, np.ones((3, 1), bool), alpha, 0.0, dt, dt, fprev, n == 0)
+        dw = damping_forces(f, v, mass, np.zeros((0, 4, 4)), np.ones((3, 1), bool), alpha, 0.0, dt, dt, fprev, n == 0)
         # F_d = -alpha M (v^{n-1/2} + v^{n+1/2}) / 2 solved for F_d
         assert np.abs(f / (-alpha * mass * vo * (1.0 + r) / 2.0) - 1.0).max() <= 4e-15  # measured 4.4e-16
         W += dw
@@ -130,7 +130,7 @@ def test_cundall_local_damping_opposes_the_velocity_with_a_fraction_of_the_force
     v = np.array([[1.0, 1.0], [-4.0, -1.0], [0.0, 2.0]])
     fprev = np.zeros((3, 2))
     F0 = f.copy()
-    damping_forces(f, v, np.ones((3, 2)), np.ones((3, 2), bool), 0.0, 0.25, 1e-3, 1e-3, fprev, True)
+    damping_forces(f, v, np.ones((3, 2)), np.zeros((0, 4, 4)), np.ones((3, 2), bool), 0.0, 0.25, 1e-3, 1e-3, fprev, True)
     # F_d = -alpha_L |F| sign(v): by hand per DOF
     expect = np.array([[-0.75, -0.5], [1.25, 2.0], [0.0, -1.0]])
     assert np.array_equal(fprev, expect) and np.array_equal(f, F0 + expect)

@@ -36,26 +36,40 @@ class Bonds:
         return len(self.a)
 
 
-def build_bonds(a, b, p, q, centroid, E, nu, formulation, penalty, thickness, source=""):
-    """Gauss points, arms and Kawai springs for each shared edge (E, nu per block)."""
+def interface_geometry(a, b, p, q, centroid, thickness):
+    """Bonds (springs not yet set: kn = ks = 0) of the shared edges p-q between blocks a and b: the
+    normal out of a, the length, the two Gauss points' arms from both centroids, the weights."""
     e = q - p
     length = np.hypot(e[:, 0], e[:, 1])
     t = e / length[:, None]
     n = np.stack([t[:, 1], -t[:, 0]], axis=1)
     mid = 0.5 * (p + q)
+    gp = mid[:, None, :] + np.array([-1.0, 1.0])[None, :, None] * (GAUSS * length)[:, None, None] * t[:, None, :]
+    zero = np.zeros(len(a))
+    return Bonds(a=a.astype(np.int64), b=b.astype(np.int64), normal=n, length=length,
+                 arm_a=gp - centroid[a][:, None, :], arm_b=gp - centroid[b][:, None, :],
+                 weight=thickness * 0.5 * length, kn=zero, ks=zero.copy())
+
+
+def build_bonds(a, b, p, q, centroid, E, nu, formulation, penalty, thickness, source=""):
+    """Gauss points, arms and Kawai springs for each shared edge (E, nu per block)."""
+    bonds = interface_geometry(a, b, p, q, centroid, thickness)
+    ha, hb = centroid_heights(bonds, p, q, centroid, source)
+    bonds.kn, bonds.ks = interface_constants(E[a], nu[a], ha, E[b], nu[b], hb, formulation, penalty)
+    return bonds
+
+
+def centroid_heights(bonds, p, q, centroid, source=""):
+    """Distances (h_a, h_b) of the two centroids to each bond's edge line; a bond whose centroids
+    both lie on its edge is refused (a degenerate interface)."""
+    mid, n, a, b = 0.5 * (p + q), bonds.normal, bonds.a, bonds.b
     ha = np.abs(np.einsum("ij,ij->i", mid - centroid[a], n))
     hb = np.abs(np.einsum("ij,ij->i", mid - centroid[b], n))
-    h = ha + hb
-    if (h <= 1e-12 * length).any():
-        k = int(np.flatnonzero(h <= 1e-12 * length)[0])
+    if (ha + hb <= 1e-12 * bonds.length).any():
+        k = int(np.flatnonzero(ha + hb <= 1e-12 * bonds.length)[0])
         raise CaseError(source, "geometry", f"blocks {a[k]} and {b[k]}: both centroids lie on their "
                         "shared edge (degenerate interface)")
-    kn, ks = interface_constants(E[a], nu[a], ha, E[b], nu[b], hb, formulation, penalty)
-    gp = mid[:, None, :] + np.array([-1.0, 1.0])[None, :, None] * (GAUSS * length)[:, None, None] * t[:, None, :]
-    arm_a = gp - centroid[a][:, None, :]
-    arm_b = gp - centroid[b][:, None, :]
-    return Bonds(a=a.astype(np.int64), b=b.astype(np.int64), normal=n, length=length,
-                 arm_a=arm_a, arm_b=arm_b, weight=thickness * 0.5 * length, kn=kn, ks=ks)
+    return ha, hb
 
 
 def site_heights(normal, p, q, sites, a, b):
@@ -105,8 +119,8 @@ def build_linear_bonds(a, b, p, q, centroid, sites, kappa, thickness, source="")
     in series; a triangle's circumcentre can lie beyond its edge, h_a < 0, where its neighbour's
     makes up for it). `sites` must give every bond h_a / kappa_a + h_b / kappa_b > 0
     (linear_sites)."""
-    bonds = build_bonds(a, b, p, q, centroid, np.ones(len(centroid)), np.zeros(len(centroid)), "plane_stress",
-                        1.0, thickness, source)
+    bonds = interface_geometry(a, b, p, q, centroid, thickness)
+    centroid_heights(bonds, p, q, centroid, source)
     ha, hb = site_heights(bonds.normal, p, q, sites, a, b)
     with np.errstate(over="ignore"):
         k = 1.0 / (ha / kappa[a] + hb / kappa[b])

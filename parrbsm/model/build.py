@@ -15,7 +15,7 @@ from ..geometry.generators import brick_blocks, disc_polygon, grid_blocks, voron
 from ..geometry.meshes import read_mesh_blocks
 from ..geometry.polygons import bounding_radius, check_blocks, polygon_properties
 from ..physics.contact.parameters import contact_table
-from ..physics.element import (compensated_elasticity, elasticity_matrix, largest_modulus, rotation_strain_mass,
+from ..physics.element import (compensated_elasticity, contact_inertia, largest_modulus, rotation_strain_mass,
                                second_moments)
 from .bonds import Bonds, build_bonds, build_linear_bonds, linear_sites
 from .functions import TimeFunction
@@ -129,7 +129,7 @@ class LinearElement:
     m4: np.ndarray         # (nb, 4, 4) mass of (theta, eps_xx, eps_yy, gamma)
     minv4: np.ndarray      # (nb, 4, 4) its inverse
     minv_ee: np.ndarray    # (nb, 3, 3) inverse of its strain block (theta held)
-    elasticity: np.ndarray  # (nb, 3, 3) the material's D (for stresses D eps_total)
+    contact_inv_inertia: np.ndarray  # (nb,) the contacts' bound of a point force's reach (element.contact_inertia)
 
 
 def linear_element(case, vertices, offsets, centroid, E, nu, rho, area, part, sites, bonds):
@@ -144,9 +144,10 @@ def linear_element(case, vertices, offsets, centroid, E, nu, rho, area, part, si
     moments = second_moments(vertices - centroid[owner], offsets)
     m4 = rotation_strain_mass(moments, rho * t)
     D = compensated_elasticity(E, nu, form, kappa)
+    minv4 = np.linalg.inv(m4)
     return LinearElement(sites=site, kappa=kappa, stiffness=(area * t)[:, None, None] * D, m4=m4,
-                         minv4=np.linalg.inv(m4), minv_ee=np.linalg.inv(m4[:, 1:, 1:]),
-                         elasticity=elasticity_matrix(E, nu, form))
+                         minv4=minv4, minv_ee=np.linalg.inv(m4[:, 1:, 1:]),
+                         contact_inv_inertia=contact_inertia(minv4))
 
 
 def block_geometry(case):

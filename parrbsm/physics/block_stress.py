@@ -73,9 +73,10 @@ def point_stress_sums(q, block, point, force, out):
 
 def block_stress(model, q, traction=None, contacts=None, load_scale=None):
     """(nb, 3) average stress of every block (see the module's docstring) from a frame: q (3, nb)
-    positions and rotations (6 rows with the strains of linear elements), traction (ni, 2, 2) of the bonds or None, contacts {blocks, point,
-    normal, normal_force, shear_force} or None, load_scale (nl,) the time functions' values of
-    the point and edge loads at the frame, or None for no loads."""
+    positions and rotations (6 rows with the strains of linear elements), traction (ni, 2, 2) of
+    the bonds or None, contacts {blocks, point, normal, normal_force, shear_force} or None,
+    load_scale (nl,) the time functions' values of the point and edge loads at the frame, or None
+    for no loads."""
     out = np.zeros((model.nblocks, 3))
     q = np.ascontiguousarray(q, dtype=float)
     b = model.bonds

@@ -16,16 +16,17 @@ a force -alpha h F / (2 + alpha h), and a damped plate's base reported 0.978 of 
 import numpy as np
 from numba import njit
 
-from .element import mass_times
 from .stage import Stage, State
 
 
 @njit(cache=True)
-def damping_forces(f, v, mv, free, alpha, alpha_local, h, dt_prev, fprev, first):
-    """Adds the damping force to f (mv = M v^{n-1/2}); returns the damping work increment
-    (negative). The strain DOFs of linear elements (rows 3-5) are always free."""
+def damping_forces(f, v, mass, m4, free, alpha, alpha_local, h, dt_prev, fprev, first):
+    """Adds the damping force to f; returns the damping work increment (negative). M v^{n-1/2} is
+    mass * v per DOF, and for linear elements (f has six rows; m4 their (theta, eps) masses, unused
+    otherwise) the 4x4 block's product, whose strain DOFs (rows 3-5) are always free."""
     dw = 0.0
     c = 1.0 / (1.0 + 0.5 * alpha * h)
+    linear = f.shape[0] == 6
     for i in range(f.shape[1]):
         for d in range(f.shape[0]):
             F = f[d, i]
@@ -38,7 +39,13 @@ def damping_forces(f, v, mv, free, alpha, alpha_local, h, dt_prev, fprev, first)
                     elif vv < 0.0:
                         fd = alpha_local * abs(F)
                 if alpha > 0.0:
-                    fd += -alpha * (mv[d, i] + 0.5 * h * (F + fd)) * c
+                    if linear and d >= 2:
+                        mv = 0.0
+                        for b in range(4):
+                            mv += m4[i, d - 2, b] * v[2 + b, i]
+                    else:
+                        mv = mass[d, i] * v[d, i]
+                    fd += -alpha * (mv + 0.5 * h * (F + fd)) * c
             if not first:
                 dw += 0.5 * (fprev[d, i] + fd) * dt_prev * v[d, i]
             fprev[d, i] = fd
@@ -55,7 +62,7 @@ class DampingStage(Stage):
         self.alpha = alpha
         self.alpha_local = alpha_local
         self.fprev = np.zeros((dom.ndof, dom.n_own))
-        self.mv = np.zeros((dom.ndof, dom.n_own))
+        self.m4 = dom.m4 if dom.ndof == 6 else np.zeros((0, 4, 4))
         self.reset = reset
 
     def describe(self):
@@ -70,13 +77,8 @@ class DampingStage(Stage):
         d = self.dom
         if self.reset:
             d.f.fill(0.0)
-        v = d.v[:, :d.n_own]
-        if d.ndof == 6:
-            mass_times(d.m4, d.mass, v, self.mv)
-        else:
-            np.multiply(d.mass, v, out=self.mv)
-        ctx.work[1] += damping_forces(d.f, d.v, self.mv, d.free, self.alpha, self.alpha_local, 0.5 * (ctx.dt_prev + ctx.dt),
-                                      ctx.dt_prev, self.fprev, ctx.step == ctx.first_step)
+        ctx.work[1] += damping_forces(d.f, d.v, d.mass, self.m4, d.free, self.alpha, self.alpha_local,
+                                      0.5 * (ctx.dt_prev + ctx.dt), ctx.dt_prev, self.fprev, ctx.step == ctx.first_step)
 
     def pack(self):  # the damping work's trapezoid rule needs last step's forces
         return State(blocks={"fprev": self.fprev})

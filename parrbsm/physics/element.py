@@ -35,9 +35,6 @@ from numba import njit
 
 from .stage import Stage
 
-STRAIN_NAMES = ("eps_xx", "eps_yy", "gamma_xy")
-
-
 def elasticity_matrix(E, nu, formulation):
     """(n, 3, 3) Voigt elasticity D (engineering shear strain) of plane stress or plane strain."""
     E, nu = np.broadcast_arrays(np.asarray(E, float), np.asarray(nu, float))
@@ -127,18 +124,24 @@ def strain_forces(contrib, row, fx, fy, c, s, sx, sy):
     contrib[row, 5] += 0.5 * (bx * sy + by * sx)
 
 
-@njit(cache=True, inline="always")  # per Gauss point or contact: inlined into the kernels
-def strain_forces_at(contrib, row, fx, fy, q, i, px, py):
-    """strain_forces of the force (fx, fy) at the current point p of block i, whose reference arm
-    is s = (I + E)^-1 R^T (p - x_c) (contacts: the point is where the force acts on the block)."""
+@njit(cache=True, inline="always")  # per contact: inlined into the kernels
+def reference_arm(q, i, px, py):
+    """(cos theta, sin theta, p - x_c, s) of the current point p of linear element i, s = (I + E)^-1
+    R^T (p - x_c) the reference arm of the material point there."""
     c, sn = math.cos(q[2, i]), math.sin(q[2, i])
     dx, dy = px - q[0, i], py - q[1, i]
     bx = c * dx + sn * dy
     by = -sn * dx + c * dy
     a11, a22, a12 = 1.0 + q[3, i], 1.0 + q[4, i], 0.5 * q[5, i]
     det = a11 * a22 - a12 * a12
-    sx = (a22 * bx - a12 * by) / det
-    sy = (a11 * by - a12 * bx) / det
+    return c, sn, dx, dy, (a22 * bx - a12 * by) / det, (a11 * by - a12 * bx) / det
+
+
+@njit(cache=True, inline="always")  # per Gauss point or contact: inlined into the kernels
+def strain_forces_at(contrib, row, fx, fy, q, i, px, py):
+    """strain_forces of the force (fx, fy) at the current point p of block i, whose reference arm
+    is s = (I + E)^-1 R^T (p - x_c) (contacts: the point is where the force acts on the block)."""
+    c, sn, _, _, sx, sy = reference_arm(q, i, px, py)
     strain_forces(contrib, row, fx, fy, c, sn, sx, sy)
 
 
@@ -146,14 +149,7 @@ def strain_forces_at(contrib, row, fx, fy, q, i, px, py):
 def point_velocity(q, v, i, px, py):
     """Velocity of the material point of linear element i now at p: v_c + omega x (p - x_c) +
     R E' s, s = (I + E)^-1 R^T (p - x_c) its reference arm."""
-    c, sn = math.cos(q[2, i]), math.sin(q[2, i])
-    dx, dy = px - q[0, i], py - q[1, i]
-    bx = c * dx + sn * dy
-    by = -sn * dx + c * dy
-    a11, a22, a12 = 1.0 + q[3, i], 1.0 + q[4, i], 0.5 * q[5, i]
-    det = a11 * a22 - a12 * a12
-    sx = (a22 * bx - a12 * by) / det
-    sy = (a11 * by - a12 * bx) / det
+    c, sn, dx, dy, sx, sy = reference_arm(q, i, px, py)
     ex = v[3, i] * sx + 0.5 * v[5, i] * sy
     ey = 0.5 * v[5, i] * sx + v[4, i] * sy
     return (v[0, i] - v[2, i] * dy + c * ex - sn * ey, v[1, i] + v[2, i] * dx + sn * ex + c * ey)
@@ -177,66 +173,6 @@ def element_forces(q, f, stiff, n_own):
 
 
 @njit(cache=True)
-def integrate_linear(q, v, f, mass, m4, minv4, minv_ee, free, vpres, rprev, h, dt, dt_prev, first):
-    """The explicit update of linear elements, block by block: translation as for rigid blocks,
-    (theta, eps) by the block's inverse 4x4 mass; where theta is held, eps'' = M_ee^-1 (f_e -
-    M_e,theta theta''). Constrained DOFs take their prescribed velocity and book the reaction's
-    work as integrate_constrained does. Returns (1/2 v^{n-1/2} M v^{n+1/2}, 1/2 v^{n-1/2} M v^{n-1/2},
-    the supports' work)."""
-    ek = 0.0
-    ekp = 0.0
-    dw = 0.0
-    acc = np.empty(4)
-    for i in range(f.shape[1]):
-        for d in range(2):
-            vo = v[d, i]
-            if free[d, i]:
-                vn = vo + h * f[d, i] / mass[d, i]
-            else:
-                vn = vpres[d, i]
-                r = mass[d, i] * (vn - vo) / h - f[d, i]
-                if not first:
-                    dw += 0.5 * (rprev[d, i] + r) * dt_prev * vo
-                rprev[d, i] = r
-            ek += 0.5 * mass[d, i] * vo * vn
-            ekp += 0.5 * mass[d, i] * vo * vo
-            v[d, i] = vn
-            q[d, i] += dt * vn
-        if free[2, i]:
-            for a in range(4):
-                s = 0.0
-                for b in range(4):
-                    s += minv4[i, a, b] * f[2 + b, i]
-                acc[a] = s
-        else:
-            acc[0] = (vpres[2, i] - v[2, i]) / h
-            for a in range(3):
-                s = 0.0
-                for b in range(3):
-                    s += minv_ee[i, a, b] * (f[3 + b, i] - m4[i, 1 + b, 0] * acc[0])
-                acc[1 + a] = s
-            r = -f[2, i]
-            for b in range(4):
-                r += m4[i, 0, b] * acc[b]
-            if not first:
-                dw += 0.5 * (rprev[2, i] + r) * dt_prev * v[2, i]
-            rprev[2, i] = r
-        for a in range(4):
-            vo_a = v[2 + a, i]
-            for b in range(4):
-                vo_b = v[2 + b, i]
-                ek += 0.5 * vo_a * m4[i, a, b] * (vo_b + h * acc[b])
-                ekp += 0.5 * vo_a * m4[i, a, b] * vo_b
-        for a in range(4):
-            vn = v[2 + a, i] + h * acc[a]
-            if a == 0 and not free[2, i]:
-                vn = vpres[2, i]
-            v[2 + a, i] = vn
-            q[2 + a, i] += dt * vn
-    return ek, ekp, dw
-
-
-@njit(cache=True)
 def mass_times(m4, mass, dv, out):
     """out = M dv per block (translation diagonal, (theta, eps) by the 4x4 block)."""
     for i in range(dv.shape[1]):
@@ -250,7 +186,7 @@ def mass_times(m4, mass, dv, out):
 
 
 @njit(cache=True)
-def linear_bond_rows(nblocks, a, b, normal, arm_a, arm_b, weight, kn, ks, stiff, lmass, free):
+def linear_bond_rows(nblocks, a, b, normal, arm_a, arm_b, weight, kn, ks, stiff, lmass):
     """Upper bound of omega^2 per block for linear elements (block Gershgorin on L^-1 K L^-T,
     M = L L^T per block): lambda_max <= max_i (lambda_max(A_ii) + sum_j ||A_ij||_2), with A_ii the
     6x6 diagonal block (bonds and the element's A t D') and ||A_ij||_2 bounded by the Frobenius
@@ -321,16 +257,16 @@ def linear_rows(model):
         return np.zeros(0)
     lmass = inverse_cholesky(model.mass, el.m4, model.free)
     scaled, off = linear_bond_rows(model.nblocks, bd.a, bd.b, bd.normal, bd.arm_a, bd.arm_b, bd.weight, bd.kn,
-                                   bd.ks, np.ascontiguousarray(el.stiffness), lmass, model.free)
+                                   bd.ks, np.ascontiguousarray(el.stiffness), lmass)
     return np.linalg.eigvalsh(scaled)[:, -1] + off
 
 
-def contact_inertia(el):
+def contact_inertia(minv4):
     """Per block, the bound b^T M_4^-1 b <= 2.25 lambda_max(M_4^-1) |r|^2 of the (theta, eps) part
     of a point force's direction at arm r (|b|^2 = (r x e)^2 + s_x^2 e_x^2 + s_y^2 e_y^2 +
     (e_x s_y + e_y s_x)^2 / 4 <= |r|^2 + |s|^2 + |s|^2 / 4, with |s| ~ |r| at small strain): the
     1/I that the contact bound uses for rigid blocks."""
-    return 2.25 * np.linalg.eigvalsh(el.minv4)[:, -1]
+    return 2.25 * np.linalg.eigvalsh(minv4)[:, -1]
 
 
 def inverse_cholesky(mass, m4, free):

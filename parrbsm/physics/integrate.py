@@ -13,7 +13,7 @@ is the quantity leapfrog conserves exactly on a linear system.
 import numpy as np
 from numba import njit
 
-from .element import integrate_linear, mass_times
+from .element import mass_times
 from .stage import Stage, State
 
 
@@ -44,19 +44,81 @@ def integrate_constrained(q, v, f, mass, free, vpres, rprev, h, dt, dt_prev, fir
     dw = 0.0
     for i in range(f.shape[1]):
         for d in range(3):
-            vo = v[d, i]
-            if free[d, i]:
-                vn = vo + h * f[d, i] / mass[d, i]
-            else:
-                vn = vpres[d, i]
-                r = mass[d, i] * (vn - vo) / h - f[d, i]
-                if not first:
-                    dw += 0.5 * (rprev[d, i] + r) * dt_prev * vo
-                rprev[d, i] = r
-            ek += 0.5 * mass[d, i] * vo * vn
-            ekp += 0.5 * mass[d, i] * vo * vo
-            v[d, i] = vn
-            q[d, i] += dt * vn
+            dek, dekp, ddw = kick_dof(q, v, f, mass, free, vpres, rprev, i, d, h, dt, dt_prev, first)
+            ek += dek
+            ekp += dekp
+            dw += ddw
+    return ek, ekp, dw
+
+
+@njit(cache=True)
+def kick_dof(q, v, f, mass, free, vpres, rprev, i, d, h, dt, dt_prev, first):
+    """One DOF of integrate_constrained (a diagonal mass): free, v += h F / m; constrained, v takes
+    its prescribed value and the reaction R = m (v^{n+1/2} - v^{n-1/2}) / h - F is kept in rprev.
+    Returns (1/2 m v^{n-1/2} v^{n+1/2}, 1/2 m (v^{n-1/2})^2, the reaction's work over the last step)."""
+    vo = v[d, i]
+    dw = 0.0
+    if free[d, i]:
+        vn = vo + h * f[d, i] / mass[d, i]
+    else:
+        vn = vpres[d, i]
+        r = mass[d, i] * (vn - vo) / h - f[d, i]
+        if not first:
+            dw = 0.5 * (rprev[d, i] + r) * dt_prev * vo
+        rprev[d, i] = r
+    v[d, i] = vn
+    q[d, i] += dt * vn
+    return 0.5 * mass[d, i] * vo * vn, 0.5 * mass[d, i] * vo * vo, dw
+
+
+@njit(cache=True)
+def integrate_linear(q, v, f, mass, m4, minv4, minv_ee, free, vpres, rprev, h, dt, dt_prev, first):
+    """The explicit update of linear elements (physics/element.py), block by block: translation as
+    for rigid blocks (kick_dof), (theta, eps) by the block's inverse 4x4 mass; where theta is held,
+    eps'' = M_ee^-1 (f_e - M_e,theta theta''). Constrained DOFs take their prescribed velocity and book the reaction's
+    work as integrate_constrained does. Returns (1/2 v^{n-1/2} M v^{n+1/2}, 1/2 v^{n-1/2} M v^{n-1/2},
+    the supports' work)."""
+    ek = 0.0
+    ekp = 0.0
+    dw = 0.0
+    acc = np.empty(4)
+    for i in range(f.shape[1]):
+        for d in range(2):
+            dek, dekp, ddw = kick_dof(q, v, f, mass, free, vpres, rprev, i, d, h, dt, dt_prev, first)
+            ek += dek
+            ekp += dekp
+            dw += ddw
+        if free[2, i]:
+            for a in range(4):
+                s = 0.0
+                for b in range(4):
+                    s += minv4[i, a, b] * f[2 + b, i]
+                acc[a] = s
+        else:
+            acc[0] = (vpres[2, i] - v[2, i]) / h
+            for a in range(3):
+                s = 0.0
+                for b in range(3):
+                    s += minv_ee[i, a, b] * (f[3 + b, i] - m4[i, 1 + b, 0] * acc[0])
+                acc[1 + a] = s
+            r = -f[2, i]
+            for b in range(4):
+                r += m4[i, 0, b] * acc[b]
+            if not first:
+                dw += 0.5 * (rprev[2, i] + r) * dt_prev * v[2, i]
+            rprev[2, i] = r
+        for a in range(4):
+            vo_a = v[2 + a, i]
+            for b in range(4):
+                vo_b = v[2 + b, i]
+                ek += 0.5 * vo_a * m4[i, a, b] * (vo_b + h * acc[b])
+                ekp += 0.5 * vo_a * m4[i, a, b] * vo_b
+        for a in range(4):
+            vn = v[2 + a, i] + h * acc[a]
+            if a == 0 and not free[2, i]:
+                vn = vpres[2, i]
+            v[2 + a, i] = vn
+            q[2 + a, i] += dt * vn
     return ek, ekp, dw
 
 

@@ -17,7 +17,8 @@ from .stage import Stage, State
 def external_forces(f, q, v, mass, gravity, has_gravity, gscale, lblock, lforce, lmoment, larm, lfn, mult,
                     fprev, dt_prev, first):
     """f = m g f_g(t) + sum_l f_l(t) F_l (moment r_l x F_l about the centroid, r_l rotated with
-    the block; for linear elements the strain forces F . R dE r as well, physics/element.py); returns the external work over the last step, (F^{n-1} + F^n) / 2 . dt^{n-1} v^{n-1/2}."""
+    the block; for linear elements the strain forces F . R dE r as well, physics/element.py);
+    returns the external work over the last step, (F^{n-1} + F^n) / 2 . dt^{n-1} v^{n-1/2}."""
     n = f.shape[1]
     for i in range(n):
         if has_gravity:

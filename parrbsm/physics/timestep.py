@@ -20,7 +20,7 @@ from numba import njit
 
 from ..geometry.edges import block_edges
 from .contact.law import max_stiffness
-from .element import contact_inertia, linear_rows
+from .element import linear_rows
 from .springs import kawai_constants
 
 
@@ -173,7 +173,7 @@ def contact_omega2(model, q, lo, hi):
     inv_m = np.where(free[0] | free[1], 1.0 / np.minimum(model.mass[0], model.mass[1]), 0.0)
     inv_I = np.where(free[2], 1.0 / model.mass[2], 0.0)
     if model.element is not None:  # a linear element's strains move its vertices too
-        inv_I = contact_inertia(model.element)
+        inv_I = model.element.contact_inv_inertia
     # a contact keeps its edge while its foot is within `corner` of it and forms within eps
     # (contact/stage.py): count every vertex that close too, whatever the margin
     reach = max(model.contact_margin, 0.01 * model.size) + 1e-9 * model.size
