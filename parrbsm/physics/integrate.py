@@ -42,39 +42,30 @@ def integrate_constrained(q, v, f, mass, free, vpres, rprev, h, dt, dt_prev, fir
     ek = 0.0
     ekp = 0.0
     dw = 0.0
+    # integrate_linear repeats this loop for its translation: a helper called per DOF, inlined or
+    # not, made this loop 3 to 6 times slower
     for i in range(f.shape[1]):
         for d in range(3):
-            dek, dekp, ddw = kick_dof(q, v, f, mass, free, vpres, rprev, i, d, h, dt, dt_prev, first)
-            ek += dek
-            ekp += dekp
-            dw += ddw
+            vo = v[d, i]
+            if free[d, i]:
+                vn = vo + h * f[d, i] / mass[d, i]
+            else:
+                vn = vpres[d, i]
+                r = mass[d, i] * (vn - vo) / h - f[d, i]
+                if not first:
+                    dw += 0.5 * (rprev[d, i] + r) * dt_prev * vo
+                rprev[d, i] = r
+            ek += 0.5 * mass[d, i] * vo * vn
+            ekp += 0.5 * mass[d, i] * vo * vo
+            v[d, i] = vn
+            q[d, i] += dt * vn
     return ek, ekp, dw
-
-
-@njit(cache=True)
-def kick_dof(q, v, f, mass, free, vpres, rprev, i, d, h, dt, dt_prev, first):
-    """One DOF of integrate_constrained (a diagonal mass): free, v += h F / m; constrained, v takes
-    its prescribed value and the reaction R = m (v^{n+1/2} - v^{n-1/2}) / h - F is kept in rprev.
-    Returns (1/2 m v^{n-1/2} v^{n+1/2}, 1/2 m (v^{n-1/2})^2, the reaction's work over the last step)."""
-    vo = v[d, i]
-    dw = 0.0
-    if free[d, i]:
-        vn = vo + h * f[d, i] / mass[d, i]
-    else:
-        vn = vpres[d, i]
-        r = mass[d, i] * (vn - vo) / h - f[d, i]
-        if not first:
-            dw = 0.5 * (rprev[d, i] + r) * dt_prev * vo
-        rprev[d, i] = r
-    v[d, i] = vn
-    q[d, i] += dt * vn
-    return 0.5 * mass[d, i] * vo * vn, 0.5 * mass[d, i] * vo * vo, dw
 
 
 @njit(cache=True)
 def integrate_linear(q, v, f, mass, m4, minv4, minv_ee, free, vpres, rprev, h, dt, dt_prev, first):
     """The explicit update of linear elements (physics/element.py), block by block: translation as
-    for rigid blocks (kick_dof), (theta, eps) by the block's inverse 4x4 mass; where theta is held,
+    for rigid blocks (integrate_constrained's loop), (theta, eps) by the block's inverse 4x4 mass; where theta is held,
     eps'' = M_ee^-1 (f_e - M_e,theta theta''). Constrained DOFs take their prescribed velocity and book the reaction's
     work as integrate_constrained does. Returns (1/2 v^{n-1/2} M v^{n+1/2}, 1/2 v^{n-1/2} M v^{n-1/2},
     the supports' work)."""
@@ -84,10 +75,19 @@ def integrate_linear(q, v, f, mass, m4, minv4, minv_ee, free, vpres, rprev, h, d
     acc = np.empty(4)
     for i in range(f.shape[1]):
         for d in range(2):
-            dek, dekp, ddw = kick_dof(q, v, f, mass, free, vpres, rprev, i, d, h, dt, dt_prev, first)
-            ek += dek
-            ekp += dekp
-            dw += ddw
+            vo = v[d, i]
+            if free[d, i]:
+                vn = vo + h * f[d, i] / mass[d, i]
+            else:
+                vn = vpres[d, i]
+                r = mass[d, i] * (vn - vo) / h - f[d, i]
+                if not first:
+                    dw += 0.5 * (rprev[d, i] + r) * dt_prev * vo
+                rprev[d, i] = r
+            ek += 0.5 * mass[d, i] * vo * vn
+            ekp += 0.5 * mass[d, i] * vo * vo
+            v[d, i] = vn
+            q[d, i] += dt * vn
         if free[2, i]:
             for a in range(4):
                 s = 0.0
