@@ -31,14 +31,19 @@ class _Exchange:
         dest = np.searchsorted(self.bounds, own_ids, side="right") - 1
         self.send_order = np.lexsort((own_ids, dest))
         self.send_counts = np.bincount(dest, minlength=size).astype(np.int64)
-        counts = np.array(comm.allgather(own_ids.size), np.int64)
-        everyone = np.empty(counts.sum(), np.int64)
-        comm.Allgatherv(own_ids, [everyone, counts])
-        owner = np.empty(n, np.int64)
-        owner[everyone] = np.repeat(np.arange(size), counts)
-        mine = np.arange(self.lo, self.hi)
-        self.recv_place = np.lexsort((mine, owner[mine]))  # arrival order -> position in the range
-        self.recv_counts = np.bincount(owner[mine], minlength=size).astype(np.int64)
+        # who sends what: the counts (an array of the rank count), then the ids themselves, so
+        # each rank learns where its range's items come from without any rank seeing all of them
+        self.recv_counts = np.zeros(size, np.int64)
+        comm.Alltoall(self.send_counts, self.recv_counts)
+        arrived = np.empty(self.recv_counts.sum(), np.int64)
+        sd = np.concatenate([[0], np.cumsum(self.send_counts)[:-1]])
+        rd = np.concatenate([[0], np.cumsum(self.recv_counts)[:-1]])
+        comm.Alltoallv([np.ascontiguousarray(own_ids[self.send_order]), (self.send_counts, sd), MPI.INT64_T],
+                       [arrived, (self.recv_counts, rd), MPI.INT64_T])
+        if arrived.size != self.hi - self.lo:
+            raise RuntimeError(f"rank {comm.rank}: {arrived.size} items arrived for an output range of "
+                               f"{self.hi - self.lo}")
+        self.recv_place = arrived - self.lo  # arrival order -> position in the range
 
     def __call__(self, rows):
         """rows (n_own, k) in own order -> (range length, k) in global order."""

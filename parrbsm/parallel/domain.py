@@ -10,45 +10,43 @@ of bonds owned elsewhere arrive in contrib[2 nb_local:], one contiguous run per 
 
 import numpy as np
 
+from ..physics.stage import slot_ranges
 from .partition import recursive_bisection
 
 
 class InteractionPlan:
     """Pairwise interactions (bonds or contacts) between blocks a < b, owned by owner[a].
 
-    Local interaction k writes its force on a to contrib[2k] and on b to contrib[2k+1];
-    interactions owned elsewhere whose b is ours arrive in contrib[2 n_local:], one contiguous run
-    per sending rank, in the order of the global list. The CSR lists, per own block, the slots of
-    its contributions sorted by `order` (global bond id, or partner id for contacts).
+    The lists a, b hold (at least) every interaction with a block of this rank, in global order;
+    interactions of other ranks' blocks only are ignored. Local interaction k writes its force on a
+    to contrib[2k] and on b to contrib[2k+1]; interactions owned elsewhere whose b is ours arrive
+    in contrib[2 n_local:], one contiguous run per sending rank, in the order of the lists (which
+    both sides share: it is the global order). The CSR lists, per own block, the slots of its
+    contributions sorted by `order` (global bond id, or partner id for contacts). Only the ranks
+    that appear in the lists are visited, so the plan costs O(interactions here), not O(ranks).
     """
 
-    def __init__(self, a, b, order_a, order_b, owner, rank, size, g2l, n_own, ndof=3):
-        mine = np.flatnonzero(owner[a] == rank)
-        self.index = mine            # positions in the global list (ascending)
+    def __init__(self, a, b, order_a, order_b, owner, rank, g2l, n_own, ndof=3):
+        oa, ob = owner[a], owner[b]
+        mine = np.flatnonzero(oa == rank)
+        self.index = mine            # positions in the lists (ascending)
         self.count = len(mine)
         self.a, self.b = g2l[a[mine]], g2l[b[mine]]
         self.send = {}               # rank -> contrib slots we send it (b side of our interactions)
         self.recv = {}               # rank -> (first, count) rows of contrib it fills
-        cross = np.flatnonzero(owner[a] != owner[b])
-        co, cb = owner[a[cross]], owner[b[cross]]
-        for s in range(size):
-            out = cross[(co == rank) & (cb == s)] if s != rank else np.zeros(0, np.int64)
-            if out.size:
-                self.send[s] = 2 * np.searchsorted(mine, out) + 1
-        remote = []
+        out = mine[ob[mine] != rank]
+        for s in np.unique(ob[out]):
+            self.send[int(s)] = 2 * np.searchsorted(mine, out[ob[out] == s]) + 1
+        inc = np.flatnonzero((ob == rank) & (oa != rank))
+        inc = inc[np.lexsort((inc, oa[inc]))]  # one run per sending rank, list order within it
         first = 2 * len(mine)
-        for s in range(size):
-            inc = cross[(co == s) & (cb == rank)] if s != rank else np.zeros(0, np.int64)
-            if inc.size:
-                self.recv[s] = (first, inc.size)
-                remote.append(inc)
-                first += inc.size
-        remote = np.concatenate(remote) if remote else np.zeros(0, np.int64)
-        self.contrib = np.zeros((first, ndof))  # force, moment (and strain forces of linear elements)
-        blk = np.concatenate([g2l[a[mine]], g2l[b[mine]], g2l[b[remote]]])
-        key = np.concatenate([order_a[mine], order_b[mine], order_b[remote]])
+        for s, at, n in zip(*np.unique(oa[inc], return_index=True, return_counts=True)):
+            self.recv[int(s)] = (first + int(at), int(n))
+        self.contrib = np.zeros((first + inc.size, ndof))  # force, moment (and strain forces of linear elements)
+        blk = np.concatenate([g2l[a[mine]], g2l[b[mine]], g2l[b[inc]]])
+        key = np.concatenate([order_a[mine], order_b[mine], order_b[inc]])
         slot = np.concatenate([2 * np.arange(len(mine)), 2 * np.arange(len(mine)) + 1,
-                               2 * len(mine) + np.arange(len(remote))])
+                               2 * len(mine) + np.arange(inc.size)])
         keep = (blk >= 0) & (blk < n_own)
         blk, key, slot = blk[keep], key[keep], slot[keep]
         o = np.lexsort((key, blk))
@@ -56,19 +54,30 @@ class InteractionPlan:
         self.csr_ptr = np.concatenate([[0], np.cumsum(np.bincount(blk, minlength=n_own))]).astype(np.int64)
 
 
-def ghosts_of(a, b, owner, rank):
-    """Far blocks of the interactions this rank owns."""
-    mine = owner[a] == rank
-    far = b[mine]
-    return far[owner[far] != rank]
+def bonds_of_blocks(model, blocks):
+    """Ids (sorted) of the bonds with a block among `blocks`: a per-block bond list (CSR), made
+    once per model, so a domain's bonds cost O(its blocks), not O(all bonds)."""
+    bonds = model.bonds
+    csr = getattr(bonds, "by_block", None)
+    if csr is None:
+        ends = np.concatenate([bonds.a, bonds.b])
+        order = np.argsort(ends, kind="stable")
+        ptr = np.concatenate([[0], np.cumsum(np.bincount(ends, minlength=model.nblocks))]).astype(np.int64)
+        csr = bonds.by_block = (ptr, np.tile(np.arange(bonds.count, dtype=np.int64), 2)[order])
+    ptr, ids = csr
+    blocks = np.asarray(blocks, np.int64)
+    n = ptr[blocks + 1] - ptr[blocks]
+    return np.unique(ids[np.repeat(ptr[blocks], n) + slot_ranges(n)])
 
 
 class Domain:
-    def __init__(self, model, rank, size, owner=None, state=None, pairs=None):
-        """owner: block -> rank (default: recursive bisection weighted by bond count); state:
-        current global (q, v), each (3, nblocks) (default: the reference state); pairs: contact
-        candidate pairs (a, b) in global ids, a < b, sorted (default: none yet: the first contact
-        rebuild finds them)."""
+    def __init__(self, model, rank, size, owner=None, state=None, pairs=None, ids=None):
+        """owner: block -> rank, -1 where this rank does not know (it must know its own blocks and
+        the partners of their bonds and pairs; default: recursive bisection weighted by bond
+        count); state: current (q, v), each (ndof, nblocks), or (ndof, len(ids)) for the sorted
+        block ids `ids` (default: the reference state); pairs: contact candidate pairs (a, b) in
+        global ids, a < b, sorted by key, at least every pair with an own block (default: none
+        yet: the first contact rebuild finds them)."""
         self.rank, self.size = rank, size
         nb = model.nblocks
         bonds = model.bonds
@@ -78,8 +87,11 @@ class Domain:
         self.owner = owner
         own = np.flatnonzero(owner == rank)
         pa, pb = pairs if pairs is not None else (np.zeros(0, np.int64), np.zeros(0, np.int64))
-        ghosts = np.unique(np.concatenate([ghosts_of(bonds.a, bonds.b, owner, rank),
-                                           ghosts_of(pa, pb, owner, rank)]))
+        near = bonds_of_blocks(model, own)  # every bond with an own block, in global order
+        ba, bb = bonds.a[near], bonds.b[near]
+        if (owner[ba] < 0).any() or (owner[bb] < 0).any() or (owner[pa] < 0).any() or (owner[pb] < 0).any():
+            raise RuntimeError(f"rank {rank}: a bond or pair partner of an own block has no known owner")
+        ghosts = np.unique(np.concatenate([ghosts_of(ba, bb, owner, rank), ghosts_of(pa, pb, owner, rank)]))
         ghosts = ghosts[np.lexsort((ghosts, owner[ghosts]))]
         self.gid = np.concatenate([own, ghosts]).astype(np.int64)
         self.n_own, self.n_local = len(own), len(own) + len(ghosts)
@@ -90,9 +102,12 @@ class Domain:
         # state, structure of arrays: row 0 x, row 1 y, row 2 rotation (rows 3-5 the strains of
         # linear elements); ghosts after own blocks
         q, v = model.reference_state() if state is None else state
+        cols = self.gid if ids is None else np.searchsorted(ids, self.gid)
+        if ids is not None and not np.array_equal(ids[np.minimum(cols, len(ids) - 1)], self.gid):
+            raise RuntimeError(f"rank {rank}: the state given lacks blocks of the domain")
         self.ndof = model.ndof
-        self.q = np.ascontiguousarray(q[:, self.gid])
-        self.v = np.ascontiguousarray(v[:, self.gid])  # ghost velocities serve contact damping
+        self.q = np.ascontiguousarray(q[:, cols])
+        self.v = np.ascontiguousarray(v[:, cols])  # ghost velocities serve contact damping
         self.f = np.zeros((self.ndof, self.n_own))
         self.mass = np.ascontiguousarray(model.mass[:, own])
         self.free = np.ascontiguousarray(model.free[:, own])
@@ -107,9 +122,8 @@ class Domain:
         self.prescribed_base = np.ascontiguousarray(model.prescribed_velocity[:, own])
 
         # bonds owned here
-        plan = InteractionPlan(bonds.a, bonds.b, np.arange(bonds.count), np.arange(bonds.count), owner, rank,
-                               size, g2l, self.n_own, self.ndof)
-        lbonds = plan.index
+        plan = InteractionPlan(ba, bb, near, near, owner, rank, g2l, self.n_own, self.ndof)
+        lbonds = near[plan.index]
         self.bond_gid = lbonds
         self.bonds_local = len(lbonds)
         self.bond_a, self.bond_b = plan.a, plan.b
@@ -124,7 +138,7 @@ class Domain:
         self.reverse_send, self.reverse_recv = plan.send, plan.recv
 
         # contact pairs owned here: a pair belongs to the rank of its lower-id block
-        self.pairs = InteractionPlan(pa, pb, pb, pa, owner, rank, size, g2l, self.n_own, self.ndof)
+        self.pairs = InteractionPlan(pa, pb, pb, pa, owner, rank, g2l, self.n_own, self.ndof)
 
         # loads on own blocks, in global (block, case order) order
         L = model.loads
@@ -135,17 +149,18 @@ class Domain:
         self.load_arm = np.ascontiguousarray(L.arm[mine])
         self.load_fn = L.function[mine].copy()
 
-        # forward halo: ghost kinematics from their owners, own blocks to the ranks that need them
-        self.forward_recv = {}
-        self.forward_send = {}
-        needed_by = [(bonds.a, bonds.b), (pa, pb)]
-        for s in range(size):
-            if s == rank:
-                continue
-            gh = ghosts[owner[ghosts] == s]
-            if gh.size:
-                self.forward_recv[s] = g2l[gh]
-            need = np.unique(np.concatenate([ghosts_of(x, y, owner, s) for x, y in needed_by]))
-            need = need[owner[need] == rank]
-            if need.size:
-                self.forward_send[s] = g2l[need]
+        # forward halo: ghost kinematics from their owners; to each rank, the own blocks that are
+        # the far (b) side of the interactions it owns (bonds and pairs with an own block: all known here)
+        self.forward_recv = {int(s): g2l[ghosts[owner[ghosts] == s]] for s in np.unique(owner[ghosts])}
+        far = np.concatenate([bb, pb])
+        holder = np.concatenate([owner[ba], owner[pa]])
+        wanted = (owner[far] == rank) & (holder != rank)
+        far, holder = far[wanted], holder[wanted]
+        self.forward_send = {int(s): g2l[np.unique(far[holder == s])] for s in np.unique(holder)}
+
+
+def ghosts_of(a, b, owner, rank):
+    """Far blocks of the interactions this rank owns."""
+    mine = owner[a] == rank
+    far = b[mine]
+    return far[owner[far] != rank]

@@ -45,3 +45,97 @@ def region_of(centroid, regions):
         inside = (x >= x0) & (x < x1) & (y >= y0) & (y < y1)
         owner[inside] = r
     return owner
+
+
+def box_distance(box, boxes):
+    """Distance from region box [x0, y0, x1, y1] to each of boxes (0 where they touch or overlap;
+    the outer regions are unbounded)."""
+    with np.errstate(invalid="ignore"):
+        dx = np.maximum(0.0, np.maximum(boxes[:, 0] - box[2], box[0] - boxes[:, 2]))
+        dy = np.maximum(0.0, np.maximum(boxes[:, 1] - box[3], box[1] - boxes[:, 3]))
+    return np.hypot(np.nan_to_num(dx), np.nan_to_num(dy))
+
+
+def point_box_distance(points, box):
+    """Distance from each point (n, 2) to the region box [x0, y0, x1, y1] (0 inside)."""
+    dx = np.maximum(0.0, np.maximum(box[0] - points[:, 0], points[:, 0] - box[2]))
+    dy = np.maximum(0.0, np.maximum(box[1] - points[:, 1], points[:, 1] - box[3]))
+    return np.hypot(dx, dy)
+
+
+def bisection_regions(comm, centroid, weight, parts, bins=256):
+    """Regions [x0, y0, x1, y1] of `parts` ranks by weighted recursive coordinate bisection of
+    blocks spread over the ranks (each passes its own centroids and integer weights), from global
+    reductions of small arrays only: per level, the extents of each group's points (one MIN), then
+    a weight histogram along the longer extent (one SUM) and a second, finer one inside the bin
+    where the running weight passes the group's share (one SUM). A cut is a histogram edge, so it
+    is placed to 1 / bins^2 of the group's extent; ties cannot be split (results do not depend
+    on the decomposition, only the balance does). The same on every rank: integer sums and
+    exact extrema."""
+    from mpi4py import MPI
+    regions = np.tile(np.array([-np.inf, -np.inf, np.inf, np.inf]), (parts, 1))
+    centroid = np.asarray(centroid, float).reshape(-1, 2)
+    weight = np.asarray(weight, np.int64)
+    group = np.zeros(len(centroid), np.int64)   # the group (first rank of its range) of each point
+    todo = [(0, parts)]
+    while todo:
+        G = len(todo)
+        slot = np.full(parts, -1, np.int64)
+        slot[[f for f, _ in todo]] = np.arange(G)
+        at = slot[group]
+        pts = at >= 0
+        ext = np.full((G, 4), np.inf)
+        np.minimum.at(ext, (at[pts], 0), centroid[pts, 0])
+        np.minimum.at(ext, (at[pts], 1), centroid[pts, 1])
+        np.minimum.at(ext, (at[pts], 2), -centroid[pts, 0])
+        np.minimum.at(ext, (at[pts], 3), -centroid[pts, 1])
+        if comm.size > 1:
+            ext = _allreduce(comm, ext, MPI.MIN)
+        lo = ext[:, :2]
+        hi = -ext[:, 2:]
+        width = np.where(np.isfinite(hi - lo), hi - lo, 0.0)
+        axis = np.argmax(width, axis=1)
+        g = np.arange(G)
+        a0, a1 = lo[g, axis], hi[g, axis]
+        a0 = np.where(np.isfinite(a0), a0, 0.0)
+        a1 = np.where(np.isfinite(a1), a1, 0.0)
+        share = np.array([(c // 2) / c for _, c in todo])   # the left part's share of the weight
+        t = np.where(pts, centroid[np.arange(len(centroid)), axis[np.maximum(at, 0)]], 0.0)
+        span0, span1 = a0.copy(), a1.copy()
+        for _ in range(2):   # a coarse histogram, then a fine one inside the bin that holds the cut
+            h = np.zeros((G, bins + 2), np.int64)  # below, bins, at or above the window's end
+            width = np.where(span1 > span0, span1 - span0, 1.0)
+            b = np.floor((t - span0[np.maximum(at, 0)]) / width[np.maximum(at, 0)] * bins)
+            b = np.clip(b, -1, bins).astype(np.int64) + 1
+            np.add.at(h, (at[pts], b[pts]), weight[pts])
+            h = _allreduce(comm, h, MPI.SUM) if comm.size > 1 else h
+            target = h.sum(axis=1) * share
+            cum = np.cumsum(h, axis=1)
+            k = np.array([int(np.searchsorted(cum[i], target[i], side="left")) for i in range(G)])
+            k = np.clip(k, 1, bins)  # the bin (1..bins) where the running weight reaches the target
+            edge0 = span0 + (k - 1) * width / bins
+            span0, span1 = edge0, edge0 + width / bins
+        cuts = span1   # the cut: the end of the fine bin where the running weight reached the share
+        nxt = []
+        for i, (first, count) in enumerate(todo):
+            left = count // 2
+            box = regions[first].copy()
+            ax = int(axis[i])
+            lbox, rbox = box.copy(), box.copy()
+            lbox[2 + ax] = cuts[i]
+            rbox[ax] = cuts[i]
+            regions[first:first + left] = lbox
+            regions[first + left:first + count] = rbox
+            mine = pts & (at == i) & (t >= cuts[i])
+            group[mine] = first + left
+            for f, c in ((first, left), (first + left, count - left)):
+                if c > 1:
+                    nxt.append((f, c))
+        todo = nxt
+    return regions
+
+
+def _allreduce(comm, arr, op):
+    out = np.empty_like(arr)
+    comm.Allreduce(np.ascontiguousarray(arr), out, op=op)
+    return out

@@ -1,20 +1,22 @@
 """Contact rebuilds: new candidate pairs, and the blocks' migration and re-balancing with them.
 
-One code path on any rank count (on one rank nothing is exchanged and no block moves). At a
-rebuild step (decided collectively: a vertex may have moved half the margin since the last broad
-phase, or a bond retired), the ranks gather the global kinematics and each derives the same new
-decomposition from it:
-  - a block belongs to the rank whose region holds its centroid (blocks that left migrate);
-  - when the largest rank holds more than (1 + imbalance) times the mean, the regions are cut
-    again by recursive coordinate bisection (re-balancing);
-  - the candidate pairs come from one broad phase over all blocks (physics/contact/broadphase.py);
-    a pair belongs to the rank of its lower-id block, which keeps its history and sends the far
-    block's force back.
-The domain and its pipeline are then built anew and every stage gets its state back: its own
-packed state where no block changed rank, else the states of all ranks gathered to global order
-and cut down to the new domain (parallel/state.py). So the run
-continues as if nothing happened, which is what keeps results independent of the rank count.
-The gather is O(N) per rebuild: right for workstations and small clusters.
+One code path on any rank count (on one rank nothing is exchanged and no block moves), and no
+array of the model's size travels: at a rebuild step (decided collectively: a vertex may have
+moved half the margin since the last broad phase, or a bond retired)
+  - the bonds retired since the last rebuild are made known to all ranks (their ids only);
+  - a block belongs to the rank whose region holds its centroid: blocks that left their region
+    move to the rank that holds them now, point to point, with all their stage state
+    (parallel/migration.py). When the largest rank holds more than (1 + imbalance) times the
+    mean, the regions are cut again first (partition.bisection_regions: histograms reduced over
+    the ranks) and blocks move to their new ranks the same way;
+  - each rank sends its neighbours (the ranks whose regions come within two radii and two
+    margins of its own) the blocks near their regions, and runs the broad phase over its own
+    and these blocks (physics/contact/broadphase.py): O(N/P). A pair belongs to the rank of its
+    lower-id block, which keeps its history and sends the far block's force back;
+  - the domain and its pipeline are built anew, and every stage takes its state back.
+A pair's test reads its two blocks only, and each own row of the time step's contact bound sums
+the same pairs in the same order on any rank count, so the run continues as if nothing happened:
+results do not depend on the rank count.
 """
 
 import time
@@ -25,10 +27,13 @@ from mpi4py import MPI
 
 from ..physics.contact.broadphase import bond_graph, contact_pairs, corner_pairs, max_drift, max_step
 from ..physics.stage import State
+from ..physics.timestep import contact_omega2, polygons_of
 from .domain import Domain
-from .partition import recursive_bisection, region_of
-from .state import (RECEIVED, allgather_columns, allgather_flat, gather_states, kept_states, local_states, restore,
-                    stage_states)
+from .migration import migrate
+from .partition import bisection_regions, box_distance, point_box_distance, region_of
+from .state import DOMAIN, RECEIVED, allgather_flat, restore, stage_states
+
+NEAR_TAG = 31
 
 
 @dataclass
@@ -58,21 +63,23 @@ class ContactRebuild:
         self.corner_keys = corner_pairs(model.vertices, model.offsets, self.all_bonded) if bonds.count \
             else np.zeros(0, np.int64)
         self.active = model.free.all(axis=0)
-        self.weight = 1.0 + np.bincount(bonds.a, minlength=model.nblocks) + np.bincount(bonds.b, minlength=model.nblocks)
+        self.weight = (1 + np.bincount(bonds.a, minlength=model.nblocks)
+                       + np.bincount(bonds.b, minlength=model.nblocks)).astype(np.int64)
+        self.holds = np.ones(bonds.count, dtype=bool)  # bonds that still hold (retirements are shared)
+        self.rmax = float(model.radius.max()) if model.nblocks else 0.0
         self.regions = None
-        self.owner = None
         self.count = 0
         self.rebalances = 0
         self.migrations = 0   # blocks that changed rank
         self.time = 0.0       # wall time spent rebuilding
         self.time_broad = 0.0  # of which in the broad phase
-        self.received = 0.0    # bytes this rank received in the rebuilds' gathers
+        self.received = 0.0    # bytes this rank received in the rebuilds' messages
         self._local = np.zeros(5)
         self._glob = np.zeros(5)
-        self._bonded = (None, None, None)  # (holding mask, bonded keys, bond graph) of the last rebuild
+        self._bonded = (None, None)  # (bonded keys, bond graph) of the bonds that hold
         self.qref = None      # (3, n_own) positions of own blocks at the last broad phase
         self.radius = None    # (n_own,) their bounding radii
-        self.q = self.pairs = None  # global positions and (lo, hi) pairs of the last broad phase
+        self.near = None      # (ids, q, own rows, lo, hi): the last broad phase's neighbourhood and pairs
 
     def pack(self):
         return State(blocks={"qref": self.qref}, values={"count": (np.array([self.count], np.int64), "max")})
@@ -97,80 +104,161 @@ class ContactRebuild:
             g = loc
         return Watch(float(g[0]), float(g[1]), bool(g[2] > 0), float(g[3]), float(g[4]))
 
-    def decompose(self, q):
-        """New owner of every block (migration, and re-balancing when needed)."""
-        size = self.comm.size
-        if size == 1:
-            return np.zeros(self.model.nblocks, np.int64)
-        cen = np.ascontiguousarray(q[:2].T)
-        if self.regions is not None:
-            owner = region_of(cen, self.regions)
-            counts = np.bincount(owner, weights=self.weight, minlength=size)
-            if counts.max() <= (1.0 + self.imbalance) * counts.mean() and (owner >= 0).all():
-                return owner
-            self.rebalances += 1
-        owner, self.regions = recursive_bisection(cen, self.weight, size, boxes=True)
-        return owner
+    # -- set-up ----------------------------------------------------------------------------------
 
-    def domain(self, q, v, holding, pairs_from=None):
-        """The domain of this rank for global kinematics q, v: its owner map, and the candidate
-        pairs from the broad phase (or the given (lo, hi) pairs, e.g. a checkpoint's)."""
-        owner = self.decompose(q)
-        if self.owner is not None:
-            self.migrations += int((owner != self.owner).sum())
-        self.owner = owner
+    def start(self, q, v, pairs_from=None):
+        """The first domain, from the model-wide kinematics q, v of the set-up (the reference
+        state, or a checkpoint's, with its pairs (lo, hi), which must go on): regions by
+        bisection, then the same neighbourhood and broad phase as every rebuild."""
+        comm, n = self.comm, self.model.nblocks
+        if comm.size > 1:
+            lo, hi = (comm.rank * n) // comm.size, ((comm.rank + 1) * n) // comm.size  # a fixed share of ids
+            self.regions = bisection_regions(comm, q[:2, lo:hi].T, self.weight[lo:hi], comm.size)
+            own = np.flatnonzero(region_of(np.ascontiguousarray(q[:2].T), self.regions) == comm.rank)
+        else:
+            own = np.arange(n)
+        return self.domain(own, q[:, own], v[:, own], pairs_from)
+
+    # -- the pieces of a rebuild ---------------------------------------------------------------------
+
+    def neighbours(self):
+        """Ranks whose regions come within reach of this rank's (reach: a block of the largest
+        radius on either side, within twice the margin: the drift since the pairs were found)."""
+        if self.comm.size == 1:
+            return np.zeros(0, np.int64)
+        d = box_distance(self.regions[self.comm.rank], self.regions)
+        d[self.comm.rank] = np.inf
+        return np.flatnonzero(d <= 2.0 * self.rmax + 2.0 * self.model.contact_margin)
+
+    def neighbourhood(self, own, q, v):
+        """Own blocks and the neighbours' blocks near this rank's region: sorted ids, their owners,
+        q and v. A block goes to a neighbour whose region its circle comes within rmax plus twice
+        the margin of, so both blocks of any pair that can touch, and of every bond, reach the
+        ranks that own either."""
+        comm, rank = self.comm, self.comm.rank
+        ndof = q.shape[0]
+        nbrs = self.neighbours()
+        if not nbrs.size:
+            return own, np.full(own.size, rank, np.int64), q, v
+        cen = np.ascontiguousarray(q[:2].T)
+        rad = self.model.radius[own]
+        reach = self.rmax + 2.0 * self.model.contact_margin
+        out = {}
+        for s in nbrs:
+            sel = np.flatnonzero(point_box_distance(cen, self.regions[s]) <= rad + reach)
+            out[int(s)] = np.ascontiguousarray(np.concatenate([own[sel][None].astype(float), q[:, sel], v[:, sel]]).T)
+        counts = {int(s): np.zeros(1, np.int64) for s in nbrs}
+        reqs = [comm.Irecv(counts[int(s)], source=int(s), tag=NEAR_TAG) for s in nbrs]
+        sizes = {s: np.array([len(buf)], np.int64) for s, buf in out.items()}
+        reqs += [comm.Isend(sizes[s], dest=s, tag=NEAR_TAG) for s in out]
+        MPI.Request.Waitall(reqs)
+        got = {s: np.empty((int(c[0]), 1 + 2 * ndof)) for s, c in counts.items()}
+        reqs = [comm.Irecv(buf, source=s, tag=NEAR_TAG + 1) for s, buf in got.items()]
+        reqs += [comm.Isend(buf, dest=s, tag=NEAR_TAG + 1) for s, buf in out.items()]
+        MPI.Request.Waitall(reqs)
+        self.received += sum(b.nbytes + 8 for b in got.values())
+        rows = np.concatenate([np.concatenate([own[None].astype(float), q, v]).T] + list(got.values()))
+        owners = np.concatenate([np.full(own.size, rank, np.int64)]
+                                + [np.full(len(b), s, np.int64) for s, b in got.items()])
+        ids = rows[:, 0].astype(np.int64)
+        order = np.argsort(ids, kind="stable")
+        rows = rows[order]
+        return ids[order], owners[order], np.ascontiguousarray(rows[:, 1:1 + ndof].T), \
+            np.ascontiguousarray(rows[:, 1 + ndof:].T)
+
+    def retire(self, dom, stages):
+        """Collective: the bonds that stopped holding since the last rebuild, known to all ranks
+        (their ids only)."""
+        gone = [dom.bond_gid[~st.holding() & self.holds[dom.bond_gid]] for st in stages if hasattr(st, "holding")]
+        gone = np.concatenate(gone) if gone else np.zeros(0, np.int64)
+        if self.comm.size > 1:
+            gone = allgather_flat(self.comm, gone, np.int64)
+        if gone.size:
+            self.holds[gone] = False
+            self._bonded = (None, None)
+
+    def bonded(self):
+        """Sorted keys and graph of the bonds that hold (computed again only when bonds retired)."""
+        keys, graph = self._bonded
+        if keys is None:
+            m = self.model
+            a, b = m.bonds.a[self.holds], m.bonds.b[self.holds]
+            keys, graph = np.sort(a * m.nblocks + b), bond_graph(a, b, m.nblocks)
+            self._bonded = (keys, graph)
+        return keys, graph
+
+    def destinations(self, own, cen):
+        """Collective: the rank each own block belongs to now (its region's; the regions are cut
+        again when the ranks' loads drift apart), and the count of blocks that change rank."""
+        comm, size = self.comm, self.comm.size
+        if size == 1:
+            return np.zeros(own.size, np.int64)
+        dest = region_of(cen, self.regions)
+        tally = np.zeros(size + 1, np.int64)
+        tally[:size] = np.bincount(dest, weights=self.weight[own], minlength=size)
+        tally[size] = int((dest != comm.rank).sum())
+        total = np.empty_like(tally)
+        comm.Allreduce(tally, total, op=MPI.SUM)
+        load = total[:size]
+        if load.max() > (1.0 + self.imbalance) * load.mean():
+            self.rebalances += 1
+            self.regions = bisection_regions(comm, cen, self.weight[own], size)
+            dest = region_of(cen, self.regions)
+            total[size] = comm.allreduce(int((dest != comm.rank).sum()), op=MPI.SUM)
+        self.migrations += int(total[size])
+        return dest
+
+    def domain(self, own, q, v, pairs_from=None):
+        """The domain of the own blocks `own` (sorted ids) at kinematics q, v (their columns):
+        the neighbourhood, then the broad phase over it (or the given pairs (lo, hi), e.g. a
+        checkpoint's, cut down to the pairs of own blocks)."""
+        model, rank = self.model, self.comm.rank
+        ids, owners, qn, vn = self.neighbourhood(own, q, v)
+        is_own = owners == rank
+        owner = np.full(model.nblocks, -1, np.int64)
+        owner[ids] = owners
+        t0 = time.perf_counter()
         if pairs_from is None:
-            t0 = time.perf_counter()
-            model = self.model
-            keys, graph = self.bonded(holding)
-            pairs_from = contact_pairs(q, model.radius, model.relative_vertices, model.offsets, self.active,
-                                       model.contact_margin, keys, graph, self.corner_keys)
-            self.time_broad += time.perf_counter() - t0
-        self.q, self.pairs = q, pairs_from  # global: the time step's contact bound reads them (run/dt.py)
-        dom = Domain(self.model, self.comm.rank, self.comm.size, owner=owner, state=(q, v), pairs=pairs_from)
+            keys, graph = self.bonded()
+            voff, vrel, _ = polygons_of(model, ids)
+            lo, hi = contact_pairs(qn, model.radius[ids], vrel, voff, self.active[ids], model.contact_margin, keys,
+                                   graph, self.corner_keys, ids=ids, own=is_own, nglobal=model.nblocks)
+        else:
+            lo, hi = (np.asarray(x, np.int64) for x in pairs_from)
+            mine = (owner[lo] == rank) | (owner[hi] == rank)
+            lo, hi = lo[mine], hi[mine]
+        self.time_broad += time.perf_counter() - t0
+        self.near = (ids, qn, np.flatnonzero(is_own), lo, hi)
+        dom = Domain(model, rank, self.comm.size, owner=owner, state=(qn, vn), ids=ids, pairs=(lo, hi))
         self.follow(dom)
         return dom
+
+    def contact_omega2(self):
+        """Collective: the contacts' omega_max^2 bound of the last broad phase's pairs (run/dt.py),
+        the largest own row over the ranks."""
+        ids, q, rows, lo, hi = self.near
+        w2 = contact_omega2(self.model, q, lo, hi, ids=ids, rows=rows)
+        return self.comm.allreduce(w2, op=MPI.MAX) if self.comm.size > 1 else w2
 
     def follow(self, dom):
         """Reference positions for the drift: the domain's own blocks as they are now."""
         self.qref = dom.q[:, :dom.n_own].copy()
         self.radius = np.ascontiguousarray(self.model.radius[dom.gid])
 
-    def bonded(self, holding):
-        """Sorted keys and graph of the bonds that hold (computed again only when bonds retired)."""
-        mask, keys, graph = self._bonded
-        if mask is None or not np.array_equal(mask, holding):
-            m = self.model
-            a, b = m.bonds.a[holding], m.bonds.b[holding]
-            keys, graph = np.sort(a * m.nblocks + b), bond_graph(a, b, m.nblocks)
-            self._bonded = (holding.copy(), keys, graph)
-        return keys, graph
-
-    def holding(self, dom, stages):
-        """Global bool per bond: True where a stage says the bond still holds its blocks."""
-        mask = np.ones(self.model.bonds.count, dtype=bool)
-        for st in stages:
-            if hasattr(st, "holding"):
-                ids = allgather_flat(self.comm, dom.bond_gid, np.int64)
-                mask[ids] &= allgather_flat(self.comm, st.holding(), np.bool_)
-        return mask
-
     def rebuild(self, dom, stages, build):
-        """Decompose, find the pairs, build the new domain and stages (build(dom) gives the stage
-        list) and restore their state; returns (dom, stages). Where no block changes rank (always
-        on one rank) each stage takes back its own packed state; otherwise the states are gathered
-        and cut down to the new domains."""
+        """Retire, migrate, find the pairs, build the new domain and stages (build(dom) gives the
+        stage list) and restore their state; returns (dom, stages)."""
         t0 = time.perf_counter()
         received0 = RECEIVED[0]
+        self.retire(dom, stages)
         own = dom.gid[:dom.n_own]
-        kin = allgather_columns(self.comm, np.concatenate([dom.q[:, :dom.n_own], dom.v[:, :dom.n_own]]), own,
-                                self.model.nblocks)
-        before = self.owner
-        new = self.domain(kin[:dom.ndof], kin[dom.ndof:], self.holding(dom, stages))
-        if before is not None and np.array_equal(before, self.owner):
-            states = kept_states(stage_states(dom, stages))  # same own blocks and bonds, in the same order
-        else:
-            states = local_states(gather_states(self.comm, self.model, dom, stages), new, self.comm.rank)
+        dest = self.destinations(own, np.ascontiguousarray(dom.q[:2, :dom.n_own].T))
+        ids, states, nbytes = migrate(self.comm, self.model, dom, stage_states(dom, stages), dest)
+        self.received += nbytes
+        kin = states[DOMAIN].blocks
+        new = self.domain(ids, kin["q"], kin["v"])
+        if any(len(a) != new.bonds_local for s in states.values() for a in s.bonds.values()):
+            raise RuntimeError(f"rank {self.comm.rank}: the bonds that arrived are not those the new domain owns")
         new_stages = build(new)
         restore(new_stages, states)
         self.count += 1

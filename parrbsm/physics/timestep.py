@@ -22,6 +22,7 @@ from ..geometry.edges import block_edges
 from .contact.law import max_stiffness
 from .element import linear_rows
 from .springs import kawai_constants
+from .stage import slot_ranges
 
 
 @njit(cache=True)
@@ -152,34 +153,48 @@ def contact_gershgorin_rows(q, vcur, tcur, voff, elen, radius, pa, pb, kpair, in
     return diag + off
 
 
-def contact_omega2(model, q, lo, hi):
+def polygons_of(model, ids):
+    """The vertices of blocks ids in the model's layout: offsets (len(ids) + 1,), vertices
+    relative to the centroid and edge lengths (both (n_vertices, ...), block after block)."""
+    counts = np.diff(model.offsets)[ids]
+    voff = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
+    take = np.repeat(model.offsets[ids], counts) + slot_ranges(counts)
+    return voff, np.ascontiguousarray(model.relative_vertices[take]).reshape(-1, 2), model.edge_length[take].copy()
+
+
+def contact_omega2(model, q, lo, hi, ids=None, rows=None):
     """Bound on omega_max^2 from the contacts candidate pairs (lo, hi) (global ids) can form
-    before the next rebuild, at global positions q (contact_gershgorin_rows; 0 without pairs).
-    The same on every rank: the pairs and positions are the rebuild's global ones."""
+    before the next rebuild, at positions q (contact_gershgorin_rows; 0 without pairs): of all
+    blocks, or of the blocks `ids` (sorted) of a rank's neighbourhood, whose own blocks `rows`
+    (indices into ids) it bounds; each rank holds every pair of its own blocks, in key order, so
+    each own row is the sum the global list would give, and the maximum over the ranks is the
+    global bound, bitwise."""
     from .contact.geometry import place_vertices
     from .contact.parameters import pair_springs
-    if model.contacts is None or len(lo) == 0:
+    if model.contacts is None or len(lo) == 0 or (rows is not None and len(rows) == 0):
         return 0.0
     tab = model.contacts
     q = np.ascontiguousarray(q, dtype=float)
-    vrel, voff, elen = model.relative_vertices, model.offsets.astype(np.int64), model.edge_length
+    ids = np.arange(model.nblocks) if ids is None else ids
+    voff, vrel, elen = polygons_of(model, ids)
     vcur, tcur = np.empty_like(vrel), np.empty_like(vrel)
-    place_vertices(q, vrel, voff, elen, vcur, tcur, model.nblocks)
-    mcon = np.where((~model.free).any(axis=0), np.inf, model.mass[0])
-    lo, hi = np.asarray(lo, np.int64), np.asarray(hi, np.int64)
-    kn, ks, _ = pair_springs(lo, hi, model.material, model.E, model.nu, 0.5 * np.sqrt(model.area), mcon, tab.joint,
-                             tab.kn, tab.ks, tab.penalty, model.case["model"]["formulation"] == "plane_strain")
-    free = model.free
-    inv_m = np.where(free[0] | free[1], 1.0 / np.minimum(model.mass[0], model.mass[1]), 0.0)
-    inv_I = np.where(free[2], 1.0 / model.mass[2], 0.0)
+    place_vertices(q, vrel, voff, elen, vcur, tcur, len(ids))
+    free, mass = model.free[:, ids], model.mass[:, ids]
+    mcon = np.where((~free).any(axis=0), np.inf, mass[0])
+    lo, hi = np.searchsorted(ids, lo), np.searchsorted(ids, hi)
+    kn, ks, _ = pair_springs(lo, hi, model.material[ids], model.E[ids], model.nu[ids], 0.5 * np.sqrt(model.area[ids]),
+                             mcon, tab.joint, tab.kn, tab.ks, tab.penalty,
+                             model.case["model"]["formulation"] == "plane_strain")
+    inv_m = np.where(free[0] | free[1], 1.0 / np.minimum(mass[0], mass[1]), 0.0)
+    inv_I = np.where(free[2], 1.0 / mass[2], 0.0)
     if model.element is not None:  # a linear element's strains move its vertices too
-        inv_I = model.element.contact_inv_inertia
+        inv_I = model.element.contact_inv_inertia[ids]
     # a contact keeps its edge while its foot is within `corner` of it and forms within eps
     # (contact/stage.py): count every vertex that close too, whatever the margin
     reach = max(model.contact_margin, 0.01 * model.size) + 1e-9 * model.size
-    rows = contact_gershgorin_rows(q, vcur, tcur, voff, elen, model.radius, lo, hi, max_stiffness(kn, ks), inv_m, inv_I,
-                                   reach, model.case["model"]["thickness"])
-    return float(rows.max())
+    out = contact_gershgorin_rows(q, vcur, tcur, voff, elen, model.radius[ids], lo, hi, max_stiffness(kn, ks), inv_m,
+                                  inv_I, reach, model.case["model"]["thickness"])
+    return float(out.max() if rows is None else out[rows].max())
 
 
 def contact_springs(model):

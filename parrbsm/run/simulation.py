@@ -27,7 +27,6 @@ from ..parallel.domain import Domain
 from ..parallel.rebuild import ContactRebuild
 from ..parallel.state import DOMAIN, allgather_columns, gather_states, local_states, restore
 from ..physics.stage import State
-from ..physics.timestep import contact_omega2
 from .checks import MISSED, StabilityCheck, characteristic_energy, missed_overlap, too_deep, too_fast
 from .dt import TimeStep
 from .output_stage import OutputStage
@@ -198,21 +197,18 @@ class Simulation:
             if self.rebuild is None:
                 return Domain(model, comm.rank, comm.size)
             # the first broad phase: its pairs give the first dt (the step-0 rebuild it replaces)
-            q0, v0 = model.reference_state()
-            dom = self.rebuild.domain(q0, v0, np.ones(model.bonds.count, dtype=bool))
+            dom = self.rebuild.start(*model.reference_state())
             self.rebuild.count = 1
             return dom
         states = restart[0]
         q, v = states[DOMAIN].blocks["q"], states[DOMAIN].blocks["v"]
         if self.rebuild is None:
             return Domain(model, comm.rank, comm.size, state=(q, v))
-        return self.rebuild.domain(q, v, None, pairs_from=pairs_of(states, model.nblocks))
+        return self.rebuild.start(q, v, pairs_from=pairs_of(states, model.nblocks))
 
     def _contact_omega2(self):
         """The contacts' omega_max^2 bound for the pairs of the last broad phase (0 without)."""
-        if self.rebuild is None or self.rebuild.pairs is None:
-            return 0.0
-        return contact_omega2(self.model, self.rebuild.q, *self.rebuild.pairs)
+        return 0.0 if self.rebuild is None else self.rebuild.contact_omega2()
 
     def _end_time(self):
         """The run's end time, or None where it runs a number of steps."""

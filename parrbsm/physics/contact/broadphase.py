@@ -160,13 +160,22 @@ def corner_pairs(vertices, offsets, bonded_keys):
     return keys[np.isin(keys, bonded_keys, invert=True)]
 
 
-def contact_pairs(q, radius, vrel, voff, active, margin, bonded_keys, bonded_graph, corner_keys):
-    """Candidate pairs (lo, hi) of all blocks, sorted by key lo * N + hi, without bonded pairs nor
-    corner-sharing pairs a common neighbour holds together."""
+def contact_pairs(q, radius, vrel, voff, active, margin, bonded_keys, bonded_graph, corner_keys, ids=None,
+                  own=None, nglobal=None):
+    """Candidate pairs (lo, hi) of the blocks given, sorted by key lo * N + hi, without bonded
+    pairs nor corner-sharing pairs a common neighbour holds together. The blocks are all of the
+    model's, or the blocks `ids` (global, sorted) of one rank's neighbourhood, with `own` (bool
+    per block) marking those it owns: then only pairs with an own block are kept. Each pair's
+    test reads its two blocks alone, so every rank finds a pair it shares with another."""
     n = len(radius)
     q = np.ascontiguousarray(q)
     pairs = candidate_pairs(q, radius, margin, active, n)
     pairs = pairs[boxes_overlap(q, vrel, voff, pairs, margin)]
+    if own is not None:
+        pairs = pairs[own[pairs[:, 0]] | own[pairs[:, 1]]]
+    if ids is not None:
+        pairs = ids[pairs]
+        n = nglobal
     lo, hi = pairs.min(axis=1), pairs.max(axis=1)
     keys = lo * n + hi
     keep = np.ones(len(keys), dtype=bool)
@@ -179,5 +188,3 @@ def contact_pairs(q, radius, vrel, voff, active, margin, bonded_keys, bonded_gra
         keep[corner[held_by_a_common_neighbour(bonded_graph, lo[corner], hi[corner])]] = False
     order = np.argsort(keys[keep], kind="stable")
     return lo[keep][order], hi[keep][order]
-
-

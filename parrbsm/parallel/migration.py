@@ -1,0 +1,164 @@
+"""Migration: the blocks that leave a rank's region move to the rank that owns them now, with
+everything the stages carry for them (the stage-state protocol, physics/stage.py), point to point.
+
+What travels with block i: its columns of every stage's block state, the rows of the bonds it
+owns (a bond belongs to the rank of its block a, the lower id) and the slots of the pairs it owns
+(a pair belongs to the rank of its lower-id block). Values stay where they are: each rank keeps
+its partial sums and maxima, which is what a rank count-independent total needs. One message per
+destination: a header of counts (int64), then the arrays' bytes in the order of the stages and
+their fields, which every rank knows from its own packed states (the same stages everywhere), so
+nothing is pickled. Who sends to whom comes from one Alltoall of the block counts (an array of
+the rank count, not of the blocks).
+"""
+
+import numpy as np
+from mpi4py import MPI
+
+from ..physics.stage import PairState, State, slot_ranges
+
+HEADER_TAG, PAYLOAD_TAG = 21, 22
+
+
+def _pair_names(states):
+    return [name for name, s in states.items() if s.pairs is not None]
+
+
+def _arrays(states, nglobal, blocks, bonds, pairs):
+    """The per-item arrays of the given own blocks (columns), bonds (rows) and, per stage with
+    pairs, pairs (indices), in the fixed order both sides use."""
+    out = []
+    for name, s in states.items():
+        out += [np.ascontiguousarray(a[:, blocks]) for a in s.blocks.values()]
+        out += [np.ascontiguousarray(a[bonds]) for a in s.bonds.values()]
+        if s.pairs is not None:
+            p = s.pairs
+            sel = pairs[name]
+            take = np.repeat(p.starts[sel], p.nslot[sel]) + slot_ranges(p.nslot[sel])
+            out += [p.keys[sel], p.nslot[sel]] + [np.ascontiguousarray(a[take]) for a in p.slots.values()]
+    return out
+
+
+def _layout(states, nblk, nbond, npairs):
+    """(dtype, shape) of each array of a message with these counts, in _arrays' order."""
+    out = []
+    for name, s in states.items():
+        out += [(a.dtype, (a.shape[0], nblk)) for a in s.blocks.values()]
+        out += [(a.dtype, (nbond,) + a.shape[1:]) for a in s.bonds.values()]
+        if s.pairs is not None:
+            n, slots = npairs[name]
+            out += [(np.dtype(np.int64), (n,)), (np.dtype(np.int64), (n,))]
+            out += [(a.dtype, (slots,) + a.shape[1:]) for a in s.pairs.slots.values()]
+    return out
+
+
+def _decode(buf, layout):
+    out, at = [], 0
+    for dtype, shape in layout:
+        size = int(np.prod(shape)) * dtype.itemsize
+        out.append(np.frombuffer(buf, dtype=dtype, count=int(np.prod(shape)), offset=at).reshape(shape))
+        at += size
+    return out
+
+
+def _merge(states, parts, own_ids, bond_ids):
+    """The states made of the kept part and the arrived ones (each a list in _arrays' order),
+    sorted as a domain wants them: blocks and bonds by global id, pairs by key."""
+    ids = np.concatenate(own_ids)
+    border = np.argsort(ids, kind="stable")
+    bids = np.concatenate(bond_ids)
+    korder = np.argsort(bids, kind="stable")
+    merged = {}
+    at = 0
+    for name, s in states.items():
+        m = State(values={f: a for f, (a, _) in s.values.items()})
+        for f in s.blocks:
+            m.blocks[f] = np.ascontiguousarray(np.concatenate([p[at] for p in parts], axis=1)[:, border])
+            at += 1
+        for f in s.bonds:
+            m.bonds[f] = np.concatenate([p[at] for p in parts])[korder]
+            at += 1
+        if s.pairs is not None:
+            keys = np.concatenate([p[at] for p in parts])
+            nslot = np.concatenate([p[at + 1] for p in parts])
+            at += 2
+            order = np.argsort(keys, kind="stable")
+            starts = np.concatenate([[0], np.cumsum(nslot)])[:-1].astype(np.int64)
+            take = np.repeat(starts[order], nslot[order]) + slot_ranges(nslot[order])
+            slots = {}
+            for f in s.pairs.slots:
+                slots[f] = np.concatenate([p[at] for p in parts])[take]
+                at += 1
+            m.pairs = PairState(keys[order], nslot[order], slots)
+        merged[name] = m
+    return ids[border], merged
+
+
+def migrate(comm, model, dom, states, dest):
+    """Move the own blocks whose new rank dest (n_own,) is another one there, with their state.
+    states: this rank's packed states ({name: State}, stage_states). Returns (the new own block
+    ids, sorted; the states of the new own blocks, bonds and pairs in the form restore() takes;
+    the bytes received)."""
+    rank, size = comm.rank, comm.size
+    n_own = dom.n_own
+    own = dom.gid[:n_own]
+    names = _pair_names(states)
+    nglobal = model.nblocks
+    bond_dest = dest[dom.g2l[model.bonds.a[dom.bond_gid]]] if dom.bonds_local else np.zeros(0, np.int64)
+    pair_dest = {name: dest[dom.g2l[states[name].pairs.keys // nglobal]] for name in names}
+
+    def select(r):
+        return (np.flatnonzero(dest == r), np.flatnonzero(bond_dest == r),
+                {name: np.flatnonzero(pair_dest[name] == r) for name in names})
+
+    send_counts = np.bincount(dest, minlength=size).astype(np.int64)
+    send_counts[rank] = 0
+    recv_counts = np.zeros(size, np.int64)
+    comm.Alltoall(send_counts, recv_counts)
+    kept = _arrays(states, nglobal, *select(rank))
+    b, k, p = select(rank)
+    parts, own_ids, bond_ids = [kept], [own[b]], [dom.bond_gid[k]]
+    if not send_counts.any() and not recv_counts.any():
+        return own_ids[0], _merge(states, parts, own_ids, bond_ids)[1], 0
+
+    # headers: block, bond, then per stage with pairs its pair and slot counts
+    width = 2 + 2 * len(names)
+    sources = np.flatnonzero(recv_counts)
+    targets = np.flatnonzero(send_counts)
+    headers = {int(r): np.zeros(width, np.int64) for r in sources}
+    reqs = [comm.Irecv(headers[int(r)], source=int(r), tag=HEADER_TAG) for r in sources]
+    payloads = {}
+    for r in targets:
+        b, k, p = select(r)
+        arrays = [np.asarray(own[b], np.int64), np.asarray(dom.bond_gid[k], np.int64)] \
+            + _arrays(states, nglobal, b, k, p)
+        h = [b.size, k.size]
+        for name in names:
+            ns = states[name].pairs.nslot[p[name]]
+            h += [p[name].size, int(ns.sum())]
+        head = np.array(h, np.int64)
+        payloads[int(r)] = (head, np.concatenate([a.reshape(-1).view(np.uint8) for a in arrays])
+                            if arrays else np.zeros(0, np.uint8))
+        reqs.append(comm.Isend(head, dest=int(r), tag=HEADER_TAG))
+    MPI.Request.Waitall(reqs)
+    bufs, layouts = {}, {}
+    reqs = []
+    for r in sources:
+        h = headers[int(r)]
+        npairs = {name: (int(h[2 + 2 * i]), int(h[3 + 2 * i])) for i, name in enumerate(names)}
+        layouts[int(r)] = [(np.dtype(np.int64), (int(h[0]),)), (np.dtype(np.int64), (int(h[1]),))] \
+            + _layout(states, int(h[0]), int(h[1]), npairs)
+        nbytes = sum(int(np.prod(shape)) * dt.itemsize for dt, shape in layouts[int(r)])
+        bufs[int(r)] = np.empty(nbytes, np.uint8)
+        reqs.append(comm.Irecv(bufs[int(r)], source=int(r), tag=PAYLOAD_TAG))
+    for r, (_, data) in payloads.items():
+        reqs.append(comm.Isend(data, dest=r, tag=PAYLOAD_TAG))
+    MPI.Request.Waitall(reqs)
+    received = 0
+    for r in sources:
+        arrays = _decode(bufs[int(r)], layouts[int(r)])
+        own_ids.append(arrays[0])
+        bond_ids.append(arrays[1])
+        parts.append(arrays[2:])
+        received += bufs[int(r)].size + headers[int(r)].nbytes
+    ids, merged = _merge(states, parts, own_ids, bond_ids)
+    return ids, merged, received
