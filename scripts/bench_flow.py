@@ -17,6 +17,7 @@ received per rebuild, and the parallel efficiency t_1 / (P t_P). Each run is its
 
     python scripts/bench_flow.py                      # 1e4 and 1e5 blocks on 1 and 2 ranks
     python scripts/bench_flow.py --sizes 10000 --ranks 1 2 4
+    python scripts/bench_flow.py --rebuild-bytes --sizes 1e4 1e5 1e6 --ranks 2
 """
 
 import argparse
@@ -69,6 +70,16 @@ interval = {end_time / 10!r}
 """
 
 
+def warm_up(comm, n):
+    """Compile every kernel of the timed run, the rebuild's included, outside the timed window:
+    three steps whose first rebuilds the contacts."""
+    from parrbsm.model.case import parse_case
+    from parrbsm.run.simulation import RunOptions, Simulation
+    sim = Simulation(parse_case(slump_case(n, steps=3)), comm, RunOptions(out=False))
+    sim.ctx.rebuild_requested = True
+    sim.run()
+
+
 def worker(n, out):
     import numpy as np
     from mpi4py import MPI
@@ -77,7 +88,7 @@ def worker(n, out):
     from parrbsm.run.simulation import run_case, world
 
     comm = world()
-    run_case(parse_case(slump_case(n, steps=3)), comm, out=False)  # compile and warm caches
+    warm_up(comm, n)
     s = run_case(parse_case(slump_case(n), str(Path(out) / "slump.toml")), comm, out=Path(out) / "slump.h5",
                  overwrite=True, timing=True)
     ph = {k: comm.allreduce(v, op=MPI.MAX) for k, v in sorted(s.phases.items())}
@@ -92,15 +103,47 @@ def worker(n, out):
                           "travel_max": float(d.max())}))
 
 
+def bytes_worker(n, every=20, rebuilds=4):
+    """The bytes this rank receives per rebuild at n blocks: the column's first steps with a
+    rebuild forced every `every` steps (rebuilds' messages do not depend on why they happen)."""
+    import numpy as np
+    from parrbsm.model.case import parse_case
+    from parrbsm.run.simulation import RunOptions, Simulation, world
+
+    comm = world()
+    sim = Simulation(parse_case(slump_case(n, steps=every * rebuilds + 1)), comm, RunOptions(out=False))
+    reb = sim.rebuild
+    got0, count0 = reb.received, reb.count  # the set-up's first broad phase is not a rebuild's exchange
+    for k in range(sim.nsteps):
+        if k % every == every - 1:
+            sim.ctx.rebuild_requested = True
+        sim.step(k)
+    got = np.array(comm.allgather(reb.received - got0))
+    if comm.rank == 0:
+        print(json.dumps({"blocks": int(sim.model.nblocks), "ranks": comm.size, "rebuilds": reb.count - count0,
+                          "received": [float(got.max()), float(got.mean())]}))
+
+
 def main():
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--sizes", type=float, nargs="+", default=[1e4, 1e5])
     p.add_argument("--ranks", type=int, nargs="+", default=[1, 2])
+    p.add_argument("--rebuild-bytes", action="store_true",
+                   help="only the bytes a rank receives per rebuild (a few forced rebuilds; any size, e.g. 1e6)")
     p.add_argument("--worker", type=int, help=argparse.SUPPRESS)
+    p.add_argument("--mode", default="flow", help=argparse.SUPPRESS)
     p.add_argument("--out", help=argparse.SUPPRESS)
     a = p.parse_args()
     if a.worker:
-        return worker(a.worker, a.out)
+        return bytes_worker(a.worker) if a.mode == "bytes" else worker(a.worker, a.out)
+    if a.rebuild_bytes:
+        print(f"{'blocks':>8} {'ranks':>5} {'rebuilds':>8} {'received per rebuild, max / mean over ranks':>45}")
+        for size in a.sizes:
+            for r in a.ranks:
+                row = run_worker(__file__, r, int(size), "--mode", "bytes")
+                per = [x / max(row["rebuilds"], 1) / 1e3 for x in row["received"]]
+                print(f"{row['blocks']:>8} {r:>5} {row['rebuilds']:>8} {per[0]:>32.1f} / {per[1]:.1f} kB", flush=True)
+        return None
     print(f"{'blocks':>7} {'ranks':>5} {'steps':>6} {'ms/step':>8} {'rebuilds':>8} {'migrated':>8} "
           f"{'broad':>6} {'exchange':>8} {'contacts':>8} {'output':>6} {'kB/rebuild':>10} {'travel':>13} "
           f"{'efficiency':>10}")

@@ -37,7 +37,17 @@ def test_restart_on_another_rank_count_is_bitwise(tmp_path):
     assert r.returncode == 0, r.stderr
     with h5py.File(tmp_path / "cut.ckpt.h5") as ck:
         assert ck.attrs["step"] == 500 and ck.attrs["ranks"] == 2
-        assert ck["states/contacts/pairs/keys"].size > 100  # the pairs and their histories are in it
+        assert "blocks" not in ck["states/domain"] or not len(ck["states/domain/blocks"])  # no rank held it all
+        label = ck.attrs["label"]
+    folders = list((tmp_path / "cut.ckpt.h5.parts").iterdir())
+    assert [f.name for f in folders] == [label]  # the checkpoint at step 500 replaced none, and left one
+    ids, keys = [], 0
+    for k in range(2):  # each rank wrote its own part: the blocks of its id range, with their pairs
+        with h5py.File(folders[0] / f"rank-{k:04d}.h5") as part:
+            ids.append(part["ids"][()])
+            keys += part["states/contacts/pairs/keys"].size
+    assert ids[0].size and ids[1].size and np.array_equal(np.concatenate(ids), np.arange(sum(map(len, ids))))
+    assert keys > 100  # the pairs and their histories are in it
     r = run_mpi(3, wall, "--out", tmp_path / "cut.h5", "--restart", tmp_path / "cut.ckpt.h5", "-q", cwd=tmp_path)
     assert r.returncode == 0, r.stderr
     assert same_frames(tmp_path / "full.h5", tmp_path / "cut.h5") == "complete"

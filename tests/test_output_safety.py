@@ -109,11 +109,16 @@ def test_a_damaged_checkpoint_is_refused(write_case, tmp_path):
     r = run_cli(case, "--out", tmp_path / "c.h5", "--checkpoint-every", "200", "-q", cwd=tmp_path)
     assert r.returncode == 0, r.stderr
     ckpt = tmp_path / "c.ckpt.h5"
-    with h5py.File(ckpt, "r+") as h5:  # one mantissa bit of one velocity
+    with h5py.File(ckpt) as h5:
+        part = tmp_path / "c.ckpt.h5.parts" / h5.attrs["label"] / "rank-0000.h5"
+    with h5py.File(part, "r+") as h5:  # one mantissa bit of one velocity
         v = h5["states/domain/blocks/v"][()]
         bits = v.view(np.uint64)
         bits[1, 3] ^= np.uint64(1)
         h5["states/domain/blocks/v"][...] = bits.view(np.float64)
+    refused(run_cli(case, "--restart", ckpt, "--out", tmp_path / "c.h5", cwd=tmp_path), "fails its checksum")
+    with h5py.File(ckpt, "r+") as h5:  # and the master's own figures
+        h5.attrs["time"] = h5.attrs["time"] * (1 + 1e-15)
     refused(run_cli(case, "--restart", ckpt, "--out", tmp_path / "c.h5", cwd=tmp_path), "fails its checksum")
 
 

@@ -1,38 +1,58 @@
-"""Checkpoints: the whole state of a run between two steps, in one HDF5 file, for a restart on any
-number of ranks.
+"""Checkpoints: the whole state of a run between two steps, for a restart on any number of ranks,
+written by every rank at once, like the output: no rank ever holds the whole state.
 
 What is in it is what the stages, the contact rebuilds and the run declare through the
-stage-state protocol (physics/stage.py), gathered to global order (parallel/state.py): for each
-name, /states/NAME/blocks/F (k, nblocks), /bonds/F (nbonds, ...), /pairs/keys, nslot and
-/pairs/slots/F, /values/F (with how the ranks combine it); plus step, time and dt. There is no
-random state: nothing in the time loop draws random numbers (Voronoi seeds are in the case). The
-partition is not stored: it is derived at load for the new rank count, and results do not depend
-on it.
+stage-state protocol (physics/stage.py). Before a checkpoint the states move (parallel/migration,
+the run's save_checkpoint) to the rank whose fixed range of block ids holds their blocks, so part
+K holds, in global order, the blocks of range K, the bonds whose block a is in it and the pairs
+whose lower-id block is in it:
+    NAME.parts/LABEL/rank-K.h5   /ids (n,), /bond_ids (m,), /states/S/blocks/F (k, n),
+                                 /states/S/bonds/F (m, ...), /states/S/pairs/keys, nslot, slots/F
+    NAME                         the master: case text, step, time, dt and the run's clock, the
+                                 values (/states/S/values/F, combined over the ranks as each
+                                 declares), the parts' label and the SHA-256 of each part
+There is no random state: nothing in the time loop draws random numbers (Voronoi seeds are in the
+case). The partition is not stored: it is derived at load for the new rank count, and results do
+not depend on it.
 
-Rank 0 writes NAME.part and renames it over NAME when whole, so the previous checkpoint is
-there until the new one is complete. A restart builds the model from its case file, which must be
-the case the checkpoint was written by (the case text stored in the checkpoint is compared), and
-the checkpoint must pass its SHA-256 over everything a restart reads.
+Each rank writes its part as rank-K.h5.part and renames it when whole; then rank 0 writes the
+master as NAME.part and renames it over NAME, and only then removes the previous checkpoint's
+parts. So the previous checkpoint is whole until the new one is. A restart builds the model from
+its case file, which must be the case the checkpoint was written by (the case text stored in the
+master is compared), and every part must pass its SHA-256 (the master's own covers the rest).
 """
 
 import hashlib
 import os
+import shutil
 from pathlib import Path
 
 import h5py
 import numpy as np
+from mpi4py import MPI
 
 from .. import __version__
 from ..errors import CaseError, OutputError
+from ..physics.stage import PairState, State
 from .paths import ensure_space, write_failure
 
-FORMAT = 4  # 3: the contacts' ledger history per slot and the run's largest |balance error|; 4: the
-            # run's clock (dt_prev, the epoch of dt) and the step work of dt's changes
-from ..physics.stage import PairState, State
+FORMAT = 5  # 4: the run's clock (dt_prev, the epoch of dt) and the step work of dt's changes; 5: a part per rank
+
+# the run's clock: dt now, the last step's and the epoch where dt last changed (t = t_e + (n - n_e) dt)
+# and the output's schedule in steps, which a restart keeps
+SCALARS = ("step", "time", "dt", "dt_prev", "dt_auto", "dt_unsafe", "dt_min", "dt_max", "dt_changes", "epoch_step",
+           "epoch_time", "frame_every", "frame_interval", "energy_every")
 
 
-def state_digest(states, scalars):
-    """SHA-256 of everything a restart reads (names, dtypes, shapes, bytes, in a fixed order)."""
+def parts_folder(path):
+    """The folder of a checkpoint's parts (one sub-folder per checkpoint written)."""
+    path = Path(path)
+    return path.with_name(path.name + ".parts")
+
+
+def state_digest(states, extra):
+    """SHA-256 of everything a restart reads (names, dtypes, shapes, bytes, in a fixed order):
+    the states and the named arrays or scalars `extra`."""
     h = hashlib.sha256()
 
     def add(label, a):
@@ -40,8 +60,8 @@ def state_digest(states, scalars):
         h.update(f"{label}|{a.dtype.str}|{a.shape}|".encode())
         h.update(a.tobytes())
 
-    for k in sorted(scalars):
-        add(f"scalar/{k}", np.asarray(scalars[k], dtype=float))
+    for k in sorted(extra):
+        add(f"extra/{k}", np.asarray(extra[k]))
     for name in sorted(states):
         s = states[name]
         for kind in ("blocks", "bonds"):
@@ -58,30 +78,7 @@ def state_digest(states, scalars):
     return h.hexdigest()
 
 
-# the run's clock: dt now, the last step's and the epoch where dt last changed (t = t_e + (n - n_e) dt)
-# and the output's schedule in steps, which a restart keeps
-SCALARS = ("step", "time", "dt", "dt_prev", "dt_auto", "dt_unsafe", "dt_min", "dt_max", "dt_changes", "epoch_step",
-           "epoch_time", "frame_every", "frame_interval", "energy_every")
-
-
-def write_checkpoint(path, states, scalars, case, comm, chain=""):
-    """Rank 0 writes PATH.part and renames it over PATH (the previous one stays until then).
-    states: {name: State} in global order (the same on every rank); scalars: step, time, dt."""
-    if comm.rank != 0:
-        return
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    part = path.with_name(path.name + ".part")
-    ensure_space(part, _state_bytes(states) + 2 * len(case["text"]))
-    try:
-        _write(part, states, scalars, case, comm, chain)
-    except OSError as exc:
-        part.unlink(missing_ok=True)
-        raise OutputError(part, write_failure(exc)) from None
-    os.replace(part, path)
-
-
-def _state_bytes(states):
+def _bytes(states):
     n = 0
     for s in states.values():
         n += sum(a.nbytes for a in s.blocks.values()) + sum(a.nbytes for a in s.bonds.values())
@@ -91,35 +88,117 @@ def _state_bytes(states):
     return n
 
 
-def _write(part, states, scalars, case, comm, chain):
-    with h5py.File(part, "w") as h5:
-        h5.attrs.update({"parrbsm_checkpoint": FORMAT, "version": __version__, "case_text": case["text"],
-                         "case_name": case["name"], "ranks": comm.size, **scalars,
-                         "sha256": state_digest(states, scalars), "chain": chain})
-        root = h5.create_group("states")
-        for name, s in states.items():
-            g = root.create_group(name)
-            for kind in ("blocks", "bonds"):
-                sub = g.create_group(kind)
-                for f, a in getattr(s, kind).items():
-                    sub[f] = a
-            vals = g.create_group("values")
-            for f, (a, how) in s.values.items():
-                vals[f] = a
-                vals[f].attrs["how"] = how
-            if s.pairs is not None:
-                p = g.create_group("pairs")
-                p["keys"], p["nslot"] = s.pairs.keys, s.pairs.nslot
-                sl = p.create_group("slots")
-                for f, a in s.pairs.slots.items():
-                    sl[f] = a
-        h5.flush()
-        os.fsync(h5.id.get_vfd_handle())
+def _write_states(group, states):
+    for name, s in states.items():
+        g = group.create_group(name)
+        for kind in ("blocks", "bonds"):
+            sub = g.create_group(kind)
+            for f, a in getattr(s, kind).items():
+                sub[f] = a
+        vals = g.create_group("values")
+        for f, (a, how) in s.values.items():
+            vals[f] = a
+            vals[f].attrs["how"] = how
+        if s.pairs is not None:
+            p = g.create_group("pairs")
+            p["keys"], p["nslot"] = s.pairs.keys, s.pairs.nslot
+            sl = p.create_group("slots")
+            for f, a in s.pairs.slots.items():
+                sl[f] = a
 
 
-def read_checkpoint(path, case):
-    """({name: State} in global order, {step, time, dt}, ranks) of a checkpoint file, checked
-    against the case it restarts."""
+def _read_states(group):
+    states = {}
+    for name, g in group.items():
+        s = State(blocks={f: a[()] for f, a in g["blocks"].items()},
+                  bonds={f: a[()] for f, a in g["bonds"].items()},
+                  values={f: (a[()], a.attrs["how"]) for f, a in g["values"].items()})
+        if "pairs" in g:
+            p = g["pairs"]
+            s.pairs = PairState(p["keys"][()], p["nslot"][()], {f: a[()] for f, a in p["slots"].items()})
+        states[name] = s
+    return states
+
+
+def _fsync(h5):
+    h5.flush()
+    os.fsync(h5.id.get_vfd_handle())
+
+
+def _agree(comm, error):
+    """Collective: raise on every rank when any rank's write failed (error: its OutputError)."""
+    failed = np.array([comm.rank if error is not None else comm.size], np.int64)
+    first = np.empty_like(failed)
+    comm.Allreduce(failed, first, op=MPI.MIN)
+    if int(first[0]) < comm.size:
+        if error is not None:
+            raise error
+        raise OutputError(f"rank {int(first[0])}'s checkpoint part", "that rank could not write it (its own "
+                          "message names the cause)")
+
+
+def write_checkpoint(path, label, ids, bond_ids, part, values, scalars, case, comm, chain=""):
+    """Collective. Every rank writes its part (ids: the blocks of its id range, bond_ids: the
+    bonds whose block a is in it, part: {name: State} of these, values left out), then rank 0
+    the master with the values ({name: {field: (array, how)}}, combined over the ranks) and
+    scalars, renamed over PATH; the previous checkpoint's parts go last."""
+    path = Path(path)
+    folder = parts_folder(path) / label
+    name = folder / f"rank-{comm.rank:04d}.h5"
+    tmp = name.with_name(name.name + ".part")
+    extra = {"ids": ids, "bond_ids": bond_ids}
+    error = None
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        ensure_space(tmp, _bytes(part) + ids.nbytes + bond_ids.nbytes)
+        with h5py.File(tmp, "w") as h5:
+            h5.attrs["parrbsm_checkpoint_part"] = FORMAT
+            h5["ids"], h5["bond_ids"] = ids, bond_ids
+            _write_states(h5.create_group("states"), part)
+            _fsync(h5)
+        os.replace(tmp, name)
+    except OutputError as exc:
+        tmp.unlink(missing_ok=True)
+        error = exc
+    except OSError as exc:
+        tmp.unlink(missing_ok=True)
+        error = OutputError(tmp, write_failure(exc))
+    _agree(comm, error)
+    digest = np.frombuffer(state_digest(part, extra).encode(), np.uint8).copy()
+    digests = np.empty((comm.size, digest.size), np.uint8) if comm.rank == 0 else None
+    comm.Gather(digest, digests, root=0)
+    error = None
+    if comm.rank == 0:
+        shell = {n: State(values=v) for n, v in values.items()}
+        hexes = [bytes(d).decode() for d in digests]
+        meta = {"parts": np.array(hexes, dtype="S64")}
+        part0 = path.with_name(path.name + ".part")
+        try:
+            ensure_space(part0, _bytes(shell) + 2 * len(case["text"]))
+            with h5py.File(part0, "w") as h5:
+                h5.attrs.update({"parrbsm_checkpoint": FORMAT, "version": __version__, "case_text": case["text"],
+                                 "case_name": case["name"], "ranks": comm.size, **scalars, "label": label,
+                                 "sha256": state_digest(shell, {**scalars, **meta}), "chain": chain})
+                h5["parts"] = meta["parts"]
+                _write_states(h5.create_group("states"), shell)
+                _fsync(h5)
+            os.replace(part0, path)
+            for old in parts_folder(path).iterdir():  # the checkpoints this one replaces
+                if old.name != label and old.is_dir():
+                    shutil.rmtree(old, ignore_errors=True)
+        except OutputError as exc:
+            part0.unlink(missing_ok=True)
+            error = exc
+        except OSError as exc:
+            part0.unlink(missing_ok=True)
+            error = OutputError(part0, write_failure(exc))
+    _agree(comm, error)
+
+
+def read_checkpoint(path, case, nblocks, nbonds):
+    """({name: State} in global order, {step, time, dt, ...}, ranks) of a checkpoint, its parts
+    joined (blocks (k, nblocks), bonds (nbonds, ...), pairs by key), checked against the case it
+    restarts and against every part's checksum."""
     path = Path(path)
     if not path.exists():
         raise CaseError("command line", "--restart", f"no checkpoint {path}")
@@ -133,27 +212,61 @@ def read_checkpoint(path, case):
             if text != case["text"]:
                 raise CaseError("command line", "--restart", f"{path} was written by a different case "
                                 f"({h5.attrs['case_name']}); restart it with the case file it ran")
-            states = {}
-            for name, g in h5["states"].items():
-                s = State(blocks={f: a[()] for f, a in g["blocks"].items()},
-                          bonds={f: a[()] for f, a in g["bonds"].items()},
-                          values={f: (a[()], a.attrs["how"]) for f, a in g["values"].items()})
-                if "pairs" in g:
-                    p = g["pairs"]
-                    s.pairs = PairState(p["keys"][()], p["nslot"][()], {f: a[()] for f, a in p["slots"].items()})
-                states[name] = s
+            shell = _read_states(h5["states"])
             scalars = {k: h5.attrs[k] for k in SCALARS if k in h5.attrs}
-            chain = h5.attrs.get("chain", "")
-            chain = chain.decode() if isinstance(chain, bytes) else str(chain)
+            chain = _text(h5.attrs.get("chain", ""))
+            label = _text(h5.attrs["label"])
             ranks = int(h5.attrs["ranks"])
-            stored = h5.attrs.get("sha256")
-            stored = stored.decode() if isinstance(stored, bytes) else stored
+            hexes = h5["parts"][()]
+            stored = _text(h5.attrs.get("sha256"))
     except (OSError, KeyError) as exc:
         raise CaseError("command line", "--restart", f"cannot read {path}: {exc}") from None
-    if stored != state_digest(states, scalars):
+    if stored != state_digest(shell, {**scalars, "parts": hexes}):
         raise CaseError("command line", "--restart", f"{path} fails its checksum: it was changed or damaged since "
                         "it was written; restart from an earlier checkpoint")
-    return states, dict(scalars, chain=chain), ranks
+    folder = parts_folder(path) / label
+    parts = []
+    for k in range(ranks):
+        name = folder / f"rank-{k:04d}.h5"
+        try:
+            with h5py.File(name, "r") as h5:
+                ids, bond_ids = h5["ids"][()], h5["bond_ids"][()]
+                part = _read_states(h5["states"])
+        except (OSError, KeyError) as exc:
+            raise CaseError("command line", "--restart", f"cannot read {name}, part {k} of {path}: {exc}") from None
+        if state_digest(part, {"ids": ids, "bond_ids": bond_ids}) != _text(hexes[k]):
+            raise CaseError("command line", "--restart", f"{name} (part {k} of {path}) fails its checksum: it was "
+                            "changed or damaged since it was written; restart from an earlier checkpoint")
+        parts.append((ids, bond_ids, part))
+    return _joined(shell, parts, nblocks, nbonds), dict(scalars, chain=chain), ranks
+
+
+def _text(x):
+    return x.decode() if isinstance(x, bytes) else str(x)
+
+
+def _joined(shell, parts, nblocks, nbonds):
+    """The parts' states in global order, with the master's values."""
+    out = {}
+    for name, s in shell.items():
+        g = State(values=s.values)
+        first = parts[0][2][name]
+        for f, a in first.blocks.items():
+            glob = np.zeros((a.shape[0], nblocks), a.dtype)
+            for ids, _, p in parts:
+                glob[:, ids] = p[name].blocks[f]
+            g.blocks[f] = glob
+        for f, a in first.bonds.items():
+            glob = np.zeros((nbonds,) + a.shape[1:], a.dtype)
+            for _, bids, p in parts:
+                glob[bids] = p[name].bonds[f]
+            g.bonds[f] = glob
+        if first.pairs is not None:
+            ps = [p[name].pairs for _, _, p in parts]  # ranges in order: the keys are sorted already
+            g.pairs = PairState(np.concatenate([p.keys for p in ps]), np.concatenate([p.nslot for p in ps]),
+                                {f: np.concatenate([p.slots[f] for p in ps]) for f in first.pairs.slots})
+        out[name] = g
+    return out
 
 
 def pairs_of(states, nblocks):

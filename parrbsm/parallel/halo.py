@@ -16,6 +16,9 @@ from ..physics.stage import Stage
 
 FORWARD_TAG, REVERSE_TAG = 11, 12
 
+# bytes and messages this rank has sent in halo exchanges (scripts/weak_scaling.py reads them)
+SENT = np.zeros(2)
+
 
 @njit(cache=True)
 def pack_columns(src, idx, buf):
@@ -52,6 +55,7 @@ class HaloForward(Stage):
                           for (r, _), (_, buf) in zip(sorted(dom.forward_recv.items()), self.recvs)]
                          + [comm.Send_init(buf, dest=r, tag=FORWARD_TAG)
                             for (r, _), (_, buf) in zip(sorted(dom.forward_send.items()), self.sends)])
+        self.sent = np.array([sum(b.nbytes for _, b in self.sends), len(self.sends)], float)
 
     def close(self):
         for r in self.requests:
@@ -74,6 +78,7 @@ class HaloForward(Stage):
                 pack_columns(v, idx, buf[:, k:])
         MPI.Prequest.Startall(self.requests)
         MPI.Request.Waitall(self.requests)
+        SENT[:] += self.sent
         for idx, buf in self.recvs:
             unpack_columns(buf[:, :k], idx, q)
             if self.with_velocity:
@@ -91,6 +96,7 @@ class HaloReverse(Stage):
                          for r, (first, n) in sorted(recv.items())]
         self.requests += [comm.Send_init(buf, dest=r, tag=tag)
                           for (r, _), (_, buf) in zip(sorted(send.items()), self.sends)]
+        self.sent = np.array([sum(b.nbytes for _, b in self.sends), len(self.sends)], float)
 
     close = HaloForward.close
 
@@ -106,3 +112,4 @@ class HaloReverse(Stage):
             pack_rows(c, slots, buf)
         MPI.Prequest.Startall(self.requests)
         MPI.Request.Waitall(self.requests)
+        SENT[:] += self.sent

@@ -90,7 +90,7 @@ def _merge(states, parts, own_ids, bond_ids):
                 at += 1
             m.pairs = PairState(keys[order], nslot[order], slots)
         merged[name] = m
-    return ids[border], merged
+    return ids[border], bids[korder], merged
 
 
 def migrate(comm, model, dom, states, dest):
@@ -114,11 +114,13 @@ def migrate(comm, model, dom, states, dest):
     send_counts[rank] = 0
     recv_counts = np.zeros(size, np.int64)
     comm.Alltoall(send_counts, recv_counts)
+    if not send_counts.any() and not recv_counts.any():  # nothing leaves or arrives: the states as they are
+        return own, dom.bond_gid, {name: State(blocks=s.blocks, bonds=s.bonds, pairs=s.pairs,
+                                               values={f: a for f, (a, _) in s.values.items()})
+                                   for name, s in states.items()}, 0
     kept = _arrays(states, nglobal, *select(rank))
     b, k, p = select(rank)
     parts, own_ids, bond_ids = [kept], [own[b]], [dom.bond_gid[k]]
-    if not send_counts.any() and not recv_counts.any():
-        return own_ids[0], _merge(states, parts, own_ids, bond_ids)[1], 0
 
     # headers: block, bond, then per stage with pairs its pair and slot counts
     width = 2 + 2 * len(names)
@@ -160,5 +162,4 @@ def migrate(comm, model, dom, states, dest):
         bond_ids.append(arrays[1])
         parts.append(arrays[2:])
         received += bufs[int(r)].size + headers[int(r)].nbytes
-    ids, merged = _merge(states, parts, own_ids, bond_ids)
-    return ids, merged, received
+    return (*_merge(states, parts, own_ids, bond_ids), received)

@@ -1,22 +1,21 @@
-"""The stages' state (physics/stage.py) in global order, and back to one rank's domain.
+"""The stages' state (physics/stage.py) on a rank, and the few collectives that move it.
 
-gather_states collects every stateful stage's State from all ranks onto every rank, in global
-order (Allgatherv of numpy buffers; per-block columns by global block id, per-bond rows by global
-bond id, pairs by key, values combined as each declares); local_states cuts the global states
-down to a (new) domain. Migration, re-balancing and checkpoints use these two and nothing else,
-so they move any stage's state without knowing what it is. The domain's own state, the
-kinematics q and v, travels as the pseudo-stage "domain".
+stage_states collects this rank's packed states (with the domain's kinematics q and v as the
+pseudo-stage "domain"); parallel/migration.py moves them point to point when blocks change rank
+and to the ranks of the blocks' id ranges before a checkpoint; combined_values reduces their
+small values over the ranks for the checkpoint's master; local_states cuts a checkpoint's global
+states down to a restart's domain. They move any stage's state without knowing what it is.
 """
 
 import numpy as np
 from mpi4py import MPI
 
-from ..physics.stage import PairState, State, slot_ranges
+from ..physics.stage import State
 
 DOMAIN = "domain"
 
-# bytes this rank has received from the others in the gathers below (the rebuilds' cost in
-# messages: scripts/bench_flow.py prints it per rebuild)
+# bytes this rank has received from the others in the gathers below (a rebuild adds them to
+# the bytes it received: scripts/bench_flow.py prints them per rebuild)
 RECEIVED = np.zeros(1)
 
 
@@ -57,45 +56,11 @@ def stage_states(dom, stages):
     return out
 
 
-def gather_states(comm, model, dom, stages):
-    """{name: State} in global order on every rank: blocks (k, nblocks), bonds (nbonds, ...),
-    pairs sorted by key, values combined over the ranks."""
-    local = stage_states(dom, stages)
-    own = dom.gid[:dom.n_own]
-    names = [(name, f) for name, s in local.items() for f in s.blocks]
-    widths = [local[name].blocks[f].shape[0] for name, f in names]
-    stacked = allgather_columns(comm, np.concatenate([local[name].blocks[f] for name, f in names]), own,
-                                model.nblocks)
-    bond_ids = allgather_flat(comm, dom.bond_gid, np.int64) if any(s.bonds for s in local.values()) else None
-    out = {}
-    at = 0
-    for name, s in local.items():
-        g = State()
-        for f in s.blocks:
-            w = widths[names.index((name, f))]
-            g.blocks[f] = stacked[at:at + w]
-            at += w
-        for f, arr in s.bonds.items():
-            tail = arr.shape[1:]
-            glob = np.zeros((model.bonds.count,) + tail, dtype=arr.dtype)
-            glob[bond_ids] = allgather_flat(comm, arr, arr.dtype).reshape((-1,) + tail)
-            g.bonds[f] = glob
-        if s.pairs is not None:
-            g.pairs = _gather_pairs(comm, s.pairs)
-        for f, (arr, how) in s.values.items():
-            g.values[f] = (_combine(comm, np.asarray(arr), how), how)
-        out[name] = g
-    return out
-
-
-def _gather_pairs(comm, pairs):
-    keys = allgather_flat(comm, pairs.keys, np.int64)
-    nslot = allgather_flat(comm, pairs.nslot, np.int64)
-    slots = {f: allgather_flat(comm, a, a.dtype) for f, a in pairs.slots.items()}
-    order = np.argsort(keys, kind="stable")
-    starts = np.concatenate([[0], np.cumsum(nslot)])[:-1]
-    src = np.repeat(starts[order], nslot[order]) + slot_ranges(nslot[order])
-    return PairState(keys[order], nslot[order], {f: a[src] for f, a in slots.items()})
+def combined_values(comm, states):
+    """{name: {field: (array, how)}}: every state's values combined over the ranks as each
+    declares (small arrays: maxima and sums reduced, rows gathered)."""
+    return {name: {f: (_combine(comm, np.asarray(a), how), how) for f, (a, how) in s.values.items()}
+            for name, s in states.items()}
 
 
 def _combine(comm, arr, how):
@@ -126,13 +91,6 @@ def local_states(glob, dom, rank):
             s.values[f] = arr
         out[name] = s
     return out
-
-
-def kept_states(states):
-    """This rank's own packed states in the form restore() takes (for a domain with the same own
-    blocks and bonds: each rank keeps its values, whatever their combination)."""
-    return {name: State(blocks=s.blocks, bonds=s.bonds, pairs=s.pairs, values={f: a for f, (a, _) in s.values.items()})
-            for name, s in states.items()}
 
 
 def restore(stages, states):

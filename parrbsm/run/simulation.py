@@ -24,8 +24,9 @@ from ..io.paths import OutputLock, check_target, companion, same_chain
 from ..io.schedule import passes_multiple
 from ..model.build import build_model
 from ..parallel.domain import Domain
+from ..parallel.migration import migrate
 from ..parallel.rebuild import ContactRebuild
-from ..parallel.state import DOMAIN, allgather_columns, gather_states, local_states, restore
+from ..parallel.state import DOMAIN, allgather_columns, combined_values, local_states, restore, stage_states
 from ..physics.stage import State
 from .checks import MISSED, StabilityCheck, characteristic_energy, missed_overlap, too_deep, too_fast
 from .dt import TimeStep
@@ -122,7 +123,7 @@ class Simulation:
     def _set_up(self, t0):
         case = self.case
         self.model = build_model(case)
-        restart = read_checkpoint(self.opts.restart, case) if self.opts.restart is not None else None
+        restart = read_checkpoint(self.opts.restart, case, self.model.nblocks, self.model.bonds.count) if self.opts.restart is not None else None
         # this run's id (its parts folder), and the chain of restarts it belongs to
         self.run_id = self.comm.bcast(uuid.uuid4().hex[:16] if self.comm.rank == 0 else None, root=0) \
             if self.comm.size > 1 else uuid.uuid4().hex[:16]
@@ -152,6 +153,7 @@ class Simulation:
         self.pipeline = Pipeline(self._stages(self.dom))
         self.start = self._restore(restart) if restart is not None else 0
         self.ckpt_path = self._checkpoint_path()
+        self.checkpoints = 0  # written by this run (their parts' labels)
         self.ckpt_every = None  # ("steps", N) or ("time", T): where t passes a multiple of T (dt may change)
         if self.opts.checkpoint_every is not None:
             kind, value = self.opts.checkpoint_every
@@ -439,19 +441,29 @@ class Simulation:
                     bar_format="{l_bar}{bar}| {n_fmt}/{total_fmt} [{elapsed}<{remaining}, {rate_fmt}] {postfix}")
 
     def save_checkpoint(self, step):
-        """Collective: the whole state between steps `step - 1` and `step` into the checkpoint."""
+        """Collective: the whole state between steps `step - 1` and `step` into the checkpoint:
+        the states move to the ranks of their blocks' id ranges (point to point, as in a
+        migration), each rank writes its part, rank 0 the master (io/checkpoint.py)."""
         if self.writer is not None:
             self.writer.flush()
         self.ctx.step, self.ctx.time = step, self.time_at(step)
-        states = gather_states(self.comm, self.model, self.dom, self._stateful())
-        write_checkpoint(self.ckpt_path, states, {"step": step, "time": self.time_at(step), "dt": self.dt,
-                                                  "dt_prev": self.dt_last, "epoch_step": self.epoch[0],
-                                                  "epoch_time": self.epoch[1],
-                                                  **self.timestep.state(),
-                                                  "frame_every": self.frame_every if self.writer else 0,
-                                                  "frame_interval": self.frame_interval if self.writer else 0.0,
-                                                  "energy_every": self.energy_every if self.writer else 0},
-                         self.case, self.comm, chain=self.chain)
+        comm, model, dom = self.comm, self.model, self.dom
+        states = stage_states(dom, self._stateful())
+        values = combined_values(comm, states)
+        bounds = (np.arange(comm.size + 1, dtype=np.int64) * model.nblocks) // comm.size  # io/frames.ranges
+        dest = np.searchsorted(bounds, dom.gid[:dom.n_own], side="right") - 1
+        ids, bond_ids, part, _ = migrate(comm, model, dom, states, dest)
+        part = {name: State(blocks=s.blocks, bonds=s.bonds, pairs=s.pairs) for name, s in part.items()}
+        self.checkpoints += 1
+        write_checkpoint(self.ckpt_path, f"{self.run_id}-{step:010d}-{self.checkpoints}", ids, bond_ids, part, values,
+                         {"step": step, "time": self.time_at(step), "dt": self.dt,
+                          "dt_prev": self.dt_last, "epoch_step": self.epoch[0],
+                          "epoch_time": self.epoch[1],
+                          **self.timestep.state(),
+                          "frame_every": self.frame_every if self.writer else 0,
+                          "frame_interval": self.frame_interval if self.writer else 0.0,
+                          "energy_every": self.energy_every if self.writer else 0},
+                         self.case, comm, chain=self.chain)
 
     # -- the end -------------------------------------------------------------------------------
 
