@@ -1,5 +1,6 @@
 """Checkpoints: the whole state of a run between two steps, for a restart on any number of ranks,
-written by every rank at once, like the output: no rank ever holds the whole state.
+written by every rank at once, like the output: no rank holds the whole state to write it (a
+restart reads every part on every rank, as its set-up builds the global model on every rank).
 
 What is in it is what the stages, the contact rebuilds and the run declare through the
 stage-state protocol (physics/stage.py). Before a checkpoint the states move (parallel/migration,
@@ -125,6 +126,15 @@ def _fsync(h5):
     os.fsync(h5.id.get_vfd_handle())
 
 
+def _fsync_folder(folder):
+    """Make the renames in folder durable before anything relies on them."""
+    fd = os.open(folder, os.O_RDONLY)
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+
+
 def _agree(comm, error):
     """Collective: raise on every rank when any rank's write failed (error: its OutputError)."""
     failed = np.array([comm.rank if error is not None else comm.size], np.int64)
@@ -157,12 +167,16 @@ def write_checkpoint(path, label, ids, bond_ids, part, values, scalars, case, co
             _write_states(h5.create_group("states"), part)
             _fsync(h5)
         os.replace(tmp, name)
+        _fsync_folder(folder)
     except OutputError as exc:
         tmp.unlink(missing_ok=True)
         error = exc
     except OSError as exc:
         tmp.unlink(missing_ok=True)
         error = OutputError(tmp, write_failure(exc))
+    except Exception as exc:  # whatever failed, every rank must learn it, or they wait for ever
+        tmp.unlink(missing_ok=True)
+        error = OutputError(tmp, f"{type(exc).__name__}: {exc}")
     _agree(comm, error)
     digest = np.frombuffer(state_digest(part, extra).encode(), np.uint8).copy()
     digests = np.empty((comm.size, digest.size), np.uint8) if comm.rank == 0 else None
@@ -183,6 +197,7 @@ def write_checkpoint(path, label, ids, bond_ids, part, values, scalars, case, co
                 _write_states(h5.create_group("states"), shell)
                 _fsync(h5)
             os.replace(part0, path)
+            _fsync_folder(path.parent)
             for old in parts_folder(path).iterdir():  # the checkpoints this one replaces
                 if old.name != label and old.is_dir():
                     shutil.rmtree(old, ignore_errors=True)
@@ -192,6 +207,9 @@ def write_checkpoint(path, label, ids, bond_ids, part, values, scalars, case, co
         except OSError as exc:
             part0.unlink(missing_ok=True)
             error = OutputError(part0, write_failure(exc))
+        except Exception as exc:
+            part0.unlink(missing_ok=True)
+            error = OutputError(part0, f"{type(exc).__name__}: {exc}")
     _agree(comm, error)
 
 

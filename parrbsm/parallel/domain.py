@@ -71,13 +71,17 @@ def bonds_of_blocks(model, blocks):
 
 
 class Domain:
-    def __init__(self, model, rank, size, owner=None, state=None, pairs=None, ids=None):
+    def __init__(self, model, rank, size, owner=None, state=None, pairs=None, ids=None, detached=None):
         """owner: block -> rank, -1 where this rank does not know (it must know its own blocks and
         the partners of their bonds and pairs; default: recursive bisection weighted by bond
         count); state: current (q, v), each (ndof, nblocks), or (ndof, len(ids)) for the sorted
         block ids `ids` (default: the reference state); pairs: contact candidate pairs (a, b) in
         global ids, a < b, sorted by key, at least every pair with an own block (default: none
-        yet: the first contact rebuild finds them)."""
+        yet: the first contact rebuild finds them); detached: bool per bond, True for the bonds
+        retired before the last rebuild. Their blocks may lie far apart, and their forces are
+        zeros (physics/fracture.retire_released), so a detached bond stays with the rank of its
+        block a, as a bond of a with itself: no ghost, no halo, and a zero added to a's force,
+        which leaves every sum as it was."""
         self.rank, self.size = rank, size
         nb = model.nblocks
         bonds = model.bonds
@@ -89,6 +93,11 @@ class Domain:
         pa, pb = pairs if pairs is not None else (np.zeros(0, np.int64), np.zeros(0, np.int64))
         near = bonds_of_blocks(model, own)  # every bond with an own block, in global order
         ba, bb = bonds.a[near], bonds.b[near]
+        if detached is not None:
+            det = detached[near]
+            mine = ~det | (owner[ba] == rank)
+            near, ba, bb, det = near[mine], ba[mine], bb[mine], det[mine]
+            bb = np.where(det, ba, bb)
         if (owner[ba] < 0).any() or (owner[bb] < 0).any() or (owner[pa] < 0).any() or (owner[pb] < 0).any():
             raise RuntimeError(f"rank {rank}: a bond or pair partner of an own block has no known owner")
         ghosts = np.unique(np.concatenate([ghosts_of(ba, bb, owner, rank), ghosts_of(pa, pb, owner, rank)]))

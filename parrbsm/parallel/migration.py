@@ -95,9 +95,10 @@ def _merge(states, parts, own_ids, bond_ids):
 
 def migrate(comm, model, dom, states, dest):
     """Move the own blocks whose new rank dest (n_own,) is another one there, with their state.
-    states: this rank's packed states ({name: State}, stage_states). Returns (the new own block
-    ids, sorted; the states of the new own blocks, bonds and pairs in the form restore() takes;
-    the bytes received)."""
+    states: this rank's packed states ({name: State}, stage_states). Collective (an Alltoall).
+    Returns (the new own block ids, sorted; the ids of the bonds they own (block a), sorted; the
+    states of the new own blocks, bonds and pairs in the form restore() takes; the bytes
+    received)."""
     rank, size = comm.rank, comm.size
     n_own = dom.n_own
     own = dom.gid[:n_own]

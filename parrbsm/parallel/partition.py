@@ -101,6 +101,7 @@ def bisection_regions(comm, centroid, weight, parts, bins=256):
         a1 = np.where(np.isfinite(a1), a1, 0.0)
         share = np.array([(c // 2) / c for _, c in todo])   # the left part's share of the weight
         t = np.where(pts, centroid[np.arange(len(centroid)), axis[np.maximum(at, 0)]], 0.0)
+        extent = a1 - a0
         span0, span1 = a0.copy(), a1.copy()
         for _ in range(2):   # a coarse histogram, then a fine one inside the bin that holds the cut
             h = np.zeros((G, bins + 2), np.int64)  # below, bins, at or above the window's end
@@ -116,6 +117,12 @@ def bisection_regions(comm, centroid, weight, parts, bins=256):
             edge0 = span0 + (k - 1) * width / bins
             span0, span1 = edge0, edge0 + width / bins
         cuts = span1   # the cut: the end of the fine bin where the running weight reached the share
+        # a group with no points, or all on one line across the axis, cannot be split: cut at its
+        # points (or its box), never outside the parent box, so the regions still tile the plane
+        flat = ~(extent > 0) | ~np.isfinite(extent) | ~np.isfinite(cuts)
+        cuts = np.where(flat, a0, cuts)
+        parent = regions[[f for f, _ in todo]]
+        cuts = np.clip(cuts, parent[g, axis], parent[g, 2 + axis])
         nxt = []
         for i, (first, count) in enumerate(todo):
             left = count // 2

@@ -25,10 +25,11 @@ from dataclasses import dataclass
 import numpy as np
 from mpi4py import MPI
 
+from ..errors import InstabilityError
 from ..physics.contact.broadphase import bond_graph, contact_pairs, corner_pairs, max_drift, max_step
 from ..physics.stage import State
 from ..physics.timestep import contact_omega2, polygons_of
-from .domain import Domain
+from .domain import Domain, bonds_of_blocks
 from .migration import migrate
 from .partition import bisection_regions, box_distance, point_box_distance, region_of
 from .state import DOMAIN, RECEIVED, allgather_flat, restore, stage_states
@@ -79,10 +80,14 @@ class ContactRebuild:
         self._bonded = (None, None)  # (bonded keys, bond graph) of the bonds that hold
         self.qref = None      # (3, n_own) positions of own blocks at the last broad phase
         self.radius = None    # (n_own,) their bounding radii
+        self.bond_gid = None  # the domain's own bonds
         self.near = None      # (ids, q, own rows, lo, hi): the last broad phase's neighbourhood and pairs
 
     def pack(self):
-        return State(blocks={"qref": self.qref}, values={"count": (np.array([self.count], np.int64), "max")})
+        """The drift's reference positions, the count, and which own bonds still hold (a restart
+        needs the bonds retired before it: domain())."""
+        return State(blocks={"qref": self.qref}, bonds={"holds": self.holds[self.bond_gid]},
+                     values={"count": (np.array([self.count], np.int64), "max")})
 
     def unpack(self, state):
         self.qref = state.blocks["qref"].copy()
@@ -106,43 +111,46 @@ class ContactRebuild:
 
     # -- set-up ----------------------------------------------------------------------------------
 
-    def start(self, q, v, pairs_from=None):
+    def start(self, q, v, pairs_from=None, holds=None):
         """The first domain, from the model-wide kinematics q, v of the set-up (the reference
-        state, or a checkpoint's, with its pairs (lo, hi), which must go on): regions by
-        bisection, then the same neighbourhood and broad phase as every rebuild."""
+        state, or a checkpoint's, with its pairs (lo, hi), which must go on, and which bonds
+        held at its last rebuild): regions by bisection, then the same neighbourhood and broad
+        phase as every rebuild."""
         comm, n = self.comm, self.model.nblocks
+        if holds is not None:
+            self.holds = np.asarray(holds, bool).copy()
         if comm.size > 1:
             lo, hi = (comm.rank * n) // comm.size, ((comm.rank + 1) * n) // comm.size  # a fixed share of ids
             self.regions = bisection_regions(comm, q[:2, lo:hi].T, self.weight[lo:hi], comm.size)
             own = np.flatnonzero(region_of(np.ascontiguousarray(q[:2].T), self.regions) == comm.rank)
         else:
             own = np.arange(n)
-        return self.domain(own, q[:, own], v[:, own], pairs_from)
+        return self.domain(own, q[:, own], v[:, own], pairs_from, detached=~self.holds)
 
     # -- the pieces of a rebuild ---------------------------------------------------------------------
 
-    def neighbours(self):
-        """Ranks whose regions come within reach of this rank's (reach: a block of the largest
-        radius on either side, within twice the margin: the drift since the pairs were found)."""
+    def neighbours(self, slack):
+        """Ranks whose regions come within two of the largest radii and `slack` of this rank's."""
         if self.comm.size == 1:
             return np.zeros(0, np.int64)
         d = box_distance(self.regions[self.comm.rank], self.regions)
         d[self.comm.rank] = np.inf
-        return np.flatnonzero(d <= 2.0 * self.rmax + 2.0 * self.model.contact_margin)
+        return np.flatnonzero(d <= 2.0 * self.rmax + slack)
 
-    def neighbourhood(self, own, q, v):
+    def neighbourhood(self, own, q, v, slack):
         """Own blocks and the neighbours' blocks near this rank's region: sorted ids, their owners,
-        q and v. A block goes to a neighbour whose region its circle comes within rmax plus twice
-        the margin of, so both blocks of any pair that can touch, and of every bond, reach the
-        ranks that own either."""
+        q and v. A block goes to a neighbour whose region its circle comes within rmax + slack
+        of. Two blocks closer than r_i + r_j + slack therefore reach the ranks that own either:
+        with slack = margin (and a little) every pair the broad phase can find, and every bond
+        that holds (its blocks touch, open by less than the margin; domain() checks it)."""
         comm, rank = self.comm, self.comm.rank
         ndof = q.shape[0]
-        nbrs = self.neighbours()
+        nbrs = self.neighbours(slack)
         if not nbrs.size:
             return own, np.full(own.size, rank, np.int64), q, v
         cen = np.ascontiguousarray(q[:2].T)
         rad = self.model.radius[own]
-        reach = self.rmax + 2.0 * self.model.contact_margin
+        reach = self.rmax + slack
         out = {}
         for s in nbrs:
             sel = np.flatnonzero(point_box_distance(cen, self.regions[s]) <= rad + reach)
@@ -168,7 +176,8 @@ class ContactRebuild:
 
     def retire(self, dom, stages):
         """Collective: the bonds that stopped holding since the last rebuild, known to all ranks
-        (their ids only)."""
+        (their ids only). Returns the bonds retired before it (domain(): detached)."""
+        before = ~self.holds
         gone = [dom.bond_gid[~st.holding() & self.holds[dom.bond_gid]] for st in stages if hasattr(st, "holding")]
         gone = np.concatenate(gone) if gone else np.zeros(0, np.int64)
         if self.comm.size > 1:
@@ -176,6 +185,7 @@ class ContactRebuild:
         if gone.size:
             self.holds[gone] = False
             self._bonded = (None, None)
+        return before
 
     def bonded(self):
         """Sorted keys and graph of the bonds that hold (computed again only when bonds retired)."""
@@ -194,11 +204,14 @@ class ContactRebuild:
         if size == 1:
             return np.zeros(own.size, np.int64)
         dest = region_of(cen, self.regions)
-        tally = np.zeros(size + 1, np.int64)
-        tally[:size] = np.bincount(dest, weights=self.weight[own], minlength=size)
+        tally = np.zeros(size + 2, np.int64)
+        tally[:size] = np.bincount(np.maximum(dest, 0), weights=self.weight[own], minlength=size)
         tally[size] = int((dest != comm.rank).sum())
+        tally[size + 1] = int((dest < 0).sum())  # a centroid in no region: not a finite number
         total = np.empty_like(tally)
         comm.Allreduce(tally, total, op=MPI.SUM)
+        if total[size + 1]:
+            raise InstabilityError(f"{int(total[size + 1])} block centroids are not finite at a contact rebuild")
         load = total[:size]
         if load.max() > (1.0 + self.imbalance) * load.mean():
             self.rebalances += 1
@@ -208,12 +221,16 @@ class ContactRebuild:
         self.migrations += int(total[size])
         return dest
 
-    def domain(self, own, q, v, pairs_from=None):
-        """The domain of the own blocks `own` (sorted ids) at kinematics q, v (their columns):
-        the neighbourhood, then the broad phase over it (or the given pairs (lo, hi), e.g. a
-        checkpoint's, cut down to the pairs of own blocks)."""
-        model, rank = self.model, self.comm.rank
-        ids, owners, qn, vn = self.neighbourhood(own, q, v)
+    def domain(self, own, q, v, pairs_from=None, detached=None):
+        """Collective: the domain of the own blocks `own` (sorted ids) at kinematics q, v (their
+        columns): the neighbourhood, then the broad phase over it, or the given pairs (lo, hi), a
+        checkpoint's, cut down to the pairs of own blocks. Those were found up to a margin/2 of
+        drift and a step before the checkpoint, margin/2 at most, and the regions are new: their
+        neighbourhood reaches 3.5 margins. detached: bonds retired before the last rebuild
+        (domain.Domain)."""
+        model, rank, margin = self.model, self.comm.rank, self.model.contact_margin
+        slack = (3.5 if pairs_from is not None else 1.0) * margin + 1e-9 * model.size
+        ids, owners, qn, vn = self.neighbourhood(own, q, v, slack)
         is_own = owners == rank
         owner = np.full(model.nblocks, -1, np.int64)
         owner[ids] = owners
@@ -221,17 +238,35 @@ class ContactRebuild:
         if pairs_from is None:
             keys, graph = self.bonded()
             voff, vrel, _ = polygons_of(model, ids)
-            lo, hi = contact_pairs(qn, model.radius[ids], vrel, voff, self.active[ids], model.contact_margin, keys,
+            lo, hi = contact_pairs(qn, model.radius[ids], vrel, voff, self.active[ids], margin, keys,
                                    graph, self.corner_keys, ids=ids, own=is_own, nglobal=model.nblocks)
         else:
             lo, hi = (np.asarray(x, np.int64) for x in pairs_from)
             mine = (owner[lo] == rank) | (owner[hi] == rank)
             lo, hi = lo[mine], hi[mine]
         self.time_broad += time.perf_counter() - t0
+        self._known(owner, own, lo, hi, detached)
         self.near = (ids, qn, np.flatnonzero(is_own), lo, hi)
-        dom = Domain(model, rank, self.comm.size, owner=owner, state=(qn, vn), ids=ids, pairs=(lo, hi))
+        dom = Domain(model, rank, self.comm.size, owner=owner, state=(qn, vn), ids=ids, pairs=(lo, hi),
+                     detached=detached)
         self.follow(dom)
         return dom
+
+    def _known(self, owner, own, lo, hi, detached):
+        """Collective: stop every rank together where a rank lacks the partner of one of its
+        pairs or holding bonds (a bond opened wider than the margin)."""
+        bonds = self.model.bonds
+        near = bonds_of_blocks(self.model, own)
+        if detached is not None:
+            near = near[~detached[near]]
+        missing = int((owner[bonds.a[near]] < 0).sum() + (owner[bonds.b[near]] < 0).sum()
+                      + (owner[lo] < 0).sum() + (owner[hi] < 0).sum())
+        if self.comm.size > 1:
+            missing = self.comm.allreduce(missing, op=MPI.SUM)
+        if missing:
+            raise InstabilityError(f"{missing} bond or pair partners lie farther from their blocks than the "
+                                   "contact margin at a rebuild: a bond opened that wide, or blocks jumped; "
+                                   "a larger [contact] margin or a smaller dt")
 
     def contact_omega2(self):
         """Collective: the contacts' omega_max^2 bound of the last broad phase's pairs (run/dt.py),
@@ -244,19 +279,20 @@ class ContactRebuild:
         """Reference positions for the drift: the domain's own blocks as they are now."""
         self.qref = dom.q[:, :dom.n_own].copy()
         self.radius = np.ascontiguousarray(self.model.radius[dom.gid])
+        self.bond_gid = dom.bond_gid
 
     def rebuild(self, dom, stages, build):
         """Retire, migrate, find the pairs, build the new domain and stages (build(dom) gives the
         stage list) and restore their state; returns (dom, stages)."""
         t0 = time.perf_counter()
         received0 = RECEIVED[0]
-        self.retire(dom, stages)
+        detached = self.retire(dom, stages)
         own = dom.gid[:dom.n_own]
         dest = self.destinations(own, np.ascontiguousarray(dom.q[:2, :dom.n_own].T))
         ids, _, states, nbytes = migrate(self.comm, self.model, dom, stage_states(dom, stages), dest)
         self.received += nbytes
         kin = states[DOMAIN].blocks
-        new = self.domain(ids, kin["q"], kin["v"])
+        new = self.domain(ids, kin["q"], kin["v"], detached=detached)
         if any(len(a) != new.bonds_local for s in states.values() for a in s.bonds.values()):
             raise RuntimeError(f"rank {self.comm.rank}: the bonds that arrived are not those the new domain owns")
         new_stages = build(new)

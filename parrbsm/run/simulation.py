@@ -206,7 +206,8 @@ class Simulation:
         q, v = states[DOMAIN].blocks["q"], states[DOMAIN].blocks["v"]
         if self.rebuild is None:
             return Domain(model, comm.rank, comm.size, state=(q, v))
-        return self.rebuild.start(q, v, pairs_from=pairs_of(states, model.nblocks))
+        holds = states[self.rebuild.name].bonds.get("holds") if self.rebuild.name in states else None
+        return self.rebuild.start(q, v, pairs_from=pairs_of(states, model.nblocks), holds=holds)
 
     def _contact_omega2(self):
         """The contacts' omega_max^2 bound for the pairs of the last broad phase (0 without)."""
