@@ -60,9 +60,12 @@ def _decode(buf, layout):
     return out
 
 
-def _merge(states, parts, own_ids, bond_ids):
+def _merge(states, parts, own_ids, bond_ids, kept_pairs=None):
     """The states made of the kept part and the arrived ones (each a list in _arrays' order),
-    sorted as a domain wants them: blocks and bonds by global id, pairs by key."""
+    sorted as a domain wants them: blocks and bonds by global id, pairs by key. With kept_pairs
+    (the rank's own PairStates before the move, by stage), a stage's pairs are a list: those,
+    whole (a superset: unpack takes its pairs by key), then each arrived part's; nothing is
+    sorted or copied slot by slot."""
     ids = np.concatenate(own_ids)
     border = np.argsort(ids, kind="stable")
     bids = np.concatenate(bond_ids)
@@ -77,7 +80,12 @@ def _merge(states, parts, own_ids, bond_ids):
         for f in s.bonds:
             m.bonds[f] = np.concatenate([p[at] for p in parts])[korder]
             at += 1
-        if s.pairs is not None:
+        if s.pairs is not None and kept_pairs is not None:
+            n = 2 + len(s.pairs.slots)
+            m.pairs = [kept_pairs[name]] + [PairState(p[at], p[at + 1], dict(zip(s.pairs.slots, p[at + 2:at + n])))
+                                            for p in parts[1:]]
+            at += n
+        elif s.pairs is not None:
             keys = np.concatenate([p[at] for p in parts])
             nslot = np.concatenate([p[at + 1] for p in parts])
             at += 2
@@ -93,12 +101,13 @@ def _merge(states, parts, own_ids, bond_ids):
     return ids[border], bids[korder], merged
 
 
-def migrate(comm, model, dom, states, dest):
+def migrate(comm, model, dom, states, dest, merge_pairs=True):
     """Move the own blocks whose new rank dest (n_own,) is another one there, with their state.
     states: this rank's packed states ({name: State}, stage_states). Collective (an Alltoall).
     Returns (the new own block ids, sorted; the ids of the bonds they own (block a), sorted; the
     states of the new own blocks, bonds and pairs in the form restore() takes; the bytes
-    received)."""
+    received). merge_pairs=False leaves each stage's pairs a list (kept, then arrived; _merge),
+    which is all a domain's stages need and spares copying every slot at every migration."""
     rank, size = comm.rank, comm.size
     n_own = dom.n_own
     own = dom.gid[:n_own]
@@ -119,8 +128,10 @@ def migrate(comm, model, dom, states, dest):
         return own, dom.bond_gid, {name: State(blocks=s.blocks, bonds=s.bonds, pairs=s.pairs,
                                                values={f: a for f, (a, _) in s.values.items()})
                                    for name, s in states.items()}, 0
-    kept = _arrays(states, nglobal, *select(rank))
     b, k, p = select(rank)
+    if not merge_pairs:  # the kept pairs go whole: select none of them here
+        p = {name: np.zeros(0, np.int64) for name in names}
+    kept = _arrays(states, nglobal, b, k, p)
     parts, own_ids, bond_ids = [kept], [own[b]], [dom.bond_gid[k]]
 
     # headers: block, bond, then per stage with pairs its pair and slot counts
@@ -163,4 +174,5 @@ def migrate(comm, model, dom, states, dest):
         bond_ids.append(arrays[1])
         parts.append(arrays[2:])
         received += bufs[int(r)].size + headers[int(r)].nbytes
-    return (*_merge(states, parts, own_ids, bond_ids), received)
+    kept_pairs = None if merge_pairs else {name: states[name].pairs for name in names}
+    return (*_merge(states, parts, own_ids, bond_ids, kept_pairs), received)

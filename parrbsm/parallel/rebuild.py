@@ -289,7 +289,7 @@ class ContactRebuild:
         detached = self.retire(dom, stages)
         own = dom.gid[:dom.n_own]
         dest = self.destinations(own, np.ascontiguousarray(dom.q[:2, :dom.n_own].T))
-        ids, _, states, nbytes = migrate(self.comm, self.model, dom, stage_states(dom, stages), dest)
+        ids, _, states, nbytes = migrate(self.comm, self.model, dom, stage_states(dom, stages), dest, merge_pairs=False)
         self.received += nbytes
         kin = states[DOMAIN].blocks
         new = self.domain(ids, kin["q"], kin["v"], detached=detached)

@@ -11,6 +11,8 @@ parallel layer knows:
     blocks  {name: (k, n_own) float array}   a column per own block (domain order: dom.gid[:n_own])
     bonds   {name: (n_bonds, ...) array}     a row per bond this rank owns (order: dom.bond_gid)
     pairs   PairState or None                 interaction pairs by global key, with per-slot arrays
+                                              (unpack may get a list of disjoint PairStates: those
+                                              kept on the rank and those that arrived with blocks)
     values  {name: (array, how)}              the rest, with how the ranks' values combine:
               "same"  identical on every rank (any rank's is the value)
               "max"   the largest over the ranks

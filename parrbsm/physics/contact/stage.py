@@ -355,19 +355,21 @@ class ContactStage(Stage):
         return State(pairs=pairs)
 
     def unpack(self, state):
-        """Histories of the pairs found in the state (pairs it lacks start untouched)."""
-        hist = state.pairs
-        if hist is None or not hist.keys.size or not self.keys.size:
-            return
-        pos = np.minimum(np.searchsorted(hist.keys, self.keys), hist.keys.size - 1)
-        same = np.flatnonzero(hist.keys[pos] == self.keys)
-        if not same.size:
-            return
-        h = hist.slots
-        copy_histories(same, hist.starts[pos[same]], self.nslot, self.pslot, self.pa, self.pb, self.voff,
-                       h["edge"], h["anchor"], h["normal_force"], h["shear_force"], h["depth"], h["shear_gap"],
-                       h["tangential_force"], h["stored_energy"], self.hedge, self.hanchor, self.hforce,
-                       self.hshear, self.hdn, self.hds, self.htan, self.henergy)
+        """Histories of the pairs found in the state (pairs it lacks start untouched); its pairs
+        may come as a list of PairStates (kept here, arrived from other ranks), disjoint."""
+        parts = state.pairs if isinstance(state.pairs, list) else [state.pairs]
+        for hist in parts:
+            if hist is None or not hist.keys.size or not self.keys.size:
+                continue
+            pos = np.minimum(np.searchsorted(hist.keys, self.keys), hist.keys.size - 1)
+            same = np.flatnonzero(hist.keys[pos] == self.keys)
+            if not same.size:
+                continue
+            h = hist.slots
+            copy_histories(same, hist.starts[pos[same]], self.nslot, self.pslot, self.pa, self.pb, self.voff,
+                           h["edge"], h["anchor"], h["normal_force"], h["shear_force"], h["depth"], h["shear_gap"],
+                           h["tangential_force"], h["stored_energy"], self.hedge, self.hanchor, self.hforce,
+                           self.hshear, self.hdn, self.hds, self.htan, self.henergy)
 
     def snapshot(self):
         """Active contacts of own pairs: (blocks gid (n, 2), point, outward normal on the vertex's
