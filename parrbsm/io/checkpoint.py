@@ -147,6 +147,19 @@ def _agree(comm, error):
                           "message names the cause)")
 
 
+def _attempt(tmp, write):
+    """Run write() (which writes tmp and renames it); on any failure remove tmp and return the
+    failure as an OutputError (every rank must learn it, or the others wait for ever), else None."""
+    try:
+        write()
+    except Exception as exc:
+        tmp.unlink(missing_ok=True)
+        if isinstance(exc, OutputError):
+            return exc
+        return OutputError(tmp, write_failure(exc) if isinstance(exc, OSError) else f"{type(exc).__name__}: {exc}")
+    return None
+
+
 def write_checkpoint(path, label, ids, bond_ids, part, values, scalars, case, comm, chain=""):
     """Collective. Every rank writes its part (ids: the blocks of its id range, bond_ids: the
     bonds whose block a is in it, part: {name: State} of these, values left out), then rank 0
@@ -156,9 +169,8 @@ def write_checkpoint(path, label, ids, bond_ids, part, values, scalars, case, co
     folder = parts_folder(path) / label
     name = folder / f"rank-{comm.rank:04d}.h5"
     tmp = name.with_name(name.name + ".part")
-    extra = {"ids": ids, "bond_ids": bond_ids}
-    error = None
-    try:
+
+    def write_part():
         folder.mkdir(parents=True, exist_ok=True)
         ensure_space(tmp, _bytes(part) + ids.nbytes + bond_ids.nbytes)
         with h5py.File(tmp, "w") as h5:
@@ -168,49 +180,31 @@ def write_checkpoint(path, label, ids, bond_ids, part, values, scalars, case, co
             _fsync(h5)
         os.replace(tmp, name)
         _fsync_folder(folder)
-    except OutputError as exc:
-        tmp.unlink(missing_ok=True)
-        error = exc
-    except OSError as exc:
-        tmp.unlink(missing_ok=True)
-        error = OutputError(tmp, write_failure(exc))
-    except Exception as exc:  # whatever failed, every rank must learn it, or they wait for ever
-        tmp.unlink(missing_ok=True)
-        error = OutputError(tmp, f"{type(exc).__name__}: {exc}")
-    _agree(comm, error)
-    digest = np.frombuffer(state_digest(part, extra).encode(), np.uint8).copy()
+
+    _agree(comm, _attempt(tmp, write_part))
+    digest = np.frombuffer(state_digest(part, {"ids": ids, "bond_ids": bond_ids}).encode(), np.uint8).copy()
     digests = np.empty((comm.size, digest.size), np.uint8) if comm.rank == 0 else None
     comm.Gather(digest, digests, root=0)
-    error = None
-    if comm.rank == 0:
+    master = path.with_name(path.name + ".part")
+
+    def write_master():
         shell = {n: State(values=v) for n, v in values.items()}
-        hexes = [bytes(d).decode() for d in digests]
-        meta = {"parts": np.array(hexes, dtype="S64")}
-        part0 = path.with_name(path.name + ".part")
-        try:
-            ensure_space(part0, _bytes(shell) + 2 * len(case["text"]))
-            with h5py.File(part0, "w") as h5:
-                h5.attrs.update({"parrbsm_checkpoint": FORMAT, "version": __version__, "case_text": case["text"],
-                                 "case_name": case["name"], "ranks": comm.size, **scalars, "label": label,
-                                 "sha256": state_digest(shell, {**scalars, **meta}), "chain": chain})
-                h5["parts"] = meta["parts"]
-                _write_states(h5.create_group("states"), shell)
-                _fsync(h5)
-            os.replace(part0, path)
-            _fsync_folder(path.parent)
-            for old in parts_folder(path).iterdir():  # the checkpoints this one replaces
-                if old.name != label and old.is_dir():
-                    shutil.rmtree(old, ignore_errors=True)
-        except OutputError as exc:
-            part0.unlink(missing_ok=True)
-            error = exc
-        except OSError as exc:
-            part0.unlink(missing_ok=True)
-            error = OutputError(part0, write_failure(exc))
-        except Exception as exc:
-            part0.unlink(missing_ok=True)
-            error = OutputError(part0, f"{type(exc).__name__}: {exc}")
-    _agree(comm, error)
+        hexes = np.array([bytes(d).decode() for d in digests], dtype="S64")
+        ensure_space(master, _bytes(shell) + 2 * len(case["text"]))
+        with h5py.File(master, "w") as h5:
+            h5.attrs.update({"parrbsm_checkpoint": FORMAT, "version": __version__, "case_text": case["text"],
+                             "case_name": case["name"], "ranks": comm.size, **scalars, "label": label,
+                             "sha256": state_digest(shell, {**scalars, "parts": hexes}), "chain": chain})
+            h5["parts"] = hexes
+            _write_states(h5.create_group("states"), shell)
+            _fsync(h5)
+        os.replace(master, path)
+        _fsync_folder(path.parent)
+        for old in parts_folder(path).iterdir():  # the checkpoints this one replaces
+            if old.name != label and old.is_dir():
+                shutil.rmtree(old, ignore_errors=True)
+
+    _agree(comm, _attempt(master, write_master) if comm.rank == 0 else None)
 
 
 def read_checkpoint(path, case, nblocks, nbonds):

@@ -81,7 +81,7 @@ class ContactRebuild:
         self.qref = None      # (3, n_own) positions of own blocks at the last broad phase
         self.radius = None    # (n_own,) their bounding radii
         self.bond_gid = None  # the domain's own bonds
-        self.near = None      # (ids, q, own rows, lo, hi): the last broad phase's neighbourhood and pairs
+        self.near = None      # (ids, q, own rows, lo, hi, polygons) of the last broad phase
 
     def pack(self):
         """The drift's reference positions, the count, and which own bonds still hold (a restart
@@ -234,10 +234,11 @@ class ContactRebuild:
         is_own = owners == rank
         owner = np.full(model.nblocks, -1, np.int64)
         owner[ids] = owners
+        polygons = polygons_of(model, ids)  # for the broad phase and the contact bound
         t0 = time.perf_counter()
         if pairs_from is None:
             keys, graph = self.bonded()
-            voff, vrel, _ = polygons_of(model, ids)
+            voff, vrel, _ = polygons
             lo, hi = contact_pairs(qn, model.radius[ids], vrel, voff, self.active[ids], margin, keys,
                                    graph, self.corner_keys, ids=ids, own=is_own, nglobal=model.nblocks)
         else:
@@ -246,7 +247,7 @@ class ContactRebuild:
             lo, hi = lo[mine], hi[mine]
         self.time_broad += time.perf_counter() - t0
         self._known(owner, own, lo, hi, detached)
-        self.near = (ids, qn, np.flatnonzero(is_own), lo, hi)
+        self.near = (ids, qn, np.flatnonzero(is_own), lo, hi, polygons)
         dom = Domain(model, rank, self.comm.size, owner=owner, state=(qn, vn), ids=ids, pairs=(lo, hi),
                      detached=detached)
         self.follow(dom)
@@ -271,8 +272,8 @@ class ContactRebuild:
     def contact_omega2(self):
         """Collective: the contacts' omega_max^2 bound of the last broad phase's pairs (run/dt.py),
         the largest own row over the ranks."""
-        ids, q, rows, lo, hi = self.near
-        w2 = contact_omega2(self.model, q, lo, hi, ids=ids, rows=rows)
+        ids, q, rows, lo, hi, polygons = self.near
+        w2 = contact_omega2(self.model, q, lo, hi, ids=ids, rows=rows, polygons=polygons)
         return self.comm.allreduce(w2, op=MPI.MAX) if self.comm.size > 1 else w2
 
     def follow(self, dom):

@@ -162,13 +162,13 @@ def polygons_of(model, ids):
     return voff, np.ascontiguousarray(model.relative_vertices[take]).reshape(-1, 2), model.edge_length[take].copy()
 
 
-def contact_omega2(model, q, lo, hi, ids=None, rows=None):
+def contact_omega2(model, q, lo, hi, ids=None, rows=None, polygons=None):
     """Bound on omega_max^2 from the contacts candidate pairs (lo, hi) (global ids) can form
     before the next rebuild, at positions q (contact_gershgorin_rows; 0 without pairs): of all
     blocks, or of the blocks `ids` (sorted) of a rank's neighbourhood, whose own blocks `rows`
     (indices into ids) it bounds; each rank holds every pair of its own blocks, in key order, so
     each own row is the sum the global list would give, and the maximum over the ranks is the
-    global bound, bitwise."""
+    global bound, bitwise. polygons: polygons_of(model, ids), where the caller has them."""
     from .contact.geometry import place_vertices
     from .contact.parameters import pair_springs
     if model.contacts is None or len(lo) == 0 or (rows is not None and len(rows) == 0):
@@ -176,7 +176,7 @@ def contact_omega2(model, q, lo, hi, ids=None, rows=None):
     tab = model.contacts
     q = np.ascontiguousarray(q, dtype=float)
     ids = np.arange(model.nblocks) if ids is None else ids
-    voff, vrel, elen = polygons_of(model, ids)
+    voff, vrel, elen = polygons_of(model, ids) if polygons is None else polygons
     vcur, tcur = np.empty_like(vrel), np.empty_like(vrel)
     place_vertices(q, vrel, voff, elen, vcur, tcur, len(ids))
     free, mass = model.free[:, ids], model.mass[:, ids]
