@@ -119,9 +119,18 @@ def voronoi_blocks(origin, size, blocks, seed=0, relax=0, domain=None, sites=Fal
     rectangle (origin, size) or of the convex polygon `domain` (CCW corners; generators drawn
     uniformly in its bounding box and kept inside). `relax` Lloyd iterations move each generator
     to its cell's centroid (more uniform cells). sites: also return the generators (n, 2), one per
-    cell, whose offsets are normal to the shared edges."""
+    cell, whose offsets are normal to the shared edges. A tessellation of more than one tile of
+    voronoi_tiles.PER_TILE cells is made in tiles (voronoi_tiles.py): any region of it can be
+    made alone, bit for bit as here."""
     from .polygons import polygon_properties
+    from .voronoi_tiles import tile_layout, tiled_voronoi
 
+    rect = domain is None
+    layout = tile_layout(rectangle(origin, size) if rect else domain, blocks)
+    if layout.count > 1:  # a large tessellation: in tiles, any of which can be made alone
+        vertices, offsets, pts, _ = tiled_voronoi(rectangle(origin, size) if rect else domain, blocks, seed, relax,
+                                                  rectangle=rect, layout=layout)
+        return (vertices, offsets, pts) if sites else (vertices, offsets)
     rng = np.random.default_rng(seed)
     if domain is None:
         domain = rectangle(origin, size)
