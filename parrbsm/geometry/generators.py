@@ -9,19 +9,21 @@ import numpy as np
 from scipy.spatial import Voronoi
 
 
-def grid_blocks(origin, size, cells):
-    """nx x ny rectangles filling [x0, x0 + W] x [y0, y0 + H]; block id = j * nx + i."""
+def grid_blocks(origin, size, cells, rows=None):
+    """nx x ny rectangles filling [x0, x0 + W] x [y0, y0 + H]; block id = j * nx + i. rows: only
+    the rows j0 .. j1 - 1 (blocks j0 nx .. j1 nx - 1), the same bits as in the whole grid."""
     nx, ny = cells
+    j0, j1 = (0, ny) if rows is None else rows
     xs = origin[0] + np.linspace(0.0, size[0], nx + 1)
     ys = origin[1] + np.linspace(0.0, size[1], ny + 1)
     X, Y = np.meshgrid(xs, ys)  # (ny+1, nx+1)
-    i, j = np.meshgrid(np.arange(nx), np.arange(ny))
+    i, j = np.meshgrid(np.arange(nx), np.arange(j0, j1))
     i, j = i.ravel(), j.ravel()
     corners = [(j, i), (j, i + 1), (j + 1, i + 1), (j + 1, i)]
     vx = np.stack([X[a, b] for a, b in corners], axis=1)
     vy = np.stack([Y[a, b] for a, b in corners], axis=1)
     vertices = np.stack([vx.ravel(), vy.ravel()], axis=1)
-    offsets = np.arange(0, 4 * nx * ny + 1, 4, dtype=np.int64)
+    offsets = np.arange(0, 4 * nx * (j1 - j0) + 1, 4, dtype=np.int64)
     return vertices, offsets
 
 

@@ -129,11 +129,26 @@ def tile_layout(domain, blocks, per_tile=PER_TILE):
                       offsets=np.concatenate([[0], np.cumsum(counts)]).astype(np.int64))
 
 
+def beyond_side(points, domain):
+    """Signed distance of each point beyond the side of the convex CCW polygon whose sector (seen
+    from the mean of its corners) holds it: > 0 exactly where the point lies outside (in the
+    sector's triangle otherwise). O(log sides) a point: a disc has hundreds of sides."""
+    c = domain.mean(axis=0)
+    ang = np.arctan2(domain[:, 1] - c[1], domain[:, 0] - c[0])
+    first = int(np.argmin(ang))
+    order = np.roll(np.arange(len(domain)), -first)  # corners by increasing angle from -pi
+    a = ang[order]
+    pa = np.arctan2(points[:, 1] - c[1], points[:, 0] - c[0])
+    k = order[(np.searchsorted(a, pa, side="right") - 1) % len(domain)]  # the sector's first corner
+    p0, p1 = domain[k], domain[(k + 1) % len(domain)]
+    e = p1 - p0
+    L = np.hypot(e[:, 0], e[:, 1])
+    return ((points[:, 0] - p0[:, 0]) * e[:, 1] - (points[:, 1] - p0[:, 1]) * e[:, 0]) / L
+
+
 def _inside(points, domain):
-    nxt = np.roll(domain, -1, axis=0)
-    cross = ((nxt[:, 0] - domain[:, 0])[None, :] * (points[:, 1, None] - domain[None, :, 1])
-             - (nxt[:, 1] - domain[:, 1])[None, :] * (points[:, 0, None] - domain[None, :, 0]))
-    return (cross > 0.0).all(axis=1)
+    """Whether each point lies strictly inside the convex CCW polygon."""
+    return beyond_side(points, domain) < 0.0
 
 
 def tile_generators(layout, t, seed, domain, rectangle):
@@ -164,18 +179,26 @@ def _mirrors(points, keys, domain, band):
     length = np.hypot(edge[:, 0], edge[:, 1])
     normal = np.stack([edge[:, 1], -edge[:, 0]], axis=1) / length[:, None]
     mp, mk = [], []
+    tree = None
     for k in range(ns):
         if normal[k, 0] == 0.0 or normal[k, 1] == 0.0:  # axis-aligned: the mirror exactly
             ax = 0 if normal[k, 1] == 0.0 else 1
             dist = np.abs(points[:, ax] - domain[k, ax])
-            near = dist < band
+            near = np.flatnonzero(dist < band)
             m = points[near].copy()
             m[:, ax] = 2.0 * domain[k, ax] - m[:, ax]
-        else:
-            dist = (domain[k] - points) @ normal[k]
-            s = np.clip(((points - domain[k]) @ edge[k]) / length[k] ** 2, 0.0, 1.0)
-            near = np.hypot(*(domain[k] + s[:, None] * edge[k] - points).T) < band
-            m = points[near] + 2.0 * dist[near, None] * normal[k][None, :]
+        else:  # the points within reach of the side (a k-d tree: a disc has hundreds of sides)
+            if tree is None:
+                from scipy.spatial import cKDTree
+                tree = cKDTree(points)
+            cand = np.sort(np.asarray(tree.query_ball_point(domain[k] + 0.5 * edge[k], band + 0.5 * length[k] * 1.000001),
+                                      dtype=np.int64))
+            pc = points[cand]
+            dist = (domain[k] - pc) @ normal[k]
+            s = np.clip(((pc - domain[k]) @ edge[k]) / length[k] ** 2, 0.0, 1.0)
+            sel = np.hypot(*(domain[k] + s[:, None] * edge[k] - pc).T) < band
+            near = cand[sel]
+            m = pc[sel] + 2.0 * dist[sel, None] * normal[k][None, :]
         mp.append(m)
         mk.append(keys[near] * (ns + 1) + 1 + k)
     return np.concatenate(mp), np.concatenate(mk)
@@ -278,15 +301,14 @@ def _cells(points, keys, wanted, domain, band, reach):
     nxt = np.roll(domain, -1, axis=0)
     edge = nxt - domain
     normal = np.stack([edge[:, 1], -edge[:, 0]], axis=1) / np.hypot(edge[:, 0], edge[:, 1])[:, None]
-    for k in range(len(domain)):
-        off = (xy - domain[k]) @ normal[k]
-        on = np.abs(off) < tol
+    for k in np.flatnonzero((normal[:, 0] == 0.0) | (normal[:, 1] == 0.0)):  # axis-aligned sides: exactly on them
+        on = np.abs((xy - domain[k]) @ normal[k]) < tol
         if normal[k][1] == 0.0:
             xy[on, 0] = domain[k][0]
-        elif normal[k][0] == 0.0:
+        else:
             xy[on, 1] = domain[k][1]
-        if (off > tol).any():
-            raise RuntimeError("Voronoi cell reaches outside the domain")
+    if len(xy) and beyond_side(xy, domain).max() > tol:
+        raise RuntimeError("Voronoi cell reaches outside the domain")
     # co-circular generators give a vertex twice: keep one
     same = np.zeros(len(xy), dtype=bool)
     same[1:] = (cell[1:] == cell[:-1]) & (xy[1:] == xy[:-1]).all(axis=1)
@@ -322,4 +344,38 @@ def tiled_voronoi(domain, blocks, seed=0, relax=0, tiles=None, rectangle=False, 
         pts[sel] = cen
     want = np.flatnonzero(np.isin(np.repeat(known, layout.counts[known]), tiles))
     v, o = _cells(pts, keys, want, domain, band, reach)
+    return v, o, pts[want], keys[want]
+
+
+def voronoi_region(domain, blocks, lo, hi, seed=0, relax=0, rectangle=False, layout=None, depth=6.0):
+    """Cells of blocks lo .. hi - 1 of the tiled tessellation and of every generator within
+    `depth` cell spacings of theirs (their neighbours and more), bit for bit as tiled_voronoi
+    makes them, from the generators of the nearby tiles only. Each Lloyd sweep needs those within
+    SWEEP spacings more, and every cell is certified against the generators known: its
+    circumcircles are under SWEEP / 2.5 spacings (a Poisson tessellation of 10^6 cells has its
+    largest about 2.1). Returns (vertices, offsets, generators, ids), ids ascending."""
+    from scipy.spatial import cKDTree
+    layout = layout if layout is not None else tile_layout(domain, blocks)
+    area = 0.5 * float(np.sum(domain[:, 0] * np.roll(domain[:, 1], -1) - np.roll(domain[:, 0], -1) * domain[:, 1]))
+    s = np.sqrt(area / blocks)
+    SWEEP = 10.0
+    tw = min(float(np.diff(layout.xs).min()), float(np.diff(layout.ys).min()))
+    reach_all = (depth + (relax + 1) * SWEEP) * s
+    own_tiles = layout.tiles_of_ids(lo, hi)
+    tiles = layout.ring(own_tiles, int(np.ceil(reach_all / tw)))
+    pts = np.concatenate([tile_generators(layout, t, seed, domain, rectangle) for t in tiles])
+    keys = np.concatenate([layout.offsets[t] + np.arange(layout.counts[t]) for t in tiles]).astype(np.int64)
+    own = (keys >= lo) & (keys < hi)
+    dist, _ = cKDTree(pts[own]).query(pts, distance_upper_bound=reach_all * (1 + 1e-9))
+    keep = dist <= reach_all
+    pts, keys, dist = pts[keep], keys[keep], dist[keep]
+    band = min(6.0 * s, tw)
+    for sweep in range(relax):
+        sel = np.flatnonzero(dist <= (depth + (relax - sweep) * SWEEP) * s)
+        v, o = _cells(pts, keys, sel, domain, band, SWEEP / 2.5 * s)
+        _, cen, _ = polygon_properties(v, o)
+        pts = pts.copy()
+        pts[sel] = cen
+    want = np.flatnonzero(dist <= depth * s)
+    v, o = _cells(pts, keys, want, domain, band, SWEEP / 2.5 * s)
     return v, o, pts[want], keys[want]

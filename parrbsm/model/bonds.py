@@ -30,6 +30,7 @@ class Bonds:
     weight: np.ndarray   # (nb,) thickness * L / 2: force per unit traction at each Gauss point
     kn: np.ndarray       # (nb,) Pa/m
     ks: np.ndarray       # (nb,)
+    gid: np.ndarray = None  # a region's bonds (model/region.py): each row's global bond id; None: row = id
 
     @property
     def count(self):

@@ -66,6 +66,27 @@ class Model:
     strength: object = None       # None, or per-bond (tensile, cohesion, tan phi, G_I, G_II)
     contacts: object = None       # None (no loose blocks: no contact stage), or ContactTable
     element: object = None        # None (rigid blocks), or LinearElement
+    gid: np.ndarray = None        # a rank's region (model/region.py): each row's global block id, ascending;
+                                  # None: the whole scene, row = id
+    scene: dict = None            # a region: the whole scene's counts ("blocks", "bonds", "vertices") and the
+                                  # ranks' ranges of ids ("block_bounds", "bond_bounds", "vertex_bounds")
+
+    @property
+    def n_global(self):
+        """Blocks in the whole scene."""
+        return self.nblocks if self.scene is None else self.scene["blocks"]
+
+    @property
+    def nbonds_global(self):
+        return self.bonds.count if self.scene is None else self.scene["bonds"]
+
+    @property
+    def nvertices_global(self):
+        return len(self.vertices) if self.scene is None else self.scene["vertices"]
+
+    def ids_of(self, rows):
+        """Global block ids of model rows."""
+        return rows if self.gid is None else self.gid[rows]
 
     @property
     def ndof(self):
@@ -256,6 +277,100 @@ def _point_in_block(vertices, offsets, point):
     return np.flatnonzero(~outside)
 
 
+def supports_and_loads(case, centroid, boundary, select, locate, count=int, mean_of=None, name_of=None):
+    """Constraints, prescribed and initial motion and loads of the blocks (rows of centroid):
+    select(sel, key) -> the rows a `select` table names; locate(point, key) -> the row of the
+    block that carries a point load (None: another rank's); count(n) the whole scene's count of
+    n; mean_of(centroid, rows) the mean centroid of the selection; name_of(rows) the block ids.
+    Returns free, support, prescribed group, prescribed velocity, time functions, loads, initial
+    velocity."""
+    src = case["source"]
+    nb = len(centroid)
+    t = case["model"]["thickness"]
+    mean_of = mean_of or (lambda c, ids: c[ids].mean(axis=0))
+    name_of = name_of or (lambda ids: ids)
+    free = np.ones((3, nb), dtype=bool)
+    pgroup = np.full(nb, -1, dtype=np.int64)
+    pvel = np.zeros((3, nb))
+    functions = []
+    support = np.full((3, nb), -1, dtype=np.int64)  # per DOF: the support group its reaction counts to
+    for i, f in enumerate(case["fixed"]):
+        ids = select(f["select"], f"fixed[{i}].select")
+        for d in f["dofs"]:
+            free[DOF_INDEX[d], ids] = False
+            support[DOF_INDEX[d], ids] = i
+    held = np.zeros((3, nb), dtype=bool)  # DOFs that an earlier [[prescribed_velocity]] moves
+    for i, pv in enumerate(case["prescribed_velocity"]):
+        ids = select(pv["select"], f"prescribed_velocity[{i}].select")
+        rows = [DOF_INDEX[d] for d in pv["dofs"]]
+        own = np.zeros(3, dtype=bool)
+        own[rows] = True
+        # a block has one time function: a later entry must take over all that an earlier one moves
+        clash = name_of(ids[(held[:, ids] & ~own[:, None]).any(axis=0)])
+        if clash.size:
+            raise CaseError(src, f"prescribed_velocity[{i}].select", f"block {int(clash[0])} is moved in other "
+                            f"DOFs by an earlier [[prescribed_velocity]]: one entry must hold all of a block's "
+                            f"prescribed DOFs")
+        value = np.array([pv["velocity"][0], pv["velocity"][1], pv["angular"]])
+        held[:, ids] = own[:, None]
+        for r in rows:
+            free[r, ids] = False
+            support[r, ids] = len(case["fixed"]) + i
+        pvel[:, ids] = np.where(own, value, 0.0)[:, None]
+        pgroup[ids] = len(functions)
+        functions.append(TimeFunction(pv["function"]))
+
+    lb, lf, lm, la, lfn = [], [], [], [], []
+    for i, pl in enumerate(case["point_loads"]):
+        blk = locate(pl["at"], f"point_load[{i}].at")
+        if blk is not None:
+            lb.append([blk]); lf.append([pl["force"]]); lm.append([pl["moment"]])
+            la.append([np.asarray(pl["at"]) - centroid[blk]]); lfn.append([len(functions)])
+        functions.append(TimeFunction(pl["function"]))
+    for i, el in enumerate(case["edge_loads"]):
+        x0, y0, x1, y1 = el["select"]["box"]
+        mid = 0.5 * (boundary.p + boundary.q)
+        hit = np.flatnonzero((mid[:, 0] >= x0) & (mid[:, 0] <= x1) & (mid[:, 1] >= y0) & (mid[:, 1] <= y1))
+        if count(hit.size) == 0:
+            raise CaseError(src, f"edge_load[{i}].select", f"no boundary edge has its midpoint in box "
+                            f"{el['select']['box']}")
+        L = np.hypot(*(boundary.q[hit] - boundary.p[hit]).T)
+        blk = boundary.block[hit]
+        lb.append(blk); lf.append(np.outer(L * t, el["traction"])); lm.append(np.zeros(hit.size))
+        la.append(mid[hit] - centroid[blk]); lfn.append(np.full(hit.size, len(functions)))
+        functions.append(TimeFunction(el["function"]))
+    if lb:
+        blk = np.concatenate([np.asarray(x, dtype=np.int64) for x in lb])
+        order = np.argsort(blk, kind="stable")  # per block, loads in case-file order
+        loads = Loads(blk[order], np.concatenate([np.asarray(x, float).reshape(-1, 2) for x in lf])[order],
+                      np.concatenate([np.asarray(x, float).ravel() for x in lm])[order],
+                      np.concatenate([np.asarray(x, float).reshape(-1, 2) for x in la])[order],
+                      np.concatenate([np.asarray(x, np.int64).ravel() for x in lfn])[order])
+    else:
+        loads = Loads(np.zeros(0, np.int64), np.zeros((0, 2)), np.zeros(0), np.zeros((0, 2)),
+                      np.zeros(0, np.int64))
+
+    v0 = np.zeros((3, nb))
+    for i, iv in enumerate(case["initial_velocity"]):
+        ids = select(iv["select"], f"initial_velocity[{i}].select")
+        w = iv["angular"]
+        c = np.asarray(iv["center"]) if iv["center"] is not None else mean_of(centroid, ids)
+        r = centroid[ids] - c
+        v0[0, ids] = iv["velocity"][0] - w * r[:, 1]
+        v0[1, ids] = iv["velocity"][1] + w * r[:, 0]
+        v0[2, ids] = w
+    v0[~free] = 0.0
+
+    return free, support, pgroup, pvel, functions, loads, v0
+
+
+def _first_block_at(polygons, point, source, key):
+    inside = _point_in_block(*polygons, point)
+    if inside.size == 0:
+        raise CaseError(source, key, f"point {point} lies in no block")
+    return int(inside[0])
+
+
 def build_model(case):
     src = case["source"]
     vertices, offsets, groups, part, sites = block_geometry(case)
@@ -303,79 +418,10 @@ def build_model(case):
     loose = (len(part) > 0 and (part.max() > 0 or not case["geometry"]["bonded"])) or bool(case["joints"]) \
         or strength is not None
 
-    free = np.ones((3, nb), dtype=bool)
-    pgroup = np.full(nb, -1, dtype=np.int64)
-    pvel = np.zeros((3, nb))
-    functions = []
-    support = np.full((3, nb), -1, dtype=np.int64)  # per DOF: the support group its reaction counts to
-    for i, f in enumerate(case["fixed"]):
-        ids = select_blocks(f["select"], centroid, groups, src, f"fixed[{i}].select", (vertices, offsets))
-        for d in f["dofs"]:
-            free[DOF_INDEX[d], ids] = False
-            support[DOF_INDEX[d], ids] = i
-    held = np.zeros((3, nb), dtype=bool)  # DOFs that an earlier [[prescribed_velocity]] moves
-    for i, pv in enumerate(case["prescribed_velocity"]):
-        ids = select_blocks(pv["select"], centroid, groups, src, f"prescribed_velocity[{i}].select", (vertices, offsets))
-        rows = [DOF_INDEX[d] for d in pv["dofs"]]
-        own = np.zeros(3, dtype=bool)
-        own[rows] = True
-        # a block has one time function: a later entry must take over all that an earlier one moves
-        clash = ids[(held[:, ids] & ~own[:, None]).any(axis=0)]
-        if clash.size:
-            raise CaseError(src, f"prescribed_velocity[{i}].select", f"block {int(clash[0])} is moved in other "
-                            f"DOFs by an earlier [[prescribed_velocity]]: one entry must hold all of a block's "
-                            f"prescribed DOFs")
-        value = np.array([pv["velocity"][0], pv["velocity"][1], pv["angular"]])
-        held[:, ids] = own[:, None]
-        for r in rows:
-            free[r, ids] = False
-            support[r, ids] = len(case["fixed"]) + i
-        pvel[:, ids] = np.where(own, value, 0.0)[:, None]
-        pgroup[ids] = len(functions)
-        functions.append(TimeFunction(pv["function"]))
-
-    lb, lf, lm, la, lfn = [], [], [], [], []
-    for i, pl in enumerate(case["point_loads"]):
-        inside = _point_in_block(vertices, offsets, pl["at"])
-        if inside.size == 0:
-            raise CaseError(src, f"point_load[{i}].at", f"point {pl['at']} lies in no block")
-        blk = int(inside[0])
-        lb.append([blk]); lf.append([pl["force"]]); lm.append([pl["moment"]])
-        la.append([np.asarray(pl["at"]) - centroid[blk]]); lfn.append([len(functions)])
-        functions.append(TimeFunction(pl["function"]))
-    for i, el in enumerate(case["edge_loads"]):
-        x0, y0, x1, y1 = el["select"]["box"]
-        mid = 0.5 * (boundary.p + boundary.q)
-        hit = np.flatnonzero((mid[:, 0] >= x0) & (mid[:, 0] <= x1) & (mid[:, 1] >= y0) & (mid[:, 1] <= y1))
-        if hit.size == 0:
-            raise CaseError(src, f"edge_load[{i}].select", f"no boundary edge has its midpoint in box "
-                            f"{el['select']['box']}")
-        L = np.hypot(*(boundary.q[hit] - boundary.p[hit]).T)
-        blk = boundary.block[hit]
-        lb.append(blk); lf.append(np.outer(L * t, el["traction"])); lm.append(np.zeros(hit.size))
-        la.append(mid[hit] - centroid[blk]); lfn.append(np.full(hit.size, len(functions)))
-        functions.append(TimeFunction(el["function"]))
-    if lb:
-        blk = np.concatenate([np.asarray(x, dtype=np.int64) for x in lb])
-        order = np.argsort(blk, kind="stable")  # per block, loads in case-file order
-        loads = Loads(blk[order], np.concatenate([np.asarray(x, float).reshape(-1, 2) for x in lf])[order],
-                      np.concatenate([np.asarray(x, float).ravel() for x in lm])[order],
-                      np.concatenate([np.asarray(x, float).reshape(-1, 2) for x in la])[order],
-                      np.concatenate([np.asarray(x, np.int64).ravel() for x in lfn])[order])
-    else:
-        loads = Loads(np.zeros(0, np.int64), np.zeros((0, 2)), np.zeros(0), np.zeros((0, 2)),
-                      np.zeros(0, np.int64))
-
-    v0 = np.zeros((3, nb))
-    for i, iv in enumerate(case["initial_velocity"]):
-        ids = select_blocks(iv["select"], centroid, groups, src, f"initial_velocity[{i}].select", (vertices, offsets))
-        w = iv["angular"]
-        c = np.asarray(iv["center"]) if iv["center"] is not None else centroid[ids].mean(axis=0)
-        r = centroid[ids] - c
-        v0[0, ids] = iv["velocity"][0] - w * r[:, 1]
-        v0[1, ids] = iv["velocity"][1] + w * r[:, 0]
-        v0[2, ids] = w
-    v0[~free] = 0.0
+    vertices_ = (vertices, offsets)
+    free, support, pgroup, pvel, functions, loads, v0 = supports_and_loads(
+        case, centroid, boundary, lambda sel, key: select_blocks(sel, centroid, groups, src, key, vertices_),
+        lambda point, key: _first_block_at(vertices_, point, src, key))
 
     gravity = np.asarray(case["gravity"], dtype=float) if case["gravity"] is not None else None
     if gravity is not None and not gravity.any():

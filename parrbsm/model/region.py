@@ -1,0 +1,286 @@
+"""A rank's region of the model, built without building the rest of the scene.
+
+Rank r of P owns the blocks with ids in [N r / P, N (r + 1) / P) (the output's ranges, io/frames;
+ids run along a Z-order curve, so a range is a compact region). It generates those blocks, and
+the ones around them, from the generator alone: a tiled Voronoi tessellation's nearby tiles
+(geometry/voronoi_tiles.voronoi_region), a grid's neighbouring rows. It keeps its own blocks and
+their bond partners (the ghosts), and the bonds with an own block. Every value it computes for
+them is computed from the same inputs, in the same order, as the global build (model/build.py)
+computes it, so each row equals the global model's row bit for bit, for any rank count:
+  - block ids are the generator's;
+  - bonds are ordered by (a, b) as find_shared_edges orders them, so a bond's global id is the
+    count of bonds before it: an exclusive scan of each rank's count of bonds with an own block
+    a, sent to the rank of b where b is a ghost there;
+  - a selection's emptiness, a point load's block (the lowest id containing the point) and an
+    initial velocity's mean centre are decided collectively, so every rank raises the same error
+    or takes the same value.
+Used for bonded scenes of generated blocks without contacts (regional); other scenes are built
+whole on every rank (build_model).
+"""
+
+import numpy as np
+from mpi4py import MPI
+
+from ..errors import CaseError
+from ..geometry.edges import find_shared_edges
+from ..geometry.generators import disc_polygon, grid_blocks, rectangle
+from ..geometry.polygons import check_blocks, polygon_properties
+from ..geometry.voronoi_tiles import tile_layout, voronoi_region
+from .bonds import build_bonds
+from .build import Model, _point_in_block, supports_and_loads
+
+
+def _domain_of(g):
+    if g["kind"] == "voronoi":
+        return rectangle(g["origin"], g["size"]), True
+    sides = g["sides"] or 4 * max(4, int(round(1.5 * np.sqrt(np.pi * g["blocks"]))))
+    return disc_polygon(g["center"], g["radius"], sides), False
+
+
+def regional(case, size):
+    """Whether this scene is built by region on `size` ranks: bonded generated blocks (a grid, or
+    a Voronoi tessellation of more than one tile), rigid, without strength, joints, explicit or
+    deleted blocks (no contacts: nothing moves between ranks)."""
+    g = case["geometry"]
+    if size < 2 or g["kind"] not in ("grid", "voronoi", "voronoi_disc") or not g["bonded"]:
+        return False
+    if case["blocks"] or case["deletes"] or case["joints"] or case["model"]["element"] != "rigid":
+        return False
+    if any(m["tensile_strength"] is not None or m["cohesion"] is not None for m in case["materials"].values()):
+        return False
+    if g["kind"] != "grid":
+        domain, _ = _domain_of(g)
+        return tile_layout(domain, g["blocks"]).count > 1
+    return True
+
+
+def global_median(comm, x):
+    """The median of the values x of all ranks (np.median's: the mean of the two middle ones for
+    an even count), exactly, from reductions: the bracket of each middle rank is narrowed until
+    few values remain in it, and those are gathered."""
+    n = comm.allreduce(len(x))
+    ks = sorted({(n - 1) // 2, n // 2})
+    out = []
+    for k in ks:
+        lo = comm.allreduce(float(x.min()) if len(x) else np.inf, op=MPI.MIN)
+        hi = comm.allreduce(float(x.max()) if len(x) else -np.inf, op=MPI.MAX)
+        below = 0  # values < lo
+        while True:
+            inside = x[(x >= lo) & (x <= hi)]
+            if comm.allreduce(len(inside)) <= 4096 or lo == hi:
+                vals = np.sort(np.concatenate(comm.allgather(inside)))
+                out.append(vals[k - below])
+                break
+            mid = 0.5 * (lo + hi)
+            left = comm.allreduce(int(((x >= lo) & (x <= mid)).sum()))
+            if k - below < left:
+                hi = np.nextafter(mid, -np.inf) if mid > lo else lo
+                hi = mid if hi < lo else hi
+            else:
+                below += left
+                lo = np.nextafter(mid, np.inf)
+    return float(np.mean(out)) if len(out) == 2 else float(out[0])
+
+
+def _cells(case, lo, hi):
+    """(vertices, offsets, ids) of blocks lo..hi-1 and enough around them for their neighbours."""
+    g = case["geometry"]
+    if g["kind"] == "grid":
+        nx, ny = g["cells"]
+        r0, r1 = max(0, lo // nx - 1), min(ny, (hi - 1) // nx + 2)
+        v, o = grid_blocks(g["origin"], g["size"], g["cells"], rows=(r0, r1))
+        return v, o, np.arange(r0 * nx, r1 * nx, dtype=np.int64)
+    domain, rect = _domain_of(g)
+    v, o, _, ids = voronoi_region(domain, g["blocks"], lo, hi, g["seed"], g["relax"], rectangle=rect)
+    return v, o, ids
+
+
+def _subset(v, o, rows):
+    counts = np.diff(o)[rows]
+    take = np.repeat(o[rows], counts) + (np.arange(counts.sum()) - np.repeat(np.cumsum(counts) - counts, counts))
+    return v[take], np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
+
+
+def _all_ok(comm, ok, what):
+    """A check of the regional build that every rank passes, or all stop together."""
+    bad = [r for r, o in enumerate(comm.allgather(bool(ok))) if not o]
+    if bad:
+        raise RuntimeError(f"regional build on rank {bad[0]}: {what}")
+
+
+def _agree(comm, fn):
+    """fn() on every rank; a CaseError on any rank is raised on all (the lowest rank's)."""
+    err = None
+    try:
+        out = fn()
+    except CaseError as exc:
+        err, out = (exc.source, exc.key, exc.message), None
+    errs = comm.allgather(err)
+    first = next((e for e in errs if e is not None), None)
+    if first is not None:
+        raise CaseError(*first)
+    return out
+
+
+def build_region_model(case, comm):
+    """This rank's region of the model (see the module's docstring)."""
+    src, g = case["source"], case["geometry"]
+    rank, size = comm.rank, comm.size
+    n = g["cells"][0] * g["cells"][1] if g["kind"] == "grid" else g["blocks"]
+    bounds = (np.arange(size + 1, dtype=np.int64) * n) // size
+    lo, hi = int(bounds[rank]), int(bounds[rank + 1])
+    try:
+        v, o, ids = _cells(case, lo, hi)
+    except RuntimeError as exc:
+        v = o = ids = None
+        err = str(exc)
+    else:
+        err = None
+    errs = [e for e in comm.allgather(err) if e is not None]
+    if errs:
+        raise CaseError(src, "geometry", errs[0])
+
+    # the own blocks and their bond partners
+    a, b, _, _, _ = find_shared_edges(v, o, src)
+    own = (ids >= lo) & (ids < hi)
+    near = own.copy()
+    touch = own[a] | own[b]
+    near[a[touch]] = True
+    near[b[touch]] = True
+    rows = np.flatnonzero(near)
+    v, o = _subset(v, o, rows)
+    ids = ids[rows]
+    own = (ids >= lo) & (ids < hi)
+    _agree(comm, lambda: check_blocks(v, o, src, "geometry"))
+    area, centroid, polar = polygon_properties(v, o)
+    nb = len(area)
+    a, b, p, q, boundary = find_shared_edges(v, o, src)
+    keep = own[a] | own[b]
+    a, b, p, q = a[keep], b[keep], p[keep], q[keep]
+    own_rows = np.flatnonzero(own)
+    # an own block's edge without a partner must lie on the scene's boundary: else a neighbour is missing
+    mine = own[boundary.block]
+    boundary = type(boundary)(boundary.block[mine], boundary.p[mine], boundary.q[mine])
+    domain = _domain_of(g)[0] if g["kind"] != "grid" else rectangle(g["origin"], g["size"])
+    nxt = np.roll(domain, -1, axis=0)
+    e = nxt - domain
+    nrm = np.stack([e[:, 1], -e[:, 0]], axis=1) / np.hypot(e[:, 0], e[:, 1])[:, None]
+    mid = 0.5 * (boundary.p + boundary.q)
+    off = np.abs(((mid[:, None, :] - domain[None, :, :]) * nrm[None, :, :]).sum(axis=2)).min(axis=1) \
+        if len(mid) else np.zeros(0)
+    span = float(np.ptp(domain, axis=0).max())
+    _all_ok(comm, not (off > 1e-9 * span).any(), "an own block's edge has no neighbour inside the scene (the "
+            "region's generation reached too short)")
+
+    names = list(case["materials"])
+    material = np.full(nb, names.index(g["material"]), dtype=np.int64)
+
+    def select(sel, key):
+        if "ids" in sel:
+            want = np.unique(np.asarray(sel["ids"], dtype=np.int64))
+            if want.max() >= n:
+                raise CaseError(src, f"{key}.ids", f"block id {int(want.max())} does not exist "
+                                f"(the scene has blocks 0..{n - 1})")
+            found = np.flatnonzero(np.isin(ids, want))
+        elif "all" in sel:
+            found = np.arange(nb)
+        elif "box" in sel:
+            x0, y0, x1, y1 = sel["box"]
+            c = centroid
+            found = np.flatnonzero((c[:, 0] >= x0) & (c[:, 0] <= x1) & (c[:, 1] >= y0) & (c[:, 1] <= y1))
+        elif "points" in sel:
+            hits = [_point_in_block(v, o, pt) for pt in sel["points"]]
+            for pt, h in zip(sel["points"], hits):
+                if comm.allreduce(int(np.isin(h, own_rows).sum())) == 0:
+                    raise CaseError(src, f"{key}.points", f"point {pt} lies in no block")
+            found = np.unique(np.concatenate(hits))
+        else:
+            raise CaseError(src, f"{key}.group", f"unknown group {sel['group']!r}; groups: none (only mesh files "
+                            "define groups)")
+        if comm.allreduce(int(own[found].sum())) == 0:
+            raise CaseError(src, key, f"selects no block ({sel})")
+        return found
+
+    def locate(point, key):
+        inside = _point_in_block(v, o, point)
+        inside = inside[own[inside]]
+        best = comm.allreduce(int(ids[inside].min()) if inside.size else n, op=MPI.MIN)
+        if best == n:
+            raise CaseError(src, key, f"point {point} lies in no block")
+        return int(np.searchsorted(ids, best)) if lo <= best < hi else None
+
+    def mean_of(c, rows_sel):
+        mine_sel = rows_sel[own[rows_sel]]
+        return np.concatenate(comm.allgather(c[mine_sel]), axis=0).mean(axis=0)
+
+    def name_of(rows_sel):
+        return np.concatenate(comm.allgather(ids[rows_sel[own[rows_sel]]])).astype(np.int64)
+
+    for i, reg in enumerate(case["material_regions"]):
+        material[_agree(comm, lambda: select(reg["select"], f"material_region[{i}].select"))] = names.index(reg["material"])
+    E = np.array([case["materials"][m]["E"] for m in names])[material]
+    nu = np.array([case["materials"][m]["nu"] for m in names])[material]
+    rho = np.array([case["materials"][m]["rho"] for m in names])[material]
+    t = case["model"]["thickness"]
+    mass = np.stack([rho * t * area, rho * t * area, rho * t * polar])
+    bad = not (np.isfinite(mass).all() and (mass > 1e-150).all() and (mass < 1e150).all())
+    if comm.allreduce(int(bad)):
+        raise CaseError(src, "materials.rho", f"with [model] thickness = {t:g} m the block masses and inertias "
+                        f"rho t A, rho t J fall outside 1e-150 .. 1e150: use physical values")
+    bonds = build_bonds(a, b, p, q, centroid, E, nu, case["model"]["formulation"], case["model"]["penalty"], t, src)
+    springs = np.concatenate([bonds.kn, bonds.ks, bonds.weight * bonds.kn])
+    if comm.allreduce(int(not np.isfinite(springs).all())):
+        raise CaseError(src, "model.penalty", f"the bond springs overflow (penalty = {case['model']['penalty']:g}, "
+                        f"thickness = {t:g}): use physical values")
+
+    # global bond ids: the bonds of own blocks a, counted before; those of ghost a from a's rank
+    owner = np.searchsorted(bounds, ids, side="right") - 1
+    mine_b = own[a]
+    first = comm.exscan(int(mine_b.sum())) or 0
+    gid = np.full(len(a), -1, np.int64)
+    gid[mine_b] = first + np.arange(int(mine_b.sum()))
+    send = [np.zeros((0, 3), np.int64) for _ in range(size)]
+    out_b = mine_b & (owner[b] != rank)
+    for s in np.unique(owner[b[out_b]]):
+        k = out_b & (owner[b] == s)
+        send[int(s)] = np.stack([ids[a[k]], ids[b[k]], gid[k]], axis=1)
+    got = np.concatenate(comm.alltoall(send), axis=0)
+    need = np.flatnonzero(~mine_b)
+    if need.size:
+        key_got = got[:, 0] * n + got[:, 1]
+        order = np.argsort(key_got)
+        key = ids[a[need]] * n + ids[b[need]]
+        at = np.searchsorted(key_got[order], key)
+        ok = not ((at >= len(order)).any() or (key_got[order][np.minimum(at, len(order) - 1)] != key).any())
+    else:
+        ok = True
+    _all_ok(comm, ok, "a ghost's bond has no id from its owner")
+    if need.size:
+        gid[need] = got[order[at], 2]
+    bonds.gid = gid
+    nbonds = comm.allreduce(int(mine_b.sum()))
+    bond_bounds = np.concatenate([[0], np.cumsum(comm.allgather(int(mine_b.sum())))]).astype(np.int64)
+    vertex_bounds = np.concatenate([[0], np.cumsum(comm.allgather(int(np.diff(o)[own].sum())))]).astype(np.int64)
+
+    free, support, pgroup, pvel, functions, loads, v0 = supports_and_loads(
+        case, centroid, boundary, lambda sel, key: _agree(comm, lambda: select(sel, key)),
+        lambda point, key: locate(point, key), count=lambda k: comm.allreduce(int(k)), mean_of=mean_of,
+        name_of=name_of)
+    gravity = np.asarray(case["gravity"], dtype=float) if case["gravity"] is not None else None
+    if gravity is not None and not gravity.any():
+        gravity = None
+    gravity_function = -1
+    if gravity is not None and case["gravity_function"] is not None:
+        from .functions import TimeFunction
+        gravity_function = len(functions)
+        functions.append(TimeFunction(case["gravity_function"]))
+    model = Model(case=case, vertices=v, offsets=o, area=area, centroid=centroid, mass=mass, material=material,
+                  material_names=names, E=E, nu=nu, groups={}, bonds=bonds, boundary=boundary, free=free,
+                  prescribed_group=pgroup, prescribed_velocity=pvel, support=support,
+                  support_names=[e["name"] for e in case["fixed"] + case["prescribed_velocity"]], gravity=gravity,
+                  gravity_function=gravity_function, loads=loads, functions=functions, velocity0=v0,
+                  part=np.zeros(nb, np.int64), strength=None, element=None, contacts=None, gid=ids,
+                  scene={"blocks": n, "bonds": nbonds, "vertices": int(vertex_bounds[-1]), "block_bounds": bounds,
+                         "bond_bounds": bond_bounds, "vertex_bounds": vertex_bounds})
+    model.__dict__["size"] = float(np.sqrt(global_median(comm, area[own])))
+    return model
