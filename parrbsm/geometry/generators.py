@@ -8,6 +8,8 @@ exactly, so shared edges can be found by vertex identity (see edges.find_shared_
 import numpy as np
 from scipy.spatial import Voronoi
 
+from .voronoi_tiles import morton_order, tile_layout, tiled_voronoi
+
 
 def grid_blocks(origin, size, cells, rows=None):
     """nx x ny rectangles filling [x0, x0 + W] x [y0, y0 + H]; block id = j * nx + i. rows: only
@@ -103,19 +105,6 @@ def _inside(points, domain):
     return (cross > 0.0).all(axis=1)
 
 
-def morton_order(points, bits=16):
-    """Permutation sorting points along a Z-order curve, so that neighbouring blocks get nearby
-    ids and the bond loop reads memory almost sequentially."""
-    lo = points.min(axis=0)
-    span = np.maximum(np.ptp(points, axis=0), 1e-300)
-    ij = np.minimum(((points - lo) / span * (2 ** bits)).astype(np.uint64), 2 ** bits - 1)
-    key = np.zeros(len(points), dtype=np.uint64)
-    for b in range(bits):
-        key |= ((ij[:, 0] >> np.uint64(b)) & np.uint64(1)) << np.uint64(2 * b)
-        key |= ((ij[:, 1] >> np.uint64(b)) & np.uint64(1)) << np.uint64(2 * b + 1)
-    return np.argsort(key, kind="stable")
-
-
 def voronoi_blocks(origin, size, blocks, seed=0, relax=0, domain=None, sites=False):
     """A random Voronoi tessellation with `blocks` cells, reproducible from `seed`, of the
     rectangle (origin, size) or of the convex polygon `domain` (CCW corners; generators drawn
@@ -125,7 +114,6 @@ def voronoi_blocks(origin, size, blocks, seed=0, relax=0, domain=None, sites=Fal
     voronoi_tiles.PER_TILE cells is made in tiles (voronoi_tiles.py): any region of it can be
     made alone, bit for bit as here."""
     from .polygons import polygon_properties
-    from .voronoi_tiles import tile_layout, tiled_voronoi
 
     rect = domain is None
     layout = tile_layout(rectangle(origin, size) if rect else domain, blocks)

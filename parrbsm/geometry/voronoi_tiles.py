@@ -71,13 +71,23 @@ class TileLayout:
         return np.sort(grid[mark])
 
 
-def _z_order(i, j, bits=16):
+def _z_keys(i, j, bits=16):
+    """Z-order (Morton) keys of integer coordinates: their bits interleaved."""
     key = np.zeros(len(i), dtype=np.uint64)
     i, j = i.astype(np.uint64), j.astype(np.uint64)
     for b in range(bits):
         key |= ((i >> np.uint64(b)) & np.uint64(1)) << np.uint64(2 * b)
         key |= ((j >> np.uint64(b)) & np.uint64(1)) << np.uint64(2 * b + 1)
-    return np.argsort(key, kind="stable")
+    return key
+
+
+def morton_order(points, bits=16):
+    """Permutation sorting points along a Z-order curve, so that neighbouring blocks get nearby
+    ids and the bond loop reads memory almost sequentially."""
+    lo = points.min(axis=0)
+    span = np.maximum(np.ptp(points, axis=0), 1e-300)
+    ij = np.minimum(((points - lo) / span * (2 ** bits)).astype(np.uint64), 2 ** bits - 1)
+    return np.argsort(_z_keys(ij[:, 0], ij[:, 1], bits), kind="stable")
 
 
 def clipped_area(domain, box):
@@ -114,7 +124,7 @@ def tile_layout(domain, blocks, per_tile=PER_TILE):
     xs[-1], ys[-1] = hi
     i, j = np.meshgrid(np.arange(nx), np.arange(ny), indexing="ij")
     i, j = i.ravel(), j.ravel()
-    order = _z_order(i, j)
+    order = np.argsort(_z_keys(i, j), kind="stable")
     ij = np.stack([i[order], j[order]], axis=1)
     share = np.array([clipped_area(domain, (xs[a], ys[b], xs[a + 1], ys[b + 1])) for a, b in ij])
     share = np.maximum(share, 0.0) / share.sum()
@@ -154,7 +164,6 @@ def _inside(points, domain):
 def tile_generators(layout, t, seed, domain, rectangle):
     """Tile t's generators, in Z-order inside the tile: uniform in the tile's share of the
     domain, from the tile's own Philox stream."""
-    from .generators import morton_order
     rng = np.random.Generator(np.random.Philox(np.random.SeedSequence([int(seed), int(t)])))
     x0, y0, x1, y1 = layout.box(t)
     lo, span = np.array([x0, y0]), np.array([x1 - x0, y1 - y0])

@@ -207,10 +207,13 @@ def write_checkpoint(path, label, ids, bond_ids, part, values, scalars, case, co
     _agree(comm, _attempt(master, write_master) if comm.rank == 0 else None)
 
 
-def read_checkpoint(path, case, nblocks, nbonds):
+def read_checkpoint(path, case, nblocks, nbonds, ids=None, bond_ids=None):
     """({name: State} in global order, {step, time, dt, ...}, ranks) of a checkpoint, its parts
     joined (blocks (k, nblocks), bonds (nbonds, ...), pairs by key), checked against the case it
-    restarts and against every part's checksum."""
+    restarts and against every part's checksum. ids, bond_ids (ascending): only these blocks
+    (k, len(ids)) and bonds, read from the parts that hold them (a region's restart,
+    model/region.py: a part holds its writer's id range, io/frames.ranges, and the bonds of its
+    blocks a, and a region's bonds have their a among its blocks)."""
     path = Path(path)
     if not path.exists():
         raise CaseError("command line", "--restart", f"no checkpoint {path}")
@@ -238,18 +241,24 @@ def read_checkpoint(path, case, nblocks, nbonds):
                         "it was written; restart from an earlier checkpoint")
     folder = parts_folder(path) / label
     parts = []
-    for k in range(ranks):
+    holders = range(ranks)
+    if ids is not None:
+        bounds = (np.arange(ranks + 1, dtype=np.int64) * nblocks) // ranks  # io/frames.ranges
+        holders = np.unique(np.searchsorted(bounds, ids, side="right") - 1)
+    for k in holders:
         name = folder / f"rank-{k:04d}.h5"
         try:
             with h5py.File(name, "r") as h5:
-                ids, bond_ids = h5["ids"][()], h5["bond_ids"][()]
+                part_ids, part_bonds = h5["ids"][()], h5["bond_ids"][()]
                 part = _read_states(h5["states"])
         except (OSError, KeyError) as exc:
             raise CaseError("command line", "--restart", f"cannot read {name}, part {k} of {path}: {exc}") from None
-        if state_digest(part, {"ids": ids, "bond_ids": bond_ids}) != _text(hexes[k]):
+        if state_digest(part, {"ids": part_ids, "bond_ids": part_bonds}) != _text(hexes[k]):
             raise CaseError("command line", "--restart", f"{name} (part {k} of {path}) fails its checksum: it was "
                             "changed or damaged since it was written; restart from an earlier checkpoint")
-        parts.append((ids, bond_ids, part))
+        parts.append((part_ids, part_bonds, part))
+    if ids is not None:
+        return _selected(shell, parts, ids, bond_ids, path), dict(scalars, chain=chain), ranks
     return _joined(shell, parts, nblocks, nbonds), dict(scalars, chain=chain), ranks
 
 
@@ -277,6 +286,39 @@ def _joined(shell, parts, nblocks, nbonds):
             ps = [p[name].pairs for _, _, p in parts]  # ranges in order: the keys are sorted already
             g.pairs = PairState(np.concatenate([p.keys for p in ps]), np.concatenate([p.nslot for p in ps]),
                                 {f: np.concatenate([p.slots[f] for p in ps]) for f in first.pairs.slots})
+        out[name] = g
+    return out
+
+
+def _selected(shell, parts, ids, bond_ids, path):
+    """The states of blocks ids and bonds bond_ids from the parts that hold them (no pairs: a
+    region has no contacts)."""
+    out = {}
+    for name, s in shell.items():
+        g = State(values=s.values)
+        first = parts[0][2][name]
+        if first.pairs is not None:
+            raise CaseError("command line", "--restart", f"{path} holds contact pairs, which this scene (built "
+                            "by region) has none of: it was written by another case")
+        for kind, want, at in (("blocks", ids, 0), ("bonds", bond_ids, 1)):
+            for f, a in getattr(first, kind).items():
+                shape = (a.shape[0], len(want)) if kind == "blocks" else (len(want),) + a.shape[1:]
+                arr = np.zeros(shape, a.dtype)
+                found = 0
+                for pid, pbid, p in parts:
+                    have = pid if kind == "blocks" else pbid
+                    sel = np.flatnonzero(np.isin(have, want))
+                    pos = np.searchsorted(want, have[sel])
+                    src = getattr(p[name], kind)[f]
+                    if kind == "blocks":
+                        arr[:, pos] = src[:, sel]
+                    else:
+                        arr[pos] = src[sel]
+                    found += sel.size
+                if found != len(want):
+                    raise CaseError("command line", "--restart", f"{path} lacks {len(want) - found} of this rank's "
+                                    f"{kind}: it was written by another case")
+                getattr(g, kind)[f] = arr
         out[name] = g
     return out
 

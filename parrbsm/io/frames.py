@@ -14,13 +14,19 @@ def ranges(n, size):
     return (np.arange(size + 1, dtype=np.int64) * n) // size
 
 
+def bond_ranges(model, size):
+    """The ranks' output ranges of bonds: equal shares, or in a region's model (model/region.py)
+    the bonds of each rank's own blocks a, which are contiguous there."""
+    return model.scene["bond_bounds"] if model.scene is not None else ranges(model.nbonds_global, size)
+
+
 class _Exchange:
     """The plan that sends items (rows) from their owners to the rank whose range holds them."""
 
-    def __init__(self, comm, own_ids, n):
+    def __init__(self, comm, own_ids, n, bounds=None):
         self.comm = comm
         size = comm.size
-        self.bounds = ranges(n, size)
+        self.bounds = ranges(n, size) if bounds is None else np.asarray(bounds, np.int64)
         self.lo, self.hi = int(self.bounds[comm.rank]), int(self.bounds[comm.rank + 1])
         own_ids = np.asarray(own_ids, np.int64)
         if size == 1:
@@ -67,8 +73,8 @@ class FramePlan:
 
     def __init__(self, comm, dom, model):
         self.comm, self.dom, self.model = comm, dom, model
-        self.blocks = _Exchange(comm, dom.gid[:dom.n_own], model.nblocks)
-        self.bonds = _Exchange(comm, dom.bond_gid, model.bonds.count)
+        self.blocks = _Exchange(comm, dom.gid[:dom.n_own], model.n_global)
+        self.bonds = _Exchange(comm, dom.bond_gid, model.nbonds_global, bond_ranges(model, comm.size))
 
     def kinematics(self, arr):
         """(3, n_own) -> (3, range) of this rank's output range of blocks."""

@@ -109,7 +109,7 @@ class ResultsWriter:
     result, never overwritten: readable with h5py up to its last flush (a checkpoint flushes)."""
 
     def __init__(self, path, model, settings, comm, ranks, meta):
-        from .frames import ranges
+        from .frames import bond_ranges, ranges
         self.path = Path(path)
         self.part = self.path.with_name(self.path.name + ".part")  # the master, until it is whole
         self.parts_root = self.path.with_name(self.path.name + ".parts")
@@ -121,11 +121,17 @@ class ResultsWriter:
         self._frames, self._contacts, self._pending_bytes = [], [], 0
         self._breaks, self._last_good = None, None
         r, size = comm.rank, comm.size
-        nb, ni = model.nblocks, model.bonds.count
-        self.bb, self.ib = ranges(nb, size), ranges(ni, size)
+        nb, ni = model.n_global, model.nbonds_global
+        self.bb, self.ib = ranges(nb, size), bond_ranges(model, size)
         self.blo, self.bhi = int(self.bb[r]), int(self.bb[r + 1])
         self.ilo, self.ihi = int(self.ib[r]), int(self.ib[r + 1])
-        self.vlo, self.vhi = int(model.offsets[self.blo]), int(model.offsets[self.bhi])
+        if model.gid is None:
+            self.vb = model.offsets[self.bb]
+            self.rlo, self.rhi = self.blo, self.bhi  # the model's rows of the range
+        else:  # a region's model (model/region.py): its own blocks are the range
+            self.vb = model.scene["vertex_bounds"]
+            self.rlo, self.rhi = (int(x) for x in np.searchsorted(model.gid, [self.blo, self.bhi]))
+        self.vlo, self.vhi = int(self.vb[r]), int(self.vb[r + 1])
         self.mine = self.parts / f"rank-{r:04d}.h5"
         self.mine_part = self.mine.with_name(self.mine.name + ".part")
         self.ignored = IgnoredWriteErrors()
@@ -174,6 +180,8 @@ class ResultsWriter:
                 sg.create_dataset("time", (0,), maxshape=(None,), dtype="f8", chunks=(1024,))
                 sg.create_dataset("force", (0, ns, 2), maxshape=(None, ns, 2), dtype="f8", chunks=(1024, ns, 2))
                 sg.create_dataset("moment", (0, ns), maxshape=(None, ns), dtype="f8", chunks=(1024, ns))
+        if model.gid is not None:  # no rank has the whole scene: each writes its range's
+            _static_part(h5.create_group("static"), model, self.rlo, self.rhi, self.vlo, self.ilo, self.ihi)
         h5.flush()  # a run killed before its first checkpoint leaves a file that says whose it is
 
     def write_frame(self, step, time, q, v, traction, intact=None, contacts=None, rank=None, damage=None):
@@ -188,7 +196,7 @@ class ResultsWriter:
             if q.shape[0] == 6:
                 row["strain"] = q[3:].T.copy()
         if self.settings["vertices"]:
-            row["vertices"] = current_vertices(self.model, q, self.blo, self.bhi)
+            row["vertices"] = current_vertices(self.model, q, self.rlo, self.rhi)
         if "traction" in fr:
             row["traction"] = np.array(traction)
             row["intact"] = intact.copy() if intact is not None else np.full(traction.shape[0], 2, np.int8)
@@ -319,6 +327,9 @@ class ResultsWriter:
         self.ignored.restore()
         os.replace(self.mine_part, self.mine)
         self.comm.Barrier()
+        if self.model.gid is not None and _writes_stresses(self.settings, self.model, nf):
+            self._region_stresses(nf)  # each rank its range's, from the parts
+            self.comm.Barrier()
         if self.is_master:
             try:
                 self._write_master(nf, status, attrs)
@@ -326,6 +337,57 @@ class ResultsWriter:
                 self.part.unlink(missing_ok=True)
                 raise OutputError(self.path, write_failure(exc)) from None
         self.comm.Barrier()
+
+    def _region_stresses(self, nf):
+        """The block stresses of this rank's range, for a scene built by region (no rank can
+        compute all of them): from the closed parts, the positions of its own blocks and their
+        bond partners and the tractions of every bond of its own blocks, frame by frame in
+        batches; the same sums in the same order as the master's _block_stress, so the same bits.
+        Written to stress-rank-RRRR.h5 in the parts folder, which the master views."""
+        from ..physics.block_stress import block_stress, principal_stresses
+        m, size = self.model, self.comm.size
+        owner = np.searchsorted(self.bb, m.gid, side="right") - 1
+        bowner = np.searchsorted(self.ib, m.bonds.gid, side="right") - 1
+        files = {int(s): h5py.File(self.parts / f"rank-{int(s):04d}.h5", "r")
+                 for s in np.unique(np.concatenate([owner, bowner]))}
+        target = self.parts / f"stress-rank-{self.comm.rank:04d}.h5"
+        tmp = target.with_name(target.name + ".part")
+        n = self.rhi - self.rlo
+        try:
+            with h5py.File(tmp, "w") as out:
+                out.attrs.update({"rank": self.comm.rank, "chain": str(self.meta["chain"]),
+                                  "run_id": str(self.meta["run_id"])})
+                ds = out.create_dataset("block_stress", (nf, n, 3), dtype="f8")
+                dp = out.create_dataset("principal_stress", (nf, n, 2), dtype="f8")
+                times = files[self.comm.rank]["frames/time"][()]
+                batch = max(1, min(nf, 2 ** 22 // max(1, 24 * len(m.gid))))
+                for f0 in range(0, nf, batch):
+                    f1 = min(nf, f0 + batch)
+                    q = np.zeros((3, len(m.gid), f1 - f0))
+                    tr = np.zeros((m.bonds.count, 2, 2, f1 - f0))
+                    for s, h in files.items():
+                        rows = np.flatnonzero(owner == s)
+                        if rows.size:
+                            idx = m.gid[rows] - self.bb[s]
+                            pos, rot = _columns(h["frames/position"], f0, f1, idx), _columns(h["frames/rotation"], f0, f1, idx)
+                            q[0, rows], q[1, rows], q[2, rows] = pos[..., 0].T, pos[..., 1].T, rot.T
+                        rows = np.flatnonzero(bowner == s)
+                        if rows.size:
+                            idx = m.bonds.gid[rows] - self.ib[s]
+                            tr[rows] = np.moveaxis(_columns(h["frames/traction"], f0, f1, idx), 0, -1)
+                    for k in range(f1 - f0):
+                        scale = np.array([m.functions[j](float(times[f0 + k])) for j in m.loads.function], dtype=float)
+                        st = block_stress(m, np.ascontiguousarray(q[:, :, k]), np.ascontiguousarray(tr[..., k]),
+                                          None, scale)[self.rlo:self.rhi]
+                        ds[f0 + k] = st
+                        dp[f0 + k] = principal_stresses(st)
+            os.replace(tmp, target)
+        except OSError as exc:
+            tmp.unlink(missing_ok=True)
+            raise OutputError(target, write_failure(exc)) from None
+        finally:
+            for h in files.values():
+                h.close()
 
     def _write_master(self, nf, status, attrs):
         m, size = self.model, self.comm.size
@@ -335,21 +397,25 @@ class ResultsWriter:
         with h5py.File(self.part, "w") as h5, h5py.File(self.mine, "r") as own:
             h5.attrs.update(self.meta)
             h5.attrs.update({"version": __version__, "ranks": size, "status": status, **attrs})
-            _static(h5, m)
+            if m.gid is None:
+                _static(h5, m)
+            else:
+                _static_virtual(h5, m, part_name, self.bb, self.ib, self.vb)
             fr = h5.create_group("frames")
             fr["time"], fr["step"] = own["frames/time"][()], own["frames/step"][()]
-            glob = {"position": (m.nblocks, 2), "rotation": (m.nblocks,), "velocity": (m.nblocks, 3), "rank": (m.nblocks,),
-                    "vertices": (len(m.vertices), 2), "traction": (m.bonds.count, 2, 2), "intact": (m.bonds.count,),
-                    "damage": (m.bonds.count, 2), "strain": (m.nblocks, 3)}
+            nb, ni = m.n_global, m.nbonds_global
+            glob = {"position": (nb, 2), "rotation": (nb,), "velocity": (nb, 3), "rank": (nb,),
+                    "vertices": (m.nvertices_global, 2), "traction": (ni, 2, 2), "intact": (ni,),
+                    "damage": (ni, 2), "strain": (nb, 3)}
             split = {"position": self.bb, "rotation": self.bb, "velocity": self.bb, "rank": self.bb,
-                     "vertices": m.offsets[self.bb], "traction": self.ib, "intact": self.ib,
+                     "vertices": self.vb, "traction": self.ib, "intact": self.ib,
                      "damage": self.ib, "strain": self.bb}
             st = self.settings
             written = {"position": st["blocks"], "rotation": st["blocks"], "velocity": st["blocks"], "rank": st["blocks"],
                        "strain": st["blocks"] and m.element is not None,
                        "vertices": st["vertices"], "traction": st["interfaces"] and m.bonds.count > 0,
-                       "intact": st["interfaces"] and m.bonds.count > 0,
-                       "damage": st["interfaces"] and m.bonds.count > 0 and m.strength is not None}
+                       "intact": st["interfaces"] and ni > 0,
+                       "damage": st["interfaces"] and ni > 0 and m.strength is not None}
             for name, shape in glob.items():
                 if not written[name]:
                     continue
@@ -370,7 +436,17 @@ class ResultsWriter:
                     for k in own[group]:
                         e[k] = own[group][k][()]
             self._merge_contacts(h5, nf, part_name)
-            if _writes_stresses(st, m, nf):
+            if _writes_stresses(st, m, nf) and m.gid is not None:
+                for name, width in (("block_stress", 3), ("principal_stress", 2)):
+                    layout = h5py.VirtualLayout(shape=(nf, nb, width), dtype=np.float64)
+                    for r in range(size):
+                        lo, hi = int(self.bb[r]), int(self.bb[r + 1])
+                        if hi > lo:
+                            layout[:, lo:hi] = h5py.VirtualSource(
+                                f"{self.parts_root.name}/{self.parts.name}/stress-rank-{r:04d}.h5", name,
+                                shape=(nf, hi - lo, width))
+                    fr.create_virtual_dataset(name, layout, fillvalue=np.nan)
+            elif _writes_stresses(st, m, nf):
                 _block_stress(h5, fr, m, nf, [own] + [self.parts / f"rank-{r:04d}.h5" for r in range(1, size)])
             if self._breaks is not None:
                 _breaks(h5, self._breaks, m)
@@ -397,7 +473,7 @@ class ResultsWriter:
         """What the master holds beyond references to the parts: the scene, the merged contacts,
         the energies, and per frame the block stresses and damage."""
         m, n = self.model, 0
-        if _writes_stresses(self.settings, m, nf):
+        if _writes_stresses(self.settings, m, nf) and m.gid is None:
             n += 5 * 8 * nf * m.nblocks
         if m.strength is not None and self.settings["interfaces"]:
             n += 8 * nf * m.nblocks
@@ -406,6 +482,8 @@ class ResultsWriter:
                 for g in ("contacts", "energy"):
                     if g in f:
                         n += sum(ds.size * ds.dtype.itemsize for ds in f[g].values())
+        if m.gid is not None:  # the scene's static data are views of the parts
+            return n + 4096 * self.comm.size
         return n + 3 * m.vertices.nbytes + 8 * m.centroid.nbytes + 64 * m.bonds.count
 
     def _drop_replaced(self):
@@ -418,7 +496,7 @@ class ResultsWriter:
             if d == self.parts or not d.is_dir():
                 continue
             files = list(d.iterdir())
-            whole = files and all(f.name.startswith("rank-") and f.suffix == ".h5" for f in files)
+            whole = files and all(f.name.startswith(("rank-", "stress-rank-")) and f.suffix == ".h5" for f in files)
             if whole or self._of_chain(d):
                 shutil.rmtree(d)
 
@@ -462,6 +540,78 @@ class ResultsWriter:
                 s.close()
 
 
+def _static_part(g, m, rlo, rhi, vlo, ilo, ihi):
+    """A region's share of the static data (_static's, for its own rows rlo..rhi, whose vertices
+    start at global index vlo, and its own bonds ilo..ihi): the master joins the parts."""
+    o0, o1 = int(m.offsets[rlo]), int(m.offsets[rhi])
+    counts = np.diff(m.offsets[rlo:rhi + 1])
+    n = rhi - rlo
+    g["vertices0"] = m.vertices[o0:o1]
+    g["offsets"] = vlo + (m.offsets[rlo:rhi] - o0)
+    conn = np.empty((o1 - o0) + 2 * n, dtype=np.int64)
+    starts = (m.offsets[rlo:rhi] - o0) + 2 * np.arange(n)
+    conn[starts] = 3  # XDMF Polygon
+    conn[starts + 1] = counts
+    mask = np.ones(conn.size, dtype=bool)
+    mask[starts] = mask[starts + 1] = False
+    conn[mask] = vlo + np.arange(o1 - o0)
+    g["connectivity"] = conn
+    g["centroid0"] = m.centroid[rlo:rhi]
+    g["mass"] = m.mass[:, rlo:rhi]
+    g["material"] = m.material[rlo:rhi]
+    g["id"] = m.gid[rlo:rhi]
+    g["support"] = m.support[:, rlo:rhi]
+    b = m.bonds
+    sel = np.flatnonzero((b.gid >= ilo) & (b.gid < ihi))
+    g["bond_blocks"] = np.stack([m.gid[b.a[sel]], m.gid[b.b[sel]]], axis=1)
+    g["bond_normal"] = b.normal[sel]
+    g["bond_length"] = b.length[sel]
+    g["bond_midpoint"] = m.centroid[b.a[sel]] + b.arm_a[sel].mean(axis=1)
+
+
+def _static_virtual(h5, m, part_name, bb, ib, vb):
+    """The static data of a scene built by region: views (virtual datasets) of the ranks' parts,
+    laid out as _static writes them."""
+    nb, ni, nv = m.n_global, m.nbonds_global, m.nvertices_global
+    size = len(bb) - 1
+    cb = np.asarray(vb) + 2 * np.asarray(bb)  # connectivity: the vertices and two entries per block
+
+    def view(group, name, src, shape, dtype, split, axis=0, fill=0):
+        layout = h5py.VirtualLayout(shape=shape, dtype=np.dtype(dtype))
+        for r in range(size):
+            lo, hi = int(split[r]), int(split[r + 1])
+            if hi <= lo:
+                continue
+            sshape = list(shape)
+            sshape[axis] = hi - lo
+            key = (slice(lo, hi),) if axis == 0 else (slice(None), slice(lo, hi))
+            layout[key] = h5py.VirtualSource(part_name(r), "static/" + src, shape=tuple(sshape))
+        group.create_virtual_dataset(name, layout, fillvalue=fill)
+
+    g = h5.create_group("mesh")
+    view(g, "vertices0", "vertices0", (nv, 2), "f8", vb)
+    view(g, "offsets", "offsets", (nb + 1,), "i8", bb, fill=nv)  # the last entry, unmapped, is nv
+    view(g, "connectivity", "connectivity", (nv + 2 * nb,), "i8", cb)
+    b = h5.create_group("blocks")
+    view(b, "centroid0", "centroid0", (nb, 2), "f8", bb)
+    view(b, "mass", "mass", (3, nb), "f8", bb, axis=1)
+    view(b, "material", "material", (nb,), "i8", bb)
+    view(b, "id", "id", (nb,), "i8", bb)
+    b.attrs["material_names"] = ",".join(m.material_names)
+    it = h5.create_group("interfaces")
+    view(it, "blocks", "bond_blocks", (ni, 2), "i8", ib)
+    view(it, "normal", "bond_normal", (ni, 2), "f8", ib)
+    view(it, "length", "bond_length", (ni,), "f8", ib)
+    view(it, "midpoint", "bond_midpoint", (ni, 2), "f8", ib)
+    it["thickness"] = float(m.case["model"]["thickness"])
+    view(b, "support", "support", (3, nb), "i8", bb, axis=1)
+    b.attrs["support_names"] = json.dumps(m.support_names)
+    gr = h5.create_group("groups")  # generated scenes have none
+    gr.attrs["names"] = json.dumps([])
+    gr["offset"] = np.zeros(1, np.int64)
+    gr["blocks"] = np.zeros(0, np.int64)
+
+
 def _static(h5, m):
     """Geometry and constants of the scene (every rank has them; rank 0 writes them once)."""
     g = h5.create_group("mesh")
@@ -496,6 +646,13 @@ def _static(h5, m):
     gr.attrs["names"] = json.dumps(names)
     gr["offset"] = np.concatenate([[0], np.cumsum([len(x) for x in ids])]).astype(np.int64)
     gr["blocks"] = np.concatenate(ids) if ids else np.zeros(0, np.int64)
+
+
+def _columns(ds, f0, f1, idx):
+    """Frames f0..f1 of a frame dataset at the (ascending) items idx: a slice where they run on."""
+    if len(idx) and idx[-1] - idx[0] + 1 == len(idx):
+        return ds[f0:f1, int(idx[0]):int(idx[-1]) + 1]
+    return ds[f0:f1, idx]
 
 
 def _block_damage(fr, m, nf, parts):

@@ -24,7 +24,7 @@ def xdmf_text(h5name, model, times, settings, damage=False, stress=False):
     """damage: the master has /frames/block_damage (a cell field "damage" per frame); stress: it
     has /frames/block_stress and principal_stress (cell fields sigma_xx, sigma_yy, tau_xy,
     sigma_1, sigma_2)."""
-    nb, nv = model.nblocks, len(model.vertices)
+    nb, nv = model.n_global, model.nvertices_global
     nconn = nv + 2 * nb
     frames = len(times)
     grids = []

@@ -84,6 +84,19 @@ class Model:
     def nvertices_global(self):
         return len(self.vertices) if self.scene is None else self.scene["vertices"]
 
+    @property
+    def any_loads(self):
+        """Whether the scene has point or edge loads (on any rank: the pipelines must agree)."""
+        return self.loads.count > 0 if self.scene is None else self.scene["loads"] > 0
+
+    @property
+    def any_constrained(self):
+        return not self.free.all() if self.scene is None else self.scene["constrained"]
+
+    @property
+    def any_moving(self):
+        return bool((self.prescribed_group >= 0).any()) if self.scene is None else self.scene["moving"]
+
     def ids_of(self, rows):
         """Global block ids of model rows."""
         return rows if self.gid is None else self.gid[rows]

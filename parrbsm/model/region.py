@@ -64,21 +64,24 @@ def global_median(comm, x):
     for k in ks:
         lo = comm.allreduce(float(x.min()) if len(x) else np.inf, op=MPI.MIN)
         hi = comm.allreduce(float(x.max()) if len(x) else -np.inf, op=MPI.MAX)
-        below = 0  # values < lo
+        below = 0  # values < lo; the k-th smallest lies in [lo, hi]
         while True:
+            if lo == hi:
+                out.append(lo)
+                break
             inside = x[(x >= lo) & (x <= hi)]
-            if comm.allreduce(len(inside)) <= 4096 or lo == hi:
+            if comm.allreduce(len(inside)) <= 4096:
                 vals = np.sort(np.concatenate(comm.allgather(inside)))
                 out.append(vals[k - below])
                 break
             mid = 0.5 * (lo + hi)
+            mid = lo if mid >= hi else mid  # adjacent floats
             left = comm.allreduce(int(((x >= lo) & (x <= mid)).sum()))
             if k - below < left:
-                hi = np.nextafter(mid, -np.inf) if mid > lo else lo
-                hi = mid if hi < lo else hi
+                hi = mid
             else:
                 below += left
-                lo = np.nextafter(mid, np.inf)
+                lo = float(np.nextafter(mid, np.inf))
     return float(np.mean(out)) if len(out) == 2 else float(out[0])
 
 
@@ -281,6 +284,9 @@ def build_region_model(case, comm):
                   gravity_function=gravity_function, loads=loads, functions=functions, velocity0=v0,
                   part=np.zeros(nb, np.int64), strength=None, element=None, contacts=None, gid=ids,
                   scene={"blocks": n, "bonds": nbonds, "vertices": int(vertex_bounds[-1]), "block_bounds": bounds,
-                         "bond_bounds": bond_bounds, "vertex_bounds": vertex_bounds})
+                         "bond_bounds": bond_bounds, "vertex_bounds": vertex_bounds,
+                         "loads": comm.allreduce(int(loads.count)),
+                         "constrained": bool(comm.allreduce(int(not free[:, own].all()))),
+                         "moving": bool(comm.allreduce(int((pgroup[own] >= 0).any())))})
     model.__dict__["size"] = float(np.sqrt(global_median(comm, area[own])))
     return model

@@ -85,7 +85,9 @@ class Domain:
         self.rank, self.size = rank, size
         nb = model.nblocks
         bonds = model.bonds
-        if owner is None:
+        if owner is None and model.gid is not None:  # a region (model/region.py): its id range
+            owner = np.searchsorted(model.scene["block_bounds"], model.gid, side="right") - 1
+        elif owner is None:
             weight = 1.0 + np.bincount(bonds.a, minlength=nb) + np.bincount(bonds.b, minlength=nb)
             owner = recursive_bisection(model.centroid, weight, size) if size > 1 else np.zeros(nb, np.int64)
         self.owner = owner
@@ -102,16 +104,17 @@ class Domain:
             raise RuntimeError(f"rank {rank}: a bond or pair partner of an own block has no known owner")
         ghosts = np.unique(np.concatenate([ghosts_of(ba, bb, owner, rank), ghosts_of(pa, pb, owner, rank)]))
         ghosts = ghosts[np.lexsort((ghosts, owner[ghosts]))]
-        self.gid = np.concatenate([own, ghosts]).astype(np.int64)
+        self.rows = np.concatenate([own, ghosts]).astype(np.int64)  # the model's rows (a region's: not ids)
+        self.gid = model.ids_of(self.rows)
         self.n_own, self.n_local = len(own), len(own) + len(ghosts)
         g2l = np.full(nb, -1, dtype=np.int64)
-        g2l[self.gid] = np.arange(self.n_local)
+        g2l[self.rows] = np.arange(self.n_local)
         self.g2l = g2l
 
         # state, structure of arrays: row 0 x, row 1 y, row 2 rotation (rows 3-5 the strains of
         # linear elements); ghosts after own blocks
         q, v = model.reference_state() if state is None else state
-        cols = self.gid if ids is None else np.searchsorted(ids, self.gid)
+        cols = self.rows if ids is None else np.searchsorted(ids, self.gid)
         if ids is not None and not np.array_equal(ids[np.minimum(cols, len(ids) - 1)], self.gid):
             raise RuntimeError(f"rank {rank}: the state given lacks blocks of the domain")
         self.ndof = model.ndof
@@ -133,7 +136,8 @@ class Domain:
         # bonds owned here
         plan = InteractionPlan(ba, bb, near, near, owner, rank, g2l, self.n_own, self.ndof)
         lbonds = near[plan.index]
-        self.bond_gid = lbonds
+        self.bond_rows = lbonds
+        self.bond_gid = lbonds if bonds.gid is None else bonds.gid[lbonds]
         self.bonds_local = len(lbonds)
         self.bond_a, self.bond_b = plan.a, plan.b
         self.bond_normal = np.ascontiguousarray(bonds.normal[lbonds])

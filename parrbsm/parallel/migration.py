@@ -113,7 +113,7 @@ def migrate(comm, model, dom, states, dest, merge_pairs=True):
     own = dom.gid[:n_own]
     names = _pair_names(states)
     nglobal = model.nblocks
-    bond_dest = dest[dom.g2l[model.bonds.a[dom.bond_gid]]] if dom.bonds_local else np.zeros(0, np.int64)
+    bond_dest = dest[dom.g2l[model.bonds.a[dom.bond_rows]]] if dom.bonds_local else np.zeros(0, np.int64)
     pair_dest = {name: dest[dom.g2l[states[name].pairs.keys // nglobal]] for name in names}
 
     def select(r):

@@ -76,15 +76,17 @@ def _combine(comm, arr, how):
     raise ValueError(f"unknown combination {how!r}")
 
 
-def local_states(glob, dom, rank):
+def local_states(glob, dom, rank, ids=None, bond_ids=None):
     """The global states cut down to the domain dom of this rank: own-block columns, the bonds it
     owns; pairs stay global (each stage takes its own by key); "sum" and "rows" values go to
-    rank 0 only."""
-    own = dom.gid[:dom.n_own]
+    rank 0 only. ids, bond_ids: the blocks and bonds the states hold, where not all (a region's,
+    io/checkpoint.read_checkpoint)."""
+    own = dom.gid[:dom.n_own] if ids is None else np.searchsorted(ids, dom.gid[:dom.n_own])
+    bonds = dom.bond_gid if bond_ids is None else np.searchsorted(bond_ids, dom.bond_gid)
     out = {}
     for name, g in glob.items():
         s = State(blocks={f: np.ascontiguousarray(a[:, own]) for f, a in g.blocks.items()},
-                  bonds={f: a[dom.bond_gid] for f, a in g.bonds.items()}, pairs=g.pairs)
+                  bonds={f: a[bonds] for f, a in g.bonds.items()}, pairs=g.pairs)
         for f, (arr, how) in g.values.items():
             if how in ("sum", "rows") and rank != 0:
                 arr = np.zeros_like(arr) if how == "sum" else arr[:0]

@@ -183,9 +183,9 @@ class FractureBondStage(Stage):
 
     def __init__(self, dom, strength, length):
         self.dom = dom
-        self.length = length[dom.bond_gid].copy()
+        self.length = length[dom.bond_rows].copy()
         ft, coh, tp = strength[:3]
-        self.ft, self.coh, self.tan_phi = ft[dom.bond_gid].copy(), coh[dom.bond_gid].copy(), tp[dom.bond_gid].copy()
+        self.ft, self.coh, self.tan_phi = ft[dom.bond_rows].copy(), coh[dom.bond_rows].copy(), tp[dom.bond_rows].copy()
         self.broken = np.zeros((dom.bonds_local, 2), dtype=np.int8)
         self.slip = np.zeros((dom.bonds_local, 2))
         # the ledger's history per Gauss point: last (delta_n, delta_s), (sigma, tau), stored energy

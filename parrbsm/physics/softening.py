@@ -172,7 +172,7 @@ class SofteningBondStage(FractureBondStage):
 
     def __init__(self, dom, strength, length):
         super().__init__(dom, strength, length)
-        g = dom.bond_gid
+        g = dom.bond_rows
         ft, coh, _, gI, gII = strength
         kn, ks = dom.bond_kn, dom.bond_ks
         with np.errstate(divide="ignore", invalid="ignore"):

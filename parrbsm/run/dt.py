@@ -43,7 +43,7 @@ class TimeStep:
         """resuming: a restart, whose first run passed the set-up checks (its checkpoint says
         whether dt is automatic, see resume)."""
         self.case, self.model, self.unsafe = case, model, unsafe
-        own = dom.gid[:dom.n_own]
+        own = dom.rows[:dom.n_own]
         wb = omega_max_bound(model, own)
         self.w_bonds = comm.allreduce(wb, op=MPI.MAX) if comm.size > 1 else wb
         self.alpha = case["damping"]["mass"]

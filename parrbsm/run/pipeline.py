@@ -62,11 +62,11 @@ def build_pipeline(model, dom, comm):
     stages = []
     if dom.forward_recv or dom.forward_send:
         stages.append(HaloForward(comm, dom, with_velocity=model.contacts is not None))
-    has_external = model.gravity is not None or model.loads.count > 0
+    has_external = model.gravity is not None or model.any_loads
     if has_external:
         stages.append(ExternalForceStage(dom, model.gravity, model.functions, model.gravity_function))
     sources = []
-    if model.bonds.count:
+    if model.nbonds_global:
         if model.strength is not None and model.strength[3] is not None:
             stages.append(SofteningBondStage(dom, model.strength, model.bonds.length))
         elif model.strength is not None:
@@ -92,6 +92,6 @@ def build_pipeline(model, dom, comm):
     damp = model.case["damping"]
     if damp["mass"] > 0 or damp["local"] > 0:
         stages.append(DampingStage(dom, damp["mass"], damp["local"], reset=not wrote))
-    stages.append(IntegrationStage(dom, model.functions, constrained=not model.free.all(),
-                                   moving=bool((model.prescribed_group >= 0).any())))
+    stages.append(IntegrationStage(dom, model.functions, constrained=model.any_constrained,
+                                   moving=model.any_moving))
     return stages

@@ -23,6 +23,7 @@ from ..io.output import ResultsWriter
 from ..io.paths import OutputLock, check_target, companion, same_chain
 from ..io.schedule import passes_multiple
 from ..model.build import build_model
+from ..model.region import build_region_model, regional
 from ..parallel.domain import Domain
 from ..parallel.migration import migrate
 from ..parallel.rebuild import ContactRebuild
@@ -122,8 +123,12 @@ class Simulation:
 
     def _set_up(self, t0):
         case = self.case
-        self.model = build_model(case)
-        restart = read_checkpoint(self.opts.restart, case, self.model.nblocks, self.model.bonds.count) if self.opts.restart is not None else None
+        # a bonded scene of generated blocks is built by region: no rank builds the whole
+        self.model = build_region_model(case, self.comm) if regional(case, self.comm.size) else build_model(case)
+        m = self.model  # a region reads only its blocks and bonds
+        restart = read_checkpoint(self.opts.restart, case, m.n_global, m.nbonds_global, ids=m.gid,
+                                  bond_ids=None if m.gid is None else m.bonds.gid) \
+            if self.opts.restart is not None else None
         # this run's id (its parts folder), and the chain of restarts it belongs to
         self.run_id = self.comm.bcast(uuid.uuid4().hex[:16] if self.comm.rank == 0 else None, root=0) \
             if self.comm.size > 1 else uuid.uuid4().hex[:16]
@@ -148,7 +153,7 @@ class Simulation:
         self.ctx = Context(dt=self.dt, dt_prev=self.dt_last, reactions=np.zeros((len(self.model.support_names), 3)))
         self.signals = StopSignals()
         self.timer = PhaseTimer() if self.opts.timing else None
-        self.energy_floor = 1e-9 * characteristic_energy(self.model)  # below it: round-off, not instability
+        self.energy_floor = 1e-9 * characteristic_energy(self.model, self.comm)  # below it: round-off, not instability
         self.writer = self._writer(restart)
         self.pipeline = Pipeline(self._stages(self.dom))
         self.start = self._restore(restart) if restart is not None else 0
@@ -204,8 +209,8 @@ class Simulation:
             return dom
         states = restart[0]
         q, v = states[DOMAIN].blocks["q"], states[DOMAIN].blocks["v"]
-        if self.rebuild is None:
-            return Domain(model, comm.rank, comm.size, state=(q, v))
+        if self.rebuild is None:  # the checkpoint's arrays: of all blocks, or of the region's (model.gid)
+            return Domain(model, comm.rank, comm.size, state=(q, v), ids=model.gid)
         holds = states[self.rebuild.name].bonds.get("holds") if self.rebuild.name in states else None
         return self.rebuild.start(q, v, pairs_from=pairs_of(states, model.nblocks), holds=holds)
 
@@ -264,7 +269,8 @@ class Simulation:
                 "chain": self.chain, "dt": self.dt,
                 "dt_bound": self.timestep.bound, "dt_source": self.timestep.source, "steps_planned": self.nsteps,
                 "thickness": self.case["model"]["thickness"], "frame_every": self.frame_every,
-                "frame_interval": self.frame_interval}
+                "frame_interval": self.frame_interval,
+                "model_built": "by region" if self.model.gid is not None else "whole on every rank"}
         writer = ResultsWriter(self._out_path(), self.model, oc, self.comm, self.comm.size, meta)
         if restart is not None:  # the frames before the restart come from the chain's earlier runs
             _, missing, unreadable = writer.adopt(int(restart[1]["step"]), float(restart[1]["time"]), self.dt_last)
@@ -300,7 +306,9 @@ class Simulation:
     def _restore(self, restart):
         states, scalars, _ = restart
         start = int(scalars["step"])
-        restore(self._stateful(), local_states(states, self.dom, self.comm.rank))
+        m = self.model
+        restore(self._stateful(), local_states(states, self.dom, self.comm.rank, ids=m.gid,
+                                               bond_ids=None if m.gid is None else m.bonds.gid))
         return start
 
     # -- the time loop -------------------------------------------------------------------------
@@ -451,7 +459,7 @@ class Simulation:
         comm, model, dom = self.comm, self.model, self.dom
         states = stage_states(dom, self._stateful())
         values = combined_values(comm, states)
-        bounds = (np.arange(comm.size + 1, dtype=np.int64) * model.nblocks) // comm.size  # io/frames.ranges
+        bounds = (np.arange(comm.size + 1, dtype=np.int64) * model.n_global) // comm.size  # io/frames.ranges
         dest = np.searchsorted(bounds, dom.gid[:dom.n_own], side="right") - 1
         ids, bond_ids, part, _ = migrate(comm, model, dom, states, dest)
         part = {name: State(blocks=s.blocks, bonds=s.bonds, pairs=s.pairs) for name, s in part.items()}
@@ -479,8 +487,8 @@ class Simulation:
         good = self.pipeline.stage("checks").good
         if good is not None:
             own = self.dom.gid[:self.dom.n_own]
-            q = allgather_columns(self.comm, good[2], own, self.model.nblocks)
-            v = allgather_columns(self.comm, good[3], own, self.model.nblocks)
+            q = allgather_columns(self.comm, good[2], own, self.model.n_global)
+            v = allgather_columns(self.comm, good[3], own, self.model.n_global)
             if self.writer.is_master:
                 self.writer.write_last_good(good[0], good[1], q, v)
         self.writer.close("unstable", failure=str(exc), last_good_step=good[0] if good else -1)
@@ -515,7 +523,7 @@ class Simulation:
         timing = timing_table(self.comm, self.timer, wall) if self.timer is not None else None
         ts = self.timestep
         return RunSummary(name=self.case["name"], steps=self.nsteps, dt=self.dt, dt_bound=ts.bound, wall=wall,
-                          blocks=self.model.nblocks, bonds=self.model.bonds.count, ranks=self.comm.size,
+                          blocks=self.model.n_global, bonds=self.model.nbonds_global, ranks=self.comm.size,
                           balance_error=check.balance_error, output=str(self.writer.path) if self.writer else None,
                           status=status, energies=check.values, pipeline=self.pipeline,
                           migrations=reb.migrations if reb else 0, rebalances=reb.rebalances if reb else 0,
@@ -524,7 +532,7 @@ class Simulation:
                           max_penetration=penetration, setup_time=self.setup_time, timing=timing,
                           phases=dict(self.timer.seconds) if self.timer is not None else None,
                           rebuilds=reb.count if reb else 0, rebuild_bytes=reb.received if reb else 0.0,
-                          free_edges=len(self.model.vertices) - 2 * self.model.bonds.count,
+                          free_edges=self.model.nvertices_global - 2 * self.model.nbonds_global,
                           max_unresisted=unresisted, contacts=self.rebuild is not None)
 
 

@@ -244,7 +244,7 @@ class ContactStage(Stage):
     def __init__(self, model, dom):
         self.dom = dom
         tab = model.contacts
-        g = dom.gid
+        g = dom.rows
         counts = np.diff(model.offsets)[g]
         self.voff = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
         take = np.repeat(model.offsets[g], counts) + slot_ranges(counts)

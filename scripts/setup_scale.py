@@ -1,0 +1,103 @@
+#!/usr/bin/env python
+"""Set-up time and peak memory per rank of a bonded Voronoi scene (the cluster-scale issue's
+figure): for each size and rank count, one `mpirun -n N` job builds the scene, runs 10 steps and
+writes its output (two frames) into a temporary folder. Printed per rank: the set-up (model,
+domain, pipeline, output files: Simulation's setup_time), the time loop and the close (the
+master file), and the peak resident memory (getrusage, the whole process: Python, numpy, numba
+and MPI take about 150 MB of it before any block exists).
+
+    python scripts/setup_scale.py                     # 1e5 and 1e6 blocks on 1 and 2 ranks
+    python scripts/setup_scale.py --sizes 1e6 --ranks 1 2 4
+    PYTHONPATH=/path/to/older/checkout python scripts/setup_scale.py   # the same for another revision
+"""
+
+import argparse
+import json
+import resource
+import tempfile
+import time
+from pathlib import Path
+
+from mpi_launch import run_worker
+
+CASE = """
+[case]
+name = "setup_scale"
+[geometry]
+kind = "voronoi"
+size = [{w}, {w}]
+blocks = {n}
+seed = 1
+
+[materials.rock]
+E = 30.0e9
+nu = 0.2
+rho = 2600.0
+
+[gravity]
+g = [0.0, -9.81]
+
+[[fixed]]
+select = {{ box = [0.0, 0.0, {w}, {fix}] }}
+
+[time]
+steps = 10
+
+[output]
+every = 10
+"""
+
+
+def worker(n, folder):
+    from parrbsm.model.case import parse_case
+    from parrbsm.run.simulation import RunOptions, Simulation, world
+
+    comm = world()
+    w = (n / 1e4) ** 0.5  # blocks of about 1 cm
+    case = parse_case(CASE.format(n=n, w=w, fix=0.02 * w), "<setup_scale>")
+    t0 = time.perf_counter()
+    sim = Simulation(case, comm, RunOptions(out=str(Path(folder) / "r.h5"), overwrite=True))
+    setup = time.perf_counter() - t0
+    t1 = time.perf_counter()
+    summary = sim.run()
+    run = time.perf_counter() - t1
+    rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0  # MB (Linux: KB)
+    rows = comm.gather({"setup": setup, "run": run, "rss_mb": rss, "regional": sim.model.gid is not None,
+                        "known_blocks": int(sim.model.nblocks)}, root=0)
+    if comm.rank == 0:
+        print(json.dumps({"blocks": summary.blocks, "bonds": summary.bonds, "ranks": comm.size, "per_rank": rows}))
+
+
+def main():
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--sizes", type=float, nargs="+", default=[1e5, 1e6])
+    p.add_argument("--ranks", type=int, nargs="+", default=[1, 2])
+    p.add_argument("--worker", type=int, help=argparse.SUPPRESS)
+    p.add_argument("--folder", help=argparse.SUPPRESS)
+    a = p.parse_args()
+    if a.worker:
+        return worker(a.worker, a.folder)
+    print(f"{'blocks':>9} {'ranks':>5} {'rank':>4} {'built':>8} {'known':>9} {'set-up s':>9} {'run s':>7} "
+          f"{'peak MB':>8} {'set-up / 1 rank':>15} {'peak / 1 rank':>13}")
+    out = []
+    for size in a.sizes:
+        n = int(size)
+        base = None
+        for r in a.ranks:
+            with tempfile.TemporaryDirectory() as d:
+                row = run_worker(__file__, r, n, "--folder", d)
+            per = row["per_rank"]
+            if r == 1:
+                base = per[0]
+            for k, x in enumerate(per):
+                rs = f"{x['setup'] / base['setup']:.2f}" if base else ""
+                rm = f"{x['rss_mb'] / base['rss_mb']:.2f}" if base else ""
+                print(f"{row['blocks']:>9} {r:>5} {k:>4} {'region' if x['regional'] else 'whole':>8} "
+                      f"{x['known_blocks']:>9} {x['setup']:>9.2f} {x['run']:>7.2f} {x['rss_mb']:>8.0f} {rs:>15} "
+                      f"{rm:>13}", flush=True)
+            out.append(row)
+    return out
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,95 @@
+"""Scenes built by region (model/region.py): on more than one rank, each rank builds only its id
+range of a bonded generated scene and the bond partners around it. Its rows equal the whole
+model's bit for bit (tests/data/region_worker.py), and a run gives the 1-rank run's frames,
+static data and block stresses bit for bit, on any rank count and across a restart on another
+rank count. The energies and support reactions are sums over the ranks and differ at round-off,
+as they do for every scene whose decomposition changes."""
+
+import json
+import subprocess
+import sys
+
+import h5py
+import numpy as np
+import pytest
+
+from conftest import DATA, MPIRUN, ROOT, run_mpi
+
+pytestmark = pytest.mark.mpi
+ROUND_OFF = ("energy/", "supports/", "frames/rank")  # rank sums; the owning rank
+
+
+@pytest.mark.parametrize("ranks", [2, 3])
+def test_a_regions_rows_are_the_whole_models_bit_for_bit(ranks):
+    if not MPIRUN.exists():
+        pytest.skip(f"no mpirun beside {sys.executable}")
+    r = subprocess.run([str(MPIRUN), "-n", str(ranks), sys.executable, str(DATA / "region_worker.py")], cwd=ROOT,
+                       capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0, r.stderr
+    out = json.loads([ln for ln in r.stdout.splitlines() if ln.startswith("{")][-1])
+    assert out["size"] == ranks
+    for scene, per_rank in out["scenes"].items():
+        for k, res in enumerate(per_rank):
+            assert res["differ"] == [], f"{scene}, rank {k}: {res['differ']}"
+            assert res["own"] in (res["scene"] // ranks, res["scene"] // ranks + 1)
+            # its region and a ghost layer, not the scene: the ghosts are at most 4% of its own
+            # blocks (the grid's two rows of 80 around 4,000 own blocks; the tessellations 0.8 to 1.6%)
+            assert res["known"] - res["own"] <= 0.05 * res["own"], (scene, k, res)
+    assert all(all(m) for m in out["median"])
+
+
+def datasets(path):
+    out = {}
+    with h5py.File(path, "r") as f:
+        f.visititems(lambda name, obj: out.__setitem__(name, obj[()]) if isinstance(obj, h5py.Dataset) else None)
+        built = f.attrs.get("model_built")
+    return out, built
+
+
+def same_output(one, other):
+    """Every dataset of the two outputs equal bit for bit, but the rank sums and the ranks."""
+    a, built_a = datasets(one)
+    b, built_b = datasets(other)
+    assert sorted(a) == sorted(b)
+    for k in a:
+        if k.startswith(ROUND_OFF):
+            continue
+        x, y = np.atleast_1d(a[k]), np.atleast_1d(b[k])
+        bits = (lambda z: z.view(np.uint8)) if x.dtype.kind == "f" else (lambda z: z)  # NaN = NaN, -0 != +0
+        assert x.shape == y.shape and np.array_equal(bits(x), bits(y)), k
+    for k in ("energy/kinetic", "energy/spring"):  # the rank sums to round-off
+        assert np.allclose(a[k], b[k], rtol=1e-12, atol=1e-12 * np.abs(a[k]).max()), k
+    return built_a, built_b
+
+
+@pytest.mark.parametrize("case", ["region_grid.toml", "region_voronoi.toml"])
+def test_a_scene_built_by_region_gives_the_one_rank_results(tmp_path, case):
+    outs = {}
+    for n in (1, 2, 3):
+        r = run_mpi(n, DATA / case, "--out", tmp_path / f"r{n}.h5", "-q", cwd=tmp_path)
+        assert r.returncode == 0, r.stderr
+        outs[n] = tmp_path / f"r{n}.h5"
+    with h5py.File(outs[1]) as f:
+        assert "block_stress" in f["frames"] and f["frames/block_stress"].shape[0] >= 2
+        assert np.isfinite(f["frames/block_stress"][()]).all()
+    for n in (2, 3):
+        built_1, built_n = same_output(outs[1], outs[n])
+        assert (built_1, built_n) == ("whole on every rank", "by region")
+
+
+def test_a_region_restarts_on_another_rank_count_bit_for_bit(tmp_path):
+    """Cut at step 150 on 2 ranks (a checkpoint per rank), restarted on 3, each reading only the
+    parts that hold its blocks: the frames of the 1-rank run, uncut."""
+    case = DATA / "region_grid.toml"
+    assert run_mpi(1, case, "--out", tmp_path / "full.h5", "-q", cwd=tmp_path).returncode == 0
+    r = run_mpi(2, case, "--out", tmp_path / "cut.h5", "--checkpoint-every", "150", "--steps", "160", "-q",
+                cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    r = run_mpi(3, case, "--out", tmp_path / "cut.h5", "--restart", tmp_path / "cut.ckpt.h5", "-q", cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    a, _ = datasets(tmp_path / "full.h5")
+    b, built = datasets(tmp_path / "cut.h5")
+    assert built == "by region"
+    for k in ("frames/step", "frames/position", "frames/rotation", "frames/velocity", "frames/traction",
+              "frames/block_stress"):
+        assert np.array_equal(a[k], b[k]), k
