@@ -209,7 +209,7 @@ def main(argv=None):
         if args.dry_run or args.pipeline:
             pipe = scene_pipeline(case, comm)
             if rank == 0:
-                print(f"pipeline of {case['name']} (rank 0 of {comm.size}):\n{pipe}\n{pipe.time_step}")
+                print(f"pipeline of {case['name']} (rank 0 of {comm.size}):\n{pipe}\n{pipe.time_step}\n{pipe.model_line}")
             if args.dry_run:
                 return 0
         every = _every(args.checkpoint_every)

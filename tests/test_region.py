@@ -32,9 +32,9 @@ def test_a_regions_rows_are_the_whole_models_bit_for_bit(ranks):
         for k, res in enumerate(per_rank):
             assert res["differ"] == [], f"{scene}, rank {k}: {res['differ']}"
             assert res["own"] in (res["scene"] // ranks, res["scene"] // ranks + 1)
-            # its region and a ghost layer, not the scene: the ghosts are at most 4% of its own
-            # blocks (the grid's two rows of 80 around 4,000 own blocks; the tessellations 0.8 to 1.6%)
-            assert res["known"] - res["own"] <= 0.05 * res["own"], (scene, k, res)
+            # its region and a ghost layer, not the scene: the ghosts are at most 6.2% of its own
+            # blocks (measured: the middle of 3 strips of the 20,000-cell tessellation; the grid 4%)
+            assert res["known"] - res["own"] <= 0.08 * res["own"], (scene, k, res)
     assert all(all(m) for m in out["median"])
 
 

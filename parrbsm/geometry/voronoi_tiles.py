@@ -316,7 +316,8 @@ def _cells(points, keys, wanted, domain, band, reach):
             xy[on, 0] = domain[k][0]
         else:
             xy[on, 1] = domain[k][1]
-    if len(xy) and beyond_side(xy, domain).max() > tol:
+    box = len(domain) == 4 and ((normal[:, 0] == 0.0) | (normal[:, 1] == 0.0)).all()
+    if len(xy) and ((((xy < lo - tol) | (xy > hi + tol)).any()) if box else beyond_side(xy, domain).max() > tol):
         raise RuntimeError("Voronoi cell reaches outside the domain")
     # co-circular generators give a vertex twice: keep one
     same = np.zeros(len(xy), dtype=bool)

@@ -143,27 +143,28 @@ def build_region_model(case, comm):
     if errs:
         raise CaseError(src, "geometry", errs[0])
 
-    # the own blocks and their bond partners
-    a, b, _, _, _ = find_shared_edges(v, o, src)
+    # the own blocks and their bond partners, and the bonds with an own block (in (a, b) order,
+    # which keeping rows in id order keeps)
+    a, b, p, q, boundary = find_shared_edges(v, o, src)
     own = (ids >= lo) & (ids < hi)
+    keep = own[a] | own[b]
+    a, b, p, q = a[keep], b[keep], p[keep], q[keep]
     near = own.copy()
-    touch = own[a] | own[b]
-    near[a[touch]] = True
-    near[b[touch]] = True
+    near[a] = near[b] = True
     rows = np.flatnonzero(near)
+    new = np.full(len(ids), -1, np.int64)
+    new[rows] = np.arange(len(rows))
+    a, b = new[a], new[b]
+    # an own block's edge without a partner must lie on the scene's boundary: else a neighbour is missing
+    mine = own[boundary.block]
+    boundary = type(boundary)(new[boundary.block[mine]], boundary.p[mine], boundary.q[mine])
     v, o = _subset(v, o, rows)
     ids = ids[rows]
     own = (ids >= lo) & (ids < hi)
     _agree(comm, lambda: check_blocks(v, o, src, "geometry"))
     area, centroid, polar = polygon_properties(v, o)
     nb = len(area)
-    a, b, p, q, boundary = find_shared_edges(v, o, src)
-    keep = own[a] | own[b]
-    a, b, p, q = a[keep], b[keep], p[keep], q[keep]
     own_rows = np.flatnonzero(own)
-    # an own block's edge without a partner must lie on the scene's boundary: else a neighbour is missing
-    mine = own[boundary.block]
-    boundary = type(boundary)(boundary.block[mine], boundary.p[mine], boundary.q[mine])
     domain = _domain_of(g)[0] if g["kind"] != "grid" else rectangle(g["origin"], g["size"])
     nxt = np.roll(domain, -1, axis=0)
     e = nxt - domain

@@ -548,4 +548,8 @@ def scene_pipeline(case, comm=None):
     sim.pipeline.close()
     sim.lock.release()
     sim.pipeline.time_step = sim.timestep.describe()
+    m = sim.model
+    sim.pipeline.model_line = (f"model: built by region, rank {sim.comm.rank}: {sim.dom.n_own} own blocks and "
+                               f"{m.nblocks - sim.dom.n_own} around them of {m.n_global} (model/region.py)"
+                               if m.gid is not None else f"model: built whole on every rank ({m.n_global} blocks)")
     return sim.pipeline

@@ -16,8 +16,8 @@ from parrbsm.model.region import build_region_model, global_median, regional
 
 GEOMETRY = {
     "grid": '[geometry]\nkind = "grid"\nsize = [2.0, 1.0]\ncells = [80, 150]\nmaterial = "rock"\n',
-    "voronoi": '[geometry]\nkind = "voronoi"\nsize = [2.0, 1.0]\nblocks = 40000\nseed = 1\nrelax = 2\nmaterial = "rock"\n',
-    "disc": '[geometry]\nkind = "voronoi_disc"\ncenter = [1.0, 0.5]\nradius = 1.0\nblocks = 36000\nseed = 2\n'
+    "voronoi": '[geometry]\nkind = "voronoi"\nsize = [2.0, 1.0]\nblocks = 20000\nseed = 1\nrelax = 2\nmaterial = "rock"\n',
+    "disc": '[geometry]\nkind = "voronoi_disc"\ncenter = [1.0, 0.5]\nradius = 1.0\nblocks = 30000\nseed = 2\n'
             'material = "rock"\n',
 }
 REST = """
