@@ -1,6 +1,6 @@
 #!/usr/bin/env python
 """Set-up time and peak memory per rank of a bonded Voronoi scene (the cluster-scale issue's
-figure): for each size and rank count, one `mpirun -n N` job builds the scene, runs 10 steps and
+figure; the lattice of scripts/bench_bonds.py): for each size and rank count, one `mpirun -n N` job builds the scene, runs 10 steps and
 writes its output (two frames) into a temporary folder. Printed per rank: the set-up (model,
 domain, pipeline, output files: Simulation's setup_time), the time loop and the close (the
 master file), and the peak resident memory (getrusage, the whole process: Python, numpy, numba
@@ -18,34 +18,10 @@ import tempfile
 import time
 from pathlib import Path
 
+from bench_bonds import CASE as LATTICE
 from mpi_launch import run_worker
 
-CASE = """
-[case]
-name = "setup_scale"
-[geometry]
-kind = "voronoi"
-size = [{w}, {w}]
-blocks = {n}
-seed = 1
-
-[materials.rock]
-E = 30.0e9
-nu = 0.2
-rho = 2600.0
-
-[gravity]
-g = [0.0, -9.81]
-
-[[fixed]]
-select = {{ box = [0.0, 0.0, {w}, {fix}] }}
-
-[time]
-steps = 10
-
-[output]
-every = 10
-"""
+OUTPUT = "\n[output]\nevery = 10\n"  # a frame at the start and one at the end
 
 
 def worker(n, folder):
@@ -54,7 +30,8 @@ def worker(n, folder):
 
     comm = world()
     w = (n / 1e4) ** 0.5  # blocks of about 1 cm
-    case = parse_case(CASE.format(n=n, w=w, fix=0.02 * w), "<setup_scale>")
+    case = parse_case(LATTICE.format(n=n, w=w, fix=0.02 * w, strength="", element="rigid", steps=10) + OUTPUT,
+                      "<setup_scale>")
     t0 = time.perf_counter()
     sim = Simulation(case, comm, RunOptions(out=str(Path(folder) / "r.h5"), overwrite=True))
     setup = time.perf_counter() - t0
@@ -62,7 +39,8 @@ def worker(n, folder):
     summary = sim.run()
     run = time.perf_counter() - t1
     rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0  # MB (Linux: KB)
-    rows = comm.gather({"setup": setup, "run": run, "rss_mb": rss, "regional": sim.model.gid is not None,
+    built = getattr(sim.model, "gid", None) is not None  # (older revisions have no regional build)
+    rows = comm.gather({"setup": setup, "run": run, "rss_mb": rss, "regional": built,
                         "known_blocks": int(sim.model.nblocks)}, root=0)
     if comm.rank == 0:
         print(json.dumps({"blocks": summary.blocks, "bonds": summary.bonds, "ranks": comm.size, "per_rank": rows}))

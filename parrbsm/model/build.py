@@ -377,6 +377,18 @@ def supports_and_loads(case, centroid, boundary, select, locate, count=int, mean
     return free, support, pgroup, pvel, functions, loads, v0
 
 
+def gravity_of(case, functions):
+    """(g or None, the index of its time function in `functions` or -1); appends that function."""
+    gravity = np.asarray(case["gravity"], dtype=float) if case["gravity"] is not None else None
+    if gravity is not None and not gravity.any():
+        gravity = None
+    gravity_function = -1
+    if gravity is not None and case["gravity_function"] is not None:
+        gravity_function = len(functions)
+        functions.append(TimeFunction(case["gravity_function"]))
+    return gravity, gravity_function
+
+
 def _first_block_at(polygons, point, source, key):
     inside = _point_in_block(*polygons, point)
     if inside.size == 0:
@@ -436,13 +448,7 @@ def build_model(case):
         case, centroid, boundary, lambda sel, key: select_blocks(sel, centroid, groups, src, key, vertices_),
         lambda point, key: _first_block_at(vertices_, point, src, key))
 
-    gravity = np.asarray(case["gravity"], dtype=float) if case["gravity"] is not None else None
-    if gravity is not None and not gravity.any():
-        gravity = None
-    gravity_function = -1
-    if gravity is not None and case["gravity_function"] is not None:
-        gravity_function = len(functions)
-        functions.append(TimeFunction(case["gravity_function"]))
+    gravity, gravity_function = gravity_of(case, functions)
     return Model(case=case, vertices=vertices, offsets=offsets, area=area, centroid=centroid, mass=mass,
                  material=material, material_names=names, E=E, nu=nu, groups=groups, bonds=bonds,
                  boundary=boundary, free=free, prescribed_group=pgroup, prescribed_velocity=pvel,

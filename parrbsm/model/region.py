@@ -27,7 +27,7 @@ from ..geometry.generators import disc_polygon, grid_blocks, rectangle
 from ..geometry.polygons import check_blocks, polygon_properties
 from ..geometry.voronoi_tiles import tile_layout, voronoi_region
 from .bonds import build_bonds
-from .build import Model, _point_in_block, supports_and_loads
+from .build import Model, _point_in_block, gravity_of, supports_and_loads
 
 
 def _domain_of(g):
@@ -85,7 +85,7 @@ def global_median(comm, x):
     return float(np.mean(out)) if len(out) == 2 else float(out[0])
 
 
-def _cells(case, lo, hi):
+def _region_cells(case, lo, hi):
     """(vertices, offsets, ids) of blocks lo..hi-1 and enough around them for their neighbours."""
     g = case["geometry"]
     if g["kind"] == "grid":
@@ -133,7 +133,7 @@ def build_region_model(case, comm):
     bounds = (np.arange(size + 1, dtype=np.int64) * n) // size
     lo, hi = int(bounds[rank]), int(bounds[rank + 1])
     try:
-        v, o, ids = _cells(case, lo, hi)
+        v, o, ids = _region_cells(case, lo, hi)
     except RuntimeError as exc:
         v = o = ids = None
         err = str(exc)
@@ -270,14 +270,7 @@ def build_region_model(case, comm):
         case, centroid, boundary, lambda sel, key: _agree(comm, lambda: select(sel, key)),
         lambda point, key: locate(point, key), count=lambda k: comm.allreduce(int(k)), mean_of=mean_of,
         name_of=name_of)
-    gravity = np.asarray(case["gravity"], dtype=float) if case["gravity"] is not None else None
-    if gravity is not None and not gravity.any():
-        gravity = None
-    gravity_function = -1
-    if gravity is not None and case["gravity_function"] is not None:
-        from .functions import TimeFunction
-        gravity_function = len(functions)
-        functions.append(TimeFunction(case["gravity_function"]))
+    gravity, gravity_function = gravity_of(case, functions)
     model = Model(case=case, vertices=v, offsets=o, area=area, centroid=centroid, mass=mass, material=material,
                   material_names=names, E=E, nu=nu, groups={}, bonds=bonds, boundary=boundary, free=free,
                   prescribed_group=pgroup, prescribed_velocity=pvel, support=support,
