@@ -93,3 +93,18 @@ def test_a_region_restarts_on_another_rank_count_bit_for_bit(tmp_path):
     for k in ("frames/step", "frames/position", "frames/rotation", "frames/velocity", "frames/traction",
               "frames/block_stress"):
         assert np.array_equal(a[k], b[k]), k
+
+
+def test_a_checkpoint_part_missing_stops_every_rank_of_a_region(tmp_path):
+    """A region reads only the parts that hold its blocks, so only some ranks meet a missing part:
+    every rank must stop with the same message (exit 2), none wait for the others for ever."""
+    case = DATA / "region_grid.toml"
+    r = run_mpi(2, case, "--out", tmp_path / "cut.h5", "--checkpoint-every", "150", "--steps", "160", "-q",
+                cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    (part,) = (tmp_path / "cut.ckpt.h5.parts").glob("*/rank-0001.h5")
+    part.unlink()
+    r = run_mpi(3, case, "--out", tmp_path / "cut.h5", "--restart", tmp_path / "cut.ckpt.h5", "-q", cwd=tmp_path,
+                timeout=300)
+    assert r.returncode == 2, r.stderr
+    assert "rank-0001.h5" in r.stderr and "Traceback" not in r.stderr

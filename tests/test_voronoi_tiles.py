@@ -99,3 +99,20 @@ def test_a_large_tessellation_is_made_in_tiles_and_a_small_one_as_before():
     v, o = voronoi_blocks([0, 0], [3.0, 1.0], n_large, seed=4)
     vt, ot, _, _ = tiled_voronoi(rectangle((0, 0), (3.0, 1.0)), n_large, seed=4, rectangle=True, layout=layout)
     assert np.array_equal(v, vt) and np.array_equal(o, ot)
+
+
+def test_a_disc_whose_box_corners_hold_no_tile():
+    """Tiles of the bounding box outside the disc draw no generators and are no tiles: the rings
+    around the others skip them (the whole and any region alike)."""
+    domain = disc_polygon((0.0, 0.0), 1.0, 64)
+    layout = tile_layout(domain, N, per_tile=30)
+    assert layout.count < (len(layout.xs) - 1) * (len(layout.ys) - 1)  # measured 109 of 121
+    v, o, _, ids = tiled_voronoi(domain, N, seed=1, relax=1, layout=layout)
+    corner = [t for t in range(layout.count) if (layout.ij[t] == 0).any()][:2]
+    v2, o2, _, ids2 = tiled_voronoi(domain, N, seed=1, relax=1, tiles=corner, layout=layout)
+    verts, counts = _cells_of(v, o, ids2)
+    assert np.array_equal(np.diff(o2), counts) and np.array_equal(v2, verts)
+    from parrbsm.geometry.voronoi_tiles import voronoi_region
+    v3, o3, _, ids3 = voronoi_region(domain, N, 0, N // 2, seed=1, relax=1, layout=layout)
+    verts, counts = _cells_of(v, o, ids3)
+    assert np.array_equal(np.diff(o3), counts) and np.array_equal(v3, verts)

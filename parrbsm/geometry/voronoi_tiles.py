@@ -68,7 +68,8 @@ class TileLayout:
             grown[:, 1:] |= grown[:, :-1].copy()
             grown[:, :-1] |= grown[:, 1:].copy()
             mark = grown
-        return np.sort(grid[mark])
+        found = grid[mark]
+        return np.sort(found[found >= 0])  # a box corner outside a disc has no tile
 
 
 def _z_keys(i, j, bits=16):
@@ -360,15 +361,17 @@ def tiled_voronoi(domain, blocks, seed=0, relax=0, tiles=None, rectangle=False, 
 def voronoi_region(domain, blocks, lo, hi, seed=0, relax=0, rectangle=False, layout=None, depth=6.0):
     """Cells of blocks lo .. hi - 1 of the tiled tessellation and of every generator within
     `depth` cell spacings of theirs (their neighbours and more), bit for bit as tiled_voronoi
-    makes them, from the generators of the nearby tiles only. Each Lloyd sweep needs those within
-    SWEEP spacings more, and every cell is certified against the generators known: its
-    circumcircles are under SWEEP / 2.5 spacings (a Poisson tessellation of 10^6 cells has its
-    largest about 2.1). Returns (vertices, offsets, generators, ids), ids ascending."""
+    makes them, from the generators of the nearby tiles only. Every cell is certified against the
+    generators known: its circumcircles are under REACH spacings (a Poisson tessellation of 10^6
+    cells has its largest about 2.1), so the generators that decide it lie within 2 REACH of its
+    own. Each Lloyd sweep therefore needs those within SWEEP spacings more, less what the sweeps
+    have moved the generators (checked: a region stops where they moved too far). Returns
+    (vertices, offsets, generators, ids), ids ascending."""
     from scipy.spatial import cKDTree
     layout = layout if layout is not None else tile_layout(domain, blocks)
     area = 0.5 * float(np.sum(domain[:, 0] * np.roll(domain[:, 1], -1) - np.roll(domain[:, 0], -1) * domain[:, 1]))
     s = np.sqrt(area / blocks)
-    SWEEP = 10.0
+    REACH, SWEEP = 4.0, 12.0
     tw = min(float(np.diff(layout.xs).min()), float(np.diff(layout.ys).min()))
     reach_all = (depth + (relax + 1) * SWEEP) * s
     own_tiles = layout.tiles_of_ids(lo, hi)
@@ -380,12 +383,18 @@ def voronoi_region(domain, blocks, lo, hi, seed=0, relax=0, rectangle=False, lay
     keep = dist <= reach_all
     pts, keys, dist = pts[keep], keys[keep], dist[keep]
     band = min(6.0 * s, tw)
+    start = pts.copy()
     for sweep in range(relax):
         sel = np.flatnonzero(dist <= (depth + (relax - sweep) * SWEEP) * s)
-        v, o = _cells(pts, keys, sel, domain, band, SWEEP / 2.5 * s)
+        v, o = _cells(pts, keys, sel, domain, band, REACH * s)
         _, cen, _ = polygon_properties(v, o)
         pts = pts.copy()
         pts[sel] = cen
+        # zones are spaced by the drawn positions, circumcircles measured at the moved ones
+        drift = float(np.hypot(*(pts - start).T).max()) if len(pts) else 0.0
+        if 2.0 * REACH * s + 2.0 * drift >= SWEEP * s:
+            raise RuntimeError(f"Lloyd's relaxation moved a generator {drift / s:.2g} cell spacings, more than a "
+                               "region's zones allow: use fewer relax sweeps")
     want = np.flatnonzero(dist <= depth * s)
-    v, o = _cells(pts, keys, want, domain, band, SWEEP / 2.5 * s)
+    v, o = _cells(pts, keys, want, domain, band, REACH * s)
     return v, o, pts[want], keys[want]

@@ -78,7 +78,11 @@ class PartsSource:
         blo, bhi = (int(x) for x in f.attrs["blocks"])
         if kind == "blocks":
             return blo, bhi
-        if kind == "vertices":
+        if kind == "vertices":  # parts say it; older ones are read with the whole model's offsets
+            if "vertices" in f.attrs:
+                return tuple(int(x) for x in f.attrs["vertices"])
+            if self.offsets is None:
+                raise KeyError("an older part without its vertex range")
             return int(self.offsets[blo]), int(self.offsets[bhi])
         return tuple(int(x) for x in f.attrs["bonds"])
 
@@ -149,7 +153,8 @@ def adopt_frames(writer, step, time, dt):
     sources held, and the parts folders that could not be read."""
     own = writer.h5["frames"]
     sources, opened, unreadable = chain_sources(writer.path, writer.parts_root, writer.parts,
-                                                str(writer.meta["chain"]), writer.model.offsets)
+                                                str(writer.meta["chain"]),
+                                                writer.model.offsets if writer.model.gid is None else None)
     try:
         pick = {}  # step -> (source, index in it); the first source holding a step is read
         for s in sources:

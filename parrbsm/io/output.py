@@ -140,6 +140,7 @@ class ResultsWriter:
         comm.Barrier()
         h5 = self.h5 = h5py.File(self.mine_part, "w")
         h5.attrs.update({"rank": r, "ranks": size, "blocks": [self.blo, self.bhi], "bonds": [self.ilo, self.ihi],
+                         "vertices": [self.vlo, self.vhi],
                          "chain": str(meta["chain"]), "run_id": str(meta["run_id"]),
                          "frame_every": int(meta.get("frame_every", 0)),
                          "frame_interval": float(meta.get("frame_interval", 0.0))})
@@ -413,7 +414,7 @@ class ResultsWriter:
             st = self.settings
             written = {"position": st["blocks"], "rotation": st["blocks"], "velocity": st["blocks"], "rank": st["blocks"],
                        "strain": st["blocks"] and m.element is not None,
-                       "vertices": st["vertices"], "traction": st["interfaces"] and m.bonds.count > 0,
+                       "vertices": st["vertices"], "traction": st["interfaces"] and ni > 0,
                        "intact": st["interfaces"] and ni > 0,
                        "damage": st["interfaces"] and ni > 0 and m.strength is not None}
             for name, shape in glob.items():
@@ -678,7 +679,7 @@ def _block_damage(fr, m, nf, parts):
 def _writes_stresses(settings, m, nf):
     """Block stresses need the blocks' positions and, in a bonded scene, the bond tractions."""
     return bool(settings.get("stresses", True) and settings["blocks"] and nf
-                and (m.bonds.count == 0 or settings["interfaces"]))
+                and (m.nbonds_global == 0 or settings["interfaces"]))
 
 
 def _block_stress(h5, fr, m, nf, parts):

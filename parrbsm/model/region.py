@@ -44,6 +44,8 @@ def regional(case, size):
     g = case["geometry"]
     if size < 2 or g["kind"] not in ("grid", "voronoi", "voronoi_disc") or not g["bonded"]:
         return False
+    if (g["cells"][0] * g["cells"][1] if g["kind"] == "grid" else g["blocks"]) < 64 * size:
+        return False  # a region per rank, each with blocks of its own
     if case["blocks"] or case["deletes"] or case["joints"] or case["model"]["element"] != "rigid":
         return False
     if any(m["tensile_strength"] is not None or m["cohesion"] is not None for m in case["materials"].values()):
@@ -145,7 +147,7 @@ def build_region_model(case, comm):
 
     # the own blocks and their bond partners, and the bonds with an own block (in (a, b) order,
     # which keeping rows in id order keeps)
-    a, b, p, q, boundary = find_shared_edges(v, o, src)
+    a, b, p, q, boundary = _agree(comm, lambda: find_shared_edges(v, o, src))
     own = (ids >= lo) & (ids < hi)
     keep = own[a] | own[b]
     a, b, p, q = a[keep], b[keep], p[keep], q[keep]
@@ -231,7 +233,8 @@ def build_region_model(case, comm):
     if comm.allreduce(int(bad)):
         raise CaseError(src, "materials.rho", f"with [model] thickness = {t:g} m the block masses and inertias "
                         f"rho t A, rho t J fall outside 1e-150 .. 1e150: use physical values")
-    bonds = build_bonds(a, b, p, q, centroid, E, nu, case["model"]["formulation"], case["model"]["penalty"], t, src)
+    bonds = _agree(comm, lambda: build_bonds(a, b, p, q, centroid, E, nu, case["model"]["formulation"],
+                                             case["model"]["penalty"], t, src))
     springs = np.concatenate([bonds.kn, bonds.ks, bonds.weight * bonds.kn])
     if comm.allreduce(int(not np.isfinite(springs).all())):
         raise CaseError(src, "model.penalty", f"the bond springs overflow (penalty = {case['model']['penalty']:g}, "

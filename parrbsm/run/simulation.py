@@ -125,10 +125,7 @@ class Simulation:
         case = self.case
         # a bonded scene of generated blocks is built by region: no rank builds the whole
         self.model = build_region_model(case, self.comm) if regional(case, self.comm.size) else build_model(case)
-        m = self.model  # a region reads only its blocks and bonds
-        restart = read_checkpoint(self.opts.restart, case, m.n_global, m.nbonds_global, ids=m.gid,
-                                  bond_ids=None if m.gid is None else m.bonds.gid) \
-            if self.opts.restart is not None else None
+        restart = self._read_restart() if self.opts.restart is not None else None
         # this run's id (its parts folder), and the chain of restarts it belongs to
         self.run_id = self.comm.bcast(uuid.uuid4().hex[:16] if self.comm.rank == 0 else None, root=0) \
             if self.comm.size > 1 else uuid.uuid4().hex[:16]
@@ -166,6 +163,21 @@ class Simulation:
         self.setup_time = _time.perf_counter() - t0
 
     # -- set-up ------------------------------------------------------------------------------------
+
+    def _read_restart(self):
+        """The checkpoint's states: of all blocks, or of the region's (which reads only the parts
+        that hold them, so a part one rank cannot read must stop every rank)."""
+        m, err, out = self.model, None, None
+        try:
+            out = read_checkpoint(self.opts.restart, self.case, m.n_global, m.nbonds_global, ids=m.gid,
+                                  bond_ids=None if m.gid is None else m.bonds.gid)
+        except CaseError as exc:
+            err = (exc.source, exc.key, exc.message)
+        if self.comm.size > 1:
+            err = next((e for e in self.comm.allgather(err) if e is not None), None)
+        if err is not None:
+            raise CaseError(*err)
+        return out
 
     def _checkpoint_path(self):
         return Path(self.opts.checkpoint) if self.opts.checkpoint else companion(self._out_path(), ".ckpt.h5")
