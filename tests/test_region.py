@@ -108,3 +108,21 @@ def test_a_checkpoint_part_missing_stops_every_rank_of_a_region(tmp_path):
                 timeout=300)
     assert r.returncode == 2, r.stderr
     assert "rank-0001.h5" in r.stderr and "Traceback" not in r.stderr
+
+
+def test_a_region_adopts_the_frames_of_a_run_that_left_only_its_parts(tmp_path):
+    """A run killed after its checkpoint leaves its parts and no master: the restart takes its
+    frames from the parts, each rank its own ranges (vertices by the range each part records),
+    and the result is the uncut run's."""
+    case = DATA / "region_grid.toml"
+    assert run_mpi(1, case, "--out", tmp_path / "full.h5", "-q", cwd=tmp_path).returncode == 0
+    r = run_mpi(2, case, "--out", tmp_path / "cut.h5", "--checkpoint-every", "150", "--steps", "160", "-q",
+                cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    (tmp_path / "cut.h5").unlink()  # as if killed: the parts, no master
+    r = run_mpi(3, case, "--out", tmp_path / "cut.h5", "--restart", tmp_path / "cut.ckpt.h5", "-q", cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    a, _ = datasets(tmp_path / "full.h5")
+    b, _ = datasets(tmp_path / "cut.h5")
+    for k in ("frames/step", "frames/position", "frames/vertices", "frames/traction"):
+        assert np.array_equal(a[k], b[k]), k
