@@ -26,6 +26,7 @@ from ..geometry.edges import find_shared_edges
 from ..geometry.generators import disc_polygon, grid_blocks, rectangle
 from ..geometry.polygons import check_blocks, polygon_properties
 from ..geometry.voronoi_tiles import tile_layout, voronoi_region
+from ..physics.stage import slot_ranges
 from .bonds import build_bonds
 from .build import Model, _point_in_block, gravity_of, supports_and_loads
 
@@ -101,9 +102,9 @@ def _region_cells(case, lo, hi):
 
 
 def _subset(v, o, rows):
+    """The polygons `rows` of (vertices, offsets)."""
     counts = np.diff(o)[rows]
-    take = np.repeat(o[rows], counts) + (np.arange(counts.sum()) - np.repeat(np.cumsum(counts) - counts, counts))
-    return v[take], np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
+    return v[np.repeat(o[rows], counts) + slot_ranges(counts)], np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
 
 
 def _all_ok(comm, ok, what):
