@@ -17,6 +17,22 @@ class CaseError(Exception):
         super().__init__(f"{where}{at}{message}")
 
 
+def raised_together(comm, fn):
+    """fn() on every rank of comm; a CaseError on any rank is raised on all of them (the lowest
+    rank's), so that no rank waits for ever in a collective the others have left."""
+    if comm.size == 1:
+        return fn()
+    err, out = None, None
+    try:
+        out = fn()
+    except CaseError as exc:
+        err = (exc.source, exc.key, exc.message)
+    first = next((e for e in comm.allgather(err) if e is not None), None)
+    if first is not None:
+        raise CaseError(*first)
+    return out
+
+
 class InstabilityError(Exception):
     """The explicit integration blew up; the last good state has been saved."""
 

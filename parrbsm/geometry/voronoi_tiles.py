@@ -91,6 +91,11 @@ def morton_order(points, bits=16):
     return np.argsort(_z_keys(ij[:, 0], ij[:, 1], bits), kind="stable")
 
 
+def _area(poly):
+    """Area of a CCW polygon (shoelace)."""
+    return 0.5 * float(np.sum(poly[:, 0] * np.roll(poly[:, 1], -1) - np.roll(poly[:, 0], -1) * poly[:, 1]))
+
+
 def clipped_area(domain, box):
     """Area of the convex CCW polygon `domain` inside the box (x0, y0, x1, y1) (Sutherland-Hodgman)."""
     x0, y0, x1, y1 = box
@@ -109,15 +114,14 @@ def clipped_area(domain, box):
         poly = out
         if not poly:
             return 0.0
-    xy = np.asarray(poly)
-    return 0.5 * float(np.sum(xy[:, 0] * np.roll(xy[:, 1], -1) - np.roll(xy[:, 0], -1) * xy[:, 1]))
+    return _area(np.asarray(poly))
 
 
 def tile_layout(domain, blocks, per_tile=PER_TILE):
     """The tiles of a tessellation of `blocks` cells of the convex CCW polygon `domain`."""
     lo, hi = domain.min(axis=0), domain.max(axis=0)
     W, H = hi - lo
-    area = 0.5 * float(np.sum(domain[:, 0] * np.roll(domain[:, 1], -1) - np.roll(domain[:, 0], -1) * domain[:, 1]))
+    area = _area(domain)
     side = np.sqrt(area / blocks * per_tile)
     nx, ny = max(1, int(round(W / side))), max(1, int(round(H / side)))
     xs = lo[0] + W * np.arange(nx + 1) / nx
@@ -338,7 +342,7 @@ def tiled_voronoi(domain, blocks, seed=0, relax=0, tiles=None, rectangle=False, 
     known = layout.ring(tiles, relax + 1)
     pts = np.concatenate([tile_generators(layout, t, seed, domain, rectangle) for t in known])
     keys = np.concatenate([layout.offsets[t] + np.arange(layout.counts[t]) for t in known]).astype(np.int64)
-    area = 0.5 * float(np.sum(domain[:, 0] * np.roll(domain[:, 1], -1) - np.roll(domain[:, 0], -1) * domain[:, 1]))
+    area = _area(domain)
     spacing = np.sqrt(area / blocks)
     tw = min(float(np.diff(layout.xs).min()), float(np.diff(layout.ys).min()))
     band = min(6.0 * spacing, tw)
@@ -369,7 +373,7 @@ def voronoi_region(domain, blocks, lo, hi, seed=0, relax=0, rectangle=False, lay
     (vertices, offsets, generators, ids), ids ascending."""
     from scipy.spatial import cKDTree
     layout = layout if layout is not None else tile_layout(domain, blocks)
-    area = 0.5 * float(np.sum(domain[:, 0] * np.roll(domain[:, 1], -1) - np.roll(domain[:, 0], -1) * domain[:, 1]))
+    area = _area(domain)
     s = np.sqrt(area / blocks)
     REACH, SWEEP = 4.0, 12.0
     tw = min(float(np.diff(layout.xs).min()), float(np.diff(layout.ys).min()))

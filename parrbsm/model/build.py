@@ -259,9 +259,7 @@ def select_blocks(sel, centroid, groups, source, key, polygons):
                 raise CaseError(source, f"{key}.points", f"point {p} lies in no block")
         ids = np.unique(np.concatenate(found))
     elif "box" in sel:
-        x0, y0, x1, y1 = sel["box"]
-        c = centroid
-        ids = np.flatnonzero((c[:, 0] >= x0) & (c[:, 0] <= x1) & (c[:, 1] >= y0) & (c[:, 1] <= y1))
+        ids = in_box(sel["box"], centroid)
     elif "ids" in sel:
         ids = np.unique(np.asarray(sel["ids"], dtype=np.int64))
         if ids.max() >= n:
@@ -276,6 +274,12 @@ def select_blocks(sel, centroid, groups, source, key, polygons):
     if ids.size == 0:
         raise CaseError(source, key, f"selects no block ({sel})")
     return ids
+
+
+def in_box(box, points):
+    """Indices of the points in the box (x0, y0, x1, y1), its sides included."""
+    x0, y0, x1, y1 = box
+    return np.flatnonzero((points[:, 0] >= x0) & (points[:, 0] <= x1) & (points[:, 1] >= y0) & (points[:, 1] <= y1))
 
 
 def _point_in_block(vertices, offsets, point):
@@ -341,9 +345,8 @@ def supports_and_loads(case, centroid, boundary, select, locate, count=int, mean
             la.append([np.asarray(pl["at"]) - centroid[blk]]); lfn.append([len(functions)])
         functions.append(TimeFunction(pl["function"]))
     for i, el in enumerate(case["edge_loads"]):
-        x0, y0, x1, y1 = el["select"]["box"]
         mid = 0.5 * (boundary.p + boundary.q)
-        hit = np.flatnonzero((mid[:, 0] >= x0) & (mid[:, 0] <= x1) & (mid[:, 1] >= y0) & (mid[:, 1] <= y1))
+        hit = in_box(el["select"]["box"], mid)
         if count(hit.size) == 0:
             raise CaseError(src, f"edge_load[{i}].select", f"no boundary edge has its midpoint in box "
                             f"{el['select']['box']}")

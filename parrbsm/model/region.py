@@ -21,14 +21,14 @@ whole on every rank (build_model).
 import numpy as np
 from mpi4py import MPI
 
-from ..errors import CaseError
+from ..errors import CaseError, raised_together
 from ..geometry.edges import find_shared_edges
 from ..geometry.generators import disc_polygon, grid_blocks, rectangle
 from ..geometry.polygons import check_blocks, polygon_properties
 from ..geometry.voronoi_tiles import tile_layout, voronoi_region
 from ..physics.stage import slot_ranges
 from .bonds import build_bonds
-from .build import Model, _point_in_block, gravity_of, supports_and_loads
+from .build import Model, _point_in_block, gravity_of, in_box, supports_and_loads
 
 
 def _domain_of(g):
@@ -114,20 +114,6 @@ def _all_ok(comm, ok, what):
         raise RuntimeError(f"regional build on rank {bad[0]}: {what}")
 
 
-def _agree(comm, fn):
-    """fn() on every rank; a CaseError on any rank is raised on all (the lowest rank's)."""
-    err = None
-    try:
-        out = fn()
-    except CaseError as exc:
-        err, out = (exc.source, exc.key, exc.message), None
-    errs = comm.allgather(err)
-    first = next((e for e in errs if e is not None), None)
-    if first is not None:
-        raise CaseError(*first)
-    return out
-
-
 def build_region_model(case, comm):
     """This rank's region of the model (see the module's docstring)."""
     src, g = case["source"], case["geometry"]
@@ -148,7 +134,7 @@ def build_region_model(case, comm):
 
     # the own blocks and their bond partners, and the bonds with an own block (in (a, b) order,
     # which keeping rows in id order keeps)
-    a, b, p, q, boundary = _agree(comm, lambda: find_shared_edges(v, o, src))
+    a, b, p, q, boundary = raised_together(comm, lambda: find_shared_edges(v, o, src))
     own = (ids >= lo) & (ids < hi)
     keep = own[a] | own[b]
     a, b, p, q = a[keep], b[keep], p[keep], q[keep]
@@ -164,7 +150,7 @@ def build_region_model(case, comm):
     v, o = _subset(v, o, rows)
     ids = ids[rows]
     own = (ids >= lo) & (ids < hi)
-    _agree(comm, lambda: check_blocks(v, o, src, "geometry"))
+    raised_together(comm, lambda: check_blocks(v, o, src, "geometry"))
     area, centroid, polar = polygon_properties(v, o)
     nb = len(area)
     own_rows = np.flatnonzero(own)
@@ -192,9 +178,7 @@ def build_region_model(case, comm):
         elif "all" in sel:
             found = np.arange(nb)
         elif "box" in sel:
-            x0, y0, x1, y1 = sel["box"]
-            c = centroid
-            found = np.flatnonzero((c[:, 0] >= x0) & (c[:, 0] <= x1) & (c[:, 1] >= y0) & (c[:, 1] <= y1))
+            found = in_box(sel["box"], centroid)
         elif "points" in sel:
             hits = [_point_in_block(v, o, pt) for pt in sel["points"]]
             for pt, h in zip(sel["points"], hits):
@@ -224,7 +208,7 @@ def build_region_model(case, comm):
         return np.concatenate(comm.allgather(ids[rows_sel[own[rows_sel]]])).astype(np.int64)
 
     for i, reg in enumerate(case["material_regions"]):
-        material[_agree(comm, lambda: select(reg["select"], f"material_region[{i}].select"))] = names.index(reg["material"])
+        material[raised_together(comm, lambda: select(reg["select"], f"material_region[{i}].select"))] = names.index(reg["material"])
     E = np.array([case["materials"][m]["E"] for m in names])[material]
     nu = np.array([case["materials"][m]["nu"] for m in names])[material]
     rho = np.array([case["materials"][m]["rho"] for m in names])[material]
@@ -234,7 +218,7 @@ def build_region_model(case, comm):
     if comm.allreduce(int(bad)):
         raise CaseError(src, "materials.rho", f"with [model] thickness = {t:g} m the block masses and inertias "
                         f"rho t A, rho t J fall outside 1e-150 .. 1e150: use physical values")
-    bonds = _agree(comm, lambda: build_bonds(a, b, p, q, centroid, E, nu, case["model"]["formulation"],
+    bonds = raised_together(comm, lambda: build_bonds(a, b, p, q, centroid, E, nu, case["model"]["formulation"],
                                              case["model"]["penalty"], t, src))
     springs = np.concatenate([bonds.kn, bonds.ks, bonds.weight * bonds.kn])
     if comm.allreduce(int(not np.isfinite(springs).all())):
@@ -271,7 +255,7 @@ def build_region_model(case, comm):
     vertex_bounds = np.concatenate([[0], np.cumsum(comm.allgather(int(np.diff(o)[own].sum())))]).astype(np.int64)
 
     free, support, pgroup, pvel, functions, loads, v0 = supports_and_loads(
-        case, centroid, boundary, lambda sel, key: _agree(comm, lambda: select(sel, key)),
+        case, centroid, boundary, lambda sel, key: raised_together(comm, lambda: select(sel, key)),
         lambda point, key: locate(point, key), count=lambda k: comm.allreduce(int(k)), mean_of=mean_of,
         name_of=name_of)
     gravity, gravity_function = gravity_of(case, functions)

@@ -136,25 +136,22 @@ def characteristic_energy(model, comm=None):
     loads acting over the scene's size, plus prescribed motion (a billionth of it is the
     round-off floor of the balance check). A region's model (model/region.py) sums its own
     blocks and the ranks' sums are added (equal to the whole scene's to round-off)."""
-    m = model.mass
-    if model.gid is None:
-        ek = 0.5 * float((m * model.velocity0 ** 2).sum())
-        span = float(np.ptp(model.vertices, axis=0).max()) if len(model.vertices) else 0.0
-        g = float(np.linalg.norm(model.gravity)) if model.gravity is not None else 0.0
-        loads = float(np.abs(model.loads.force).sum()) if model.loads.count else 0.0
-        moving = float((m * model.prescribed_velocity ** 2).sum())
-        return ek + m[0].sum() * g * span + loads * span + moving
-    from mpi4py import MPI
-    b = model.scene["block_bounds"]
-    own = (model.gid >= b[comm.rank]) & (model.gid < b[comm.rank + 1])
-    mo = m[:, own]
-    sums = np.array([0.5 * float((mo * model.velocity0[:, own] ** 2).sum()), float(mo[0].sum()),
+    own = slice(None)
+    if model.gid is not None:
+        b = model.scene["block_bounds"]
+        own = (model.gid >= b[comm.rank]) & (model.gid < b[comm.rank + 1])
+    m = model.mass[:, own]
+    sums = np.array([0.5 * float((m * model.velocity0[:, own] ** 2).sum()), float(m[0].sum()),
                      float(np.abs(model.loads.force).sum()) if model.loads.count else 0.0,
-                     float((mo * model.prescribed_velocity[:, own] ** 2).sum())])
-    sums = comm.allreduce(sums)
-    lo, hi = np.empty(2), np.empty(2)
-    comm.Allreduce(np.ascontiguousarray(model.vertices.min(axis=0)), lo, op=MPI.MIN)
-    comm.Allreduce(np.ascontiguousarray(model.vertices.max(axis=0)), hi, op=MPI.MAX)
+                     float((m * model.prescribed_velocity[:, own] ** 2).sum())])
+    v = model.vertices
+    lo, hi = (v.min(axis=0), v.max(axis=0)) if len(v) else (np.zeros(2), np.zeros(2))
+    if model.gid is not None:
+        from mpi4py import MPI
+        sums = comm.allreduce(sums)
+        lo, hi = np.ascontiguousarray(lo, dtype=float), np.ascontiguousarray(hi, dtype=float)
+        comm.Allreduce(MPI.IN_PLACE, lo, op=MPI.MIN)
+        comm.Allreduce(MPI.IN_PLACE, hi, op=MPI.MAX)
     span = float((hi - lo).max())
     g = float(np.linalg.norm(model.gravity)) if model.gravity is not None else 0.0
     return sums[0] + sums[1] * g * span + sums[2] * span + sums[3]

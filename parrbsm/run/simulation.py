@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 from mpi4py import MPI
 
-from ..errors import CaseError, InstabilityError
+from ..errors import CaseError, InstabilityError, raised_together
 from ..io.checkpoint import pairs_of, read_checkpoint, write_checkpoint
 from ..io.output import ResultsWriter
 from ..io.paths import OutputLock, check_target, companion, same_chain
@@ -167,17 +167,10 @@ class Simulation:
     def _read_restart(self):
         """The checkpoint's states: of all blocks, or of the region's (which reads only the parts
         that hold them, so a part one rank cannot read must stop every rank)."""
-        m, err, out = self.model, None, None
-        try:
-            out = read_checkpoint(self.opts.restart, self.case, m.n_global, m.nbonds_global, ids=m.gid,
-                                  bond_ids=None if m.gid is None else m.bonds.gid)
-        except CaseError as exc:
-            err = (exc.source, exc.key, exc.message)
-        if self.comm.size > 1:
-            err = next((e for e in self.comm.allgather(err) if e is not None), None)
-        if err is not None:
-            raise CaseError(*err)
-        return out
+        m = self.model
+        return raised_together(self.comm, lambda: read_checkpoint(
+            self.opts.restart, self.case, m.n_global, m.nbonds_global, ids=m.gid,
+            bond_ids=None if m.gid is None else m.bonds.gid))
 
     def _checkpoint_path(self):
         return Path(self.opts.checkpoint) if self.opts.checkpoint else companion(self._out_path(), ".ckpt.h5")
