@@ -20,7 +20,9 @@ from parrbsm.errors import InstabilityError
 from parrbsm.io.results import Results
 from parrbsm.model.case import load_case
 from parrbsm.run.reference import check_reference
-from parrbsm.run.simulation import run_case
+import numpy as np
+
+from parrbsm.run.simulation import RunOptions, Simulation, run_case
 
 
 def probe(path, factors, end_time=None):
@@ -34,7 +36,7 @@ def probe(path, factors, end_time=None):
     for f in factors:
         dt = f * base.dt
         try:
-            s = run_case(case, out=out(), dt=dt, unsafe_dt=True, end_time=end_time)
+            s = seeded_run(case, out=out(), dt=dt, unsafe_dt=True, end_time=end_time)
             ref = _ref(case, s)
             ok = ref is None or ref[1]
             rows.append((f"{f:g}x", dt, s.status if ok else "off reference", s.balance_error, s.max_penetration, ref))
@@ -47,6 +49,17 @@ def probe(path, factors, end_time=None):
             print(f"    {f:g}x: {str(exc)[:160]}", file=sys.stderr)
             break
     return base, rows, best
+
+
+def seeded_run(case, **options):
+    """The run with the seed of the module docstring on its free DOFs (reproducible: one stream)."""
+    sim = Simulation(case, options=RunOptions(**options))
+    m, dom = sim.model, sim.dom
+    g = np.linalg.norm(m.gravity) * m.gravity_peak if m.gravity is not None else 0.0
+    scale = 1e-9 * (np.sqrt(g * m.size) if g > 0 else 1.0)
+    free = m.free[:, dom.rows]
+    dom.v[free] += scale * np.random.default_rng(7).standard_normal(dom.v.shape)[free]
+    return sim.run()
 
 
 def _ref(case, summary):

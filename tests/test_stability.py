@@ -112,7 +112,7 @@ def test_bonded_bound_holds_after_large_rotations_and_strain():
 
 
 def test_contact_bound_holds_for_the_contacts_that_form():
-    """The bound from the candidate pairs of the last rebuild (contact_omega2) bounds the tangent
+    """The bound from the candidate pairs of the last rebuild (contact_bounds) bounds the tangent
     stiffness of the contacts a collapsing pile actually forms at every step until the next
     rebuild (finite differences of the contact forces, history held fixed), and is not loose
     beyond use (measured: 0.085 to 0.19 of it, every 250 steps)."""
@@ -135,8 +135,74 @@ def test_contact_bound_holds_for_the_contacts_that_form():
             continue
         lam, active = contact_tangent_eigenvalue(sim)
         most = max(most, active)
-        ratios.append(lam / sim._contact_omega2())
+        ratios.append(lam / sim._contact_bounds()[0])
     assert most >= 6  # the pile formed its contacts
     print("tangent / bound:", np.round(ratios, 3))
     assert 0.0 < max(ratios) <= 1.0
     assert max(ratios) > 0.1
+
+
+def _resting_block(width, height, restitution, slope=0.0):
+    """A width x height block resting on a fixed base, on a slope of `slope` degrees."""
+    b = math.radians(slope)
+    return parse_case(
+        '[case]\nname = "resting"\n' + box(-5.0, -1.0, 10.0, 1.0) + box(0.0, 0.0, width, height)
+        + materials(1e9, 2000.0, 1.0)
+        + f"[contact]\nfriction = 30.0\nrestitution = {restitution!r}\n"
+        f"[gravity]\ng = [{9.81 * math.sin(b)!r}, {-9.81 * math.cos(b)!r}]\n"
+        "[[fixed]]\nselect = { ids = [0] }\n[time]\nsteps = 1\n", "resting.toml")
+
+
+@pytest.mark.parametrize("width,height,restitution,slope", [
+    (1.6, 0.5, 0.137, 0.0),   # measured 0.635 of the limit (1.11 before the dashpots had their own bound)
+    (1.0, 0.5, 0.137, 30.0),  # 0.562 (0.984 before)
+    (2.0, 0.1, 0.3, 0.0),     # 0.499 (0.744 before)
+    (0.5, 1.0, 0.3, 0.0),     # 0.294 (0.438 before)
+])
+def test_automatic_dt_is_below_the_linearised_limit_with_dashpots(width, height, restitution, slope):
+    """The automatic dt (safety 0.9 of the bound) is below the exact stability limit of leapfrog
+    with the lagged dashpots for the contacts as they are (run/tangent.linear_critical_dt), on
+    blocks resting on a fixed base at the strongest damping the case files allow. The dashpots
+    damp a rocking mode sqrt(3) times stiffer than the pair's normal one by more than the pair's
+    damping ratio: with xi applied to omega_max, a 1.6 x 0.5 block got 1.11 of the limit, and a
+    1e-9 m/s kick grew to 9 mm/s in 100 steps."""
+    from parrbsm.run.simulation import RunOptions, Simulation
+    from parrbsm.run.tangent import linear_critical_dt
+    sim = Simulation(_resting_block(width, height, restitution, slope), options=RunOptions(out=False))
+    for step in range(400):
+        sim.step(step)
+    crit, lam_k, lam_c = linear_critical_dt(sim)
+    assert lam_c > 0.0 and sim.pipeline.stage("contacts").count >= 2
+    assert sim.dt <= crit
+    assert sim.dt >= 0.2 * crit  # not loose beyond use (measured 0.294 to 0.635)
+
+
+def test_the_linearised_limit_is_the_solver_s():
+    """linear_critical_dt predicts the solver's own stability: on the block stack of the shipped
+    case (settled, restitution 0.2), a 1e-9 m/s kick does not grow at 0.9 of the limit and grows more
+    than a hundredfold in 100 steps at 1.1 of it (measured: at most 1.34 times the kick; 2.8e7 times). A probe
+    of the unkicked stack misses it: the symmetric stack at rest never excites its unstable
+    rocking mode."""
+    from parrbsm.model.case import load_case
+    from parrbsm.run.simulation import RunOptions, Simulation
+    from parrbsm.run.tangent import linear_critical_dt
+    from pathlib import Path
+    case = load_case(Path(__file__).parents[1] / "cases" / "block_stack.toml")
+    sim = Simulation(case, options=RunOptions(out=False))
+    for step in range(1500):
+        sim.step(step)
+    crit, _, _ = linear_critical_dt(sim)
+    growth = {}
+    for f in (0.9, 1.1):
+        runs = [Simulation(case, options=RunOptions(out=False, dt=f * crit, unsafe_dt=True)) for _ in range(2)]
+        for step in range(1500):
+            for r in runs:
+                r.step(step)
+        runs[1].dom.v[:, 1:] += 1e-9 * np.random.default_rng(3).standard_normal(runs[1].dom.v[:, 1:].shape)
+        for step in range(1500, 1600):
+            for r in runs:
+                r.step(step)
+        growth[f] = np.abs(runs[0].dom.v - runs[1].dom.v).max() / 1e-9
+    print("growth of the kick over 100 steps:", growth)
+    assert growth[0.9] < 10.0
+    assert growth[1.1] > 100.0

@@ -28,7 +28,7 @@ from mpi4py import MPI
 from ..errors import InstabilityError
 from ..physics.contact.broadphase import bond_graph, contact_pairs, corner_pairs, max_drift, max_step
 from ..physics.stage import State
-from ..physics.timestep import contact_omega2, polygons_of
+from ..physics.timestep import contact_bounds, polygons_of
 from .domain import Domain, bonds_of_blocks
 from .migration import migrate
 from .partition import bisection_regions, box_distance, point_box_distance, region_of
@@ -269,12 +269,16 @@ class ContactRebuild:
                                    "contact margin at a rebuild: a bond opened that wide, or blocks jumped; "
                                    "a larger [contact] margin or a smaller dt")
 
-    def contact_omega2(self):
-        """Collective: the contacts' omega_max^2 bound of the last broad phase's pairs (run/dt.py),
-        the largest own row over the ranks."""
+    def contact_bounds(self):
+        """Collective: the contacts' (omega_max^2, lambda_C) bounds of the last broad phase's pairs
+        (run/dt.py), the largest own rows over the ranks."""
         ids, q, rows, lo, hi, polygons = self.near
-        w2 = contact_omega2(self.model, q, lo, hi, ids=ids, rows=rows, polygons=polygons)
-        return self.comm.allreduce(w2, op=MPI.MAX) if self.comm.size > 1 else w2
+        local = np.array(contact_bounds(self.model, q, lo, hi, ids=ids, rows=rows, polygons=polygons))
+        if self.comm.size > 1:
+            out = np.empty(2)
+            self.comm.Allreduce(local, out, op=MPI.MAX)
+            local = out
+        return float(local[0]), float(local[1])
 
     def follow(self, dom):
         """Reference positions for the drift: the domain's own blocks as they are now."""

@@ -6,8 +6,9 @@ with K the bond stiffness in the reference configuration; the diagonal 3x3 block
 is summed exactly before taking absolute values. Contacts: at every rebuild, a block Gershgorin
 bound omega_c^2 over the vertex contacts the candidate pairs can form before the next rebuild
 (contact_gershgorin_rows). The two add, omega_max^2 <= omega_b^2 + omega_c^2 (Weyl). Then
-    dt_crit = 2 / (omega_max sqrt(1 + alpha_L)) * (sqrt(1 + xi^2) - xi),   xi = alpha / (2 omega_max)
-for mass-proportional damping alpha (or the contact dashpots' damping ratio, if larger) and
+    dt_crit = 2 / (omega_max sqrt(1 + alpha_L)) * (sqrt(1 + xi^2) - xi),   xi = (alpha + lambda_C) / (2 omega_max)
+for mass-proportional damping alpha, the contact dashpots' lambda_C (a bound on the highest
+eigenvalue of M^-1/2 C M^-1/2, from the same rows) and
 Cundall local damping alpha_L (which raises the restoring
 force to (1 + alpha_L) |F| while a block moves away from equilibrium, i.e. stiffens the system by
 1 + alpha_L for half of each cycle), and dt = safety * dt_crit.
@@ -83,7 +84,8 @@ def gershgorin_rows(nblocks, a, b, normal, arm_a, arm_b, weight, kn, ks, mass, f
 
 
 @njit(cache=True)
-def contact_gershgorin_rows(q, vcur, tcur, voff, elen, radius, pa, pb, kpair, inv_m, inv_I, margin, thickness):
+def contact_gershgorin_rows(q, vcur, tcur, voff, elen, radius, pa, pb, kpair, knormal, meff, xi, inv_m, inv_I, margin,
+                            thickness):
     """Upper bound of omega^2 per block from the vertex contacts the candidate pairs can form
     before the next rebuild (block Gershgorin on M^{-1/2} K M^{-1/2}):
         lambda_max <= max_i ( lambda_max(A_ii) + sum_j ||A_ij||_2 ).
@@ -101,16 +103,28 @@ def contact_gershgorin_rows(q, vcur, tcur, voff, elen, radius, pa, pb, kpair, in
     blocks (their DOFs are not part of the system). Not counted: the end taper's coupling of a
     contact whose foot is within `corner` of an edge's end, d^2W / d delta_n du = K delta_n /
     (2 corner), below K while the overlap is under twice the corner (2% of the block size; the
-    run's penetration check stops far deeper ones)."""
+    run's penetration check stops far deeper ones).
+
+    The dashpots, the same way on M^{-1/2} C M^{-1/2}: a pair's dashpots share
+    c_p = 2 xi sqrt(m_eff K_pair) in proportion to their normal springs (contact/law.py), so
+    C_p = c_p sum_c w_c b_nc b_nc^T with weights w_c summing to 1: its part on block i is at most
+    c_p max_c (1/m_i + |r_ic|^2 / I_i) = c_p g_i, the coupling at most c_p sqrt(g_i g_j), with
+    K_pair at most the sum of the counted contacts' k_n t L_c (knormal: k_n per pair).
+    Returns (stiffness rows, damping rows)."""
     n = radius.size
     diag = np.zeros(n)
     off = np.zeros(n)
+    cdiag = np.zeros(n)
+    coff = np.zeros(n)
     margin2 = margin * margin
     for p in range(pa.size):
         a, b = pa[p], pb[p]
         kmax = kpair[p] * thickness
         ta = 0.0
         tb = 0.0
+        ga = 0.0  # largest (1/m + |r|^2 / I) of the pair's contacts, on a and on b
+        gb = 0.0
+        ktot = 0.0  # the pair's normal springs, all counted contacts at their longest
         for side in range(2):
             A, B = (a, b) if side == 0 else (b, a)
             oA, eA, oB, eB = voff[A], voff[A + 1], voff[B], voff[B + 1]
@@ -135,22 +149,33 @@ def contact_gershgorin_rows(q, vcur, tcur, voff, elen, radius, pa, pb, kpair, in
                 if not near and outside:
                     continue
                 kp = k - 1 if k > oA else eA - 1
-                K = kmax * 0.5 * min(max(elen[k], elen[kp]), longest)
+                Lc = 0.5 * min(max(elen[k], elen[kp]), longest)
+                K = kmax * Lc
+                ktot += knormal[p] * thickness * Lc
                 rA2 = (mx - q[0, A]) ** 2 + (my - q[1, A]) ** 2
-                tA = K * (inv_m[A] + rA2 * inv_I[A])
-                tB = K * (inv_m[B] + radius[B] ** 2 * inv_I[B])
+                gA = inv_m[A] + rA2 * inv_I[A]
+                gB = inv_m[B] + radius[B] ** 2 * inv_I[B]
                 if side == 0:
-                    ta += tA
-                    tb += tB
+                    ta += K * gA
+                    tb += K * gB
+                    ga, gb = max(ga, gA), max(gb, gB)
                 else:
-                    ta += tB
-                    tb += tA
+                    ta += K * gB
+                    tb += K * gA
+                    ga, gb = max(ga, gB), max(gb, gA)
         diag[a] += ta
         diag[b] += tb
         o = math.sqrt(ta * tb)
         off[a] += o
         off[b] += o
-    return diag + off
+        if xi[p] > 0.0 and ktot > 0.0 and math.isfinite(meff[p]):  # two constrained blocks: no free DOF
+            c = 2.0 * xi[p] * math.sqrt(meff[p] * ktot)
+            cdiag[a] += c * ga
+            cdiag[b] += c * gb
+            o = c * math.sqrt(ga * gb)
+            coff[a] += o
+            coff[b] += o
+    return diag + off, cdiag + coff
 
 
 def polygons_of(model, ids):
@@ -162,17 +187,18 @@ def polygons_of(model, ids):
     return voff, np.ascontiguousarray(model.relative_vertices[take]).reshape(-1, 2), model.edge_length[take].copy()
 
 
-def contact_omega2(model, q, lo, hi, ids=None, rows=None, polygons=None):
-    """Bound on omega_max^2 from the contacts candidate pairs (lo, hi) (global ids) can form
-    before the next rebuild, at positions q (contact_gershgorin_rows; 0 without pairs): of all
-    blocks, or of the blocks `ids` (sorted) of a rank's neighbourhood, whose own blocks `rows`
-    (indices into ids) it bounds; each rank holds every pair of its own blocks, in key order, so
-    each own row is the sum the global list would give, and the maximum over the ranks is the
-    global bound, bitwise. polygons: polygons_of(model, ids), where the caller has them."""
+def contact_bounds(model, q, lo, hi, ids=None, rows=None, polygons=None):
+    """Bounds (omega_c^2, lambda_C) on the highest eigenvalues of M^-1/2 K M^-1/2 and
+    M^-1/2 C M^-1/2 of the contacts candidate pairs (lo, hi) (global ids) can form before the next
+    rebuild, at positions q (contact_gershgorin_rows; (0, 0) without pairs): of all blocks, or of
+    the blocks `ids` (sorted) of a rank's neighbourhood, whose own blocks `rows` (indices into ids)
+    it bounds; each rank holds every pair of its own blocks, in key order, so each own row is the
+    sum the global list would give, and the maximum over the ranks is the global bound, bitwise.
+    polygons: polygons_of(model, ids), where the caller has them."""
     from .contact.geometry import place_vertices
     from .contact.parameters import pair_springs
     if model.contacts is None or len(lo) == 0 or (rows is not None and len(rows) == 0):
-        return 0.0
+        return 0.0, 0.0
     tab = model.contacts
     q = np.ascontiguousarray(q, dtype=float)
     ids = np.arange(model.nblocks) if ids is None else ids
@@ -182,9 +208,10 @@ def contact_omega2(model, q, lo, hi, ids=None, rows=None, polygons=None):
     free, mass = model.free[:, ids], model.mass[:, ids]
     mcon = np.where((~free).any(axis=0), np.inf, mass[0])
     lo, hi = np.searchsorted(ids, lo), np.searchsorted(ids, hi)
-    kn, ks, _ = pair_springs(lo, hi, model.material[ids], model.E[ids], model.nu[ids], 0.5 * np.sqrt(model.area[ids]),
-                             mcon, tab.joint, tab.kn, tab.ks, tab.penalty,
-                             model.case["model"]["formulation"] == "plane_strain")
+    mat = model.material[ids]
+    kn, ks, meff = pair_springs(lo, hi, mat, model.E[ids], model.nu[ids], 0.5 * np.sqrt(model.area[ids]),
+                                mcon, tab.joint, tab.kn, tab.ks, tab.penalty,
+                                model.case["model"]["formulation"] == "plane_strain")
     inv_m = np.where(free[0] | free[1], 1.0 / np.minimum(mass[0], mass[1]), 0.0)
     inv_I = np.where(free[2], 1.0 / mass[2], 0.0)
     if model.element is not None:  # a linear element's strains move its vertices too
@@ -192,9 +219,12 @@ def contact_omega2(model, q, lo, hi, ids=None, rows=None, polygons=None):
     # a contact keeps its edge while its foot is within `corner` of it and forms within eps
     # (contact/stage.py): count every vertex that close too, whatever the margin
     reach = max(model.contact_margin, 0.01 * model.size) + 1e-9 * model.size
-    out = contact_gershgorin_rows(q, vcur, tcur, voff, elen, model.radius[ids], lo, hi, max_stiffness(kn, ks), inv_m,
-                                  inv_I, reach, model.case["model"]["thickness"])
-    return float(out.max() if rows is None else out[rows].max())
+    k_rows, c_rows = contact_gershgorin_rows(q, vcur, tcur, voff, elen, model.radius[ids], lo, hi,
+                                             max_stiffness(kn, ks), kn, meff, tab.xi[mat[lo], mat[hi]], inv_m, inv_I,
+                                             reach, model.case["model"]["thickness"])
+    if rows is not None:
+        k_rows, c_rows = k_rows[rows], c_rows[rows]
+    return float(k_rows.max()), float(c_rows.max())
 
 
 def contact_springs(model):
@@ -259,7 +289,7 @@ def impact_penetration(model):
 
 def omega_max_bound(model, blocks=None):
     """Bound on the highest angular frequency of the bonds over the given blocks (all by
-    default); the contacts' part comes from contact_omega2 at each rebuild, and the two add as
+    default); the contacts' part comes from contact_bounds at each rebuild, and the two add as
     omega^2 (Weyl: lambda_max(K_b + K_c) <= lambda_max(K_b) + lambda_max(K_c))."""
     bd = model.bonds
     if model.element is not None:  # linear elements: the bonds and the elements' own D (element.py)
@@ -312,9 +342,11 @@ def block_speeds(model, split=False):
     return (v, np.abs(v0[2])) if split else v + np.abs(v0[2]) * radius
 
 
-def critical_dt(omega_max, alpha=0.0, alpha_local=0.0, xi_contact=0.0):
-    """xi_contact: the largest damping ratio of the contact dashpots (restitution < 1)."""
+def critical_dt(omega_max, alpha=0.0, alpha_local=0.0, damping=0.0):
+    """damping: the bound on lambda_max(M^-1/2 C M^-1/2) of the contact dashpots (1/s), which add
+    to the mass-proportional alpha (C = alpha M): leapfrog with the lagged dashpot is stable while
+    dt^2/4 K + dt/2 C <= M (run/tangent.py), i.e. xi = (alpha + damping) / (2 omega_max)."""
     if omega_max <= 0.0:
-        return math.inf
-    xi = max(alpha / (2.0 * omega_max), xi_contact)
+        return 2.0 / (alpha + damping) if alpha + damping > 0.0 else math.inf
+    xi = (alpha + damping) / (2.0 * omega_max)
     return 2.0 / (omega_max * math.sqrt(1.0 + alpha_local)) * (math.sqrt(1.0 + xi * xi) - xi)

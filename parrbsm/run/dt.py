@@ -5,7 +5,7 @@ the same bound at every rebuild).
 Why no contact escapes the bound: a rebuild comes before any force is computed with a vertex
 moved more than margin/2 since the last broad phase (rebuild.Watch.due); so the vertices that can
 touch another block before the next rebuild are those within `margin` of it now, and those are
-the ones contact_omega2 counts, each at the stiffest it can be (physics/timestep.py). Bonds only
+the ones contact_bounds counts, each at the stiffest it can be (physics/timestep.py). Bonds only
 retire, and a retired bond asks for a rebuild before its pair's contacts act.
 """
 
@@ -48,7 +48,7 @@ class TimeStep:
         self.w_bonds = comm.allreduce(wb, op=MPI.MAX) if comm.size > 1 else wb
         self.alpha = case["damping"]["mass"]
         self.alpha_local = case["damping"]["local"]
-        self.xi = float(model.contacts.xi.max()) if model.contacts is not None else 0.0
+        self.xi = float(model.contacts.xi.max()) if model.contacts is not None else 0.0  # 0: undamped contacts
         dt = dt_override if dt_override is not None else case["time"]["dt"]
         self.auto = dt == "auto"
         self.user = None if self.auto else float(dt)
@@ -68,8 +68,10 @@ class TimeStep:
             if vmax > 0:
                 self.cap = 0.25 * self.model.contact_margin / vmax
 
-    def _bound(self, w_contacts2):
+    def _bound(self, contacts):
+        """contacts: (omega_c^2, lambda_C) of the pairs (physics/timestep.contact_bounds)."""
         src = self.case["source"]
+        w_contacts2, damping = contacts
         w2 = self.w_bonds ** 2 + w_contacts2
         w = math.sqrt(w2) if w2 >= 0 else math.nan
         if not (math.isfinite(w) and w >= 0.0):
@@ -79,7 +81,7 @@ class TimeStep:
             raise CaseError(src, "damping.mass", f"alpha = {self.alpha:g} 1/s is {self.alpha / (2.0 * w):.3g} "
                             "times critical damping of the stiffest mode: lower it (a static solution needs about "
                             "the lowest frequency, not this)")
-        bound = critical_dt(w, self.alpha, self.alpha_local, self.xi)
+        bound = critical_dt(w, self.alpha, self.alpha_local, damping)
         return bound, ("contacts" if w_contacts2 > self.w_bonds ** 2 else "bonds")
 
     def _check_impact(self):
@@ -93,37 +95,38 @@ class TimeStep:
                 f"[checks] penetration = {limit:g}; make the contact {(frac / limit) ** 2:.3g} times stiffer "
                 "([contact] kn or penalty, or the blocks' E), or lower the speed"))
 
-    def _auto(self, bound, source, w_contacts2):
+    def _auto(self, bound, source, contacts):
         """The automatic target: safety x bound, the ringing limit, the speed cap (which alone
         bounds loose blocks not yet near each other: an infinite bound)."""
         dt = self.case["time"]["safety"] * bound
+        w_contacts2 = contacts[0]
         if self.xi == 0.0 and w_contacts2 > 0.0:  # the contacts' modes ring, not the bonds'
             ring = ringing_dt(math.sqrt(w_contacts2), self.case["time"]["contact_steps"])
             if ring < dt:
                 dt, source = ring, "contacts (ringing)"
         return (self.cap, "velocity") if self.cap < dt else (dt, source)
 
-    def first(self, w_contacts2):
+    def first(self, contacts):
         """The first dt, from the bonds and the contacts the set-up's pairs can form; a user dt
         above the bound is refused (CaseError)."""
-        bound, source = self._bound(w_contacts2)
+        bound, source = self._bound(contacts)
         self.bound = bound
         if self.auto:
-            self.dt, self.source = self._auto(bound, source, w_contacts2)
+            self.dt, self.source = self._auto(bound, source, contacts)
             if not math.isfinite(self.dt):
                 raise CaseError(self.case["source"], "time.dt", "nothing in the scene bounds the time step (no bonds, "
                                 "no contacts): give dt in seconds")
         else:
             if self.user > bound and not self.unsafe:
-                raise CaseError(self.case["source"], "time.dt", self._too_large(self.user, bound, w_contacts2))
+                raise CaseError(self.case["source"], "time.dt", self._too_large(self.user, bound, contacts))
             self.dt, self.source = self.user, "user"
         self.low = self.high = self.dt
         return self.dt
 
-    def resume(self, scalars, w_contacts2):
+    def resume(self, scalars, contacts):
         """At a restart: the checkpoint's dt goes on, automatic or the user's (and --unsafe-dt)
         as it was, with the run's dt range so far; the bound is that of its pairs."""
-        self.bound, _ = self._bound(w_contacts2)
+        self.bound, _ = self._bound(contacts)
         dt = float(scalars["dt"])
         self.auto = bool(scalars["dt_auto"])
         self.unsafe = bool(scalars["dt_unsafe"])
@@ -147,21 +150,21 @@ class TimeStep:
         return {"dt_auto": int(self.auto), "dt_unsafe": int(self.unsafe), "dt_min": self.low, "dt_max": self.high,
                 "dt_changes": self.changes}
 
-    def after_rebuild(self, w_contacts2, step, time):
+    def after_rebuild(self, contacts, step, time):
         """dt for the steps after a rebuild: lowered at once when the new pairs need it (dt above
         LOWER_AT times the target), raised when the target allows RAISE_AT times more (automatic
         dt); a user dt the contacts no longer allow stops the run (unless --unsafe-dt)."""
         try:
-            bound, source = self._bound(w_contacts2)
+            bound, source = self._bound(contacts)
         except CaseError as exc:  # a stiffness the contacts now meet is out of range: the run stops
             raise InstabilityError(f"at step {step} (t = {time:.6g} s) {exc.message}", step=step) from None
         self.bound = bound
         if not self.auto:
             if self.user > bound and not self.unsafe:
-                raise InstabilityError(f"at step {step} (t = {time:.6g} s) {self._too_large(self.user, bound, w_contacts2)}",
+                raise InstabilityError(f"at step {step} (t = {time:.6g} s) {self._too_large(self.user, bound, contacts)}",
                                        step=step)
             return self.dt
-        want, why = self._auto(bound, source, w_contacts2)
+        want, why = self._auto(bound, source, contacts)
         if not math.isfinite(want):  # nothing bounds dt any more (the pairs left, no speed bound): keep it
             return self.dt
         if self.dt > min(LOWER_AT * want, bound) or want > RAISE_AT * self.dt:
@@ -170,7 +173,8 @@ class TimeStep:
             self.low, self.high = min(self.low, want), max(self.high, want)
         return self.dt
 
-    def _too_large(self, dt, bound, w_contacts2):
+    def _too_large(self, dt, bound, contacts):
+        w_contacts2 = contacts[0]
         wc = math.sqrt(w_contacts2)
         why = (f"contact stiffness ([contact] kn/ks or the blocks' E) of the pairs within the margin alone limits it "
                f"to {critical_dt(wc):.6g} s" if wc >= self.w_bonds

@@ -135,12 +135,12 @@ class Simulation:
         self.timestep = TimeStep(case, self.model, self.dom, self.comm, self.opts.dt, self.opts.unsafe_dt,
                                  resuming=restart is not None)
         if restart is None:
-            self.dt = self.timestep.first(self._contact_omega2())
+            self.dt = self.timestep.first(self._contact_bounds())
             self.dt_last = self.dt
             self.epoch = (0, 0.0)  # (step, time) where the current dt began: t^n = t_e + (n - n_e) dt
         else:
             sc = restart[1]
-            self.dt = self.timestep.resume(sc, self._contact_omega2())
+            self.dt = self.timestep.resume(sc, self._contact_bounds())
             self.dt_last = float(sc["dt_prev"])
             self.epoch = (int(sc["epoch_step"]), float(sc["epoch_time"]))
         self.nsteps = self._steps()
@@ -219,9 +219,10 @@ class Simulation:
         holds = states[self.rebuild.name].bonds.get("holds") if self.rebuild.name in states else None
         return self.rebuild.start(q, v, pairs_from=pairs_of(states, model.nblocks), holds=holds)
 
-    def _contact_omega2(self):
-        """The contacts' omega_max^2 bound for the pairs of the last broad phase (0 without)."""
-        return 0.0 if self.rebuild is None else self.rebuild.contact_omega2()
+    def _contact_bounds(self):
+        """The contacts' (omega_max^2, lambda_C) bounds for the pairs of the last broad phase ((0, 0)
+        without)."""
+        return (0.0, 0.0) if self.rebuild is None else self.rebuild.contact_bounds()
 
     def _end_time(self):
         """The run's end time, or None where it runs a number of steps."""
@@ -425,7 +426,7 @@ class Simulation:
             self.dom, stages = self.rebuild.rebuild(self.dom, self.pipeline.stages, build)
             self.pipeline = Pipeline(stages)
             ctx.rebuild_requested = False
-            dt = self.timestep.after_rebuild(self._contact_omega2(), ctx.step, ctx.time)
+            dt = self.timestep.after_rebuild(self._contact_bounds(), ctx.step, ctx.time)
             if dt != self.dt:  # a new epoch from this step on
                 self.epoch = (ctx.step, ctx.time)
                 self.dt = ctx.dt = dt
