@@ -355,7 +355,7 @@ def test_the_contact_ledger_closes_to_second_order_in_dt():
     auto = run_case(case, out=False, quiet=True)
     assert auto.balance_error <= 2e-9
     errors = [run_case(case, out=False, quiet=True, dt=auto.dt * f).balance_error for f in (1.0, 0.5, 0.25)]
-    assert errors[0] == auto.balance_error
+    assert errors[0] <= 2e-9  # the automatic dt's last value, held (the automatic run changes it as the block slows)
     assert errors[1] <= errors[0] / 3 and errors[2] <= errors[1] / 2.5, errors
     # all into friction (measured 399.998 J of 400: the rest rings in the soft contact)
     assert abs(auto.energies[5]) == pytest.approx(0.5 * 2500 * 0.08 * 2.0 ** 2, rel=5e-5)
@@ -392,15 +392,18 @@ def test_a_bond_broken_in_shear_hands_over_to_sliding_contact_without_losing_the
     the rest of the slide. Booked per Gauss point in the leapfrog-exact form (fracture.py), the
     balance closes to 4.2e-6 of the largest energy at the automatic dt, which starts at the bond's
     bound (2.8e-3 s) and is lowered 4.6 times at the rebuild where the pair's contacts appear
-    (measured). At a constant dt the error is second order: 6.7e-6, 1.3e-6, 3.2e-7 at dt, dt/2,
-    dt/4 (measured; the trial-energy booking before it lost 49 J at the break step)."""
+    (measured). At a constant dt the error is second order: 1.7e-6, 4.1e-7, 1.1e-7 at dt/2, dt/4,
+    dt/8, dt = 8.77e-4 s the smallest automatic dt (measured; 1.1e-6 at dt itself, before the
+    asymptotic range; the trial-energy booking before it lost 49 J at the break step)."""
     case = parse_case(SHEARED, "sheared.toml")
     auto = run_case(case, out=False, quiet=True)
     assert auto.status == "complete" and auto.balance_error <= 1e-5 and auto.dt_changes >= 1
-    errors = [run_case(case, out=False, quiet=True, dt=auto.dt * f).balance_error for f in (1.0, 0.5, 0.25)]
+    dt = auto.dt_range[0]  # the smallest automatic dt, held: the pair's contacts at their stiffest
+    errors = [run_case(case, out=False, quiet=True, dt=dt * f).balance_error for f in (0.5, 0.25, 0.125)]
     assert errors[1] <= errors[0] / 3 and errors[2] <= errors[1] / 3, errors
     assert errors[2] <= 1e-6  # the hand-over closes to 1e-6 of the energy involved
     # the throw and gravity's work end in friction (on the broken bond, then on the contacts),
-    # less what is left moving and in the springs
+    # less what is left moving and in the springs, and what the changes of dt moved (booked)
     ek, es, wext, *_ = auto.energies
-    assert -(auto.energies[5] + auto.energies[6]) == pytest.approx(1125.0 + wext - ek - es, rel=1e-5)
+    wdt = auto.energies[7]
+    assert -(auto.energies[5] + auto.energies[6]) == pytest.approx(1125.0 + wext + wdt - ek - es, rel=1e-5)

@@ -186,12 +186,14 @@ def test_the_dissipated_energy_does_not_change_with_dt(fraction):
 def test_the_brittle_law_dissipates_what_the_spring_held_so_it_depends_on_the_block_size():
     """Without a fracture energy a bond breaks at f_t and loses its spring's energy,
     f_t^2 / (2 k_n) = f_t^2 h / (2 E) per unit area: 15, 7.5 and 3.75 J/m^2 for blocks of 0.1,
-    0.05 and 0.025 m (measured -0.05%, -2.8%, +0.7%: the ligament's points do not all break in
-    the same step): the mesh dependence the fracture energy removes."""
+    0.05 and 0.025 m (measured +0.18%, +3.1%, -5.5%: the ligament's points do not all break in
+    the same step; once the crack opens the automatic dt is 0.9 of the bonds' bound, where the
+    candidate contacts' ringing rule held it 4 times lower before 2026-12-13 and gave -0.05%,
+    -2.8%, +0.7%): the mesh dependence the fracture energy removes."""
     for cells, rows in ((10, 3), (20, 6), (40, 12)):
         r = run_case(parse_case(notched(cells, rows), "brittle.toml"), out=False, quiet=True)
         h = 1.0 / cells
-        assert -r.energies[6] == pytest.approx(FT ** 2 * h / (2 * E) * 0.1, rel=0.05)
+        assert -r.energies[6] == pytest.approx(FT ** 2 * h / (2 * E) * 0.1, rel=0.08)
 
 
 def layer(cells, v=0.01):

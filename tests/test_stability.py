@@ -112,10 +112,12 @@ def test_bonded_bound_holds_after_large_rotations_and_strain():
 
 
 def test_contact_bound_holds_for_the_contacts_that_form():
-    """The bound from the candidate pairs of the last rebuild (contact_bounds) bounds the tangent
-    stiffness of the contacts a collapsing pile actually forms at every step until the next
-    rebuild (finite differences of the contact forces, history held fixed), and is not loose
-    beyond use (measured: 0.085 to 0.19 of it, every 250 steps)."""
+    """The bound from the candidate pairs of the last rebuild (contact_bounds, the set-up's dt)
+    bounds the tangent stiffness of the contacts a collapsing pile actually forms at every step
+    until the next rebuild (finite differences of the contact forces, history held fixed), and so
+    does the bound of the contacts that acted at the step (physics/contact/bound.py, the run's dt);
+    neither is loose beyond use (measured: 0.067 to 0.196 of the first, 0.047 to 0.717 of the
+    second, every 250 steps: the second counts a vertex about to touch at its longest)."""
     from parrbsm.run.simulation import RunOptions, Simulation
     from parrbsm.run.tangent import contact_tangent_eigenvalue
     blocks = [box(-3.0, -1.0, 6.0, 1.0)]
@@ -128,7 +130,7 @@ def test_contact_bound_holds_for_the_contacts_that_form():
             "velocity = [0.3, -2.0]\nangular = 3.0\n[time]\nsteps = 1\n")
     case = parse_case(text, "pile.toml")
     sim = Simulation(case, options=RunOptions(out=False))
-    ratios, most = [], 0
+    ratios, acting, most = [], [], 0
     for step in range(6000):
         sim.step(step)
         if step % 250 != 249 or sim.pipeline.stage("contacts").count == 0:
@@ -136,10 +138,13 @@ def test_contact_bound_holds_for_the_contacts_that_form():
         lam, active = contact_tangent_eigenvalue(sim)
         most = max(most, active)
         ratios.append(lam / sim._contact_bounds()[0])
+        acting.append(lam / sim.ctx.contact_rows[0])
     assert most >= 6  # the pile formed its contacts
-    print("tangent / bound:", np.round(ratios, 3))
+    print("tangent / bound:", np.round(ratios, 3), "tangent / acting bound:", np.round(acting, 3))
     assert 0.0 < max(ratios) <= 1.0
     assert max(ratios) > 0.1
+    assert 0.0 < max(acting) <= 1.0
+    assert min(acting) > 0.02 and max(acting) > 0.3
 
 
 def _resting_block(width, height, restitution, slope=0.0):
@@ -154,10 +159,10 @@ def _resting_block(width, height, restitution, slope=0.0):
 
 
 @pytest.mark.parametrize("width,height,restitution,slope", [
-    (1.6, 0.5, 0.137, 0.0),   # measured 0.635 of the limit (1.11 before the dashpots had their own bound)
-    (1.0, 0.5, 0.137, 30.0),  # 0.562 (0.984 before)
-    (2.0, 0.1, 0.3, 0.0),     # 0.499 (0.744 before)
-    (0.5, 1.0, 0.3, 0.0),     # 0.294 (0.438 before)
+    (1.6, 0.5, 0.137, 0.0),   # measured 0.891 of the limit (1.11 with xi applied to omega_max)
+    (1.0, 0.5, 0.137, 30.0),  # 0.882 (0.984)
+    (2.0, 0.1, 0.3, 0.0),     # 0.897 (0.744)
+    (0.5, 1.0, 0.3, 0.0),     # 0.736 (0.438)
 ])
 def test_automatic_dt_is_below_the_linearised_limit_with_dashpots(width, height, restitution, slope):
     """The automatic dt (safety 0.9 of the bound) is below the exact stability limit of leapfrog
@@ -174,7 +179,7 @@ def test_automatic_dt_is_below_the_linearised_limit_with_dashpots(width, height,
     crit, lam_k, lam_c = linear_critical_dt(sim)
     assert lam_c > 0.0 and sim.pipeline.stage("contacts").count >= 2
     assert sim.dt <= crit
-    assert sim.dt >= 0.2 * crit  # not loose beyond use (measured 0.294 to 0.635)
+    assert sim.dt >= 0.5 * crit  # not loose beyond use (measured 0.736 to 0.897: safety 0.9 of a tight bound)
 
 
 def test_the_linearised_limit_is_the_solver_s():

@@ -10,6 +10,7 @@ of bonds owned elsewhere arrive in contrib[2 nb_local:], one contiguous run per 
 
 import numpy as np
 
+from ..physics.contact.stage import BOUND as CONTACT_BOUND
 from ..physics.stage import slot_ranges
 from .partition import recursive_bisection
 
@@ -151,7 +152,8 @@ class Domain:
         self.reverse_send, self.reverse_recv = plan.send, plan.recv
 
         # contact pairs owned here: a pair belongs to the rank of its lower-id block
-        self.pairs = InteractionPlan(pa, pb, pb, pa, owner, rank, g2l, self.n_own, self.ndof)
+        # its contributions carry the time step's bound terms in two more columns (contact/stage.py)
+        self.pairs = InteractionPlan(pa, pb, pb, pa, owner, rank, g2l, self.n_own, self.ndof + CONTACT_BOUND)
 
         # loads on own blocks, in global (block, case order) order
         L = model.loads

@@ -45,6 +45,7 @@ class Watch:
     requested: bool     # a bond retired last step
     deepest: float      # deepest contact penetration of last step / the smaller block's size
     unresisted: float   # largest overlap of two polygons no contact resists / the smaller block's size
+    contacts: tuple     # last step's acting contacts' bound (omega^2, lambda_C, computed) (physics/contact/bound.py)
 
     def due(self, margin):
         return self.drift > 0.5 * margin or self.requested
@@ -75,8 +76,8 @@ class ContactRebuild:
         self.time = 0.0       # wall time spent rebuilding
         self.time_broad = 0.0  # of which in the broad phase
         self.received = 0.0    # bytes this rank received in the rebuilds' messages
-        self._local = np.zeros(5)
-        self._glob = np.zeros(5)
+        self._local = np.zeros(8)
+        self._glob = np.zeros(8)
         self._bonded = (None, None)  # (bonded keys, bond graph) of the bonds that hold
         self.qref = None      # (3, n_own) positions of own blocks at the last broad phase
         self.radius = None    # (n_own,) their bounding radii
@@ -102,12 +103,13 @@ class ContactRebuild:
         loc[2] = float(ctx.rebuild_requested)
         loc[3] = ctx.deepest
         loc[4] = ctx.unresisted
+        loc[5:8] = ctx.contact_rows
         if self.comm.size > 1:
             self.comm.Allreduce(loc, self._glob, op=MPI.MAX)
             g = self._glob
         else:
             g = loc
-        return Watch(float(g[0]), float(g[1]), bool(g[2] > 0), float(g[3]), float(g[4]))
+        return Watch(float(g[0]), float(g[1]), bool(g[2] > 0), float(g[3]), float(g[4]), (float(g[5]), float(g[6]), float(g[7])))
 
     # -- set-up ----------------------------------------------------------------------------------
 

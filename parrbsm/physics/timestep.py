@@ -5,7 +5,7 @@ Bonds: Gershgorin on M^{-1/2} K M^{-1/2} (free DOFs only, rotations included):
 with K the bond stiffness in the reference configuration; the diagonal 3x3 block of each block
 is summed exactly before taking absolute values. Contacts: at every rebuild, a block Gershgorin
 bound omega_c^2 over the vertex contacts the candidate pairs can form before the next rebuild
-(contact_gershgorin_rows). The two add, omega_max^2 <= omega_b^2 + omega_c^2 (Weyl). Then
+(candidate_pair_terms). The two add, omega_max^2 <= omega_b^2 + omega_c^2 (Weyl). Then
     dt_crit = 2 / (omega_max sqrt(1 + alpha_L)) * (sqrt(1 + xi^2) - xi),   xi = (alpha + lambda_C) / (2 omega_max)
 for mass-proportional damping alpha, the contact dashpots' lambda_C (a bound on the highest
 eigenvalue of M^-1/2 C M^-1/2, from the same rows) and
@@ -20,6 +20,7 @@ import numpy as np
 from numba import njit
 
 from ..geometry.edges import block_edges
+from .contact.geometry import longest_edge, within
 from .contact.law import max_stiffness
 from .element import linear_rows
 from .springs import kawai_constants
@@ -84,10 +85,10 @@ def gershgorin_rows(nblocks, a, b, normal, arm_a, arm_b, weight, kn, ks, mass, f
 
 
 @njit(cache=True)
-def contact_gershgorin_rows(q, vcur, tcur, voff, elen, radius, pa, pb, kpair, knormal, meff, xi, inv_m, inv_I, margin,
-                            thickness):
-    """Upper bound of omega^2 per block from the vertex contacts the candidate pairs can form
-    before the next rebuild (block Gershgorin on M^{-1/2} K M^{-1/2}):
+def candidate_pair_terms(q, vcur, tcur, voff, elen, radius, pa, pb, kpair, knormal, meff, xi, inv_m, inv_I, margin,
+                         thickness):
+    """Per candidate pair p, the terms of a block Gershgorin bound on omega^2 from the vertex
+    contacts it can form before the next rebuild (block Gershgorin on M^{-1/2} K M^{-1/2}):
         lambda_max <= max_i ( lambda_max(A_ii) + sum_j ||A_ij||_2 ).
     A vertex contact c at point x with springs K_n, K_s (normal n, tangent t) adds
     K_n b_n b_n^T + K_s b_t b_t^T, b_e = (e / sqrt(m_i), (r_i x e) / sqrt(I_i), -e / sqrt(m_j), ...),
@@ -110,13 +111,10 @@ def contact_gershgorin_rows(q, vcur, tcur, voff, elen, radius, pa, pb, kpair, kn
     C_p = c_p sum_c w_c b_nc b_nc^T with weights w_c summing to 1: its part on block i is at most
     c_p max_c (1/m_i + |r_ic|^2 / I_i) = c_p g_i, the coupling at most c_p sqrt(g_i g_j), with
     K_pair at most the sum of the counted contacts' k_n t L_c (knormal: k_n per pair).
-    Returns (stiffness rows, damping rows)."""
-    n = radius.size
-    diag = np.zeros(n)
-    off = np.zeros(n)
-    cdiag = np.zeros(n)
-    coff = np.zeros(n)
-    margin2 = margin * margin
+    Returns terms (npairs, 4): the pair's stiffness row terms on a and on b, T_a + sqrt(T_a T_b)
+    and T_b + sqrt(T_a T_b), and its damping row terms the same way (gershgorin_sum adds them
+    up per block)."""
+    terms = np.zeros((pa.size, 4))
     for p in range(pa.size):
         a, b = pa[p], pb[p]
         kmax = kpair[p] * thickness
@@ -128,25 +126,13 @@ def contact_gershgorin_rows(q, vcur, tcur, voff, elen, radius, pa, pb, kpair, kn
         for side in range(2):
             A, B = (a, b) if side == 0 else (b, a)
             oA, eA, oB, eB = voff[A], voff[A + 1], voff[B], voff[B + 1]
-            longest = 0.0
-            for j in range(oB, eB):
-                longest = max(longest, elen[j])
+            longest = longest_edge(elen, oB, eB)
             reach2 = (radius[B] + margin) ** 2
             for k in range(oA, eA):
                 mx, my = vcur[k, 0], vcur[k, 1]
                 if (mx - q[0, B]) ** 2 + (my - q[1, B]) ** 2 > reach2:  # beyond B's circle and the margin
                     continue
-                near = False
-                outside = False
-                for j in range(oB, eB):
-                    dx, dy = mx - vcur[j, 0], my - vcur[j, 1]
-                    u = min(max(dx * tcur[j, 0] + dy * tcur[j, 1], 0.0), elen[j])
-                    if (dx - u * tcur[j, 0]) ** 2 + (dy - u * tcur[j, 1]) ** 2 <= margin2:
-                        near = True
-                        break
-                    if tcur[j, 0] * dy - tcur[j, 1] * dx < 0.0:  # right of a CCW edge: outside
-                        outside = True
-                if not near and outside:
+                if not within(vcur, tcur, elen, oB, eB - oB, mx, my, margin):
                     continue
                 kp = k - 1 if k > oA else eA - 1
                 Lc = 0.5 * min(max(elen[k], elen[kp]), longest)
@@ -163,19 +149,27 @@ def contact_gershgorin_rows(q, vcur, tcur, voff, elen, radius, pa, pb, kpair, kn
                     ta += K * gB
                     tb += K * gA
                     ga, gb = max(ga, gB), max(gb, gA)
-        diag[a] += ta
-        diag[b] += tb
         o = math.sqrt(ta * tb)
-        off[a] += o
-        off[b] += o
+        terms[p, 0] = ta + o
+        terms[p, 1] = tb + o
         if xi[p] > 0.0 and ktot > 0.0 and math.isfinite(meff[p]):  # two constrained blocks: no free DOF
             c = 2.0 * xi[p] * math.sqrt(meff[p] * ktot)
-            cdiag[a] += c * ga
-            cdiag[b] += c * gb
             o = c * math.sqrt(ga * gb)
-            coff[a] += o
-            coff[b] += o
-    return diag + off, cdiag + coff
+            terms[p, 2] = c * ga + o
+            terms[p, 3] = c * gb + o
+    return terms
+
+
+@njit(cache=True)
+def gershgorin_sum(nblocks, pa, pb, terms):
+    """Rows (stiffness, damping) per block: the sums of its pairs' terms, in pair order."""
+    rows = np.zeros((2, nblocks))
+    for p in range(pa.size):
+        rows[0, pa[p]] += terms[p, 0]
+        rows[0, pb[p]] += terms[p, 1]
+        rows[1, pa[p]] += terms[p, 2]
+        rows[1, pb[p]] += terms[p, 3]
+    return rows
 
 
 def polygons_of(model, ids):
@@ -190,7 +184,7 @@ def polygons_of(model, ids):
 def contact_bounds(model, q, lo, hi, ids=None, rows=None, polygons=None):
     """Bounds (omega_c^2, lambda_C) on the highest eigenvalues of M^-1/2 K M^-1/2 and
     M^-1/2 C M^-1/2 of the contacts candidate pairs (lo, hi) (global ids) can form before the next
-    rebuild, at positions q (contact_gershgorin_rows; (0, 0) without pairs): of all blocks, or of
+    rebuild, at positions q (candidate_pair_terms; (0, 0) without pairs): of all blocks, or of
     the blocks `ids` (sorted) of a rank's neighbourhood, whose own blocks `rows` (indices into ids)
     it bounds; each rank holds every pair of its own blocks, in key order, so each own row is the
     sum the global list would give, and the maximum over the ranks is the global bound, bitwise.
@@ -205,26 +199,50 @@ def contact_bounds(model, q, lo, hi, ids=None, rows=None, polygons=None):
     voff, vrel, elen = polygons_of(model, ids) if polygons is None else polygons
     vcur, tcur = np.empty_like(vrel), np.empty_like(vrel)
     place_vertices(q, vrel, voff, elen, vcur, tcur, len(ids))
-    free, mass = model.free[:, ids], model.mass[:, ids]
-    mcon = np.where((~free).any(axis=0), np.inf, mass[0])
+    mcon = np.where((~model.free[:, ids]).any(axis=0), np.inf, model.mass[0, ids])
     lo, hi = np.searchsorted(ids, lo), np.searchsorted(ids, hi)
     mat = model.material[ids]
     kn, ks, meff = pair_springs(lo, hi, mat, model.E[ids], model.nu[ids], 0.5 * np.sqrt(model.area[ids]),
                                 mcon, tab.joint, tab.kn, tab.ks, tab.penalty,
                                 model.case["model"]["formulation"] == "plane_strain")
-    inv_m = np.where(free[0] | free[1], 1.0 / np.minimum(mass[0], mass[1]), 0.0)
-    inv_I = np.where(free[2], 1.0 / mass[2], 0.0)
-    if model.element is not None:  # a linear element's strains move its vertices too
-        inv_I = model.element.contact_inv_inertia[ids]
-    # a contact keeps its edge while its foot is within `corner` of it and forms within eps
-    # (contact/stage.py): count every vertex that close too, whatever the margin
-    reach = max(model.contact_margin, 0.01 * model.size) + 1e-9 * model.size
-    k_rows, c_rows = contact_gershgorin_rows(q, vcur, tcur, voff, elen, model.radius[ids], lo, hi,
-                                             max_stiffness(kn, ks), kn, meff, tab.xi[mat[lo], mat[hi]], inv_m, inv_I,
-                                             reach, model.case["model"]["thickness"])
+    inv_m, inv_I = contact_inverse_masses(model, ids)
+    reach = candidate_reach(model)
+    terms = candidate_pair_terms(q, vcur, tcur, voff, elen, model.radius[ids], lo, hi, max_stiffness(kn, ks), kn, meff,
+                                 tab.xi[mat[lo], mat[hi]], inv_m, inv_I, reach, model.case["model"]["thickness"])
+    k_rows, c_rows = gershgorin_sum(len(ids), lo, hi, terms)
     if rows is not None:
         k_rows, c_rows = k_rows[rows], c_rows[rows]
     return float(k_rows.max()), float(c_rows.max())
+
+
+def contact_inverse_masses(model, ids):
+    """Per block of ids, 1/m and 1/I as the contact bounds use them: 0 where the block has no free
+    translation (rotation); the larger of a partly fixed block's; a linear element's strains
+    move its vertices too (element.contact_inv_inertia)."""
+    free, mass = model.free[:, ids], model.mass[:, ids]
+    inv_m = np.where(free[0] | free[1], 1.0 / np.minimum(mass[0], mass[1]), 0.0)
+    inv_I = np.where(free[2], 1.0 / mass[2], 0.0)
+    if model.element is not None:
+        inv_I = model.element.contact_inv_inertia[ids]
+    return np.ascontiguousarray(inv_m), np.ascontiguousarray(inv_I)
+
+
+def contact_mass_scales(model, ids):
+    """Per block of ids, M^-1/2 per DOF as the acting contacts' bound uses it, (3, len(ids)): 0 on
+    a fixed DOF; a linear element's rotation scale from element.contact_inv_inertia (its strains
+    move its vertices too)."""
+    free, mass = model.free[:, ids], model.mass[:, ids]
+    sq = np.where(free, 1.0 / np.sqrt(mass), 0.0)
+    if model.element is not None:
+        sq[2] = np.sqrt(model.element.contact_inv_inertia[ids])
+    return np.ascontiguousarray(sq)
+
+
+def candidate_reach(model):
+    """How near another polygon a vertex is counted as a candidate contact: the margin, and at
+    least `corner` (a contact keeps its edge while its foot is within `corner` of it and forms
+    within eps, contact/stage.py)."""
+    return max(model.contact_margin, 0.01 * model.size) + 1e-9 * model.size
 
 
 def contact_springs(model):

@@ -1,12 +1,18 @@
-"""The run's time step: automatic (safety x the stability bound of the bonds and of the contacts
-that can act before the next rebuild, recomputed at every rebuild) or the user's (checked against
-the same bound at every rebuild).
+"""The run's time step: automatic (safety x the stability bound of the bonds and of the contacts,
+with their dashpots) or the user's (checked against the same bound).
 
-Why no contact escapes the bound: a rebuild comes before any force is computed with a vertex
-moved more than margin/2 since the last broad phase (rebuild.Watch.due); so the vertices that can
-touch another block before the next rebuild are those within `margin` of it now, and those are
-the ones contact_bounds counts, each at the stiffest it can be (physics/timestep.py). Bonds only
-retire, and a retired bond asks for a rebuild before its pair's contacts act.
+The contacts' bound comes, at every step, from the contacts that acted at the last one, each at
+its own stiffness, normal and arm, and, for a candidate pair that did not touch, from every
+contact it can form before the next rebuild (physics/contact/bound.py). The set-up's first dt
+counts every candidate pair that way (contact_bounds).
+
+What it covers: a rebuild comes before any force is computed with a vertex moved more than
+margin/2 since the last broad phase (rebuild.Watch.due), so the vertices that can touch another
+block before the next rebuild are those within `margin` of it at the rebuild; a pair that is not
+touching is counted with all of them, each at the stiffest it can be (physics/timestep.py). What
+it does not: a pair that already touches and touches at one more vertex (a block rocking onto its
+other corner) adds that contact to the bound one step late; dt is lowered at once, at the next
+step. Bonds only retire, and a retired bond asks for a rebuild before its pair's contacts act.
 """
 
 import math
@@ -23,6 +29,10 @@ from ..physics.timestep import critical_dt, impact_penetration, omega_max_bound,
 # every 2% fall of the bound during the impact, none at either dt held constant).
 LOWER_AT = 1.05  # lowered when dt exceeds the target by 5% (at safety 0.9: 0.95 of the bound)
 RAISE_AT = 1.2   # raised when the target allows 20% more
+RISE_EVERY = 50  # and only at steps that are multiples of this, or right after the set-up or a rebuild: a
+                 # contact that flickers between touching and not would otherwise move dt every few steps
+RISE_MAX = 2.0   # by at most this factor at once: the vertices about to touch are those within
+                 # 4 RISE_MAX times the last step's largest move (physics/contact/stage.py)
 
 
 def ringing_dt(omega, steps):
@@ -37,7 +47,8 @@ def ringing_dt(omega, steps):
 
 class TimeStep:
     """dt now, its bound and what sets it ("bonds", "contacts", "velocity", "user",
-    "checkpoint"); `first` on the set-up's pairs, `after_rebuild` at every rebuild."""
+    "checkpoint"); `first` on the set-up's pairs, `after_step` at every step from the contacts
+    that acted."""
 
     def __init__(self, case, model, dom, comm, dt_override=None, unsafe=False, resuming=False):
         """resuming: a restart, whose first run passed the set-up checks (its checkpoint says
@@ -150,10 +161,13 @@ class TimeStep:
         return {"dt_auto": int(self.auto), "dt_unsafe": int(self.unsafe), "dt_min": self.low, "dt_max": self.high,
                 "dt_changes": self.changes}
 
-    def after_rebuild(self, contacts, step, time):
-        """dt for the steps after a rebuild: lowered at once when the new pairs need it (dt above
-        LOWER_AT times the target), raised when the target allows RAISE_AT times more (automatic
-        dt); a user dt the contacts no longer allow stops the run (unless --unsafe-dt)."""
+    def after_step(self, contacts, step, time, may_rise):
+        """dt for step `step`, from the bound of the contacts that acted at the last one (and what
+        the pairs not touching can form, physics/contact/bound.py): lowered at once when dt is
+        above LOWER_AT times the target; raised, where may_rise (the first step after the set-up
+        and after each rebuild) or every RISE_EVERY-th step, when the target allows RAISE_AT times
+        more. A user dt the
+        contacts no longer allow stops the run (unless --unsafe-dt)."""
         try:
             bound, source = self._bound(contacts)
         except CaseError as exc:  # a stiffness the contacts now meet is out of range: the run stops
@@ -167,7 +181,10 @@ class TimeStep:
         want, why = self._auto(bound, source, contacts)
         if not math.isfinite(want):  # nothing bounds dt any more (the pairs left, no speed bound): keep it
             return self.dt
-        if self.dt > min(LOWER_AT * want, bound) or want > RAISE_AT * self.dt:
+        may_rise = may_rise or step % RISE_EVERY == 0
+        if may_rise and want > RAISE_AT * self.dt:
+            want = min(want, RISE_MAX * self.dt)
+        if self.dt > min(LOWER_AT * want, bound) or (may_rise and want > RAISE_AT * self.dt):
             self.dt, self.source = want, why
             self.changes += 1
             self.low, self.high = min(self.low, want), max(self.high, want)
@@ -176,8 +193,8 @@ class TimeStep:
     def _too_large(self, dt, bound, contacts):
         w_contacts2 = contacts[0]
         wc = math.sqrt(w_contacts2)
-        why = (f"contact stiffness ([contact] kn/ks or the blocks' E) of the pairs within the margin alone limits it "
-               f"to {critical_dt(wc):.6g} s" if wc >= self.w_bonds
+        why = (f"contact stiffness ([contact] kn/ks or the blocks' E) alone limits it to {critical_dt(wc):.6g} s"
+               if wc >= self.w_bonds
                else f"the bonds alone limit it to {critical_dt(self.w_bonds):.6g} s")
         undamped = critical_dt(math.sqrt(self.w_bonds ** 2 + w_contacts2))
         if bound < 0.999 * undamped:

@@ -1,7 +1,7 @@
 """The stage list of a scene, built from only what the scene needs (like YADE's engine list).
 
-    halo-forward -> external -> bonds -> contacts -> halo-reverse -> assembly -> elements -> damping
-    -> integrate -> checks -> output
+    halo-forward -> external -> bonds -> contacts -> halo-reverse -> assembly -> contact bound -> elements
+    -> damping -> integrate -> checks -> output
 
 A stage that the scene does not need is not in the list and allocates nothing: no gravity and no
 loads, no external stage; no damping, no damping stage; one rank, no halo stages; no loose blocks,
@@ -14,6 +14,7 @@ import time
 from ..parallel.halo import REVERSE_TAG, HaloForward, HaloReverse
 from ..physics.assembly import AssemblyStage
 from ..physics.bonds import BondStage
+from ..physics.contact.bound import ContactBoundStage
 from ..physics.contact.stage import ContactStage
 from ..physics.damping import DampingStage
 from ..physics.element import ElementStage
@@ -85,6 +86,8 @@ def build_pipeline(model, dom, comm):
                                   tag=REVERSE_TAG + 1))
     if sources:
         stages.append(AssemblyStage(dom, sources, reset=not has_external))
+    if model.contacts is not None:
+        stages.append(ContactBoundStage(contact))
     wrote = has_external or bool(sources)
     if model.element is not None:
         stages.append(ElementStage(dom, reset=not wrote))

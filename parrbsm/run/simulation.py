@@ -75,6 +75,11 @@ class Context:
     unresisted: float = 0.0   # this step's largest polygon overlap no contact resists (local)
     max_unresisted: float = 0.0  # and its largest so far
     rebuild_requested: bool = False  # a bond retired: new contact pairs at the next step
+    # the acting contacts' bound (omega^2, lambda_C) over own blocks, last step (physics/contact/bound.py),
+    # and 1 once a step has computed it
+    contact_rows: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    dt_may_rise: bool = True  # the next step's dt may rise (after the set-up and after each rebuild)
+    vertex_step: float = 0.0  # the largest vertex move of a step since the last rebuild, over the ranks
     reactions: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))  # per support group (local, this step)
 
     name = "run"
@@ -82,12 +87,19 @@ class Context:
     def pack(self):
         """The run's own state: work done so far (per-rank sums) and the rebuild request."""
         return State(values={"work": (self.work.copy(), "sum"), "dt_carry": (np.array([self.dt_carry]), "sum"),
-                             "rebuild_requested": (np.array([int(self.rebuild_requested)]), "max")})
+                             "rebuild_requested": (np.array([int(self.rebuild_requested)]), "max"),
+                "contact_rows": (self.contact_rows.copy(), "max"),
+                "dt_may_rise": (np.array([int(self.dt_may_rise)]), "max"),
+                "vertex_step": (np.array([self.vertex_step]), "max")})
 
     def unpack(self, state):
         self.work[:] = state.values["work"]
         self.dt_carry = float(state.values["dt_carry"][0])
         self.rebuild_requested = bool(state.values["rebuild_requested"][0])
+        if "contact_rows" in state.values:  # a checkpoint of before 2026-12-13 has none: dt waits for a step
+            self.contact_rows[:] = state.values["contact_rows"]
+            self.dt_may_rise = bool(state.values["dt_may_rise"][0])
+            self.vertex_step = float(state.values["vertex_step"][0])
 
 
 @dataclass
@@ -404,9 +416,14 @@ class Simulation:
 
     def _watch_contacts(self):
         """Contact scenes, each step (one collective reduction): stop on a block outrunning the
-        margin or a contact too deep, and rebuild the pairs when due."""
+        margin or a contact too deep, set dt from the contacts that acted last step, and rebuild
+        the pairs when due."""
         ctx, margin = self.ctx, self.model.contact_margin
         w = self.rebuild.watch(self.dom, ctx)
+        ctx.vertex_step = max(ctx.vertex_step, w.step)
+        if w.contacts[2] > 0:  # a step has computed the bound
+            self._set_dt(self.timestep.after_step(w.contacts[:2], ctx.step, ctx.time, ctx.dt_may_rise))
+            ctx.dt_may_rise = False
         if w.step > 0.5 * margin:
             raise too_fast(w.step, margin, ctx)
         limit = self.case["checks"]["penetration"]
@@ -426,15 +443,18 @@ class Simulation:
             self.dom, stages = self.rebuild.rebuild(self.dom, self.pipeline.stages, build)
             self.pipeline = Pipeline(stages)
             ctx.rebuild_requested = False
-            dt = self.timestep.after_rebuild(self._contact_bounds(), ctx.step, ctx.time)
-            if dt != self.dt:  # a new epoch from this step on
-                self.epoch = (ctx.step, ctx.time)
-                self.dt = ctx.dt = dt
-                self.nsteps = self._steps()
+            ctx.dt_may_rise = True  # once the new pairs' bound is in, at the next step
+            ctx.vertex_step = w.step
             if self.timer is not None:
                 broad = self.rebuild.time_broad - broad0
                 self.timer.add("rebuild: broad phase", broad)
                 self.timer.add("rebuild: exchange and set-up", _time.perf_counter() - t0 - broad)
+
+    def _set_dt(self, dt):
+        if dt != self.dt:  # a new epoch from this step on
+            self.epoch = (self.ctx.step, self.ctx.time)
+            self.dt = self.ctx.dt = dt
+            self.nsteps = self._steps()
 
     def _output(self):
         return self.pipeline.stage("output")

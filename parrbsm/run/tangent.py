@@ -66,14 +66,26 @@ class _Probe:
         return minv[:, None] * 0.5 * (J + J.T) * minv[None, :]
 
 
+def _stiffness(probe, h):
+    """M^-1/2 K M^-1/2 at steps h and h/100, the one of the smaller highest eigenvalue: a contact
+    that switches edge within a step shows as a spurious stiffness (the rock slope's reads
+    1.557e9 at h = 1e-9 where it is 2.448e8 at 1e-11 and at 1e-9 a step before or after)."""
+    best = None
+    for step in (h, 0.01 * h):
+        A = probe.scaled(probe.jacobian(False, step))
+        lam = float(np.linalg.eigvalsh(A).max())
+        if best is None or lam < best[0]:
+            best = (lam, A)
+    return best
+
+
 def contact_tangent_eigenvalue(sim, h=1e-9):
     """Highest eigenvalue of M^-1/2 K M^-1/2 over the free DOFs, K = -dF/dq of the contact forces
-    by central differences of step h. Returns (eigenvalue, active contacts). A contact that
-    switches edge within h shows as a spurious stiffness."""
+    by central differences (_stiffness). Returns (eigenvalue, active contacts)."""
     probe = _Probe(sim)
-    A = probe.scaled(probe.jacobian(False, h))
+    lam, _ = _stiffness(probe, h)
     probe.restore()
-    return float(np.linalg.eigvalsh(A).max()), probe.contact.count
+    return lam, probe.contact.count
 
 
 def linear_critical_dt(sim, h=1e-9, hv=1e-7):
@@ -83,10 +95,10 @@ def linear_critical_dt(sim, h=1e-9, hv=1e-7):
     amplification matrix (exact; it can only be larger: the eigenvalue condition is sufficient).
     Returns (dt_crit, lambda_K, lambda_C)."""
     probe = _Probe(sim)
-    A = probe.scaled(probe.jacobian(False, h))
+    lam_k, A = _stiffness(probe, h)
     D = probe.scaled(probe.jacobian(True, hv))
     probe.restore()
-    lam_k = max(float(np.linalg.eigvalsh(A).max()), 0.0)
+    lam_k = max(lam_k, 0.0)
     lam_c = max(float(np.linalg.eigvalsh(D).max()), 0.0)
     if lam_k <= 0.0:
         return (2.0 / lam_c if lam_c > 0.0 else math.inf), lam_k, lam_c

@@ -252,3 +252,28 @@ def polygon_overlap(vcur, tcur, oA, nA, oB, nB):
             return d
     return d
 
+
+
+@njit(cache=True)
+def within(vcur, tcur, elen, oB, nB, mx, my, reach):
+    """Whether the point m lies inside the convex polygon B (CCW edges oB .. oB + nB - 1) or
+    within `reach` of it."""
+    r2 = reach * reach
+    outside = False
+    for j in range(oB, oB + nB):
+        dx, dy = mx - vcur[j, 0], my - vcur[j, 1]
+        u = min(max(dx * tcur[j, 0] + dy * tcur[j, 1], 0.0), elen[j])
+        if (dx - u * tcur[j, 0]) ** 2 + (dy - u * tcur[j, 1]) ** 2 <= r2:
+            return True
+        if tcur[j, 0] * dy - tcur[j, 1] * dx < 0.0:  # right of a CCW edge: outside
+            outside = True
+    return not outside
+
+
+@njit(cache=True, inline="always")
+def longest_edge(elen, first, end):
+    """The longest of the edges first .. end - 1."""
+    longest = 0.0
+    for j in range(first, end):
+        longest = max(longest, elen[j])
+    return longest

@@ -17,6 +17,8 @@ from ..element import point_velocity, strain_forces_at
 from ..ledger import spring_dissipation
 from ..stage import PairState, Stage, State, slot_ranges
 from .geometry import end_taper, find_edge, gap, keeps_edge, place_vertices, polygon_overlap, tributary_length
+from ..timestep import contact_mass_scales
+from .geometry import longest_edge, within
 from .law import coulomb_law, stored_energy
 from .parameters import pair_springs
 
@@ -24,7 +26,7 @@ from .parameters import pair_springs
 @njit(cache=True)
 def contact_forces(q, v, vcur, tcur, elen, voff, radius, pa, pb, pslot, hedge, hanchor, hforce, hshear,
                    hdn, hds, htan, henergy, mat, pkn, pks, pmeff, tan_phi, coh, xi, thickness, dt_prev, eps, corner,
-                   contrib, work, pdepth):
+                   contrib, work, pdepth, sq, reach_step, couple):
     """Vertex-to-edge contact forces of every candidate pair into contrib[2p] (on a) and
     contrib[2p + 1] (on b); updates the history (edge, anchor, forces) per vertex slot. Edge
     indices in the history are the domain's vertex indices of the edge's first vertex; pdepth[p]
@@ -39,12 +41,29 @@ def contact_forces(q, v, vcur, tcur, elen, voff, radius, pa, pb, pslot, hedge, h
     delta_n, elastic delta_s, F_t and E; a new contact starts from delta_n^{n-1} = delta_n^n +
     v_n dt^{n-1} (where its vertex was a step ago), unloaded.
     Returns (elastic energy, dissipated energy this step, number of active contacts, deepest
-    penetration delta_n / (2 R) of the smaller block of its pair, that pair's index)."""
+    penetration delta_n / (2 R) of the smaller block of its pair, that pair's index).
+
+    The time step's bound (run/dt.py), DOF-level Gershgorin on M^-1/2 K M^-1/2 and M^-1/2 C M^-1/2
+    of the contacts that act: the columns from BOUND of contrib get, per pair and block, the
+    pair's part of the block's diagonal 3x3 block (six entries, summed over the block's pairs
+    before the absolute values are taken, contact/bound.py) and the absolute row sums of the
+    pair's off-diagonal 3x3 block, for K and then for C. An acting contact adds
+    K_n b_n b_n^T + K_s b_t b_t^T, b_e = (s e, s_theta (r x e)) on the vertex's block and minus that
+    on the edge's (r from each centroid to the vertex, s = M^-1/2 per DOF, 0 where fixed: sq),
+    and its dashpot c K_n b_n b_n^T. So does every vertex not in contact within reach_step of the
+    other polygon (it can touch during the next step, run/dt.py), at its longest L_c, along the
+    edge it touches where it has one, else in any direction, max(K_n, K_s) (b_x b_x^T + b_y b_y^T),
+    with a dashpot of at most its share
+    of the pair's 2 xi sqrt(m_eff K_pair) once it joins (_near_dashpot). A pair's dashpots
+    are shared again when a contact comes or goes; the bound follows a step later.
+    couple: a (2, 3, 3) work array (the pair's off-diagonal blocks)."""
     energy = 0.0
     lost = 0.0
     active = 0
     deepest = 0.0
     deep_pair = -1
+    kcol = contrib.shape[1] - BOUND
+    linear = q.shape[0] == 6  # linear elements: strain forces in contrib[:, 3:6]
     for p in range(pa.size):
         a, b = pa[p], pb[p]
         ma, mb = mat[a], mat[b]
@@ -56,11 +75,15 @@ def contact_forces(q, v, vcur, tcur, elen, voff, radius, pa, pb, pslot, hedge, h
         nc = 0
         ktot = 0.0
         pdepth[p] = 0.0
+        couple[:] = 0.0
+        nnear = 0  # vertices about to touch, kept from the end of work
         for side in range(2):
             A, B = (a, b) if side == 0 else (b, a)
             oA, nA = voff[A], voff[A + 1] - voff[A]
             reach2 = (radius[B] + eps) ** 2
+            near2 = (radius[B] + reach_step) ** 2
             qbx, qby = q[0, B], q[1, B]
+            longest = -1.0  # B's longest edge, found when a vertex first comes near it
             for k in range(oA, oA + nA):
                 s = slot
                 slot += 1
@@ -88,6 +111,16 @@ def contact_forces(q, v, vcur, tcur, elen, voff, radius, pa, pb, pslot, hedge, h
                         hforce[s] = 0.0
                         hshear[s] = 0.0
                         hdn[s] = hds[s] = htan[s] = henergy[s] = 0.0
+                    if (mx - qbx) ** 2 + (my - qby) ** 2 < near2 and \
+                            within(vcur, tcur, elen, voff[B], voff[B + 1] - voff[B], mx, my, reach_step):
+                        if longest < 0.0:
+                            longest = longest_edge(elen, voff[B], voff[B + 1])
+                        kp = k - 1 if k > oA else oA + nA - 1
+                        tL = 0.5 * min(max(elen[k], elen[kp]), longest) * thickness
+                        _count_near(contrib, couple, p, side, A, B, mx, my, q, sq, tL, kn, ks, 0.0, 0.0)
+                        nnear += 1  # its dashpot once the pair's is known
+                        wn = work[work.shape[0] - nnear]
+                        wn[0], wn[1], wn[2], wn[3], wn[4], wn[5] = mx, my, side, kn * tL, 0.0, 0.0
                     continue
                 tx, ty = tcur[e, 0], tcur[e, 1]
                 if coh[ma, mb] == 0.0:
@@ -101,6 +134,14 @@ def contact_forces(q, v, vcur, tcur, elen, voff, radius, pa, pb, pslot, hedge, h
                             hforce[s] = 0.0
                             hshear[s] = 0.0
                         hdn[s], hds[s], htan[s], henergy[s] = dn, 0.0, 0.0, 0.0
+                        if longest < 0.0:
+                            longest = longest_edge(elen, voff[B], voff[B + 1])
+                        kp = k - 1 if k > oA else oA + nA - 1
+                        tL = 0.5 * min(max(elen[k], elen[kp]), longest) * thickness
+                        _count_near(contrib, couple, p, side, A, B, mx, my, q, sq, tL, kn, ks, tx, ty)
+                        nnear += 1  # its dashpot once the pair's is known
+                        wn = work[work.shape[0] - nnear]
+                        wn[0], wn[1], wn[2], wn[3], wn[4], wn[5] = mx, my, side, kn * tL, tx, ty
                         continue
                 # relative velocity of the material points of A and B at m (v^{n-1/2})
                 if q.shape[0] == 6:  # linear elements: the strain rates move the points too
@@ -118,6 +159,7 @@ def contact_forces(q, v, vcur, tcur, elen, voff, radius, pa, pb, pslot, hedge, h
                 w[6] = side
                 w[7] = s
                 w[9] = 1.0 if was < 0 else 0.0  # formed this step: no history yet
+                w[10] = Lc
                 u = (mx - vcur[e, 0]) * tx + (my - vcur[e, 1]) * ty
                 f, rising = end_taper(u, elen[e], corner)
                 w[4] = Lc * f
@@ -126,6 +168,12 @@ def contact_forces(q, v, vcur, tcur, elen, voff, radius, pa, pb, pslot, hedge, h
                 nc += 1
         # the pair's dashpots share c = 2 xi sqrt(m_eff K_pair) in proportion to their stiffness
         cfac = 2.0 * xi[ma, mb] * math.sqrt(meff / ktot) if (ktot > 0.0 and xi[ma, mb] > 0.0) else 0.0
+        for i in range(nnear):
+            wn = work[work.shape[0] - 1 - i]
+            side = int(wn[2])
+            A, B = (a, b) if side == 0 else (b, a)
+            _near_dashpot(contrib, couple, p, side, A, B, wn[0], wn[1], q, sq, wn[3], ktot, xi[ma, mb], meff, wn[4],
+                          wn[5])
         for c in range(nc):
             w = work[c]
             mx, my, tx, ty, Lc, vn = w[0], w[1], w[2], w[3], w[4], w[5]
@@ -138,7 +186,10 @@ def contact_forces(q, v, vcur, tcur, elen, voff, radius, pa, pb, pslot, hedge, h
                 dn_prev, ds_prev, fn_prev, ft_prev, e_prev = dn + vn * dt_prev, ds0, 0.0, 0.0, 0.0
             else:
                 dn_prev, ds_prev, fn_prev, ft_prev, e_prev = hdn[s], hds[s], hforce[s], htan[s], henergy[s]
-            if Kn <= 0.0:  # tapered out past an edge's end
+            if Kn <= 0.0:  # tapered out past an edge's end (it may taper in again: counted near)
+                tL = w[10] * thickness
+                _count_near(contrib, couple, p, side, A, B, mx, my, q, sq, tL, kn, ks, tx, ty)
+                _near_dashpot(contrib, couple, p, side, A, B, mx, my, q, sq, kn * tL, ktot, xi[ma, mb], meff, tx, ty)
                 lost += spring_dissipation(fn_prev, ft_prev, e_prev, dn_prev, ds_prev, 0.0, 0.0, 0.0, dn, ds0)
                 hforce[s] = 0.0
                 hshear[s] = 0.0
@@ -164,6 +215,10 @@ def contact_forces(q, v, vcur, tcur, elen, voff, radius, pa, pb, pslot, hedge, h
             # the ledger (see the docstring): what the blocks put in and the springs did not keep
             lost += spring_dissipation(fn_prev, ft_prev, e_prev, dn_prev, ds_prev, fn, fs - ft, en + es, dn, ds0)
             hdn[s], hds[s], htan[s], henergy[s] = dn, ds, fs - ft, en + es
+            _add_spring(contrib, couple, p, side, 0, Kn, ty, -tx, A, B, mx, my, q, sq)
+            _add_spring(contrib, couple, p, side, 0, Ks, tx, ty, A, B, mx, my, q, sq)
+            if cfac > 0.0:
+                _add_spring(contrib, couple, p, side, 1, cfac * Kn, ty, -tx, A, B, mx, my, q, sq)
             fx = fn * ty - (fs - ft) * tx
             fy = -fn * tx - (fs - ft) * ty
             ia = 2 * p + (0 if side == 0 else 1)
@@ -174,7 +229,7 @@ def contact_forces(q, v, vcur, tcur, elen, voff, radius, pa, pb, pslot, hedge, h
             contrib[ib, 0] -= fx
             contrib[ib, 1] -= fy
             contrib[ib, 2] -= (mx - q[0, B]) * fy - (my - q[1, B]) * fx
-            if contrib.shape[1] == 6:  # linear elements: the force's work on their strains,
+            if linear:  # linear elements: the force's work on their strains,
                 # on B the normal force at the vertex's foot on the edge, the material point whose
                 # motion with B's strain changes delta_n (n_in = (-t_y, t_x), the vertex dn inside),
                 # and the shear force at the anchor's mirror c - delta_n n_in, where B's strain rate
@@ -187,7 +242,79 @@ def contact_forces(q, v, vcur, tcur, elen, voff, radius, pa, pb, pslot, hedge, h
                 an = hanchor[s] * tcur[e, 2]
                 strain_forces_at(contrib, ib, fnx - fx, fny - fy, q, B, vcur[e, 0] + an * tx + dn * ty,
                                  vcur[e, 1] + an * ty - dn * tx)
+        for m in range(2):  # the off-diagonal blocks' absolute row sums, on a (rows) and on b (columns)
+            for i in range(3):
+                ra = 0.0
+                rb = 0.0
+                for j in range(3):
+                    ra += abs(couple[m, i, j])
+                    rb += abs(couple[m, j, i])
+                contrib[2 * p, kcol + 9 * m + 6 + i] = ra
+                contrib[2 * p + 1, kcol + 9 * m + 6 + i] = rb
     return energy, lost, active, deepest, deep_pair
+
+
+# the columns of a contact contribution after the forces: K's diagonal block (xx, yy, tt, xy, xt, yt)
+# and off-diagonal row sums (x, y, t), then C's (contact/bound.py)
+BOUND = 18
+# a vertex within this many times the largest vertex move of a step since the last rebuild of another
+# polygon counts as about to touch: four steps at twice the speed and twice the dt (run/dt.RISE_MAX)
+NEAR_STEPS = 8.0
+
+
+@njit(cache=True, inline="always")
+def _add_spring(contrib, couple, p, side, m, K, ex, ey, A, B, mx, my, q, sq):
+    """K b b^T of a spring along e at the vertex m (A: the vertex's block, B: the edge's) into the
+    bound's columns of pair p (m = 0: stiffness, 1: dashpot): its diagonal blocks on a and b and
+    its off-diagonal block, couple[m] (a's DOFs by b's)."""
+    base = contrib.shape[1] - BOUND + 9 * m
+    u0, u1 = ex * sq[0, A], ey * sq[1, A]
+    u2 = ((mx - q[0, A]) * ey - (my - q[1, A]) * ex) * sq[2, A]
+    w0, w1 = -ex * sq[0, B], -ey * sq[1, B]
+    w2 = -((mx - q[0, B]) * ey - (my - q[1, B]) * ex) * sq[2, B]
+    if side == 1:  # A is b
+        u0, u1, u2, w0, w1, w2 = w0, w1, w2, u0, u1, u2
+    for r, x0, x1, x2 in ((2 * p, u0, u1, u2), (2 * p + 1, w0, w1, w2)):
+        contrib[r, base] += K * x0 * x0
+        contrib[r, base + 1] += K * x1 * x1
+        contrib[r, base + 2] += K * x2 * x2
+        contrib[r, base + 3] += K * x0 * x1
+        contrib[r, base + 4] += K * x0 * x2
+        contrib[r, base + 5] += K * x1 * x2
+    for i, ui in ((0, u0), (1, u1), (2, u2)):
+        couple[m, i, 0] += K * ui * w0
+        couple[m, i, 1] += K * ui * w1
+        couple[m, i, 2] += K * ui * w2
+
+
+@njit(cache=True)
+def _count_near(contrib, couple, p, side, A, B, mx, my, q, sq, tL, kn, ks, tx, ty):
+    """A vertex at m that can touch during the next step, its contact's springs at K = k t L_c
+    (tL: t L_c): along its edge's normal and tangent where it has one (tangent t), else in any
+    direction, max(k_n, k_s) tL (b_x b_x^T + b_y b_y^T)."""
+    if tx == 0.0 and ty == 0.0:
+        K = max(kn, ks) * tL
+        _add_spring(contrib, couple, p, side, 0, K, 1.0, 0.0, A, B, mx, my, q, sq)
+        _add_spring(contrib, couple, p, side, 0, K, 0.0, 1.0, A, B, mx, my, q, sq)
+    else:
+        _add_spring(contrib, couple, p, side, 0, kn * tL, ty, -tx, A, B, mx, my, q, sq)
+        _add_spring(contrib, couple, p, side, 0, ks * tL, tx, ty, A, B, mx, my, q, sq)
+
+
+@njit(cache=True)
+def _near_dashpot(contrib, couple, p, side, A, B, mx, my, q, sq, Kn, ktot, xi, meff, tx, ty):
+    """Its dashpot (along the normal where it has an edge, else in any direction): joining the
+    pair's acting springs ktot, its share of the pair's c = 2 xi sqrt(m_eff K_pair) is
+    2 xi sqrt(m_eff) K / sqrt(ktot + K), at most that at its stiffest K_n (the others' shares
+    only fall)."""
+    if xi <= 0.0 or not math.isfinite(meff):
+        return
+    c = 2.0 * xi * math.sqrt(meff) * Kn / math.sqrt(ktot + Kn)
+    if tx == 0.0 and ty == 0.0:
+        _add_spring(contrib, couple, p, side, 1, c, 1.0, 0.0, A, B, mx, my, q, sq)
+        _add_spring(contrib, couple, p, side, 1, c, 0.0, 1.0, A, B, mx, my, q, sq)
+    else:
+        _add_spring(contrib, couple, p, side, 1, c, ty, -tx, A, B, mx, my, q, sq)
 
 
 @njit(cache=True)
@@ -265,7 +392,7 @@ class ContactStage(Stage):
         self.margin = model.contact_margin
         self.eps = 1e-9 * model.size
         self.corner = 0.01 * model.size  # "near a corner": within 1% of the block size of two edges
-        self.work = np.zeros((2 * int(counts.max()) if dom.n_local else 1, 10))
+        self.work = np.zeros((2 * int(counts.max()) if dom.n_local else 1, 11))
         self.nglobal = model.nblocks
         plan = dom.pairs
         self.pa, self.pb = plan.a.astype(np.int64), plan.b.astype(np.int64)
@@ -281,6 +408,8 @@ class ContactStage(Stage):
         self.pkn, self.pks, self.pmeff = pair_springs(self.pa, self.pb, self.mat, self.E, self.nu, self.hsize,
                                                       self.mcon, tab.joint, tab.kn, tab.ks, tab.penalty,
                                                       self.plane_strain)
+        self.sq = contact_mass_scales(model, g)
+        self.couple = np.zeros((2, 3, 3))
         self.count = 0
         self.deepest = 0.0  # this step's deepest penetration / (2 R) of the smaller block
         self.deep = -1      # and the index of its pair
@@ -301,7 +430,7 @@ class ContactStage(Stage):
             self.hedge, self.hanchor, self.hforce, self.hshear, self.hdn, self.hds, self.htan, self.henergy,
             self.mat, self.pkn, self.pks, self.pmeff,
             t.tan_phi, t.cohesion, t.xi, self.thickness, ctx.dt_prev, self.eps, self.corner, self.contrib, self.work,
-            self.pdepth)
+            self.pdepth, self.sq, NEAR_STEPS * ctx.vertex_step + self.eps, self.couple)
         if ctx.step % OVERLAP_EVERY == 0:
             self.unresisted, self.missed = unresisted_overlap(self.vcur, self.tcur, self.voff, self.radius, self.pa,
                                                               self.pb, self.pdepth)
