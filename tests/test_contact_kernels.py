@@ -344,7 +344,7 @@ def _pair(contact, theta=0.0, step=0):
     x, y = dom.q[0].copy(), dom.q[1].copy()
     dom.q[0], dom.q[1], dom.q[2] = c * x - s * y, s * x + c * y, theta
     stage = ContactStage(model, dom)
-    ctx = types.SimpleNamespace(dt=1e-5, dt_prev=1e-5, step=step, vertex_step=0.0, ledger=np.zeros(3), work=np.zeros(5), penetration=0.0,
+    ctx = types.SimpleNamespace(dt=1e-5, dt_prev=1e-5, step=step, vertex_step=0.0, bound_due=True, ledger=np.zeros(3), work=np.zeros(5), penetration=0.0,
                                 deepest=0.0, unresisted=0.0, max_unresisted=0.0)
     stage(ctx)
     return model, dom, stage, ctx
@@ -457,7 +457,7 @@ def _rotating_pair(angles, fresh):
         dom.q[2, 1] = th
         if stage is None or fresh:
             stage = ContactStage(model, dom)
-        ctx = types.SimpleNamespace(dt=1e-5, dt_prev=1e-5, step=0, vertex_step=0.0, ledger=np.zeros(3), work=np.zeros(5), penetration=0.0, deepest=0.0,
+        ctx = types.SimpleNamespace(dt=1e-5, dt_prev=1e-5, step=0, vertex_step=0.0, bound_due=True, ledger=np.zeros(3), work=np.zeros(5), penetration=0.0, deepest=0.0,
                                     unresisted=0.0, max_unresisted=0.0)
         stage(ctx)
         out.append((th, stage.contrib[1].copy(), dom.q[:2, 1] - dom.q[:2, 0], ctx.unresisted,

@@ -116,8 +116,9 @@ def test_contact_bound_holds_for_the_contacts_that_form():
     bounds the tangent stiffness of the contacts a collapsing pile actually forms at every step
     until the next rebuild (finite differences of the contact forces, history held fixed), and so
     does the bound of the contacts that acted at the step (physics/contact/bound.py, the run's dt);
-    neither is loose beyond use (measured: 0.067 to 0.196 of the first, 0.047 to 0.717 of the
-    second, every 250 steps: the second counts a vertex about to touch at its longest)."""
+    neither is loose beyond use (measured: 0.067 to 0.196 of the first, 0.041 to 0.280 of the
+    second, every 250 steps: the second counts every vertex within 40 vertex steps of another
+    block at its longest, in any direction)."""
     from parrbsm.run.simulation import RunOptions, Simulation
     from parrbsm.run.tangent import contact_tangent_eigenvalue
     blocks = [box(-3.0, -1.0, 6.0, 1.0)]
@@ -144,7 +145,7 @@ def test_contact_bound_holds_for_the_contacts_that_form():
     assert 0.0 < max(ratios) <= 1.0
     assert max(ratios) > 0.1
     assert 0.0 < max(acting) <= 1.0
-    assert min(acting) > 0.02 and max(acting) > 0.3
+    assert min(acting) > 0.01 and max(acting) > 0.1
 
 
 def _resting_block(width, height, restitution, slope=0.0):
@@ -160,7 +161,7 @@ def _resting_block(width, height, restitution, slope=0.0):
 
 @pytest.mark.parametrize("width,height,restitution,slope", [
     (1.6, 0.5, 0.137, 0.0),   # measured 0.891 of the limit (1.11 with xi applied to omega_max)
-    (1.0, 0.5, 0.137, 30.0),  # 0.882 (0.984)
+    (1.0, 0.5, 0.137, 30.0),  # 0.876 (0.984)
     (2.0, 0.1, 0.3, 0.0),     # 0.897 (0.744)
     (0.5, 1.0, 0.3, 0.0),     # 0.736 (0.438)
 ])

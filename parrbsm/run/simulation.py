@@ -80,6 +80,7 @@ class Context:
     contact_rows: np.ndarray = field(default_factory=lambda: np.zeros(3))
     dt_may_rise: bool = True  # the next step's dt may rise (after the set-up and after each rebuild)
     vertex_step: float = 0.0  # the largest vertex move of a step since the last rebuild, over the ranks
+    bound_due: bool = True    # the contacts' bound is evaluated at the next step (after the set-up, a rebuild)
     reactions: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))  # per support group (local, this step)
 
     name = "run"
@@ -90,7 +91,8 @@ class Context:
                              "rebuild_requested": (np.array([int(self.rebuild_requested)]), "max"),
                 "contact_rows": (self.contact_rows.copy(), "max"),
                 "dt_may_rise": (np.array([int(self.dt_may_rise)]), "max"),
-                "vertex_step": (np.array([self.vertex_step]), "max")})
+                "vertex_step": (np.array([self.vertex_step]), "max"),
+                "bound_due": (np.array([int(self.bound_due)]), "max")})
 
     def unpack(self, state):
         self.work[:] = state.values["work"]
@@ -100,6 +102,7 @@ class Context:
             self.contact_rows[:] = state.values["contact_rows"]
             self.dt_may_rise = bool(state.values["dt_may_rise"][0])
             self.vertex_step = float(state.values["vertex_step"][0])
+            self.bound_due = bool(state.values["bound_due"][0])
 
 
 @dataclass
@@ -445,6 +448,7 @@ class Simulation:
             ctx.rebuild_requested = False
             ctx.dt_may_rise = True  # once the new pairs' bound is in, at the next step
             ctx.vertex_step = w.step
+            ctx.bound_due = True
             if self.timer is not None:
                 broad = self.rebuild.time_broad - broad0
                 self.timer.add("rebuild: broad phase", broad)

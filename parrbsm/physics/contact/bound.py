@@ -13,7 +13,7 @@ import numpy as np
 from numba import njit
 
 from ..stage import Stage
-from .stage import BOUND
+from .stage import BOUND, bound_due
 
 
 @njit(cache=True)
@@ -50,7 +50,10 @@ class ContactBoundStage(Stage):
                 "vertices about to touch), for the next step's dt")
 
     def __call__(self, ctx):
+        if not bound_due(ctx):  # the last evaluation's rows stand (contact/stage.py, BOUND_EVERY)
+            return
         c = self.contact
         acting_rows(c.contrib, c.csr_ptr, c.csr_slot, self.rows)
         ctx.contact_rows[:2] = self.rows
         ctx.contact_rows[2] = 1.0
+        ctx.bound_due = False

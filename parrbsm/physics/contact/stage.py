@@ -26,7 +26,7 @@ from .parameters import pair_springs
 @njit(cache=True)
 def contact_forces(q, v, vcur, tcur, elen, voff, radius, pa, pb, pslot, hedge, hanchor, hforce, hshear,
                    hdn, hds, htan, henergy, mat, pkn, pks, pmeff, tan_phi, coh, xi, thickness, dt_prev, eps, corner,
-                   contrib, work, pdepth, sq, reach_step, couple):
+                   contrib, work, pdepth, sq, reach_step, couple, nmax, bound_step):
     """Vertex-to-edge contact forces of every candidate pair into contrib[2p] (on a) and
     contrib[2p + 1] (on b); updates the history (edge, anchor, forces) per vertex slot. Edge
     indices in the history are the domain's vertex indices of the edge's first vertex; pdepth[p]
@@ -51,12 +51,14 @@ def contact_forces(q, v, vcur, tcur, elen, voff, radius, pa, pb, pslot, hedge, h
     K_n b_n b_n^T + K_s b_t b_t^T, b_e = (s e, s_theta (r x e)) on the vertex's block and minus that
     on the edge's (r from each centroid to the vertex, s = M^-1/2 per DOF, 0 where fixed: sq),
     and its dashpot c K_n b_n b_n^T. So does every vertex not in contact within reach_step of the
-    other polygon (it can touch during the next step, run/dt.py), at its longest L_c, along the
-    edge it touches where it has one, else in any direction, max(K_n, K_s) (b_x b_x^T + b_y b_y^T),
-    with a dashpot of at most its share
-    of the pair's 2 xi sqrt(m_eff K_pair) once it joins (_near_dashpot). A pair's dashpots
-    are shared again when a contact comes or goes; the bound follows a step later.
-    couple: a (2, 3, 3) work array (the pair's off-diagonal blocks)."""
+    other polygon (it can touch during the next step, run/dt.py), at its longest L_c, in any
+    direction, max(K_n, K_s) (b_x b_x^T + b_y b_y^T), as absolute row sums (_near_rows); one that
+    touches its edge without overlap, or is tapered out at its end, along that edge. Whichever of
+    them join, their dashpots share at most 2 xi sqrt(m_eff sum K_n) of the pair's, counted on
+    each row at the largest of their unit row sums. A pair's dashpots are shared again when a
+    contact comes or goes; the bound follows at the next evaluation.
+    couple: a (2, 3, 3) work array (the pair's off-diagonal blocks). Only where bound_step (the
+    bound columns are left as they are otherwise, BOUND_EVERY)."""
     energy = 0.0
     lost = 0.0
     active = 0
@@ -68,14 +70,15 @@ def contact_forces(q, v, vcur, tcur, elen, voff, radius, pa, pb, pslot, hedge, h
         a, b = pa[p], pb[p]
         ma, mb = mat[a], mat[b]
         kn, ks, meff = pkn[p], pks[p], pmeff[p]
-        for r in range(contrib.shape[1]):
+        for r in range(contrib.shape[1] if bound_step else kcol):
             contrib[2 * p, r] = 0.0
             contrib[2 * p + 1, r] = 0.0
         slot = pslot[p]
         nc = 0
         ktot = 0.0
         pdepth[p] = 0.0
-        couple[:] = 0.0
+        if bound_step:
+            couple[:] = 0.0
         nnear = 0  # vertices about to touch, kept from the end of work
         for side in range(2):
             A, B = (a, b) if side == 0 else (b, a)
@@ -111,16 +114,15 @@ def contact_forces(q, v, vcur, tcur, elen, voff, radius, pa, pb, pslot, hedge, h
                         hforce[s] = 0.0
                         hshear[s] = 0.0
                         hdn[s] = hds[s] = htan[s] = henergy[s] = 0.0
-                    if (mx - qbx) ** 2 + (my - qby) ** 2 < near2 and \
+                    if bound_step and (mx - qbx) ** 2 + (my - qby) ** 2 < near2 and \
                             within(vcur, tcur, elen, voff[B], voff[B + 1] - voff[B], mx, my, reach_step):
                         if longest < 0.0:
                             longest = longest_edge(elen, voff[B], voff[B + 1])
                         kp = k - 1 if k > oA else oA + nA - 1
                         tL = 0.5 * min(max(elen[k], elen[kp]), longest) * thickness
-                        _count_near(contrib, couple, p, side, A, B, mx, my, q, sq, tL, kn, ks, 0.0, 0.0)
-                        nnear += 1  # its dashpot once the pair's is known
+                        nnear += 1  # counted once the pair's dashpot is known
                         wn = work[work.shape[0] - nnear]
-                        wn[0], wn[1], wn[2], wn[3], wn[4], wn[5] = mx, my, side, kn * tL, 0.0, 0.0
+                        wn[0], wn[1], wn[2], wn[3], wn[4], wn[5] = mx, my, side, tL, 0.0, 0.0
                     continue
                 tx, ty = tcur[e, 0], tcur[e, 1]
                 if coh[ma, mb] == 0.0:
@@ -134,14 +136,14 @@ def contact_forces(q, v, vcur, tcur, elen, voff, radius, pa, pb, pslot, hedge, h
                             hforce[s] = 0.0
                             hshear[s] = 0.0
                         hdn[s], hds[s], htan[s], henergy[s] = dn, 0.0, 0.0, 0.0
-                        if longest < 0.0:
-                            longest = longest_edge(elen, voff[B], voff[B + 1])
-                        kp = k - 1 if k > oA else oA + nA - 1
-                        tL = 0.5 * min(max(elen[k], elen[kp]), longest) * thickness
-                        _count_near(contrib, couple, p, side, A, B, mx, my, q, sq, tL, kn, ks, tx, ty)
-                        nnear += 1  # its dashpot once the pair's is known
-                        wn = work[work.shape[0] - nnear]
-                        wn[0], wn[1], wn[2], wn[3], wn[4], wn[5] = mx, my, side, kn * tL, tx, ty
+                        if bound_step:
+                            if longest < 0.0:
+                                longest = longest_edge(elen, voff[B], voff[B + 1])
+                            kp = k - 1 if k > oA else oA + nA - 1
+                            tL = 0.5 * min(max(elen[k], elen[kp]), longest) * thickness
+                            nnear += 1  # counted once the pair's dashpot is known
+                            wn = work[work.shape[0] - nnear]
+                            wn[0], wn[1], wn[2], wn[3], wn[4], wn[5] = mx, my, side, tL, tx, ty
                         continue
                 # relative velocity of the material points of A and B at m (v^{n-1/2})
                 if q.shape[0] == 6:  # linear elements: the strain rates move the points too
@@ -168,12 +170,19 @@ def contact_forces(q, v, vcur, tcur, elen, voff, radius, pa, pb, pslot, hedge, h
                 nc += 1
         # the pair's dashpots share c = 2 xi sqrt(m_eff K_pair) in proportion to their stiffness
         cfac = 2.0 * xi[ma, mb] * math.sqrt(meff / ktot) if (ktot > 0.0 and xi[ma, mb] > 0.0) else 0.0
+        near_kn = 0.0  # the normal springs of the vertices about to touch (their dashpots' rows: nmax)
+        nmax[:] = 0.0
         for i in range(nnear):
             wn = work[work.shape[0] - 1 - i]
             side = int(wn[2])
             A, B = (a, b) if side == 0 else (b, a)
-            _near_dashpot(contrib, couple, p, side, A, B, wn[0], wn[1], q, sq, wn[3], ktot, xi[ma, mb], meff, wn[4],
-                          wn[5])
+            tL = wn[3]
+            near_kn += kn * tL
+            if wn[4] == 0.0 and wn[5] == 0.0:  # no edge yet: in any direction
+                _near_rows(contrib, p, side, A, B, wn[0], wn[1], q, sq, max(kn, ks) * tL, nmax)
+            else:  # touching its edge without overlap: along that edge, as if acting at its longest
+                _add_contact(contrib, couple, p, side, kn * tL, ks * tL, 0.0, wn[4], wn[5], A, B, wn[0], wn[1], q, sq)
+                _near_rows(contrib, p, side, A, B, wn[0], wn[1], q, sq, 0.0, nmax)
         for c in range(nc):
             w = work[c]
             mx, my, tx, ty, Lc, vn = w[0], w[1], w[2], w[3], w[4], w[5]
@@ -187,9 +196,11 @@ def contact_forces(q, v, vcur, tcur, elen, voff, radius, pa, pb, pslot, hedge, h
             else:
                 dn_prev, ds_prev, fn_prev, ft_prev, e_prev = hdn[s], hds[s], hforce[s], htan[s], henergy[s]
             if Kn <= 0.0:  # tapered out past an edge's end (it may taper in again: counted near)
-                tL = w[10] * thickness
-                _count_near(contrib, couple, p, side, A, B, mx, my, q, sq, tL, kn, ks, tx, ty)
-                _near_dashpot(contrib, couple, p, side, A, B, mx, my, q, sq, kn * tL, ktot, xi[ma, mb], meff, tx, ty)
+                if bound_step:  # along its edge, as if acting at its untapered length
+                    tL = w[10] * thickness
+                    near_kn += kn * tL
+                    _add_contact(contrib, couple, p, side, kn * tL, ks * tL, 0.0, tx, ty, A, B, mx, my, q, sq)
+                    _near_rows(contrib, p, side, A, B, mx, my, q, sq, 0.0, nmax)
                 lost += spring_dissipation(fn_prev, ft_prev, e_prev, dn_prev, ds_prev, 0.0, 0.0, 0.0, dn, ds0)
                 hforce[s] = 0.0
                 hshear[s] = 0.0
@@ -215,10 +226,8 @@ def contact_forces(q, v, vcur, tcur, elen, voff, radius, pa, pb, pslot, hedge, h
             # the ledger (see the docstring): what the blocks put in and the springs did not keep
             lost += spring_dissipation(fn_prev, ft_prev, e_prev, dn_prev, ds_prev, fn, fs - ft, en + es, dn, ds0)
             hdn[s], hds[s], htan[s], henergy[s] = dn, ds, fs - ft, en + es
-            _add_spring(contrib, couple, p, side, 0, Kn, ty, -tx, A, B, mx, my, q, sq)
-            _add_spring(contrib, couple, p, side, 0, Ks, tx, ty, A, B, mx, my, q, sq)
-            if cfac > 0.0:
-                _add_spring(contrib, couple, p, side, 1, cfac * Kn, ty, -tx, A, B, mx, my, q, sq)
+            if bound_step:
+                _add_contact(contrib, couple, p, side, Kn, Ks, cfac * Kn, tx, ty, A, B, mx, my, q, sq)
             fx = fn * ty - (fs - ft) * tx
             fy = -fn * tx - (fs - ft) * ty
             ia = 2 * p + (0 if side == 0 else 1)
@@ -242,79 +251,99 @@ def contact_forces(q, v, vcur, tcur, elen, voff, radius, pa, pb, pslot, hedge, h
                 an = hanchor[s] * tcur[e, 2]
                 strain_forces_at(contrib, ib, fnx - fx, fny - fy, q, B, vcur[e, 0] + an * tx + dn * ty,
                                  vcur[e, 1] + an * ty - dn * tx)
-        for m in range(2):  # the off-diagonal blocks' absolute row sums, on a (rows) and on b (columns)
+        if bound_step and near_kn > 0.0 and xi[ma, mb] > 0.0 and math.isfinite(meff):
+            # whichever set S of them joins shares at most 2 xi sqrt(m_eff) sum_S K g / sqrt(sum_S K)
+            # <= 2 xi sqrt(m_eff sum K) max g of the pair's dashpot, on each row
+            cn = 2.0 * xi[ma, mb] * math.sqrt(meff * near_kn)
+            for i in range(3):
+                contrib[2 * p, kcol + 15 + i] += cn * nmax[i]
+                contrib[2 * p + 1, kcol + 15 + i] += cn * nmax[3 + i]
+        for m in range(2 if bound_step else 0):  # the off-diagonal blocks' row sums, on a (rows) and b (columns)
             for i in range(3):
                 ra = 0.0
                 rb = 0.0
                 for j in range(3):
                     ra += abs(couple[m, i, j])
                     rb += abs(couple[m, j, i])
-                contrib[2 * p, kcol + 9 * m + 6 + i] = ra
-                contrib[2 * p + 1, kcol + 9 * m + 6 + i] = rb
+                contrib[2 * p, kcol + 9 * m + 6 + i] += ra  # beside the vertices about to touch
+                contrib[2 * p + 1, kcol + 9 * m + 6 + i] += rb
     return energy, lost, active, deepest, deep_pair
 
 
 # the columns of a contact contribution after the forces: K's diagonal block (xx, yy, tt, xy, xt, yt)
 # and off-diagonal row sums (x, y, t), then C's (contact/bound.py)
 BOUND = 18
-# a vertex within this many times the largest vertex move of a step since the last rebuild of another
-# polygon counts as about to touch: four steps at twice the speed and twice the dt (run/dt.RISE_MAX)
+# the bound is evaluated at every BOUND_EVERY-th step, and at the first after a set-up or rebuild
+# (contact/bound.py): it costs as much as the forces of the contacts it counts
+BOUND_EVERY = 5
+# a vertex within this many times BOUND_EVERY times the largest vertex move of a step since the
+# last rebuild (s) of another polygon counts as about to touch: two vertices close by at most 2 s
+# a step, 8 s at twice the speed and twice the dt (run/dt.RISE_MAX)
 NEAR_STEPS = 8.0
 
 
-@njit(cache=True, inline="always")
-def _add_spring(contrib, couple, p, side, m, K, ex, ey, A, B, mx, my, q, sq):
-    """K b b^T of a spring along e at the vertex m (A: the vertex's block, B: the edge's) into the
-    bound's columns of pair p (m = 0: stiffness, 1: dashpot): its diagonal blocks on a and b and
-    its off-diagonal block, couple[m] (a's DOFs by b's)."""
-    base = contrib.shape[1] - BOUND + 9 * m
-    u0, u1 = ex * sq[0, A], ey * sq[1, A]
-    u2 = ((mx - q[0, A]) * ey - (my - q[1, A]) * ex) * sq[2, A]
-    w0, w1 = -ex * sq[0, B], -ey * sq[1, B]
-    w2 = -((mx - q[0, B]) * ey - (my - q[1, B]) * ex) * sq[2, B]
+@njit(cache=True)
+def _add_contact(contrib, couple, p, side, Kn, Ks, c, tx, ty, A, B, mx, my, q, sq):
+    """An acting contact's K_n b_n b_n^T + K_s b_t b_t^T and dashpot c b_n b_n^T (normal
+    n = (t_y, -t_x), A the vertex's block, B the edge's) into the bound's columns of pair p: the
+    diagonal blocks on a and b, and the off-diagonal blocks couple[0] (springs), couple[1]
+    (dashpot), a's DOFs by b's."""
+    base = contrib.shape[1] - BOUND
+    nx, ny = ty, -tx
+    ra_x, ra_y = mx - q[0, A], my - q[1, A]
+    rb_x, rb_y = mx - q[0, B], my - q[1, B]
+    # b_n, b_t on A (u) and on B (w), scaled by M^-1/2
+    un = (nx * sq[0, A], ny * sq[1, A], (ra_x * ny - ra_y * nx) * sq[2, A])
+    ut = (tx * sq[0, A], ty * sq[1, A], (ra_x * ty - ra_y * tx) * sq[2, A])
+    wn = (-nx * sq[0, B], -ny * sq[1, B], -(rb_x * ny - rb_y * nx) * sq[2, B])
+    wt = (-tx * sq[0, B], -ty * sq[1, B], -(rb_x * ty - rb_y * tx) * sq[2, B])
     if side == 1:  # A is b
-        u0, u1, u2, w0, w1, w2 = w0, w1, w2, u0, u1, u2
-    for r, x0, x1, x2 in ((2 * p, u0, u1, u2), (2 * p + 1, w0, w1, w2)):
-        contrib[r, base] += K * x0 * x0
-        contrib[r, base + 1] += K * x1 * x1
-        contrib[r, base + 2] += K * x2 * x2
-        contrib[r, base + 3] += K * x0 * x1
-        contrib[r, base + 4] += K * x0 * x2
-        contrib[r, base + 5] += K * x1 * x2
-    for i, ui in ((0, u0), (1, u1), (2, u2)):
-        couple[m, i, 0] += K * ui * w0
-        couple[m, i, 1] += K * ui * w1
-        couple[m, i, 2] += K * ui * w2
+        un, ut, wn, wt = wn, wt, un, ut
+    ra, rb = 2 * p, 2 * p + 1
+    for k in range(6):
+        i = (0, 1, 2, 0, 0, 1)[k]
+        j = (0, 1, 2, 1, 2, 2)[k]
+        contrib[ra, base + k] += Kn * un[i] * un[j] + Ks * ut[i] * ut[j]
+        contrib[rb, base + k] += Kn * wn[i] * wn[j] + Ks * wt[i] * wt[j]
+        contrib[ra, base + 9 + k] += c * un[i] * un[j]
+        contrib[rb, base + 9 + k] += c * wn[i] * wn[j]
+    for i in range(3):
+        for j in range(3):
+            couple[0, i, j] += Kn * un[i] * wn[j] + Ks * ut[i] * wt[j]
+            couple[1, i, j] += c * un[i] * wn[j]
 
 
 @njit(cache=True)
-def _count_near(contrib, couple, p, side, A, B, mx, my, q, sq, tL, kn, ks, tx, ty):
-    """A vertex at m that can touch during the next step, its contact's springs at K = k t L_c
-    (tL: t L_c): along its edge's normal and tangent where it has one (tangent t), else in any
-    direction, max(k_n, k_s) tL (b_x b_x^T + b_y b_y^T)."""
-    if tx == 0.0 and ty == 0.0:
-        K = max(kn, ks) * tL
-        _add_spring(contrib, couple, p, side, 0, K, 1.0, 0.0, A, B, mx, my, q, sq)
-        _add_spring(contrib, couple, p, side, 0, K, 0.0, 1.0, A, B, mx, my, q, sq)
-    else:
-        _add_spring(contrib, couple, p, side, 0, kn * tL, ty, -tx, A, B, mx, my, q, sq)
-        _add_spring(contrib, couple, p, side, 0, ks * tL, tx, ty, A, B, mx, my, q, sq)
+def _near_rows(contrib, p, side, A, B, mx, my, q, sq, K, nmax):
+    """A vertex at m that can touch during the next step: its springs, at most K (b_x b_x^T +
+    b_y b_y^T) in any direction (K = max(k_n, k_s) t L_c at its longest), added as absolute row
+    sums, K |b_i| sum_j |b_j| per direction, to the pair's off-diagonal row sums (a bound of
+    their part of each Gershgorin row, |x + y| <= |x| + |y|); and the same rows per unit of
+    dashpot into nmax, the largest over the pair's vertices about to touch (a on 0..2, b on
+    3..5)."""
+    base = contrib.shape[1] - BOUND + 6
+    ax, ay = abs(mx - q[0, A]), abs(my - q[1, A])
+    bx, by = abs(mx - q[0, B]), abs(my - q[1, B])
+    a0, a1, a2 = sq[0, A], sq[1, A], sq[2, A]
+    b0, b1, b2 = sq[0, B], sq[1, B], sq[2, B]
+    lx = a0 + ay * a2 + b0 + by * b2  # |b_x|_1: e = x moves x and, through r x e = -r_y, the spin
+    ly = a1 + ax * a2 + b1 + bx * b2
+    ua = (a0 * lx, a1 * ly, a2 * (ay * lx + ax * ly))
+    ub = (b0 * lx, b1 * ly, b2 * (by * lx + bx * ly))
+    if side == 1:  # A is b
+        ua, ub = ub, ua
+    ra, rb = 2 * p, 2 * p + 1
+    for i in range(3):
+        contrib[ra, base + i] += K * ua[i]
+        contrib[rb, base + i] += K * ub[i]
+        nmax[i] = max(nmax[i], ua[i])
+        nmax[3 + i] = max(nmax[3 + i], ub[i])
 
 
-@njit(cache=True)
-def _near_dashpot(contrib, couple, p, side, A, B, mx, my, q, sq, Kn, ktot, xi, meff, tx, ty):
-    """Its dashpot (along the normal where it has an edge, else in any direction): joining the
-    pair's acting springs ktot, its share of the pair's c = 2 xi sqrt(m_eff K_pair) is
-    2 xi sqrt(m_eff) K / sqrt(ktot + K), at most that at its stiffest K_n (the others' shares
-    only fall)."""
-    if xi <= 0.0 or not math.isfinite(meff):
-        return
-    c = 2.0 * xi * math.sqrt(meff) * Kn / math.sqrt(ktot + Kn)
-    if tx == 0.0 and ty == 0.0:
-        _add_spring(contrib, couple, p, side, 1, c, 1.0, 0.0, A, B, mx, my, q, sq)
-        _add_spring(contrib, couple, p, side, 1, c, 0.0, 1.0, A, B, mx, my, q, sq)
-    else:
-        _add_spring(contrib, couple, p, side, 1, c, ty, -tx, A, B, mx, my, q, sq)
+def bound_due(ctx):
+    """Whether this step evaluates the time step's bound: every BOUND_EVERY-th step, and the first
+    after the set-up or a rebuild (ctx.bound_due)."""
+    return ctx.step % BOUND_EVERY == 0 or ctx.bound_due
 
 
 @njit(cache=True)
@@ -410,6 +439,7 @@ class ContactStage(Stage):
                                                       self.plane_strain)
         self.sq = contact_mass_scales(model, g)
         self.couple = np.zeros((2, 3, 3))
+        self.nmax = np.zeros(6)
         self.count = 0
         self.deepest = 0.0  # this step's deepest penetration / (2 R) of the smaller block
         self.deep = -1      # and the index of its pair
@@ -430,7 +460,8 @@ class ContactStage(Stage):
             self.hedge, self.hanchor, self.hforce, self.hshear, self.hdn, self.hds, self.htan, self.henergy,
             self.mat, self.pkn, self.pks, self.pmeff,
             t.tan_phi, t.cohesion, t.xi, self.thickness, ctx.dt_prev, self.eps, self.corner, self.contrib, self.work,
-            self.pdepth, self.sq, NEAR_STEPS * ctx.vertex_step + self.eps, self.couple)
+            self.pdepth, self.sq, NEAR_STEPS * BOUND_EVERY * ctx.vertex_step + self.eps, self.couple, self.nmax,
+            bound_due(ctx))
         if ctx.step % OVERLAP_EVERY == 0:
             self.unresisted, self.missed = unresisted_overlap(self.vcur, self.tcur, self.voff, self.radius, self.pa,
                                                               self.pb, self.pdepth)
