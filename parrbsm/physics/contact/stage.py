@@ -179,10 +179,10 @@ def contact_forces(q, v, vcur, tcur, elen, voff, radius, pa, pb, pslot, hedge, h
             tL = wn[3]
             near_kn += kn * tL
             if wn[4] == 0.0 and wn[5] == 0.0:  # no edge yet: in any direction
-                _near_rows(contrib, p, side, A, B, wn[0], wn[1], q, sq, max(kn, ks) * tL, nmax)
+                _near_rows(contrib, p, side, A, B, wn[0], wn[1], q, sq, max(kn, ks) * tL, nmax, 0.0, 0.0)
             else:  # touching its edge without overlap: along that edge, as if acting at its longest
                 _add_contact(contrib, couple, p, side, kn * tL, ks * tL, 0.0, wn[4], wn[5], A, B, wn[0], wn[1], q, sq)
-                _near_rows(contrib, p, side, A, B, wn[0], wn[1], q, sq, 0.0, nmax)
+                _near_rows(contrib, p, side, A, B, wn[0], wn[1], q, sq, 0.0, nmax, wn[4], wn[5])
         for c in range(nc):
             w = work[c]
             mx, my, tx, ty, Lc, vn = w[0], w[1], w[2], w[3], w[4], w[5]
@@ -200,7 +200,7 @@ def contact_forces(q, v, vcur, tcur, elen, voff, radius, pa, pb, pslot, hedge, h
                     tL = w[10] * thickness
                     near_kn += kn * tL
                     _add_contact(contrib, couple, p, side, kn * tL, ks * tL, 0.0, tx, ty, A, B, mx, my, q, sq)
-                    _near_rows(contrib, p, side, A, B, mx, my, q, sq, 0.0, nmax)
+                    _near_rows(contrib, p, side, A, B, mx, my, q, sq, 0.0, nmax, tx, ty)
                 lost += spring_dissipation(fn_prev, ft_prev, e_prev, dn_prev, ds_prev, 0.0, 0.0, 0.0, dn, ds0)
                 hforce[s] = 0.0
                 hshear[s] = 0.0
@@ -314,13 +314,14 @@ def _add_contact(contrib, couple, p, side, Kn, Ks, c, tx, ty, A, B, mx, my, q, s
 
 
 @njit(cache=True)
-def _near_rows(contrib, p, side, A, B, mx, my, q, sq, K, nmax):
+def _near_rows(contrib, p, side, A, B, mx, my, q, sq, K, nmax, tx, ty):
     """A vertex at m that can touch during the next step: its springs, at most K (b_x b_x^T +
     b_y b_y^T) in any direction (K = max(k_n, k_s) t L_c at its longest), added as absolute row
     sums, K |b_i| sum_j |b_j| per direction, to the pair's off-diagonal row sums (a bound of
     their part of each Gershgorin row, |x + y| <= |x| + |y|); and the same rows per unit of
     dashpot into nmax, the largest over the pair's vertices about to touch (a on 0..2, b on
-    3..5)."""
+    3..5), along the normal of its edge where it has one (tangent t; the dashpot acts along the
+    normal only)."""
     base = contrib.shape[1] - BOUND + 6
     ax, ay = abs(mx - q[0, A]), abs(my - q[1, A])
     bx, by = abs(mx - q[0, B]), abs(my - q[1, B])
@@ -330,14 +331,24 @@ def _near_rows(contrib, p, side, A, B, mx, my, q, sq, K, nmax):
     ly = a1 + ax * a2 + b1 + bx * b2
     ua = (a0 * lx, a1 * ly, a2 * (ay * lx + ax * ly))
     ub = (b0 * lx, b1 * ly, b2 * (by * lx + bx * ly))
+    da, db = ua, ub
+    if tx != 0.0 or ty != 0.0:  # the dashpot along n = (t_y, -t_x) only
+        ra_n = abs((mx - q[0, A]) * (-tx) - (my - q[1, A]) * ty)
+        rb_n = abs((mx - q[0, B]) * (-tx) - (my - q[1, B]) * ty)
+        na = (abs(ty) * a0, abs(tx) * a1, ra_n * a2)
+        nb = (abs(ty) * b0, abs(tx) * b1, rb_n * b2)
+        ln = na[0] + na[1] + na[2] + nb[0] + nb[1] + nb[2]
+        da = (na[0] * ln, na[1] * ln, na[2] * ln)
+        db = (nb[0] * ln, nb[1] * ln, nb[2] * ln)
     if side == 1:  # A is b
         ua, ub = ub, ua
+        da, db = db, da
     ra, rb = 2 * p, 2 * p + 1
     for i in range(3):
         contrib[ra, base + i] += K * ua[i]
         contrib[rb, base + i] += K * ub[i]
-        nmax[i] = max(nmax[i], ua[i])
-        nmax[3 + i] = max(nmax[3 + i], ub[i])
+        nmax[i] = max(nmax[i], da[i])
+        nmax[3 + i] = max(nmax[3 + i], db[i])
 
 
 def bound_due(ctx):
