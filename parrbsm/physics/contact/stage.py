@@ -116,13 +116,8 @@ def contact_forces(q, v, vcur, tcur, elen, voff, radius, pa, pb, pslot, hedge, h
                         hdn[s] = hds[s] = htan[s] = henergy[s] = 0.0
                     if bound_step and (mx - qbx) ** 2 + (my - qby) ** 2 < near2 and \
                             within(vcur, tcur, elen, voff[B], voff[B + 1] - voff[B], mx, my, reach_step):
-                        if longest < 0.0:
-                            longest = longest_edge(elen, voff[B], voff[B + 1])
-                        kp = k - 1 if k > oA else oA + nA - 1
-                        tL = 0.5 * min(max(elen[k], elen[kp]), longest) * thickness
-                        nnear += 1  # counted once the pair's dashpot is known
-                        wn = work[work.shape[0] - nnear]
-                        wn[0], wn[1], wn[2], wn[3], wn[4], wn[5] = mx, my, side, tL, 0.0, 0.0
+                        nnear, longest = _keep_near(work, nnear, elen, voff, B, k, oA, nA, longest, thickness,
+                                                    mx, my, side, 0.0, 0.0)
                     continue
                 tx, ty = tcur[e, 0], tcur[e, 1]
                 if coh[ma, mb] == 0.0:
@@ -137,13 +132,8 @@ def contact_forces(q, v, vcur, tcur, elen, voff, radius, pa, pb, pslot, hedge, h
                             hshear[s] = 0.0
                         hdn[s], hds[s], htan[s], henergy[s] = dn, 0.0, 0.0, 0.0
                         if bound_step:
-                            if longest < 0.0:
-                                longest = longest_edge(elen, voff[B], voff[B + 1])
-                            kp = k - 1 if k > oA else oA + nA - 1
-                            tL = 0.5 * min(max(elen[k], elen[kp]), longest) * thickness
-                            nnear += 1  # counted once the pair's dashpot is known
-                            wn = work[work.shape[0] - nnear]
-                            wn[0], wn[1], wn[2], wn[3], wn[4], wn[5] = mx, my, side, tL, tx, ty
+                            nnear, longest = _keep_near(work, nnear, elen, voff, B, k, oA, nA, longest, thickness,
+                                                        mx, my, side, tx, ty)
                         continue
                 # relative velocity of the material points of A and B at m (v^{n-1/2})
                 if q.shape[0] == 6:  # linear elements: the strain rates move the points too
@@ -311,6 +301,21 @@ def _add_contact(contrib, couple, p, side, Kn, Ks, c, tx, ty, A, B, mx, my, q, s
         for j in range(3):
             couple[0, i, j] += Kn * un[i] * wn[j] + Ks * ut[i] * wt[j]
             couple[1, i, j] += c * un[i] * wn[j]
+
+
+@njit(cache=True, inline="always")
+def _keep_near(work, nnear, elen, voff, B, k, oA, nA, longest, thickness, mx, my, side, tx, ty):
+    """Keeps a vertex about to touch at the end of work, to be counted once the pair's dashpot is
+    known: (m, side, t L_c at its longest, its edge's tangent or 0). Returns the new count and
+    B's longest edge (found at the first such vertex; -1 before)."""
+    if longest < 0.0:
+        longest = longest_edge(elen, voff[B], voff[B + 1])
+    kp = k - 1 if k > oA else oA + nA - 1
+    wn = work[work.shape[0] - nnear - 1]
+    wn[0], wn[1], wn[2] = mx, my, side
+    wn[3] = 0.5 * min(max(elen[k], elen[kp]), longest) * thickness
+    wn[4], wn[5] = tx, ty
+    return nnear + 1, longest
 
 
 @njit(cache=True)
