@@ -15,7 +15,7 @@ from ..parallel.halo import REVERSE_TAG, HaloForward, HaloReverse
 from ..physics.assembly import AssemblyStage
 from ..physics.bonds import BondStage
 from ..physics.contact.bound import ContactBoundStage
-from ..physics.contact.stage import ContactStage
+from ..physics.contact.stage import ContactStage, bound_due
 from ..physics.damping import DampingStage
 from ..physics.element import ElementStage
 from ..physics.fracture import FractureBondStage
@@ -83,7 +83,7 @@ def build_pipeline(model, dom, comm):
         stages.append(HaloReverse(comm, dom.reverse_send, dom.reverse_recv, dom.contrib, "bond forces of"))
     if dom.pairs.send or dom.pairs.recv:
         stages.append(HaloReverse(comm, dom.pairs.send, dom.pairs.recv, dom.pairs.contrib, "contact forces of",
-                                  tag=REVERSE_TAG + 1))
+                                  tag=REVERSE_TAG + 1, narrow=dom.ndof, wide_when=bound_due))
     if sources:
         stages.append(AssemblyStage(dom, sources, reset=not has_external))
     if model.contacts is not None:

@@ -20,7 +20,7 @@ from mpi4py import MPI
 from parrbsm.model.build import build_model
 from parrbsm.model.case import parse_case
 from parrbsm.parallel.domain import Domain
-from parrbsm.parallel.halo import HaloForward, HaloReverse
+from parrbsm.parallel.halo import SENT, HaloForward, HaloReverse
 
 GRID = """
 [geometry]
@@ -109,6 +109,27 @@ def check(comm, model, owner):
     out["own_rows_kept"] = bool(np.array_equal(c[0:2 * nb:2], a_row(dom.bond_gid))
                                 and np.array_equal(c[1:2 * nb:2], b_row(dom.bond_gid)))
     out["senders"] = sorted(int(s) for s in dom.reverse_recv)
+
+    # reverse, narrow: the leading 3 of 5 columns travel unless wide_when(ctx) (the contacts'
+    # bound columns, read only at the steps that evaluate the bound)
+    wide = np.concatenate([c, np.zeros((c.shape[0], 2))], axis=1)
+    wide[:2 * nb, 3:] = (np.arange(2 * nb)[:, None] + np.array([0.25, 0.75]))
+    wide[2 * nb:] = np.nan
+    wide[2 * nb:, 3:] = -7.0
+    rev = HaloReverse(comm, dom.reverse_send, dom.reverse_recv, wide, narrow=3, wide_when=lambda ctx: ctx)
+    sent0 = SENT.copy()
+    rev(False)
+    sent_narrow = SENT - sent0
+    out["narrow_ok"] = bool(np.array_equal(wide[2 * nb:, :3], want) and (wide[2 * nb:, 3:] == -7.0).all())
+    sent0 = SENT.copy()
+    rev(True)
+    sent_wide = SENT - sent0
+    rev.close()
+    # an incoming bond k's extra columns are its sender's b-side slot, 2 i + 1 for its i-th own bond
+    slot = [2 * int(np.searchsorted(np.flatnonzero(owner[a] == owner[a[k]]), k)) + 1 for k in incoming]
+    extra = np.array(slot, float).reshape(-1, 1) + np.array([0.25, 0.75])
+    out["wide_ok"] = bool(np.array_equal(wide[2 * nb:, :3], want) and np.array_equal(wide[2 * nb:, 3:], extra))
+    out["narrow_bytes"] = [float(sent_narrow[0]), float(sent_wide[0])]
     return out
 
 
