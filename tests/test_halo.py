@@ -16,7 +16,7 @@ pytestmark = pytest.mark.mpi
 
 MPIRUN = Path(sys.executable).parent / "mpirun"  # the launcher of the MPI mpi4py was built with
 CHECKS = ("own_ok", "ghosts_ok", "forward_ghosts_ok", "forward_own_kept", "forward_velocity_ok",
-          "bonds_ok", "received_ok", "own_rows_kept", "narrow_ok", "wide_ok")
+          "bonds_ok", "received_ok", "own_rows_kept", "not_due_ok", "due_ok")
 
 
 @pytest.fixture(scope="module")
@@ -50,16 +50,6 @@ def test_the_exchanges_are_not_empty(halo):
     assert all(r["senders"] == sorted({0, 1, 2} - {k}) for k, r in enumerate(sc))
     assert all(r["n_ghosts"] > 0 for r in sc)
     assert not all(r["received_in_global_order"] for r in sc)
-
-
-def test_a_narrow_exchange_sends_only_its_columns(halo):
-    """Off the bound's steps the contacts' reverse exchange sends 3 of 5 columns here: 3/5 of
-    the wide exchange's bytes, exactly (the received rows' other columns are kept: narrow_ok)."""
-    for owner in ("default", "scrambled"):
-        for r in halo["ranks"]:
-            narrow, wide = r[owner]["narrow_bytes"]
-            assert narrow == pytest.approx(0.6 * wide, rel=1e-12)
-        assert sum(r[owner]["narrow_bytes"][1] for r in halo["ranks"]) > 0
 
 
 def test_a_retired_bond_whose_blocks_parted_needs_no_ghost():

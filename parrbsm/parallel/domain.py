@@ -27,7 +27,7 @@ class InteractionPlan:
     that appear in the lists are visited, so the plan costs O(interactions here), not O(ranks).
     """
 
-    def __init__(self, a, b, order_a, order_b, owner, rank, g2l, n_own, ndof=3):
+    def __init__(self, a, b, order_a, order_b, owner, rank, g2l, n_own, ndof=3, bound=0):
         oa, ob = owner[a], owner[b]
         mine = np.flatnonzero(oa == rank)
         self.index = mine            # positions in the lists (ascending)
@@ -44,6 +44,7 @@ class InteractionPlan:
         for s, at, n in zip(*np.unique(oa[inc], return_index=True, return_counts=True)):
             self.recv[int(s)] = (first + int(at), int(n))
         self.contrib = np.zeros((first + inc.size, ndof))  # force, moment (and strain forces of linear elements)
+        self.bound = np.zeros((first + inc.size, bound))  # the contacts' time-step bound terms, row by row
         blk = np.concatenate([g2l[a[mine]], g2l[b[mine]], g2l[b[inc]]])
         key = np.concatenate([order_a[mine], order_b[mine], order_b[inc]])
         slot = np.concatenate([2 * np.arange(len(mine)), 2 * np.arange(len(mine)) + 1,
@@ -152,8 +153,8 @@ class Domain:
         self.reverse_send, self.reverse_recv = plan.send, plan.recv
 
         # contact pairs owned here: a pair belongs to the rank of its lower-id block
-        # its contributions carry the time step's bound terms in two more columns (contact/stage.py)
-        self.pairs = InteractionPlan(pa, pb, pb, pa, owner, rank, g2l, self.n_own, self.ndof + CONTACT_BOUND)
+        # beside its contributions, the time step's bound terms, row for row (contact/stage.py)
+        self.pairs = InteractionPlan(pa, pb, pb, pa, owner, rank, g2l, self.n_own, self.ndof, CONTACT_BOUND)
 
         # loads on own blocks, in global (block, case order) order
         L = model.loads

@@ -89,13 +89,12 @@ class HaloForward(Stage):
 class HaloReverse(Stage):
     name = "halo-reverse"
 
-    def __init__(self, comm, send, recv, contrib, what="interface forces of", tag=REVERSE_TAG, narrow=None,
-                 wide_when=None):
-        """narrow, wide_when(ctx): only the first `narrow` columns of contrib travel, except at the
-        steps where wide_when(ctx) holds (the contacts' time-step bound columns are read only at
-        the steps that evaluate it, physics/contact/bound.py); both sides decide alike."""
+    def __init__(self, comm, send, recv, contrib, what="interface forces of", tag=REVERSE_TAG, when=None):
+        """when(ctx): exchange only at the steps where it holds (the contacts' time-step bound
+        terms are read only at the steps that evaluate the bound, physics/contact/bound.py);
+        every rank decides alike."""
         self.send_plan, self.recv_plan, self.contrib, self.what = send, recv, contrib, what
-        self.wide_when = wide_when
+        self.when = when
         self.sends = [(slots, np.zeros((slots.size, contrib.shape[1]))) for _, slots in sorted(send.items())]
         # received contributions land straight in their rows of contrib
         self.requests = [comm.Recv_init(contrib[first:first + n], source=r, tag=tag)
@@ -103,41 +102,20 @@ class HaloReverse(Stage):
         self.requests += [comm.Send_init(buf, dest=r, tag=tag)
                           for (r, _), (_, buf) in zip(sorted(send.items()), self.sends)]
         self.sent = np.array([sum(b.nbytes for _, b in self.sends), len(self.sends)], float)
-        self.narrow, self.narrow_columns = None, narrow
-        if wide_when is not None and narrow is not None and narrow < contrib.shape[1]:
-            sends = [(slots, np.zeros((slots.size, narrow))) for slots, _ in self.sends]
-            recvs = [(first, np.zeros((n, narrow))) for _, (first, n) in sorted(recv.items())]
-            reqs = [comm.Recv_init(buf, source=r, tag=tag) for (r, _), (_, buf) in zip(sorted(recv.items()), recvs)]
-            reqs += [comm.Send_init(buf, dest=r, tag=tag) for (r, _), (_, buf) in zip(sorted(send.items()), sends)]
-            self.narrow = (sends, recvs, reqs, np.array([sum(b.nbytes for _, b in sends), len(sends)], float))
 
-    def close(self):
-        HaloForward.close(self)
-        if self.narrow is not None:
-            for r in self.narrow[2]:
-                r.Free()
-            self.narrow = None
+    close = HaloForward.close
 
     def describe(self):
         n = sum(c for _, c in self.recv_plan.values())
-        cols = (f"; {self.narrow_columns} of its {self.contrib.shape[1]} columns but where the time step's bound "
-                "is due") if self.narrow is not None else ""
+        due = ", at the steps that evaluate the time step's bound" if self.when is not None else ""
         return (f"halo-reverse: {self.what} {n} cross-rank interactions from "
-                f"{len(self.recv_plan)} ranks, to {len(self.sends)} ranks{cols}")
+                f"{len(self.recv_plan)} ranks, to {len(self.sends)} ranks{due}")
 
     def __call__(self, ctx):
         from mpi4py import MPI
-        c = self.contrib
-        if self.narrow is not None and not self.wide_when(ctx):
-            sends, recvs, reqs, sent = self.narrow
-            for slots, buf in sends:
-                pack_rows(c, slots, buf)
-            MPI.Prequest.Startall(reqs)
-            MPI.Request.Waitall(reqs)
-            SENT[:] += sent
-            for first, buf in recvs:
-                c[first:first + len(buf), :buf.shape[1]] = buf
+        if self.when is not None and not self.when(ctx):
             return
+        c = self.contrib
         for slots, buf in self.sends:
             pack_rows(c, slots, buf)
         MPI.Prequest.Startall(self.requests)

@@ -83,7 +83,9 @@ def build_pipeline(model, dom, comm):
         stages.append(HaloReverse(comm, dom.reverse_send, dom.reverse_recv, dom.contrib, "bond forces of"))
     if dom.pairs.send or dom.pairs.recv:
         stages.append(HaloReverse(comm, dom.pairs.send, dom.pairs.recv, dom.pairs.contrib, "contact forces of",
-                                  tag=REVERSE_TAG + 1, narrow=dom.ndof, wide_when=bound_due))
+                                  tag=REVERSE_TAG + 1))
+        stages.append(HaloReverse(comm, dom.pairs.send, dom.pairs.recv, dom.pairs.bound,
+                                  "contact time-step bound terms of", tag=REVERSE_TAG + 2, when=bound_due))
     if sources:
         stages.append(AssemblyStage(dom, sources, reset=not has_external))
     if model.contacts is not None:

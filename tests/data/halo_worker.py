@@ -110,26 +110,16 @@ def check(comm, model, owner):
                                 and np.array_equal(c[1:2 * nb:2], b_row(dom.bond_gid)))
     out["senders"] = sorted(int(s) for s in dom.reverse_recv)
 
-    # reverse, narrow: the leading 3 of 5 columns travel unless wide_when(ctx) (the contacts'
-    # bound columns, read only at the steps that evaluate the bound)
-    wide = np.concatenate([c, np.zeros((c.shape[0], 2))], axis=1)
-    wide[:2 * nb, 3:] = (np.arange(2 * nb)[:, None] + np.array([0.25, 0.75]))
-    wide[2 * nb:] = np.nan
-    wide[2 * nb:, 3:] = -7.0
-    rev = HaloReverse(comm, dom.reverse_send, dom.reverse_recv, wide, narrow=3, wide_when=lambda ctx: ctx)
+    # reverse, only when due (the contacts' time-step bound terms, read only at the steps that
+    # evaluate the bound): a step that is not due sends nothing and leaves the rows as they are
+    rev = HaloReverse(comm, dom.reverse_send, dom.reverse_recv, c, when=lambda ctx: ctx)
+    c[2 * nb:] = -7.0
     sent0 = SENT.copy()
     rev(False)
-    sent_narrow = SENT - sent0
-    out["narrow_ok"] = bool(np.array_equal(wide[2 * nb:, :3], want) and (wide[2 * nb:, 3:] == -7.0).all())
-    sent0 = SENT.copy()
+    out["not_due_ok"] = bool((c[2 * nb:] == -7.0).all() and (SENT == sent0).all())
     rev(True)
-    sent_wide = SENT - sent0
     rev.close()
-    # an incoming bond k's extra columns are its sender's b-side slot, 2 i + 1 for its i-th own bond
-    slot = [2 * int(np.searchsorted(np.flatnonzero(owner[a] == owner[a[k]]), k)) + 1 for k in incoming]
-    extra = np.array(slot, float).reshape(-1, 1) + np.array([0.25, 0.75])
-    out["wide_ok"] = bool(np.array_equal(wide[2 * nb:, :3], want) and np.array_equal(wide[2 * nb:, 3:], extra))
-    out["narrow_bytes"] = [float(sent_narrow[0]), float(sent_wide[0])]
+    out["due_ok"] = bool(np.array_equal(c[2 * nb:], want) and (SENT[0] > sent0[0] or not rev.sends))
     return out
 
 

@@ -2,8 +2,8 @@
 bound): after the assembly, each own block's rows of a DOF-level Gershgorin bound on
 M^-1/2 K M^-1/2 and on M^-1/2 C M^-1/2,
     lambda_max <= max_i sum_j |A_ij|,
-from the terms the contact stage wrote into the last BOUND columns of its contributions
-(contact/stage.py): the block's diagonal 3x3 block is summed over its pairs before the absolute
+from the terms the contact stage wrote into the BOUND columns of its bound rows, one per
+contribution (contact/stage.py): the block's diagonal 3x3 block is summed over its pairs before the absolute
 values are taken, and its pairs' off-diagonal row sums are added. The sums run in the same
 global order as the forces, so their maxima are the same whatever the rank count. run/dt.py sets
 the next step's dt from them.
@@ -17,19 +17,18 @@ from .stage import BOUND, bound_due
 
 
 @njit(cache=True)
-def acting_rows(contrib, ptr, slot, out):
+def acting_rows(bound, ptr, slot, out):
     """out = the largest Gershgorin row over own blocks, of K (out[0]) and of C (out[1])."""
-    first = contrib.shape[1] - BOUND
     d = np.empty(9)
     for m in range(2):
-        base = first + 9 * m
+        base = 9 * m
         best = 0.0
         for i in range(ptr.size - 1):
             d[:] = 0.0
             for k in range(ptr[i], ptr[i + 1]):
                 s = slot[k]
                 for c in range(9):
-                    d[c] += contrib[s, base + c]
+                    d[c] += bound[s, base + c]
             # diagonal block (xx, yy, tt, xy, xt, yt), then the off-diagonal row sums (x, y, t)
             rx = abs(d[0]) + abs(d[3]) + abs(d[4]) + d[6]
             ry = abs(d[3]) + abs(d[1]) + abs(d[5]) + d[7]
@@ -53,7 +52,7 @@ class ContactBoundStage(Stage):
         if not bound_due(ctx):  # the last evaluation's rows stand (contact/stage.py, BOUND_EVERY)
             return
         c = self.contact
-        acting_rows(c.contrib, c.csr_ptr, c.csr_slot, self.rows)
+        acting_rows(c.bound, c.csr_ptr, c.csr_slot, self.rows)
         ctx.contact_rows[:2] = self.rows
         ctx.contact_rows[2] = 1.0
         ctx.bound_due = False

@@ -26,7 +26,7 @@ from .parameters import pair_springs
 @njit(cache=True)
 def contact_forces(q, v, vcur, tcur, elen, voff, radius, pa, pb, pslot, hedge, hanchor, hforce, hshear,
                    hdn, hds, htan, henergy, mat, pkn, pks, pmeff, tan_phi, coh, xi, thickness, dt_prev, eps, corner,
-                   contrib, work, pdepth, sq, reach_step, couple, nmax, bound_step):
+                   contrib, bound, work, pdepth, sq, reach_step, couple, nmax, bound_step):
     """Vertex-to-edge contact forces of every candidate pair into contrib[2p] (on a) and
     contrib[2p + 1] (on b); updates the history (edge, anchor, forces) per vertex slot. Edge
     indices in the history are the domain's vertex indices of the edge's first vertex; pdepth[p]
@@ -44,7 +44,8 @@ def contact_forces(q, v, vcur, tcur, elen, voff, radius, pa, pb, pslot, hedge, h
     penetration delta_n / (2 R) of the smaller block of its pair, that pair's index).
 
     The time step's bound (run/dt.py), DOF-level Gershgorin on M^-1/2 K M^-1/2 and M^-1/2 C M^-1/2
-    of the contacts that act: the columns from BOUND of contrib get, per pair and block, the
+    of the contacts that act: the BOUND columns of `bound` (its rows are contrib's) get, per pair
+    and block, the
     pair's part of the block's diagonal 3x3 block (six entries, summed over the block's pairs
     before the absolute values are taken, contact/bound.py) and the absolute row sums of the
     pair's off-diagonal 3x3 block, for K and then for C. An acting contact adds
@@ -57,22 +58,25 @@ def contact_forces(q, v, vcur, tcur, elen, voff, radius, pa, pb, pslot, hedge, h
     them join, their dashpots share at most 2 xi sqrt(m_eff sum K_n) of the pair's, counted on
     each row at the largest of their unit row sums. A pair's dashpots are shared again when a
     contact comes or goes; the bound follows at the next evaluation.
-    couple: a (2, 3, 3) work array (the pair's off-diagonal blocks). Only where bound_step (the
-    bound columns are left as they are otherwise, BOUND_EVERY)."""
+    couple: a (2, 3, 3) work array (the pair's off-diagonal blocks). Only where bound_step (`bound`
+    is left as it is otherwise, BOUND_EVERY: apart from the forces, so that the steps between
+    read and write the forces' narrow rows only)."""
     energy = 0.0
     lost = 0.0
     active = 0
     deepest = 0.0
     deep_pair = -1
-    kcol = contrib.shape[1] - BOUND
     linear = q.shape[0] == 6  # linear elements: strain forces in contrib[:, 3:6]
     for p in range(pa.size):
         a, b = pa[p], pb[p]
         ma, mb = mat[a], mat[b]
         kn, ks, meff = pkn[p], pks[p], pmeff[p]
-        for r in range(contrib.shape[1] if bound_step else kcol):
+        for r in range(contrib.shape[1]):
             contrib[2 * p, r] = 0.0
             contrib[2 * p + 1, r] = 0.0
+        for r in range(BOUND if bound_step else 0):
+            bound[2 * p, r] = 0.0
+            bound[2 * p + 1, r] = 0.0
         slot = pslot[p]
         nc = 0
         ktot = 0.0
@@ -169,10 +173,10 @@ def contact_forces(q, v, vcur, tcur, elen, voff, radius, pa, pb, pslot, hedge, h
             tL = wn[3]
             near_kn += kn * tL
             if wn[4] == 0.0 and wn[5] == 0.0:  # no edge yet: in any direction
-                _near_rows(contrib, p, side, A, B, wn[0], wn[1], q, sq, max(kn, ks) * tL, nmax, 0.0, 0.0)
+                _near_rows(bound, p, side, A, B, wn[0], wn[1], q, sq, max(kn, ks) * tL, nmax, 0.0, 0.0)
             else:  # touching its edge without overlap: along that edge, as if acting at its longest
-                _add_contact(contrib, couple, p, side, kn * tL, ks * tL, 0.0, wn[4], wn[5], A, B, wn[0], wn[1], q, sq)
-                _near_rows(contrib, p, side, A, B, wn[0], wn[1], q, sq, 0.0, nmax, wn[4], wn[5])
+                _add_contact(bound, couple, p, side, kn * tL, ks * tL, 0.0, wn[4], wn[5], A, B, wn[0], wn[1], q, sq)
+                _near_rows(bound, p, side, A, B, wn[0], wn[1], q, sq, 0.0, nmax, wn[4], wn[5])
         for c in range(nc):
             w = work[c]
             mx, my, tx, ty, Lc, vn = w[0], w[1], w[2], w[3], w[4], w[5]
@@ -189,8 +193,8 @@ def contact_forces(q, v, vcur, tcur, elen, voff, radius, pa, pb, pslot, hedge, h
                 if bound_step:  # along its edge, as if acting at its untapered length
                     tL = w[10] * thickness
                     near_kn += kn * tL
-                    _add_contact(contrib, couple, p, side, kn * tL, ks * tL, 0.0, tx, ty, A, B, mx, my, q, sq)
-                    _near_rows(contrib, p, side, A, B, mx, my, q, sq, 0.0, nmax, tx, ty)
+                    _add_contact(bound, couple, p, side, kn * tL, ks * tL, 0.0, tx, ty, A, B, mx, my, q, sq)
+                    _near_rows(bound, p, side, A, B, mx, my, q, sq, 0.0, nmax, tx, ty)
                 lost += spring_dissipation(fn_prev, ft_prev, e_prev, dn_prev, ds_prev, 0.0, 0.0, 0.0, dn, ds0)
                 hforce[s] = 0.0
                 hshear[s] = 0.0
@@ -217,7 +221,7 @@ def contact_forces(q, v, vcur, tcur, elen, voff, radius, pa, pb, pslot, hedge, h
             lost += spring_dissipation(fn_prev, ft_prev, e_prev, dn_prev, ds_prev, fn, fs - ft, en + es, dn, ds0)
             hdn[s], hds[s], htan[s], henergy[s] = dn, ds, fs - ft, en + es
             if bound_step:
-                _add_contact(contrib, couple, p, side, Kn, Ks, cfac * Kn, tx, ty, A, B, mx, my, q, sq)
+                _add_contact(bound, couple, p, side, Kn, Ks, cfac * Kn, tx, ty, A, B, mx, my, q, sq)
             fx = fn * ty - (fs - ft) * tx
             fy = -fn * tx - (fs - ft) * ty
             ia = 2 * p + (0 if side == 0 else 1)
@@ -246,8 +250,8 @@ def contact_forces(q, v, vcur, tcur, elen, voff, radius, pa, pb, pslot, hedge, h
             # <= 2 xi sqrt(m_eff sum K) max g of the pair's dashpot, on each row
             cn = 2.0 * xi[ma, mb] * math.sqrt(meff * near_kn)
             for i in range(3):
-                contrib[2 * p, kcol + 15 + i] += cn * nmax[i]
-                contrib[2 * p + 1, kcol + 15 + i] += cn * nmax[3 + i]
+                bound[2 * p, 15 + i] += cn * nmax[i]
+                bound[2 * p + 1, 15 + i] += cn * nmax[3 + i]
         for m in range(2 if bound_step else 0):  # the off-diagonal blocks' row sums, on a (rows) and b (columns)
             for i in range(3):
                 ra = 0.0
@@ -255,13 +259,13 @@ def contact_forces(q, v, vcur, tcur, elen, voff, radius, pa, pb, pslot, hedge, h
                 for j in range(3):
                     ra += abs(couple[m, i, j])
                     rb += abs(couple[m, j, i])
-                contrib[2 * p, kcol + 9 * m + 6 + i] += ra  # beside the vertices about to touch
-                contrib[2 * p + 1, kcol + 9 * m + 6 + i] += rb
+                bound[2 * p, 9 * m + 6 + i] += ra  # beside the vertices about to touch
+                bound[2 * p + 1, 9 * m + 6 + i] += rb
     return energy, lost, active, deepest, deep_pair
 
 
-# the columns of a contact contribution after the forces: K's diagonal block (xx, yy, tt, xy, xt, yt)
-# and off-diagonal row sums (x, y, t), then C's (contact/bound.py)
+# the columns of a contact's bound terms (rows as its contributions'): K's diagonal block (xx, yy,
+# tt, xy, xt, yt) and off-diagonal row sums (x, y, t), then C's (contact/bound.py)
 BOUND = 18
 # the bound is evaluated at every BOUND_EVERY-th step, and at the first after a set-up or rebuild
 # (contact/bound.py): it costs as much as the forces of the contacts it counts
@@ -273,12 +277,11 @@ NEAR_STEPS = 8.0
 
 
 @njit(cache=True)
-def _add_contact(contrib, couple, p, side, Kn, Ks, c, tx, ty, A, B, mx, my, q, sq):
+def _add_contact(bound, couple, p, side, Kn, Ks, c, tx, ty, A, B, mx, my, q, sq):
     """An acting contact's K_n b_n b_n^T + K_s b_t b_t^T and dashpot c b_n b_n^T (normal
     n = (t_y, -t_x), A the vertex's block, B the edge's) into the bound's columns of pair p: the
     diagonal blocks on a and b, and the off-diagonal blocks couple[0] (springs), couple[1]
     (dashpot), a's DOFs by b's."""
-    base = contrib.shape[1] - BOUND
     nx, ny = ty, -tx
     ra_x, ra_y = mx - q[0, A], my - q[1, A]
     rb_x, rb_y = mx - q[0, B], my - q[1, B]
@@ -293,10 +296,10 @@ def _add_contact(contrib, couple, p, side, Kn, Ks, c, tx, ty, A, B, mx, my, q, s
     for k in range(6):
         i = (0, 1, 2, 0, 0, 1)[k]
         j = (0, 1, 2, 1, 2, 2)[k]
-        contrib[ra, base + k] += Kn * un[i] * un[j] + Ks * ut[i] * ut[j]
-        contrib[rb, base + k] += Kn * wn[i] * wn[j] + Ks * wt[i] * wt[j]
-        contrib[ra, base + 9 + k] += c * un[i] * un[j]
-        contrib[rb, base + 9 + k] += c * wn[i] * wn[j]
+        bound[ra, k] += Kn * un[i] * un[j] + Ks * ut[i] * ut[j]
+        bound[rb, k] += Kn * wn[i] * wn[j] + Ks * wt[i] * wt[j]
+        bound[ra, 9 + k] += c * un[i] * un[j]
+        bound[rb, 9 + k] += c * wn[i] * wn[j]
     for i in range(3):
         for j in range(3):
             couple[0, i, j] += Kn * un[i] * wn[j] + Ks * ut[i] * wt[j]
@@ -319,7 +322,7 @@ def _keep_near(work, nnear, elen, voff, B, k, oA, nA, longest, thickness, mx, my
 
 
 @njit(cache=True)
-def _near_rows(contrib, p, side, A, B, mx, my, q, sq, K, nmax, tx, ty):
+def _near_rows(bound, p, side, A, B, mx, my, q, sq, K, nmax, tx, ty):
     """A vertex at m that can touch during the next step: its springs, at most K (b_x b_x^T +
     b_y b_y^T) in any direction (K = max(k_n, k_s) t L_c at its longest), added as absolute row
     sums, K |b_i| sum_j |b_j| per direction, to the pair's off-diagonal row sums (a bound of
@@ -327,7 +330,6 @@ def _near_rows(contrib, p, side, A, B, mx, my, q, sq, K, nmax, tx, ty):
     dashpot into nmax, the largest over the pair's vertices about to touch (a on 0..2, b on
     3..5), along the normal of its edge where it has one (tangent t; the dashpot acts along the
     normal only)."""
-    base = contrib.shape[1] - BOUND + 6
     ax, ay = abs(mx - q[0, A]), abs(my - q[1, A])
     bx, by = abs(mx - q[0, B]), abs(my - q[1, B])
     a0, a1, a2 = sq[0, A], sq[1, A], sq[2, A]
@@ -350,8 +352,8 @@ def _near_rows(contrib, p, side, A, B, mx, my, q, sq, K, nmax, tx, ty):
         da, db = db, da
     ra, rb = 2 * p, 2 * p + 1
     for i in range(3):
-        contrib[ra, base + i] += K * ua[i]
-        contrib[rb, base + i] += K * ub[i]
+        bound[ra, 6 + i] += K * ua[i]
+        bound[rb, 6 + i] += K * ub[i]
         nmax[i] = max(nmax[i], da[i])
         nmax[3 + i] = max(nmax[3 + i], db[i])
 
@@ -450,6 +452,7 @@ class ContactStage(Stage):
         # the ledger's history: last delta_n, elastic delta_s, tangential force and stored energy
         self.hdn, self.hds, self.htan, self.henergy = np.zeros(n), np.zeros(n), np.zeros(n), np.zeros(n)
         self.contrib, self.csr_ptr, self.csr_slot = plan.contrib, plan.csr_ptr, plan.csr_slot
+        self.bound = plan.bound
         self.pkn, self.pks, self.pmeff = pair_springs(self.pa, self.pb, self.mat, self.E, self.nu, self.hsize,
                                                       self.mcon, tab.joint, tab.kn, tab.ks, tab.penalty,
                                                       self.plane_strain)
@@ -475,7 +478,7 @@ class ContactStage(Stage):
             d.q, d.v, self.vcur, self.tcur, self.elen, self.voff, self.radius, self.pa, self.pb, self.pslot,
             self.hedge, self.hanchor, self.hforce, self.hshear, self.hdn, self.hds, self.htan, self.henergy,
             self.mat, self.pkn, self.pks, self.pmeff,
-            t.tan_phi, t.cohesion, t.xi, self.thickness, ctx.dt_prev, self.eps, self.corner, self.contrib, self.work,
+            t.tan_phi, t.cohesion, t.xi, self.thickness, ctx.dt_prev, self.eps, self.corner, self.contrib, self.bound, self.work,
             self.pdepth, self.sq, NEAR_STEPS * BOUND_EVERY * ctx.vertex_step + self.eps, self.couple, self.nmax,
             bound_due(ctx))
         if ctx.step % OVERLAP_EVERY == 0:
