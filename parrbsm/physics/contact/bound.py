@@ -2,18 +2,18 @@
 bound): after the assembly, each own block's rows of a DOF-level Gershgorin bound on
 M^-1/2 K M^-1/2 and on M^-1/2 C M^-1/2,
     lambda_max <= max_i sum_j |A_ij|,
-from the terms the contact stage wrote into the BOUND columns of its bound rows, one per
-contribution (contact/stage.py): the block's diagonal 3x3 block is summed over its pairs before the absolute
-values are taken, and its pairs' off-diagonal row sums are added. The sums run in the same
-global order as the forces, so their maxima are the same whatever the rank count. run/dt.py sets
-the next step's dt from them.
+from the terms the contact stage wrote into its bound rows, one beside each contribution
+(contact/stage.py): the block's diagonal 3x3 block is summed over its pairs before the
+absolute values are taken, and its pairs' off-diagonal row sums are added. The sums run in the
+same global order as the forces, so their maxima are the same whatever the rank count. run/dt.py
+sets the next step's dt from them.
 """
 
 import numpy as np
 from numba import njit
 
 from ..stage import Stage
-from .stage import BOUND, bound_due
+from .stage import bound_due
 
 
 @njit(cache=True)

@@ -45,10 +45,9 @@ def contact_forces(q, v, vcur, tcur, elen, voff, radius, pa, pb, pslot, hedge, h
 
     The time step's bound (run/dt.py), DOF-level Gershgorin on M^-1/2 K M^-1/2 and M^-1/2 C M^-1/2
     of the contacts that act: the BOUND columns of `bound` (its rows are contrib's) get, per pair
-    and block, the
-    pair's part of the block's diagonal 3x3 block (six entries, summed over the block's pairs
-    before the absolute values are taken, contact/bound.py) and the absolute row sums of the
-    pair's off-diagonal 3x3 block, for K and then for C. An acting contact adds
+    and block, the pair's part of the block's diagonal 3x3 block (six entries, summed over the
+    block's pairs before the absolute values are taken, contact/bound.py) and the absolute row
+    sums of the pair's off-diagonal 3x3 block, for K and then for C. An acting contact adds
     K_n b_n b_n^T + K_s b_t b_t^T, b_e = (s e, s_theta (r x e)) on the vertex's block and minus that
     on the edge's (r from each centroid to the vertex, s = M^-1/2 per DOF, 0 where fixed: sq),
     and its dashpot c K_n b_n b_n^T. So does every vertex not in contact within reach_step of the
