@@ -174,8 +174,7 @@ def contact_forces(q, v, vcur, tcur, elen, voff, radius, pa, pb, pslot, hedge, h
             if wn[4] == 0.0 and wn[5] == 0.0:  # no edge yet: in any direction
                 _near_rows(bound, p, side, A, B, wn[0], wn[1], q, sq, max(kn, ks) * tL, nmax, 0.0, 0.0)
             else:  # touching its edge without overlap: along that edge, as if acting at its longest
-                _add_contact(bound, couple, p, side, kn * tL, ks * tL, 0.0, wn[4], wn[5], A, B, wn[0], wn[1], q, sq)
-                _near_rows(bound, p, side, A, B, wn[0], wn[1], q, sq, 0.0, nmax, wn[4], wn[5])
+                _add_unloaded(bound, couple, p, side, kn * tL, ks * tL, wn[4], wn[5], A, B, wn[0], wn[1], q, sq, nmax)
         for c in range(nc):
             w = work[c]
             mx, my, tx, ty, Lc, vn = w[0], w[1], w[2], w[3], w[4], w[5]
@@ -192,8 +191,7 @@ def contact_forces(q, v, vcur, tcur, elen, voff, radius, pa, pb, pslot, hedge, h
                 if bound_step:  # along its edge, as if acting at its untapered length
                     tL = w[10] * thickness
                     near_kn += kn * tL
-                    _add_contact(bound, couple, p, side, kn * tL, ks * tL, 0.0, tx, ty, A, B, mx, my, q, sq)
-                    _near_rows(bound, p, side, A, B, mx, my, q, sq, 0.0, nmax, tx, ty)
+                    _add_unloaded(bound, couple, p, side, kn * tL, ks * tL, tx, ty, A, B, mx, my, q, sq, nmax)
                 lost += spring_dissipation(fn_prev, ft_prev, e_prev, dn_prev, ds_prev, 0.0, 0.0, 0.0, dn, ds0)
                 hforce[s] = 0.0
                 hshear[s] = 0.0
@@ -303,6 +301,16 @@ def _add_contact(bound, couple, p, side, Kn, Ks, c, tx, ty, A, B, mx, my, q, sq)
         for j in range(3):
             couple[0, i, j] += Kn * un[i] * wn[j] + Ks * ut[i] * wt[j]
             couple[1, i, j] += c * un[i] * wn[j]
+
+
+@njit(cache=True, inline="always")
+def _add_unloaded(bound, couple, p, side, Kn, Ks, tx, ty, A, B, mx, my, q, sq, nmax):
+    """A contact on its edge that carries no force now (touching without overlap, or tapered out
+    past the edge's end) but can within the next steps: its springs as if acting at their longest
+    (_add_contact, no dashpot of its own), and its share of the pair's dashpot along the edge's
+    normal (_near_rows' nmax)."""
+    _add_contact(bound, couple, p, side, Kn, Ks, 0.0, tx, ty, A, B, mx, my, q, sq)
+    _near_rows(bound, p, side, A, B, mx, my, q, sq, 0.0, nmax, tx, ty)
 
 
 @njit(cache=True, inline="always")
