@@ -24,11 +24,12 @@ def _pair_names(states):
 
 
 def _arrays(states, nglobal, blocks, bonds, pairs):
-    """The per-item arrays of the given own blocks (columns), bonds (rows) and, per stage with
-    pairs, pairs (indices), in the fixed order both sides use."""
+    """The per-item arrays of the given own blocks (columns; None: a None in place of each block
+    array, for the kept part, which _merge takes from the states), bonds (rows) and, per stage
+    with pairs, pairs (indices), in the fixed order both sides use."""
     out = []
     for name, s in states.items():
-        out += [np.ascontiguousarray(a[:, blocks]) for a in s.blocks.values()]
+        out += [None if blocks is None else np.ascontiguousarray(a[:, blocks]) for a in s.blocks.values()]
         out += [np.ascontiguousarray(a[bonds]) for a in s.bonds.values()]
         if s.pairs is not None:
             p = s.pairs
@@ -60,23 +61,59 @@ def _decode(buf, layout):
     return out
 
 
-def _merge(states, parts, own_ids, bond_ids, kept_pairs=None):
+RUNS_AT_MOST = 256  # kept runs copied as slices; more (a re-balancing): one gather
+
+
+def _merged_columns(a, keep, arrived, n_new, pos_keep, pos_arrived):
+    """The (rows, n_new) array whose columns pos_keep (ascending) are a's columns keep (ascending)
+    and whose columns pos_arrived are those of `arrived`. When a few blocks move,
+    the kept columns are a few long runs, copied as slices: one pass over the state, where
+    selecting, concatenating and sorting took three."""
+    out = np.empty((a.shape[0], n_new), a.dtype)
+    if keep.size:
+        cut = np.flatnonzero((np.diff(keep) != 1) | (np.diff(pos_keep) != 1)) + 1
+        if cut.size < RUNS_AT_MOST:
+            starts = np.concatenate([[0], cut])
+            ends = np.concatenate([cut, [keep.size]])
+            for s0, s1 in zip(starts.tolist(), ends.tolist()):
+                n = s1 - s0
+                out[:, pos_keep[s0]:pos_keep[s0] + n] = a[:, keep[s0]:keep[s0] + n]
+        else:
+            out[:, pos_keep] = a[:, keep]
+    if pos_arrived.size:
+        out[:, pos_arrived] = arrived
+    return out
+
+
+def _merge(states, parts, own_ids, bond_ids, kept_pairs=None, keep=None):
     """The states made of the kept part and the arrived ones (each a list in _arrays' order),
-    sorted as a domain wants them: blocks and bonds by global id, pairs by key. With kept_pairs
-    (the rank's own PairStates before the move, by stage), a stage's pairs are a list: those,
-    whole (a superset: unpack takes its pairs by key), then each arrived part's; nothing is
-    sorted or copied slot by slot."""
+    sorted as a domain wants them: blocks and bonds by global id, pairs by key. keep: the kept
+    own blocks (their columns in the states), whose arrays the kept part leaves out
+    (_arrays(blocks=None)); they are merged in place (_merged_columns). With kept_pairs (the
+    rank's own PairStates before the move, by stage), a stage's pairs are a list: those, whole (a
+    superset: unpack takes its pairs by key), then each arrived part's; nothing is sorted or
+    copied slot by slot."""
     ids = np.concatenate(own_ids)
     border = np.argsort(ids, kind="stable")
+    where = np.empty(ids.size, np.int64)
+    where[border] = np.arange(ids.size)  # each block's column in the merged state
+    nkeep = own_ids[0].size
+    pos_keep, pos_arrived = where[:nkeep], where[nkeep:]
     bids = np.concatenate(bond_ids)
     korder = np.argsort(bids, kind="stable")
     merged = {}
     at = 0
     for name, s in states.items():
         m = State(values={f: a for f, (a, _) in s.values.items()})
-        for f in s.blocks:
-            m.blocks[f] = np.ascontiguousarray(np.concatenate([p[at] for p in parts], axis=1)[:, border])
-            at += 1
+        for f, a in s.blocks.items():
+            if keep is None:
+                m.blocks[f] = np.ascontiguousarray(np.concatenate([p[at] for p in parts], axis=1)[:, border])
+                at += 1
+            else:  # the kept part's columns straight from the state
+                arrived = [p[at] for p in parts[1:]]
+                cols = np.concatenate(arrived, axis=1) if arrived else np.zeros((a.shape[0], 0), a.dtype)
+                m.blocks[f] = _merged_columns(a, keep, cols, ids.size, pos_keep, pos_arrived)
+                at += 1
         for f in s.bonds:
             m.bonds[f] = np.concatenate([p[at] for p in parts])[korder]
             at += 1
@@ -131,7 +168,8 @@ def migrate(comm, model, dom, states, dest, merge_pairs=True):
     b, k, p = select(rank)
     if not merge_pairs:  # the kept pairs go whole: select none of them here
         p = {name: np.zeros(0, np.int64) for name in names}
-    kept = _arrays(states, nglobal, b, k, p)
+    kept = _arrays(states, nglobal, None, k, p)  # the kept blocks' columns: merged from the states in place
+    keep = b
     parts, own_ids, bond_ids = [kept], [own[b]], [dom.bond_gid[k]]
 
     # headers: block, bond, then per stage with pairs its pair and slot counts
@@ -175,4 +213,4 @@ def migrate(comm, model, dom, states, dest, merge_pairs=True):
         parts.append(arrays[2:])
         received += bufs[int(r)].size + headers[int(r)].nbytes
     kept_pairs = None if merge_pairs else {name: states[name].pairs for name in names}
-    return (*_merge(states, parts, own_ids, bond_ids, kept_pairs), received)
+    return (*_merge(states, parts, own_ids, bond_ids, kept_pairs, keep=keep), received)
