@@ -85,7 +85,7 @@ def _merged_columns(a, keep, arrived, n_new, pos_keep, pos_arrived):
     return out
 
 
-def _merge(states, parts, own_ids, bond_ids, kept_pairs=None, keep=None):
+def _merge(states, parts, own_ids, bond_ids, keep, kept_pairs=None):
     """The states made of the kept part and the arrived ones (each a list in _arrays' order),
     sorted as a domain wants them: blocks and bonds by global id, pairs by key. keep: the kept
     own blocks (their columns in the states), whose arrays the kept part leaves out
@@ -105,15 +105,11 @@ def _merge(states, parts, own_ids, bond_ids, kept_pairs=None, keep=None):
     at = 0
     for name, s in states.items():
         m = State(values={f: a for f, (a, _) in s.values.items()})
-        for f, a in s.blocks.items():
-            if keep is None:
-                m.blocks[f] = np.ascontiguousarray(np.concatenate([p[at] for p in parts], axis=1)[:, border])
-                at += 1
-            else:  # the kept part's columns straight from the state
-                arrived = [p[at] for p in parts[1:]]
-                cols = np.concatenate(arrived, axis=1) if arrived else np.zeros((a.shape[0], 0), a.dtype)
-                m.blocks[f] = _merged_columns(a, keep, cols, ids.size, pos_keep, pos_arrived)
-                at += 1
+        for f, a in s.blocks.items():  # the kept part's columns straight from the state
+            arrived = [p[at] for p in parts[1:]]
+            cols = np.concatenate(arrived, axis=1) if arrived else np.zeros((a.shape[0], 0), a.dtype)
+            m.blocks[f] = _merged_columns(a, keep, cols, ids.size, pos_keep, pos_arrived)
+            at += 1
         for f in s.bonds:
             m.bonds[f] = np.concatenate([p[at] for p in parts])[korder]
             at += 1
@@ -169,7 +165,7 @@ def migrate(comm, model, dom, states, dest, merge_pairs=True):
     if not merge_pairs:  # the kept pairs go whole: select none of them here
         p = {name: np.zeros(0, np.int64) for name in names}
     kept = _arrays(states, nglobal, None, k, p)  # the kept blocks' columns: merged from the states in place
-    keep = b
+    keep = b  # b is reused for each destination below
     parts, own_ids, bond_ids = [kept], [own[b]], [dom.bond_gid[k]]
 
     # headers: block, bond, then per stage with pairs its pair and slot counts
@@ -213,4 +209,4 @@ def migrate(comm, model, dom, states, dest, merge_pairs=True):
         parts.append(arrays[2:])
         received += bufs[int(r)].size + headers[int(r)].nbytes
     kept_pairs = None if merge_pairs else {name: states[name].pairs for name in names}
-    return (*_merge(states, parts, own_ids, bond_ids, kept_pairs, keep=keep), received)
+    return (*_merge(states, parts, own_ids, bond_ids, keep, kept_pairs), received)
