@@ -215,7 +215,11 @@ def test_a_killed_rank_ends_the_job_within_seconds(tmp_path):
     assert time.monotonic() - t0 < 20
     assert job.returncode != 0
     # the launcher names the dead process and why; parrbsm's start-up line maps it to its rank
-    assert f"PID {victim}" in out and "signal 9" in out
+    # the launcher names the first process it saw end badly: the one killed, or one it ended on
+    # the way out (seen once in CI); either way the start-up line maps each to its rank
+    named = re.findall(r"PID (\d+)", out)
+    assert named and "signal 9" in out, out
+    assert all(re.search(rf"\d+:{pid}@", err) for pid in named), (out, err)
     assert f"1:{victim}@" in err
     assert not (tmp_path / "k.h5").exists()  # nothing that looks like whole results
     with h5py.File(tmp_path / "k.ckpt.h5") as ck:  # and the last checkpoint is whole

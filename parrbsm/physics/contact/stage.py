@@ -451,6 +451,7 @@ class ContactStage(Stage):
         plan = dom.pairs
         self.pa, self.pb = plan.a.astype(np.int64), plan.b.astype(np.int64)
         self.keys = g[self.pa] * self.nglobal + g[self.pb]
+        self._key_order = None  # keys' argsort (empty: ascending), made when a small part arrives (unpack)
         self.nslot = np.diff(self.voff)[self.pa] + np.diff(self.voff)[self.pb]
         self.pslot = np.concatenate([[0], np.cumsum(self.nslot)]).astype(np.int64)
         n = int(self.pslot[-1])
@@ -547,15 +548,32 @@ class ContactStage(Stage):
         for hist in parts:
             if hist is None or not hist.keys.size or not self.keys.size:
                 continue
-            pos = np.minimum(np.searchsorted(hist.keys, self.keys), hist.keys.size - 1)
-            same = np.flatnonzero(hist.keys[pos] == self.keys)
+            same, src = self._matching(hist.keys)
             if not same.size:
                 continue
             h = hist.slots
-            copy_histories(same, hist.starts[pos[same]], self.nslot, self.pslot, self.pa, self.pb, self.voff,
+            copy_histories(same, hist.starts[src], self.nslot, self.pslot, self.pa, self.pb, self.voff,
                            h["edge"], h["anchor"], h["normal_force"], h["shear_force"], h["depth"], h["shear_gap"],
                            h["tangential_force"], h["stored_energy"], self.hedge, self.hanchor, self.hforce,
                            self.hshear, self.hdn, self.hds, self.htan, self.henergy)
+
+    def _matching(self, keys):
+        """(this stage's pair indices, indices into keys) of the pairs both hold; keys sorted.
+        A part much smaller than this stage's pairs (the pairs that arrived with migrated blocks)
+        is searched for in them, not they in it: each pass costs the searched array's size."""
+        if 8 * keys.size < self.keys.size:
+            if self._key_order is None:  # the broad phase gives them in key order; the order kept if not
+                ascending = bool((self.keys[1:] > self.keys[:-1]).all())
+                self._key_order = np.arange(0) if ascending else np.argsort(self.keys, kind="stable")
+            pos = np.searchsorted(self.keys, keys, sorter=self._key_order if self._key_order.size else None)
+            pos = np.minimum(pos, self.keys.size - 1)
+            if self._key_order.size:
+                pos = self._key_order[pos]
+            src = np.flatnonzero(self.keys[pos] == keys)
+            return pos[src], src
+        pos = np.minimum(np.searchsorted(keys, self.keys), keys.size - 1)
+        same = np.flatnonzero(keys[pos] == self.keys)
+        return same, pos[same]
 
     def snapshot(self):
         """Active contacts of own pairs: (blocks gid (n, 2), point, outward normal on the vertex's
