@@ -21,16 +21,16 @@ import numpy as np
 
 from parrbsm.physics.contact.parameters import damping_ratio
 
-H_OMEGA = (0.1, 0.25, 0.5, 1.0, 1.5)
+H_OMEGA = (0.1, 0.25, 0.44, 0.5, 0.88, 1.0, 1.5)  # 0.44, 0.88: block_stack's h omega_max at 1 and 2 times its dt
 
 
 def common_acceleration(h_omega, e_factor, xi, steps=2000, m=1.0, K=1.0e4, g=-9.81):
     """Mean acceleration of the falling pair over `steps` steps of h = h_omega / omega_p, in g
-    (nan: unstable)."""
+    (omega_p = sqrt(K / m_eff), the pair's own frequency; nan: unstable)."""
     meff = 0.5 * m
     c = 2.0 * xi * np.sqrt(meff * K)
     h = h_omega / np.sqrt(K / meff)
-    x = np.array([0.0, 1.0])  # touching, no overlap: the contact's length is 1
+    x = np.array([0.0, 1.0 - 1e-9])  # touching (the contact's length is 1), a little overlap to set it ringing
     v = np.zeros(2)
     for _ in range(steps):
         if not np.isfinite(v).all() or abs(x[1] - x[0] - 1.0) > 1.0:

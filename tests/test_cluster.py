@@ -214,13 +214,13 @@ def test_a_killed_rank_ends_the_job_within_seconds(tmp_path):
     out, err = job.communicate(timeout=60)
     assert time.monotonic() - t0 < 20
     assert job.returncode != 0
-    # the launcher names the dead process and why; parrbsm's start-up line maps it to its rank
     # the launcher names the first process it saw end badly: the one killed, or one it ended on
-    # the way out (seen once in CI); either way the start-up line maps each to its rank
+    # the way out (seen once in CI); either way parrbsm's start-up line maps each to its rank
+    start_up = next(line for line in err.splitlines() if "(rank:pid@host)" in line)
     named = re.findall(r"PID (\d+)", out)
     assert named and "signal 9" in out, out
-    assert all(re.search(rf"\d+:{pid}@", err) for pid in named), (out, err)
-    assert f"1:{victim}@" in err
+    assert all(re.search(rf" \d+:{pid}@", start_up) for pid in named), (out, start_up)
+    assert f" 1:{victim}@" in start_up
     assert not (tmp_path / "k.h5").exists()  # nothing that looks like whole results
     with h5py.File(tmp_path / "k.ckpt.h5") as ck:  # and the last checkpoint is whole
         assert ck.attrs["step"] > 0

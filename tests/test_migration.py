@@ -29,23 +29,51 @@ def test_merged_columns_are_the_sorted_union(leave, arrive):
     assert np.array_equal(got, expected)  # bit for bit: values are moved, never computed
 
 
-@pytest.mark.parametrize("ours, theirs, ascending", [(5000, 40, True), (5000, 40, False), (300, 300, True),
-                                                     (300, 2000, False), (1, 1, True)])
-def test_history_matching_is_the_intersection(ours, theirs, ascending):
-    """The pairs a stage takes histories for (ContactStage._matching): exactly the keys both hold,
-    each with its index on either side, whichever side is searched (a small arrived part is
-    searched in the stage's pairs, a large one the other way) and in whatever order the stage holds
-    its keys."""
+def _matching(keys, part):
     from types import SimpleNamespace
 
     from parrbsm.physics.contact.stage import ContactStage
-    rng = np.random.default_rng(ours + theirs)
-    pool = rng.choice(10 * (ours + theirs), ours + theirs, replace=False)
-    keys = pool[:ours] if ascending is False else np.sort(pool[:ours])
-    part = np.sort(np.concatenate([rng.choice(keys, min(theirs // 2, ours), replace=False), pool[ours:][:theirs // 2]]))
-    stage = SimpleNamespace(keys=keys, _key_order=None)
-    same, src = ContactStage._matching(stage, part)
-    both, i_ours, i_part = np.intersect1d(keys, part, return_indices=True)
+    return ContactStage._matching(SimpleNamespace(keys=np.asarray(keys, np.int64), _key_order=None),
+                                  np.asarray(part, np.int64))
+
+
+def _check_matching(keys, part):
+    same, src = _matching(keys, part)
+    both, i_keys, i_part = np.intersect1d(keys, part, return_indices=True)
+    assert same.size == src.size == both.size
     order = np.argsort(same)
-    assert np.array_equal(same[order], np.sort(i_ours)) and same.size == both.size
-    assert np.array_equal(keys[same], part[src])
+    assert np.array_equal(same[order], np.sort(i_keys))
+    assert np.array_equal(np.asarray(keys)[same], np.asarray(part)[src])
+
+
+@pytest.mark.parametrize("ours, shared, foreign, ascending", [(5000, 20, 20, True), (5000, 20, 20, False),
+                                                              (300, 150, 150, True), (300, 300, 1700, False)])
+def test_history_matching_is_the_intersection(ours, shared, foreign, ascending):
+    """The pairs a stage takes histories for (ContactStage._matching): exactly the keys both hold,
+    each with its index on either side, whichever side is searched (a part under 1/8 of the stage's
+    pairs, as arrives with migrated blocks, is searched in the stage's keys; a larger one the other
+    way) and in whatever order the stage holds its keys. The part: `shared` of the stage's keys and
+    `foreign` others."""
+    rng = np.random.default_rng(ours + shared + foreign)
+    pool = rng.choice(10 * (ours + foreign), ours + foreign, replace=False)
+    keys = np.sort(pool[:ours]) if ascending else pool[:ours]
+    part = np.sort(np.concatenate([rng.choice(keys, shared, replace=False), pool[ours:]]))
+    _check_matching(keys, part)
+
+
+@pytest.mark.parametrize("ascending", [True, False])
+def test_history_matching_at_the_ends(ascending):
+    """The keys at and beyond either end of the stage's, on the small-part search, and the last
+    key shared on the large-part one: where a clamp or a bound off by one would lose a pair."""
+    keys = np.arange(10, 1010, 10)  # 100 keys, 10 ... 1000
+    if not ascending:
+        keys = np.random.default_rng(1).permutation(keys)
+    _check_matching(keys, [10, 1000])                    # both ends, small part
+    _check_matching(keys, [1, 5, 10, 1000, 1001, 2000])  # beyond either end too
+    _check_matching(keys, [1001])                        # only beyond the end: none
+    _check_matching(keys, [1])                           # only below the start: none
+    _check_matching(keys, np.arange(0, 1001, 5))         # a large part whose last key is the last
+    _check_matching(keys, np.arange(0, 1000, 5))         # a large part ending below it
+    _check_matching([70], [70])                          # one pair, found
+    _check_matching([70], [71])                          # one pair, not found
+    _check_matching([70], [69])
