@@ -10,7 +10,7 @@ as parrbsm calibrates it for a contact that cannot pull, contact/parameters.damp
    1 / (1 + h E / (2 m)) g, where the lagged dashpot keeps g exactly while it is stable.
 2. Restitution against dt. One block strikes a fixed wall at 1 m/s; the rebound speed with the
    lagged dashpot (parrbsm's) and with the exact centred one (on (v^{n-1/2} + v^{n+1/2}) / 2, the
-   most an implicit dashpot could give), against the restitution asked for.
+   exact implicit dashpot a coupled solve would give), against the restitution asked for.
 
     python scripts/dashpot_split.py [--restitution 0.2] [--steps 2000]
 """
