@@ -33,8 +33,7 @@ def _matching(keys, part):
     from types import SimpleNamespace
 
     from parrbsm.physics.contact.stage import ContactStage
-    return ContactStage._matching(SimpleNamespace(keys=np.asarray(keys, np.int64), _key_order=None),
-                                  np.asarray(part, np.int64))
+    return ContactStage._matching(SimpleNamespace(keys=np.asarray(keys, np.int64)), np.asarray(part, np.int64))
 
 
 def _check_matching(keys, part):

@@ -451,7 +451,6 @@ class ContactStage(Stage):
         plan = dom.pairs
         self.pa, self.pb = plan.a.astype(np.int64), plan.b.astype(np.int64)
         self.keys = g[self.pa] * self.nglobal + g[self.pb]
-        self._key_order = None  # keys' argsort (empty: ascending), made when a small part arrives (unpack)
         self.nslot = np.diff(self.voff)[self.pa] + np.diff(self.voff)[self.pb]
         self.pslot = np.concatenate([[0], np.cumsum(self.nslot)]).astype(np.int64)
         n = int(self.pslot[-1])
@@ -562,13 +561,11 @@ class ContactStage(Stage):
         A part much smaller than this stage's pairs (the pairs that arrived with migrated blocks)
         is searched for in them, not they in it: each pass costs the searched array's size."""
         if 8 * keys.size < self.keys.size:
-            if self._key_order is None:  # the broad phase gives them in key order; the order kept if not
-                ascending = bool((self.keys[1:] > self.keys[:-1]).all())
-                self._key_order = np.arange(0) if ascending else np.argsort(self.keys, kind="stable")
-            pos = np.searchsorted(self.keys, keys, sorter=self._key_order if self._key_order.size else None)
-            pos = np.minimum(pos, self.keys.size - 1)
-            if self._key_order.size:
-                pos = self._key_order[pos]
+            # the plan holds pairs in key order; checking that costs a twentieth of the other pass
+            order = None if (self.keys[1:] > self.keys[:-1]).all() else np.argsort(self.keys, kind="stable")
+            pos = np.minimum(np.searchsorted(self.keys, keys, sorter=order), self.keys.size - 1)
+            if order is not None:
+                pos = order[pos]
             src = np.flatnonzero(self.keys[pos] == keys)
             return pos[src], src
         pos = np.minimum(np.searchsorted(keys, self.keys), keys.size - 1)
