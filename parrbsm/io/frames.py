@@ -5,6 +5,8 @@ parts join in global order (the master file's virtual datasets), so the output i
 any rank count. The message plan is built once per decomposition.
 """
 
+import copy
+
 import numpy as np
 from mpi4py import MPI
 
@@ -75,6 +77,16 @@ class FramePlan:
         self.comm, self.dom, self.model = comm, dom, model
         self.blocks = _Exchange(comm, dom.gid[:dom.n_own], model.n_global)
         self.bonds = _Exchange(comm, dom.bond_gid, model.nbonds_global, bond_ranges(model, comm.size))
+
+    def bound_to(self, dom):
+        """This plan for a new domain with the same own blocks and bonds on every rank (a rebuild
+        where no block changed rank): its messages are the same, so they are not planned again."""
+        if not (np.array_equal(dom.gid[:dom.n_own], self.dom.gid[:self.dom.n_own])
+                and np.array_equal(dom.bond_gid, self.dom.bond_gid)):
+            raise RuntimeError(f"rank {self.comm.rank}: a frame plan kept for a domain whose own blocks changed")
+        plan = copy.copy(self)
+        plan.dom = dom
+        return plan
 
     def kinematics(self, arr):
         """(3, n_own) -> (3, range) of this rank's output range of blocks."""

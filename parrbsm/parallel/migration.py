@@ -134,6 +134,14 @@ def _merge(states, parts, own_ids, bond_ids, keep, kept_pairs=None):
     return ids[border], bids[korder], merged
 
 
+def unmoved(dom, states):
+    """migrate()'s answer where no block leaves or arrives: the own blocks and bonds and the
+    states as they are (no message; a rebuild that knows nothing moved anywhere skips migrate)."""
+    return dom.gid[:dom.n_own], dom.bond_gid, {name: State(blocks=s.blocks, bonds=s.bonds, pairs=s.pairs,
+                                                           values={f: a for f, (a, _) in s.values.items()})
+                                               for name, s in states.items()}, 0
+
+
 def migrate(comm, model, dom, states, dest, merge_pairs=True):
     """Move the own blocks whose new rank dest (n_own,) is another one there, with their state.
     states: this rank's packed states ({name: State}, stage_states). Collective (an Alltoall).
@@ -157,10 +165,8 @@ def migrate(comm, model, dom, states, dest, merge_pairs=True):
     send_counts[rank] = 0
     recv_counts = np.zeros(size, np.int64)
     comm.Alltoall(send_counts, recv_counts)
-    if not send_counts.any() and not recv_counts.any():  # nothing leaves or arrives: the states as they are
-        return own, dom.bond_gid, {name: State(blocks=s.blocks, bonds=s.bonds, pairs=s.pairs,
-                                               values={f: a for f, (a, _) in s.values.items()})
-                                   for name, s in states.items()}, 0
+    if not send_counts.any() and not recv_counts.any():
+        return unmoved(dom, states)
     b, k, p = select(rank)
     if not merge_pairs:  # the kept pairs go whole: select none of them here
         p = {name: np.zeros(0, np.int64) for name in names}

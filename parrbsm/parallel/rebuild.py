@@ -30,7 +30,7 @@ from ..physics.contact.broadphase import bond_graph, contact_pairs, corner_pairs
 from ..physics.stage import State
 from ..physics.timestep import contact_bounds, polygons_of
 from .domain import Domain, bonds_of_blocks
-from .migration import migrate
+from .migration import migrate, unmoved
 from .partition import bisection_regions, box_distance, point_box_distance, region_of
 from .state import DOMAIN, RECEIVED, allgather_flat, restore, stage_states
 
@@ -73,6 +73,7 @@ class ContactRebuild:
         self.count = 0
         self.rebalances = 0
         self.migrations = 0   # blocks that changed rank
+        self.moved = 0        # of which at the last rebuild (on every rank: 0 means no own set changed)
         self.time = 0.0       # wall time spent rebuilding
         self.time_broad = 0.0  # of which in the broad phase
         self.received = 0.0    # bytes this rank received in the rebuilds' messages
@@ -157,29 +158,41 @@ class ContactRebuild:
         for s in nbrs:
             sel = np.flatnonzero(point_box_distance(cen, self.regions[s]) <= rad + reach)
             out[int(s)] = np.ascontiguousarray(np.concatenate([own[sel][None].astype(float), q[:, sel], v[:, sel]]).T)
-        counts = {int(s): np.zeros(1, np.int64) for s in nbrs}
-        reqs = [comm.Irecv(counts[int(s)], source=int(s), tag=NEAR_TAG) for s in nbrs]
-        sizes = {s: np.array([len(buf)], np.int64) for s, buf in out.items()}
-        reqs += [comm.Isend(sizes[s], dest=s, tag=NEAR_TAG) for s in out]
-        MPI.Request.Waitall(reqs)
-        got = {s: np.empty((int(c[0]), 1 + 2 * ndof)) for s, c in counts.items()}
-        reqs = [comm.Irecv(buf, source=s, tag=NEAR_TAG + 1) for s, buf in got.items()]
-        reqs += [comm.Isend(buf, dest=s, tag=NEAR_TAG + 1) for s, buf in out.items()]
+        # one round: each message's length is read from its envelope (a probe), not sent first
+        reqs = [comm.Isend(buf, dest=s, tag=NEAR_TAG) for s, buf in out.items()]
+        got = {}
+        status = MPI.Status()
+        for s in nbrs:
+            comm.Probe(source=int(s), tag=NEAR_TAG, status=status)
+            buf = np.empty((status.Get_count(MPI.DOUBLE) // (1 + 2 * ndof), 1 + 2 * ndof))
+            comm.Recv(buf, source=int(s), tag=NEAR_TAG)
+            got[int(s)] = buf
         MPI.Request.Waitall(reqs)
         self.received += sum(b.nbytes + 8 for b in got.values())
-        rows = np.concatenate([np.concatenate([own[None].astype(float), q, v]).T] + list(got.values()))
-        owners = np.concatenate([np.full(own.size, rank, np.int64)]
-                                + [np.full(len(b), s, np.int64) for s, b in got.items()])
-        ids = rows[:, 0].astype(np.int64)
-        order = np.argsort(ids, kind="stable")
-        rows = rows[order]
-        return ids[order], owners[order], np.ascontiguousarray(rows[:, 1:1 + ndof].T), \
-            np.ascontiguousarray(rows[:, 1 + ndof:].T)
+        # merge the few arrived rows into the own ones (both sorted, disjoint): one pass over them
+        g = np.concatenate(list(got.values()))
+        gids = g[:, 0].astype(np.int64)
+        order = np.argsort(gids, kind="stable")
+        g, gids = g[order], gids[order]
+        gown = np.concatenate([np.full(len(b), s, np.int64) for s, b in got.items()])[order]
+        at_own = np.arange(own.size) + np.searchsorted(gids, own)
+        at_got = np.searchsorted(own, gids) + np.arange(gids.size)
+        n = own.size + gids.size
+        ids = np.empty(n, np.int64)
+        ids[at_own], ids[at_got] = own, gids
+        owners = np.full(n, rank, np.int64)
+        owners[at_got] = gown
+        qn, vn = np.empty((ndof, n)), np.empty((ndof, n))
+        qn[:, at_own], qn[:, at_got] = q, g[:, 1:1 + ndof].T
+        vn[:, at_own], vn[:, at_got] = v, g[:, 1 + ndof:].T
+        return ids, owners, qn, vn
 
     def retire(self, dom, stages):
         """Collective: the bonds that stopped holding since the last rebuild, known to all ranks
         (their ids only). Returns the bonds retired before it (domain(): detached)."""
         before = ~self.holds
+        if not self.model.nbonds_global:  # loose blocks: nothing to retire, and no message
+            return before
         gone = [dom.bond_gid[~st.holding() & self.holds[dom.bond_gid]] for st in stages if hasattr(st, "holding")]
         gone = np.concatenate(gone) if gone else np.zeros(0, np.int64)
         if self.comm.size > 1:
@@ -204,6 +217,7 @@ class ContactRebuild:
         again when the ranks' loads drift apart), and the count of blocks that change rank."""
         comm, size = self.comm, self.comm.size
         if size == 1:
+            self.moved = 0
             return np.zeros(own.size, np.int64)
         dest = region_of(cen, self.regions)
         tally = np.zeros(size + 2, np.int64)
@@ -220,7 +234,8 @@ class ContactRebuild:
             self.regions = bisection_regions(comm, cen, self.weight[own], size)
             dest = region_of(cen, self.regions)
             total[size] = comm.allreduce(int((dest != comm.rank).sum()), op=MPI.SUM)
-        self.migrations += int(total[size])
+        self.moved = int(total[size])
+        self.migrations += self.moved
         return dest
 
     def domain(self, own, q, v, pairs_from=None, detached=None):
@@ -290,13 +305,17 @@ class ContactRebuild:
 
     def rebuild(self, dom, stages, build):
         """Retire, migrate, find the pairs, build the new domain and stages (build(dom) gives the
-        stage list) and restore their state; returns (dom, stages)."""
+        stage list; self.moved already says whether any own set changed) and restore their state;
+        returns (dom, stages). Where no block changes rank on any rank (the destinations' sum
+        says so), migration sends nothing and is skipped."""
         t0 = time.perf_counter()
         received0 = RECEIVED[0]
         detached = self.retire(dom, stages)
         own = dom.gid[:dom.n_own]
         dest = self.destinations(own, np.ascontiguousarray(dom.q[:2, :dom.n_own].T))
-        ids, _, states, nbytes = migrate(self.comm, self.model, dom, stage_states(dom, stages), dest, merge_pairs=False)
+        states = stage_states(dom, stages)
+        ids, _, states, nbytes = (migrate(self.comm, self.model, dom, states, dest, merge_pairs=False) if self.moved
+                                  else unmoved(dom, states))
         self.received += nbytes
         kin = states[DOMAIN].blocks
         new = self.domain(ids, kin["q"], kin["v"], detached=detached)

@@ -11,12 +11,13 @@ class OutputStage(Stage):
     name = "output"
 
     def __init__(self, writer, comm, dom, model, check, schedule, energy_every, energies, contacts=None,
-                 fracture=None):
+                 fracture=None, plan=None):
         """schedule: (every, interval), frames every N steps or (N = 0) every T seconds;
         contacts: the stage whose contacts go into frames; fracture: the bond stage whose intact
-        Gauss points do (None where the scene has none)."""
+        Gauss points do (None where the scene has none); plan: the last domain's FramePlan where
+        every rank's own blocks are those of dom (a rebuild that moved none), else a new one."""
         self.writer, self.dom, self.check = writer, dom, check
-        self.plan = FramePlan(comm, dom, model)
+        self.plan = plan.bound_to(dom) if plan is not None else FramePlan(comm, dom, model)
         (self.frame_every, self.frame_interval), self.energy_every = schedule, energy_every
         self.energies = energies
         self.contacts, self.fracture = contacts, fracture

@@ -303,8 +303,9 @@ class Simulation:
                       file=sys.stderr, flush=True)
         return writer
 
-    def _stages(self, dom, good=None):
-        """The stage list on domain dom: the physics, then the checks and the output."""
+    def _stages(self, dom, good=None, plan=None):
+        """The stage list on domain dom: the physics, then the checks and the output (plan: the
+        frame plan to keep, OutputStage)."""
         physics = build_pipeline(self.model, dom, self.comm)
         chk = self.case["checks"]
         check = StabilityCheck(self.comm, dom, chk["energy_tolerance"], chk["growth_factor"],
@@ -317,7 +318,8 @@ class Simulation:
                                       (self.frame_every, self.frame_interval),
                                       self.energy_every, self.case["output"]["energies"],
                                       contacts=next((s for s in physics if hasattr(s, "snapshot")), None),
-                                      fracture=next((s for s in physics if hasattr(s, "intact")), None)))
+                                      fracture=next((s for s in physics if hasattr(s, "intact")), None),
+                                      plan=plan))
         return stages
 
     def _stateful(self):
@@ -441,7 +443,9 @@ class Simulation:
             self.pipeline.close()
 
             def build(d):  # the state now is the last good one of the new checks
-                return self._stages(d, good=(ctx.step, ctx.time, d.q[:, :d.n_own].copy(), d.v[:, :d.n_own].copy()))
+                keep = self._output().plan if self.writer is not None and not self.rebuild.moved else None
+                return self._stages(d, good=(ctx.step, ctx.time, d.q[:, :d.n_own].copy(), d.v[:, :d.n_own].copy()),
+                                    plan=keep)
 
             self.dom, stages = self.rebuild.rebuild(self.dom, self.pipeline.stages, build)
             self.pipeline = Pipeline(stages)
