@@ -76,3 +76,27 @@ def test_history_matching_at_the_ends(ascending):
     _check_matching([70], [70])                          # one pair, found
     _check_matching([70], [71])                          # one pair, not found
     _check_matching([70], [69])
+
+
+def test_relative_edges_are_the_slots_edges_on_their_blocks():
+    """ContactStage.pack's edges (contact/stage.relative_edges) against the definition: slot k of
+    pair p is a's vertex k, its edge on b, for k < n_a, else b's vertex, its edge on a; the edge
+    is stored relative to that block's first vertex, and a slot out of contact (any edge < 0:
+    -1, or the separating edge's -2 - e) packs as -1."""
+    from parrbsm.physics.contact.stage import relative_edges
+    from parrbsm.physics.stage import slot_ranges
+
+    rng = np.random.default_rng(7)
+    counts = rng.integers(3, 9, 200)
+    voff = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
+    pa = np.sort(rng.integers(0, 199, 500))
+    pb = pa + rng.integers(1, 200 - pa)
+    nslot = counts[pa] + counts[pb]
+    pslot = np.concatenate([[0], np.cumsum(nslot)]).astype(np.int64)
+    k = slot_ranges(nslot)
+    on = np.where(k < np.repeat(counts[pa], nslot), np.repeat(pb, nslot), np.repeat(pa, nslot))
+    rel = (rng.random(k.size) * counts[on]).astype(np.int64)
+    state = rng.integers(0, 3, k.size)  # in contact, out (-1), out with a separating edge (<= -2)
+    hedge = np.where(state == 0, voff[on] + rel, np.where(state == 1, -1, -2 - rel))
+    got = relative_edges(hedge, pslot, pa, pb, voff)
+    assert np.array_equal(got, np.where(state == 0, rel, -1))

@@ -376,8 +376,11 @@ def copy_histories(same, src_start, nslot, pslot, pa, pb, voff, edge, anchor, fn
                    hedge, hanchor, hforce, hshear, hdn, hds, htan, henergy):
     """The histories of the pairs `same` (this stage's indices) from a packed state whose slots
     start at src_start: slot k of pair p is a's vertex k (its edge on b) for k < n_a, else b's
-    (its edge on a); the packed edge is relative to the edge's block. One pass, no temporaries
-    (the rebuilds' set-up: 0.43 s per rebuild at 10^5 blocks as numpy fancy indexing)."""
+    (its edge on a); the packed edge is relative to the edge's block. A slot out of contact
+    (edge < 0) holds nothing a later step reads (its forces and ledger terms are zero, and its
+    anchor is set afresh when it touches: contact_forces), so only its edge is written, and its
+    other values are read only where this slot was in contact. One pass, no temporaries (the
+    rebuilds' set-up: 0.43 s per rebuild at 10^5 blocks as numpy fancy indexing)."""
     for i in range(same.size):
         p = same[i]
         a, b = pa[p], pb[p]
@@ -385,7 +388,13 @@ def copy_histories(same, src_start, nslot, pslot, pa, pb, voff, edge, anchor, fn
         for k in range(nslot[p]):
             src, dst = src_start[i] + k, pslot[p] + k
             rel = edge[src]
-            hedge[dst] = voff[b if k < na else a] + rel if rel >= 0 else -1
+            if rel < 0:
+                if hedge[dst] >= 0:
+                    hanchor[dst] = hforce[dst] = hshear[dst] = 0.0
+                    hdn[dst] = hds[dst] = htan[dst] = henergy[dst] = 0.0
+                hedge[dst] = -1
+                continue
+            hedge[dst] = voff[b if k < na else a] + rel
             hanchor[dst] = anchor[src]
             hforce[dst] = fn[src]
             hshear[dst] = fs[src]
@@ -393,6 +402,42 @@ def copy_histories(same, src_start, nslot, pslot, pa, pb, voff, edge, anchor, fn
             hds[dst] = ds[src]
             htan[dst] = ft[src]
             henergy[dst] = energy[src]
+
+
+@njit(cache=True)
+def common_keys(a, b):
+    """(i, j) with a[i] == b[j] for the keys both strictly increasing arrays hold, ascending: one
+    merge pass (searching one in the other costs log n cache misses a key)."""
+    i = np.empty(min(a.size, b.size), np.int64)
+    j = np.empty(min(a.size, b.size), np.int64)
+    n = 0
+    x = y = 0
+    while x < a.size and y < b.size:
+        if a[x] < b[y]:
+            x += 1
+        elif a[x] > b[y]:
+            y += 1
+        else:
+            i[n], j[n] = x, y
+            n += 1
+            x += 1
+            y += 1
+    return i[:n], j[:n]
+
+
+@njit(cache=True)
+def relative_edges(hedge, pslot, pa, pb, voff):
+    """Each slot's contact edge relative to the edge's block, -1 out of contact (pack()): slot k of
+    pair p is a's vertex k, its edge on b, for k < n_a, else b's, its edge on a. One pass: at 10^5
+    blocks the slots are some 3 million, and numpy's temporaries took 60 ms a rebuild."""
+    out = np.empty(hedge.size, np.int64)
+    for p in range(pa.size):
+        a, b = pa[p], pb[p]
+        na = voff[a + 1] - voff[a]
+        for s in range(pslot[p], pslot[p + 1]):
+            e = hedge[s]
+            out[s] = e - voff[b if s - pslot[p] < na else a] if e >= 0 else -1
+    return out
 
 
 OVERLAP_EVERY = 10  # steps between checks of the contacts against the polygons (each costs ~1.5 steps)
@@ -529,11 +574,7 @@ class ContactStage(Stage):
 
     def pack(self):
         """Histories per vertex slot with edges relative to the edge's block (domain-independent)."""
-        na = np.diff(self.voff)[self.pa]
-        k = slot_ranges(self.nslot)
-        edge_block = np.where(k < np.repeat(na, self.nslot), np.repeat(self.pb, self.nslot),
-                              np.repeat(self.pa, self.nslot))
-        rel = np.where(self.hedge >= 0, self.hedge - self.voff[edge_block], -1)
+        rel = relative_edges(self.hedge, self.pslot, self.pa, self.pb, self.voff)
         pairs = PairState(self.keys, self.nslot, {"edge": rel, "anchor": self.hanchor, "normal_force": self.hforce,
                                                   "shear_force": self.hshear, "depth": self.hdn,
                                                   "shear_gap": self.hds, "tangential_force": self.htan,
@@ -559,15 +600,20 @@ class ContactStage(Stage):
     def _matching(self, keys):
         """(this stage's pair indices, indices into keys) of the pairs both hold; keys sorted.
         A part much smaller than this stage's pairs (the pairs that arrived with migrated blocks)
-        is searched for in them, not they in it: each pass costs the searched array's size."""
+        is searched for in them, not they in it: each pass costs the searched array's size. A
+        larger one is merged with them (common_keys) where they are in order, as a plan keeps
+        them, else they are searched for in it."""
+        # the plan holds pairs in key order; checking that costs a twentieth of a search
+        ascending = bool((self.keys[1:] > self.keys[:-1]).all())
         if 8 * keys.size < self.keys.size:
-            # the plan holds pairs in key order; checking that costs a twentieth of the other pass
-            order = None if (self.keys[1:] > self.keys[:-1]).all() else np.argsort(self.keys, kind="stable")
+            order = None if ascending else np.argsort(self.keys, kind="stable")
             pos = np.minimum(np.searchsorted(self.keys, keys, sorter=order), self.keys.size - 1)
             if order is not None:
                 pos = order[pos]
             src = np.flatnonzero(self.keys[pos] == keys)
             return pos[src], src
+        if ascending:
+            return common_keys(self.keys, keys)
         pos = np.minimum(np.searchsorted(keys, self.keys), keys.size - 1)
         same = np.flatnonzero(keys[pos] == self.keys)
         return same, pos[same]
