@@ -10,14 +10,16 @@ everything a user's run does: the rebuilds (broad phase, migration of blocks bet
 new domain and stages), the contacts, the output (10 frames), the checks.
 
 Prints per size and rank count: steps, wall time per step, rebuilds and migrations, the share of
-the loop in the rebuilds' broad phase and in their exchange and set-up (the gather of the global
-state, the new decomposition, migration), in the contacts and in the output, the bytes a rank
-received per rebuild, and the parallel efficiency t_1 / (P t_P). Each run is its own
+the loop in the rebuilds' broad phase and in their exchange and set-up (retirement, destinations,
+migration, the neighbourhood, the new domain and stages), both together to a hundredth of a point,
+in the contacts and in the output, the bytes a rank received per rebuild, and the parallel
+efficiency t_1 / (P t_P). Each run is its own
 `mpirun -n P` job; set-up and compilation are outside the timed loop.
 
     python scripts/bench_flow.py                      # 1e4 and 1e5 blocks on 1 and 2 ranks
     python scripts/bench_flow.py --sizes 10000 --ranks 1 2 4
     python scripts/bench_flow.py --rebuild-bytes --sizes 1e4 1e5 1e6 --ranks 2
+    python scripts/bench_flow.py --rebuild-time --sizes 1e5 --ranks 1 2   # a rebuild against a step
 """
 
 import argparse
@@ -124,18 +126,72 @@ def bytes_worker(n, every=20, rebuilds=4):
                           "received": [float(got.max()), float(got.mean())]}))
 
 
+def rebuild_worker(n, out, every=5, rebuilds=16):
+    """Per rank: the wall time of `rebuilds` rebuilds forced every `every` steps in the column's
+    first steps (the whole rebuild: retirement, destinations, migration, neighbourhood, broad
+    phase, new domain, stages and their state; the output's frame plan with it) and of the steps
+    between them. A rebuild's work does not depend on why it happens, so this compares the
+    rebuilds' pieces across rank counts in seconds, where the slump itself takes half an hour."""
+    import time
+
+    import numpy as np
+    from parrbsm.model.case import parse_case
+    from parrbsm.run.simulation import RunOptions, Simulation, world
+
+    comm = world()
+    sim = Simulation(parse_case(slump_case(n, steps=every * (rebuilds + 1) + 1)), comm,
+                     RunOptions(out=Path(out) / "slump.h5", overwrite=True))
+    sim.ctx.rebuild_requested = True
+    sim.step(0)  # compiles the rebuild's kernels
+    reb, broad, count = sim.rebuild.time, sim.rebuild.time_broad, sim.rebuild.count
+    t0 = time.perf_counter()
+    for k in range(1, every * rebuilds + 1):
+        if k % every == 0:
+            sim.ctx.rebuild_requested = True
+        sim.step(k)
+    wall = time.perf_counter() - t0
+    got = np.array(comm.allgather([sim.rebuild.time - reb, sim.rebuild.time_broad - broad, wall]))
+    done = sim.rebuild.count - count
+    sim.pipeline.close()
+    sim.lock.release()
+    if comm.rank == 0:
+        print(json.dumps({"blocks": int(sim.model.n_global), "ranks": comm.size, "rebuilds": done,
+                          "steps": every * rebuilds, "rebuild": got[:, 0].tolist(), "broad": got[:, 1].tolist(),
+                          "wall": float(got[0, 2])}))
+
+
 def main():
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--sizes", type=float, nargs="+", default=[1e4, 1e5])
     p.add_argument("--ranks", type=int, nargs="+", default=[1, 2])
     p.add_argument("--rebuild-bytes", action="store_true",
                    help="only the bytes a rank receives per rebuild (a few forced rebuilds; any size, e.g. 1e6)")
+    p.add_argument("--rebuild-time", action="store_true",
+                   help="only the time of a rebuild and of a step (16 rebuilds forced every 5 steps at rest)")
     p.add_argument("--worker", type=int, help=argparse.SUPPRESS)
     p.add_argument("--mode", default="flow", help=argparse.SUPPRESS)
     p.add_argument("--out", help=argparse.SUPPRESS)
     a = p.parse_args()
     if a.worker:
+        if a.mode == "rebuild":
+            return rebuild_worker(a.worker, a.out)
         return bytes_worker(a.worker) if a.mode == "bytes" else worker(a.worker, a.out)
+    if a.rebuild_time:
+        print(f"{'blocks':>8} {'ranks':>5} {'ms/rebuild':>10} {'of which broad':>14} {'ms/step':>8} "
+              f"{'rebuild/step':>12} {'rebuild speed-up':>16} {'step speed-up':>13}")
+        for size in a.sizes:
+            base = None
+            for r in a.ranks:
+                with tempfile.TemporaryDirectory() as tmp:
+                    row = run_worker(__file__, r, int(size), "--mode", "rebuild", "--out", tmp)
+                slow = max(range(r), key=lambda i: row["rebuild"][i])  # the slowest rank's rebuilds
+                reb = 1e3 * row["rebuild"][slow] / row["rebuilds"]
+                step = 1e3 * (row["wall"] - row["rebuild"][slow]) / row["steps"]
+                base = (reb, step) if r == 1 else base
+                up = (f"{base[0] / reb:>16.2f} {base[1] / step:>13.2f}" if base and r > 1 else f"{'':>16} {'':>13}")
+                print(f"{row['blocks']:>8} {r:>5} {reb:>10.1f} {1e3 * row['broad'][slow] / row['rebuilds']:>14.1f} "
+                      f"{step:>8.2f} {reb / step:>12.2f} {up}", flush=True)
+        return None
     if a.rebuild_bytes:
         print(f"{'blocks':>8} {'ranks':>5} {'rebuilds':>8} {'received per rebuild, max / mean over ranks':>45}")
         for size in a.sizes:
@@ -145,7 +201,7 @@ def main():
                 print(f"{row['blocks']:>8} {r:>5} {row['rebuilds']:>8} {per[0]:>32.1f} / {per[1]:.1f} kB", flush=True)
         return None
     print(f"{'blocks':>7} {'ranks':>5} {'steps':>6} {'ms/step':>8} {'rebuilds':>8} {'migrated':>8} "
-          f"{'broad':>6} {'exchange':>8} {'contacts':>8} {'output':>6} {'kB/rebuild':>10} {'travel':>13} "
+          f"{'broad':>6} {'exchange':>8} {'rebuilds':>8} {'contacts':>8} {'output':>6} {'kB/rebuild':>10} {'travel':>13} "
           f"{'efficiency':>10}")
     rows = []
     for size in a.sizes:
@@ -161,7 +217,9 @@ def main():
             travel = f"{100 * row['travel_median']:.1f}/{100 * row['travel_max']:.1f} cm"
             print(f"{row['blocks']:>7} {r:>5} {row['steps']:>6} {1e3 * per:>8.2f} {row['rebuilds']:>8} "
                   f"{row['migrations']:>8} {share('rebuild: broad phase'):>6.1%} "
-                  f"{share('rebuild: exchange and set-up'):>8.1%} {share('contacts'):>8.1%} {share('output'):>6.1%} "
+                  f"{share('rebuild: exchange and set-up'):>8.1%} "
+                  f"{share('rebuild: broad phase') + share('rebuild: exchange and set-up'):>8.2%} "
+                  f"{share('contacts'):>8.1%} {share('output'):>6.1%} "
                   f"{row['received'] / max(row['rebuilds'], 1) / 1e3:>10.1f} {travel:>13} {eff:>10}", flush=True)
             rows.append(row)
     return rows
