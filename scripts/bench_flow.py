@@ -129,9 +129,10 @@ def bytes_worker(n, every=20, rebuilds=4):
 def rebuild_worker(n, out, every=5, rebuilds=16):
     """Per rank: the wall time of `rebuilds` rebuilds forced every `every` steps in the column's
     first steps (the whole rebuild: retirement, destinations, migration, neighbourhood, broad
-    phase, new domain, stages and their state; the output's frame plan with it) and of the steps
-    between them. A rebuild's work does not depend on why it happens, so this compares the
-    rebuilds' pieces across rank counts in seconds, where the slump itself takes half an hour."""
+    phase, new domain, stages and their state) and of the steps between them. At rest no block
+    changes rank, so migration's messages and a new frame plan are not in it: a rebuild without
+    migration, as most of the slump's are. It compares that across rank counts in a minute,
+    where the slump itself takes half an hour."""
     import time
 
     import numpy as np
@@ -201,7 +202,7 @@ def main():
                 print(f"{row['blocks']:>8} {r:>5} {row['rebuilds']:>8} {per[0]:>32.1f} / {per[1]:.1f} kB", flush=True)
         return None
     print(f"{'blocks':>7} {'ranks':>5} {'steps':>6} {'ms/step':>8} {'rebuilds':>8} {'migrated':>8} "
-          f"{'broad':>6} {'exchange':>8} {'rebuilds':>8} {'contacts':>8} {'output':>6} {'kB/rebuild':>10} {'travel':>13} "
+          f"{'broad':>6} {'exchange':>8} {'in all':>8} {'contacts':>8} {'output':>6} {'kB/rebuild':>10} {'travel':>13} "
           f"{'efficiency':>10}")
     rows = []
     for size in a.sizes:

@@ -168,7 +168,7 @@ class ContactRebuild:
             comm.Recv(buf, source=int(s), tag=NEAR_TAG)
             got[int(s)] = buf
         MPI.Request.Waitall(reqs)
-        self.received += sum(b.nbytes + 8 for b in got.values())
+        self.received += sum(b.nbytes for b in got.values())
         # merge the few arrived rows into the own ones (both sorted, disjoint): one pass over them
         g = np.concatenate(list(got.values()))
         gids = g[:, 0].astype(np.int64)
