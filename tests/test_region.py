@@ -1,5 +1,5 @@
 """Scenes built by region (model/region.py): on more than one rank, each rank builds only its id
-range of a bonded generated scene and the bond partners around it. Its rows equal the whole
+range of a bonded generated scene (rigid blocks or linear elements) and the bond partners around it. Its rows equal the whole
 model's bit for bit (tests/data/region_worker.py), and a run gives the 1-rank run's frames,
 static data and block stresses bit for bit, on any rank count and across a restart on another
 rank count. The energies and support reactions are sums over the ranks and differ at round-off,
@@ -35,6 +35,11 @@ def test_a_regions_rows_are_the_whole_models_bit_for_bit(ranks):
             # its region and a ghost layer, not the scene: the ghosts are at most 6.2% of its own
             # blocks (measured: the middle of 3 strips of the 20,000-cell tessellation; the grid 4%)
             assert res["known"] - res["own"] <= 0.08 * res["own"], (scene, k, res)
+    # the skewed sites fall back (model/bonds.linear_sites): in 4 rounds on the tessellation,
+    # and on the ghosts of some rank, whose sites only their owners decide (model/region.py)
+    skewed = out["scenes"]["voronoi_linear_skewed"]
+    assert skewed[0]["rounds"] >= 3 and skewed[0]["fell_back"] > 1000
+    assert any(res["ghosts_fell_back"] > 0 for res in skewed)
     assert all(all(m) for m in out["median"])
 
 
@@ -62,7 +67,7 @@ def same_output(one, other):
     return built_a, built_b
 
 
-@pytest.mark.parametrize("case", ["region_grid.toml", "region_voronoi.toml"])
+@pytest.mark.parametrize("case", ["region_grid.toml", "region_voronoi.toml", "region_linear.toml"])
 def test_a_scene_built_by_region_gives_the_one_rank_results(tmp_path, case):
     outs = {}
     for n in (1, 2, 3):
@@ -72,15 +77,18 @@ def test_a_scene_built_by_region_gives_the_one_rank_results(tmp_path, case):
     with h5py.File(outs[1]) as f:
         assert "block_stress" in f["frames"] and f["frames/block_stress"].shape[0] >= 2
         assert np.isfinite(f["frames/block_stress"][()]).all()
+        if "linear" in case:
+            assert np.isfinite(f["frames/element_stress"][()]).all() and np.abs(f["frames/strain"][-1]).max() > 0
     for n in (2, 3):
         built_1, built_n = same_output(outs[1], outs[n])
         assert (built_1, built_n) == ("whole on every rank", "by region")
 
 
-def test_a_region_restarts_on_another_rank_count_bit_for_bit(tmp_path):
+@pytest.mark.parametrize("name", ["region_grid.toml", "region_linear.toml"])
+def test_a_region_restarts_on_another_rank_count_bit_for_bit(tmp_path, name):
     """Cut at step 150 on 2 ranks (a checkpoint per rank), restarted on 3, each reading only the
     parts that hold its blocks: the frames of the 1-rank run, uncut."""
-    case = DATA / "region_grid.toml"
+    case = DATA / name
     assert run_mpi(1, case, "--out", tmp_path / "full.h5", "-q", cwd=tmp_path).returncode == 0
     r = run_mpi(2, case, "--out", tmp_path / "cut.h5", "--checkpoint-every", "150", "--steps", "160", "-q",
                 cwd=tmp_path)
@@ -91,7 +99,7 @@ def test_a_region_restarts_on_another_rank_count_bit_for_bit(tmp_path):
     b, built = datasets(tmp_path / "cut.h5")
     assert built == "by region"
     for k in ("frames/step", "frames/position", "frames/rotation", "frames/velocity", "frames/traction",
-              "frames/block_stress"):
+              "frames/block_stress") + (("frames/strain", "frames/element_stress") if "linear" in name else ()):
         assert np.array_equal(a[k], b[k]), k
 
 

@@ -343,9 +343,10 @@ class ResultsWriter:
         """The block stresses of this rank's range, for a scene built by region (no rank can
         compute all of them): from the closed parts, the positions of its own blocks and their
         bond partners and the tractions of every bond of its own blocks, frame by frame in
-        batches; the same sums in the same order as the master's _block_stress, so the same bits.
-        Written to stress-rank-RRRR.h5 in the parts folder, which the master views."""
-        from ..physics.block_stress import block_stress, principal_stresses
+        batches; the same sums in the same order as the master's _block_stress, so the same bits
+        (and for linear elements their strains, and element_stress from them). Written to
+        stress-rank-RRRR.h5 in the parts folder, which the master views."""
+        from ..physics.block_stress import block_stress, element_stress, principal_stresses
         m, size = self.model, self.comm.size
         owner = np.searchsorted(self.bb, m.gid, side="right") - 1
         bowner = np.searchsorted(self.ib, m.bonds.gid, side="right") - 1
@@ -360,11 +361,13 @@ class ResultsWriter:
                                   "run_id": str(self.meta["run_id"])})
                 ds = out.create_dataset("block_stress", (nf, n, 3), dtype="f8")
                 dp = out.create_dataset("principal_stress", (nf, n, 2), dtype="f8")
+                linear = m.element is not None
+                de = out.create_dataset("element_stress", (nf, n, 3), dtype="f8") if linear else None
                 times = files[self.comm.rank]["frames/time"][()]
-                batch = max(1, min(nf, 2 ** 22 // max(1, 24 * len(m.gid))))
+                batch = max(1, min(nf, 2 ** 22 // max(1, (48 if linear else 24) * len(m.gid))))
                 for f0 in range(0, nf, batch):
                     f1 = min(nf, f0 + batch)
-                    q = np.zeros((3, len(m.gid), f1 - f0))
+                    q = np.zeros((6 if linear else 3, len(m.gid), f1 - f0))
                     tr = np.zeros((m.bonds.count, 2, 2, f1 - f0))
                     for s, h in files.items():
                         rows = np.flatnonzero(owner == s)
@@ -372,16 +375,20 @@ class ResultsWriter:
                             idx = m.gid[rows] - self.bb[s]
                             pos, rot = _columns(h["frames/position"], f0, f1, idx), _columns(h["frames/rotation"], f0, f1, idx)
                             q[0, rows], q[1, rows], q[2, rows] = pos[..., 0].T, pos[..., 1].T, rot.T
+                            if linear:
+                                q[3:, rows] = np.moveaxis(_columns(h["frames/strain"], f0, f1, idx), 0, -1).transpose(1, 0, 2)
                         rows = np.flatnonzero(bowner == s)
                         if rows.size:
                             idx = m.bonds.gid[rows] - self.ib[s]
                             tr[rows] = np.moveaxis(_columns(h["frames/traction"], f0, f1, idx), 0, -1)
                     for k in range(f1 - f0):
                         scale = np.array([m.functions[j](float(times[f0 + k])) for j in m.loads.function], dtype=float)
-                        st = block_stress(m, np.ascontiguousarray(q[:, :, k]), np.ascontiguousarray(tr[..., k]),
-                                          None, scale)[self.rlo:self.rhi]
+                        qk = np.ascontiguousarray(q[:, :, k])
+                        st = block_stress(m, qk, np.ascontiguousarray(tr[..., k]), None, scale)[self.rlo:self.rhi]
                         ds[f0 + k] = st
                         dp[f0 + k] = principal_stresses(st)
+                        if linear:
+                            de[f0 + k] = element_stress(m, qk)[self.rlo:self.rhi]
             os.replace(tmp, target)
         except OSError as exc:
             tmp.unlink(missing_ok=True)
@@ -438,7 +445,9 @@ class ResultsWriter:
                         e[k] = own[group][k][()]
             self._merge_contacts(h5, nf, part_name)
             if _writes_stresses(st, m, nf) and m.gid is not None:
-                for name, width in (("block_stress", 3), ("principal_stress", 2)):
+                views = (("block_stress", 3), ("principal_stress", 2)) + ((("element_stress", 3),) if m.element is not None
+                                                                          else ())
+                for name, width in views:
                     layout = h5py.VirtualLayout(shape=(nf, nb, width), dtype=np.float64)
                     for r in range(size):
                         lo, hi = int(self.bb[r]), int(self.bb[r + 1])

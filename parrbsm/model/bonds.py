@@ -83,9 +83,21 @@ def site_heights(normal, p, q, sites, a, b):
 def linear_sites(vertices, offsets, centroid, part, generators, a, b, p, q, kappa):
     """The points the interfaces' heights are measured from: the Voronoi generators of a
     tessellation, the circumcentres of triangles (whose offsets are normal to the shared edges
-    too), the centroids of other polygons. A pair whose sites would give it no positive height
-    (h_a / kappa_a + h_b / kappa_b <= 1e-3 L / kappa, a badly obtuse pair of triangles) takes its
-    two blocks' centroids instead, and so on until none is left."""
+    too), the centroids of other polygons (first_sites). A pair whose sites would give it no
+    positive height (sites_fall_back) takes its two blocks' centroids instead, all such pairs at
+    once, and so on until none is left."""
+    site = first_sites(vertices, offsets, centroid, part, generators)
+    while True:
+        bad = sites_fall_back(site, centroid, a, b, p, q, kappa)
+        if not bad.any():
+            return site
+        site[a[bad]] = centroid[a[bad]]
+        site[b[bad]] = centroid[b[bad]]
+
+
+def first_sites(vertices, offsets, centroid, part, generators):
+    """Each block's site before any pair falls back: its Voronoi generator (blocks of the
+    generated part of a tessellation), its circumcentre (triangles), else its centroid."""
     site = centroid.copy()
     if generators is not None:
         site[part == 0] = generators
@@ -100,17 +112,19 @@ def linear_sites(vertices, offsets, centroid, part, generators, a, b, p, q, kapp
             ux = (c_[:, 1] * bb - b_[:, 1] * cc) / d
             uy = (b_[:, 0] * cc - c_[:, 0] * bb) / d
             site[tri] = A + np.stack([ux, uy], axis=1)
+    return site
+
+
+def sites_fall_back(site, centroid, a, b, p, q, kappa):
+    """Pairs a-b (shared edge p-q) whose sites give no positive height, h_a / kappa_a +
+    h_b / kappa_b <= 1e-3 L / min(kappa_a, kappa_b) (a badly obtuse pair of triangles), and whose
+    sites are not both their centroids already."""
     e = q - p
     length = np.hypot(e[:, 0], e[:, 1])
     n = np.stack([e[:, 1], -e[:, 0]], axis=1) / length[:, None]
-    while True:
-        ha, hb = site_heights(n, p, q, site, a, b)
-        bad = ha / kappa[a] + hb / kappa[b] <= 1e-3 * length / np.minimum(kappa[a], kappa[b])
-        bad &= (site[a] != centroid[a]).any(axis=1) | (site[b] != centroid[b]).any(axis=1)
-        if not bad.any():
-            return site
-        site[a[bad]] = centroid[a[bad]]
-        site[b[bad]] = centroid[b[bad]]
+    ha, hb = site_heights(n, p, q, site, a, b)
+    bad = ha / kappa[a] + hb / kappa[b] <= 1e-3 * length / np.minimum(kappa[a], kappa[b])
+    return bad & ((site[a] != centroid[a]).any(axis=1) | (site[b] != centroid[b]).any(axis=1))
 
 
 def build_linear_bonds(a, b, p, q, centroid, sites, kappa, thickness, source=""):

@@ -166,14 +166,16 @@ class LinearElement:
     contact_inv_inertia: np.ndarray  # (nb,) the contacts' bound of a point force's reach (element.contact_inertia)
 
 
-def linear_element(case, vertices, offsets, centroid, E, nu, rho, area, part, sites, bonds):
+def linear_element(case, vertices, offsets, centroid, E, nu, rho, area, part, sites, bonds, site=None):
     """Mass, compensated elasticity and sites (model/bonds.linear_sites) of linear elements;
-    bonds: the (a, b, p, q) of the bonded edges."""
+    bonds: the (a, b, p, q) of the bonded edges; site: the sites where they are known already
+    (a region's: model/region.py)."""
     t = case["model"]["thickness"]
     form = case["model"]["formulation"]
     nb = len(area)
-    kappa = case["model"]["penalty"] * largest_modulus(E, nu, form)
-    site = linear_sites(vertices, offsets, centroid, part, sites, *bonds, kappa)
+    kappa = interface_modulus(case, E, nu)
+    if site is None:
+        site = linear_sites(vertices, offsets, centroid, part, sites, *bonds, kappa)
     owner = np.repeat(np.arange(nb), np.diff(offsets))
     moments = second_moments(vertices - centroid[owner], offsets)
     m4 = rotation_strain_mass(moments, rho * t)
@@ -182,6 +184,11 @@ def linear_element(case, vertices, offsets, centroid, E, nu, rho, area, part, si
     return LinearElement(sites=site, kappa=kappa, stiffness=(area * t)[:, None, None] * D, m4=m4,
                          minv4=minv4, minv_ee=np.linalg.inv(m4[:, 1:, 1:]),
                          contact_inv_inertia=contact_inertia(minv4))
+
+
+def interface_modulus(case, E, nu):
+    """kappa = p max eig(D) per block, the interface penalty modulus of linear elements."""
+    return case["model"]["penalty"] * largest_modulus(E, nu, case["model"]["formulation"])
 
 
 def block_geometry(case):

@@ -13,9 +13,11 @@ computes it, so each row equals the global model's row bit for bit, for any rank
     a, sent to the rank of b where b is a ghost there;
   - a selection's emptiness, a point load's block (the lowest id containing the point) and an
     initial velocity's mean centre are decided collectively, so every rank raises the same error
-    or takes the same value.
-Used for bonded scenes of generated blocks without contacts (regional); other scenes are built
-whole on every rank (build_model).
+    or takes the same value;
+  - linear elements' sites (model/bonds.linear_sites) are decided in the same rounds as the
+    whole scene's, each rank for its own blocks, which are ghosts elsewhere (_region_sites).
+Used for bonded scenes of generated blocks without contacts (regional), of rigid blocks or linear
+elements; other scenes are built whole on every rank (build_model).
 """
 
 import numpy as np
@@ -27,8 +29,8 @@ from ..geometry.generators import disc_polygon, grid_blocks, rectangle
 from ..geometry.polygons import check_blocks, polygon_properties
 from ..geometry.voronoi_tiles import tile_layout, voronoi_region
 from ..physics.stage import slot_ranges
-from .bonds import build_bonds
-from .build import Model, _point_in_block, gravity_of, in_box, supports_and_loads
+from .bonds import build_bonds, build_linear_bonds, first_sites, sites_fall_back
+from .build import Model, _point_in_block, gravity_of, in_box, interface_modulus, linear_element, supports_and_loads
 
 
 def _domain_of(g):
@@ -40,14 +42,14 @@ def _domain_of(g):
 
 def regional(case, size):
     """Whether this scene is built by region on `size` ranks: bonded generated blocks (a grid, or
-    a Voronoi tessellation of more than one tile), rigid, without strength, joints, explicit or
-    deleted blocks (no contacts: nothing moves between ranks)."""
+    a Voronoi tessellation of more than one tile), rigid or linear elements, without strength,
+    joints, explicit or deleted blocks (no contacts: nothing moves between ranks)."""
     g = case["geometry"]
     if size < 2 or g["kind"] not in ("grid", "voronoi", "voronoi_disc") or not g["bonded"]:
         return False
     if (g["cells"][0] * g["cells"][1] if g["kind"] == "grid" else g["blocks"]) < 64 * size:
         return False  # a region per rank, each with blocks of its own
-    if case["blocks"] or case["deletes"] or case["joints"] or case["model"]["element"] != "rigid":
+    if case["blocks"] or case["deletes"] or case["joints"]:
         return False
     if any(m["tensile_strength"] is not None or m["cohesion"] is not None for m in case["materials"].values()):
         return False
@@ -89,16 +91,16 @@ def global_median(comm, x):
 
 
 def _region_cells(case, lo, hi):
-    """(vertices, offsets, ids) of blocks lo..hi-1 and enough around them for their neighbours."""
+    """(vertices, offsets, generators or None, ids) of blocks lo..hi-1 and enough around them for
+    their neighbours."""
     g = case["geometry"]
     if g["kind"] == "grid":
         nx, ny = g["cells"]
         r0, r1 = max(0, lo // nx - 1), min(ny, (hi - 1) // nx + 2)
         v, o = grid_blocks(g["origin"], g["size"], g["cells"], rows=(r0, r1))
-        return v, o, np.arange(r0 * nx, r1 * nx, dtype=np.int64)
+        return v, o, None, np.arange(r0 * nx, r1 * nx, dtype=np.int64)
     domain, rect = _domain_of(g)
-    v, o, _, ids = voronoi_region(domain, g["blocks"], lo, hi, g["seed"], g["relax"], rectangle=rect)
-    return v, o, ids
+    return voronoi_region(domain, g["blocks"], lo, hi, g["seed"], g["relax"], rectangle=rect)
 
 
 def _subset(v, o, rows):
@@ -114,6 +116,29 @@ def _all_ok(comm, ok, what):
         raise RuntimeError(f"regional build on rank {bad[0]}: {what}")
 
 
+def _region_sites(comm, v, o, centroid, gen, a, b, p, q, kappa, ids, own, owner):
+    """The linear elements' sites of a region's rows, those of the whole scene (bonds.linear_sites)
+    bit for bit: the same rounds, each finding every pair that falls back with the sites of the
+    round before. A rank holds every pair of its own blocks, so it decides their sites; after each
+    round it sends the ranks that hold them as ghosts (the owners of their partners) the ones
+    that fell back (collective; set-up only)."""
+    site = first_sites(v, o, centroid, np.zeros(len(ids), np.int64), gen)
+    cross_a, cross_b = own[a] & ~own[b], own[b] & ~own[a]
+    blk = np.concatenate([a[cross_a], b[cross_b]])  # own blocks that are ghosts on the partner's rank
+    to = owner[np.concatenate([b[cross_a], a[cross_b]])]
+    while True:
+        bad = sites_fall_back(site, centroid, a, b, p, q, kappa)
+        if not comm.allreduce(int(bad.any())):
+            return site
+        hit = np.zeros(len(ids), bool)
+        hit[a[bad]] = hit[b[bad]] = True
+        site[hit] = centroid[hit]
+        sent = hit[blk] & own[blk]
+        got = comm.alltoall([ids[blk[sent & (to == r)]] for r in range(comm.size)])
+        rows = np.searchsorted(ids, np.concatenate(got)).astype(np.int64)
+        site[rows] = centroid[rows]
+
+
 def build_region_model(case, comm):
     """This rank's region of the model (see the module's docstring)."""
     src, g = case["source"], case["geometry"]
@@ -122,9 +147,9 @@ def build_region_model(case, comm):
     bounds = (np.arange(size + 1, dtype=np.int64) * n) // size
     lo, hi = int(bounds[rank]), int(bounds[rank + 1])
     try:
-        v, o, ids = _region_cells(case, lo, hi)
+        v, o, gen, ids = _region_cells(case, lo, hi)
     except RuntimeError as exc:
-        v = o = ids = None
+        v = o = gen = ids = None
         err = str(exc)
     else:
         err = None
@@ -149,6 +174,7 @@ def build_region_model(case, comm):
     boundary = type(boundary)(new[boundary.block[mine]], boundary.p[mine], boundary.q[mine])
     v, o = _subset(v, o, rows)
     ids = ids[rows]
+    gen = gen[rows] if gen is not None else None
     own = (ids >= lo) & (ids < hi)
     raised_together(comm, lambda: check_blocks(v, o, src, "geometry"))
     area, centroid, polar = polygon_properties(v, o)
@@ -218,8 +244,19 @@ def build_region_model(case, comm):
     if comm.allreduce(int(bad)):
         raise CaseError(src, "materials.rho", f"with [model] thickness = {t:g} m the block masses and inertias "
                         f"rho t A, rho t J fall outside 1e-150 .. 1e150: use physical values")
-    bonds = raised_together(comm, lambda: build_bonds(a, b, p, q, centroid, E, nu, case["model"]["formulation"],
-                                             case["model"]["penalty"], t, src))
+    element = None
+    if case["model"]["element"] == "linear":
+        part = np.zeros(nb, np.int64)
+        site = _region_sites(comm, v, o, centroid, gen, a, b, p, q, interface_modulus(case, E, nu), ids, own,
+                             np.searchsorted(bounds, ids, side="right") - 1)
+        element = raised_together(comm, lambda: linear_element(case, v, o, centroid, E, nu, rho, area, part, gen,
+                                                               (a, b, p, q), site=site))
+        mass[2] = element.m4[:, 0, 0]
+        bonds = raised_together(comm, lambda: build_linear_bonds(a, b, p, q, centroid, element.sites,
+                                                                 element.kappa, t, src))
+    else:
+        bonds = raised_together(comm, lambda: build_bonds(a, b, p, q, centroid, E, nu, case["model"]["formulation"],
+                                                          case["model"]["penalty"], t, src))
     springs = np.concatenate([bonds.kn, bonds.ks, bonds.weight * bonds.kn])
     if comm.allreduce(int(not np.isfinite(springs).all())):
         raise CaseError(src, "model.penalty", f"the bond springs overflow (penalty = {case['model']['penalty']:g}, "
@@ -264,7 +301,7 @@ def build_region_model(case, comm):
                   prescribed_group=pgroup, prescribed_velocity=pvel, support=support,
                   support_names=[e["name"] for e in case["fixed"] + case["prescribed_velocity"]], gravity=gravity,
                   gravity_function=gravity_function, loads=loads, functions=functions, velocity0=v0,
-                  part=np.zeros(nb, np.int64), strength=None, element=None, contacts=None, gid=ids,
+                  part=np.zeros(nb, np.int64), strength=None, element=element, contacts=None, gid=ids,
                   scene={"blocks": n, "bonds": nbonds, "vertices": int(vertex_bounds[-1]), "block_bounds": bounds,
                          "bond_bounds": bond_bounds, "vertex_bounds": vertex_bounds,
                          "loads": comm.allreduce(int(loads.count)),

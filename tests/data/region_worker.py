@@ -1,7 +1,9 @@
-"""MPI worker of tests/test_region.py: under mpirun, every rank builds its region of three
+"""MPI worker of tests/test_region.py: under mpirun, every rank builds its region of five
 bonded scenes (model/region.py: a grid, a twice-relaxed tiled Voronoi tessellation of a
-rectangle, a Voronoi disc) and the whole scene (model/build.py), and checks that each of its rows
-(blocks, bonds, supports, initial velocities, loads) is the whole model's row bit for bit and that
+rectangle, a Voronoi disc, and the grid and the tessellation of linear elements) and the whole
+scene (model/build.py), and checks that each of its rows (blocks, bonds, supports, initial
+velocities, loads, the linear elements' sites, masses and stiffnesses) is the whole model's row
+bit for bit and that
 it holds its region, not the scene; and the exact distributed median against numpy's. Rank 0
 prints one JSON line: per scene, per rank, the fields that differ and the blocks it holds."""
 
@@ -10,6 +12,10 @@ import json
 import numpy as np
 from mpi4py import MPI
 
+from parrbsm.geometry.generators import voronoi_blocks
+from parrbsm.model import bonds, region
+from parrbsm.geometry.polygons import polygon_properties
+from parrbsm.model.bonds import GAUSS, first_sites, sites_fall_back
 from parrbsm.model.build import build_model
 from parrbsm.model.case import parse_case
 from parrbsm.model.region import build_region_model, global_median, regional
@@ -20,6 +26,9 @@ GEOMETRY = {
     "disc": '[geometry]\nkind = "voronoi_disc"\ncenter = [1.0, 0.5]\nradius = 1.0\nblocks = 30000\nseed = 2\n'
             'material = "rock"\n',
 }
+LINEAR = '[model]\nelement = "linear"\n'
+GEOMETRY["grid_linear"] = GEOMETRY["grid"] + LINEAR
+GEOMETRY["voronoi_linear"] = GEOMETRY["voronoi"] + LINEAR
 REST = """
 [materials.rock]
 E = 30.0e9
@@ -52,6 +61,9 @@ steps = 10
 """
 
 
+SKEWED = [False]
+
+
 def rows_of(offsets, ids):
     counts = np.diff(offsets)[ids]
     return np.repeat(offsets[ids], counts) + (np.arange(counts.sum()) - np.repeat(np.cumsum(counts) - counts, counts))
@@ -78,11 +90,57 @@ def compare(case, comm):
     }
     for f in ("normal", "length", "arm_a", "arm_b", "weight", "kn", "ks"):
         pairs["bond_" + f] = (getattr(r.bonds, f), getattr(g.bonds, f)[bg])
+    if g.element is not None:
+        for f in ("sites", "kappa", "stiffness", "m4", "minv4", "minv_ee", "contact_inv_inertia"):
+            pairs["element_" + f] = (getattr(r.element, f), getattr(g.element, f)[ids])
+    else:
+        pairs["element"] = (r.element is None, True)
     # every bond with an own block, and no other
     touch = np.isin(g.bonds.a, ids[own]) | np.isin(g.bonds.b, ids[own])
     pairs["bond_set"] = (np.sort(bg), np.flatnonzero(touch))
     bad = [k for k, (x, y) in pairs.items() if not np.array_equal(np.asarray(x), np.asarray(y))]
-    return {"differ": bad, "known": int(r.nblocks), "own": int(own.sum()), "scene": int(g.nblocks)}
+    res = {"differ": bad, "known": int(r.nblocks), "own": int(own.sum()), "scene": int(g.nblocks)}
+    if SKEWED[0]:
+        res["rounds"], res["fell_back"], res["ghosts_fell_back"] = fallbacks(case, ids, own)
+    return res
+
+
+def skewed_sites(vertices, offsets, centroid, part, generators):
+    """The first sites with about every 5th block's pushed 1.2 of its size along a direction of
+    its own, both picked from its centroid (the same bits in a region as in the whole scene):
+    many pairs fall back to their centroids, in chains over several rounds and across the
+    regions' borders."""
+    site = first_sites(vertices, offsets, centroid, part, generators)
+    key = np.floor(centroid[:, 0] * 1e4).astype(np.int64) * 7 + np.floor(centroid[:, 1] * 1e4).astype(np.int64)
+    pick = key % 5 == 0
+    ang = 2.399963 * (key[pick] % 1000)
+    area, _, _ = polygon_properties(vertices, offsets)
+    site[pick] += 1.2 * np.sqrt(area[pick])[:, None] * np.stack([np.cos(ang), np.sin(ang)], axis=1)
+    return site
+
+
+def fallbacks(case, ids, own):
+    """The whole scene's rounds of falling back (model/bonds.linear_sites), its blocks that fell
+    back, and of those the ghosts of this rank (ids: its rows, own: which are its own)."""
+    g = build_model(case)
+    geo = case["geometry"]
+    gen = None if geo["kind"] == "grid" else voronoi_blocks(geo["origin"], geo["size"], geo["blocks"], geo["seed"],
+                                                           geo["relax"], sites=True)[2]
+    site = skewed_sites(g.vertices, g.offsets, g.centroid, g.part, gen)
+    first = site.copy()
+    bd = g.bonds
+    p = g.centroid[bd.a] + bd.arm_a[:, 0] - (bd.arm_a[:, 1] - bd.arm_a[:, 0]) * (0.5 / (2 * GAUSS) - 0.5)
+    q = g.centroid[bd.a] + bd.arm_a[:, 1] + (bd.arm_a[:, 1] - bd.arm_a[:, 0]) * (0.5 / (2 * GAUSS) - 0.5)
+    rounds = 0
+    while True:  # the rounds, counted (the edge's ends rebuilt from its Gauss points: to round-off)
+        bad = sites_fall_back(site, g.centroid, bd.a, bd.b, p, q, g.element.kappa)
+        if not bad.any():
+            break
+        rounds += 1
+        site[bd.a[bad]] = g.centroid[bd.a[bad]]
+        site[bd.b[bad]] = g.centroid[bd.b[bad]]
+    fell = (g.element.sites != first).any(axis=1)
+    return rounds, int(fell.sum()), int(fell[ids[~own]].sum())
 
 
 def main():
@@ -91,6 +149,14 @@ def main():
     for name, geo in GEOMETRY.items():
         res = compare(parse_case(geo + REST, f"<{name}>"), comm)
         out["scenes"][name] = comm.gather(res, root=0)
+    # pairs that fall back (model/bonds.linear_sites), made common by skewing the first sites
+    bonds.first_sites = region.first_sites = skewed_sites
+    SKEWED[0] = True
+    for name in ("grid_linear", "voronoi_linear"):
+        case = parse_case(GEOMETRY[name] + REST, f"<{name}, skewed sites>")
+        res = compare(case, comm)
+        out["scenes"][name + "_skewed"] = comm.gather(res, root=0)
+    bonds.first_sites = region.first_sites = first_sites
     rng = np.random.default_rng(comm.rank)
     medians = []
     for n, ties in ((1001, False), (5000, False), (7, False), (6000, True)):  # odd and even totals, ties
