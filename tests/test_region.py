@@ -31,7 +31,8 @@ def test_a_regions_rows_are_the_whole_models_bit_for_bit(ranks):
     for scene, per_rank in out["scenes"].items():
         for k, res in enumerate(per_rank):
             assert res["differ"] == [], f"{scene}, rank {k}: {res['differ']}"
-            assert res["own"] in (res["scene"] // ranks, res["scene"] // ranks + 1)
+            if "holes" not in scene:  # with holes: the blocks kept of its range of the generated ids
+                assert res["own"] in (res["scene"] // ranks, res["scene"] // ranks + 1)
             # its region and a ghost layer, not the scene: the ghosts are at most 6.2% of its own
             # blocks (measured: the middle of 3 strips of the 20,000-cell tessellation; the grid 4%)
             assert res["known"] - res["own"] <= 0.08 * res["own"], (scene, k, res)
@@ -41,6 +42,7 @@ def test_a_regions_rows_are_the_whole_models_bit_for_bit(ranks):
     assert skewed[0]["rounds"] >= 3 and skewed[0]["fell_back"] > 1000
     assert any(res["ghosts_fell_back"] > 0 for res in skewed)
     assert all(all(m) for m in out["median"])
+    assert all(out["emptied_range_built_whole"])  # a rank's whole range deleted: built whole on every rank
 
 
 def datasets(path):
@@ -67,7 +69,7 @@ def same_output(one, other):
     return built_a, built_b
 
 
-@pytest.mark.parametrize("case", ["region_grid.toml", "region_voronoi.toml", "region_linear.toml"])
+@pytest.mark.parametrize("case", ["region_grid.toml", "region_voronoi.toml", "region_linear.toml", "region_holes.toml"])
 def test_a_scene_built_by_region_gives_the_one_rank_results(tmp_path, case):
     outs = {}
     for n in (1, 2, 3):
@@ -84,7 +86,7 @@ def test_a_scene_built_by_region_gives_the_one_rank_results(tmp_path, case):
         assert (built_1, built_n) == ("whole on every rank", "by region")
 
 
-@pytest.mark.parametrize("name", ["region_grid.toml", "region_linear.toml"])
+@pytest.mark.parametrize("name", ["region_grid.toml", "region_linear.toml", "region_holes.toml"])
 def test_a_region_restarts_on_another_rank_count_bit_for_bit(tmp_path, name):
     """Cut at step 150 on 2 ranks (a checkpoint per rank), restarted on 3, each reading only the
     parts that hold its blocks: the frames of the 1-rank run, uncut."""
@@ -118,11 +120,12 @@ def test_a_checkpoint_part_missing_stops_every_rank_of_a_region(tmp_path):
     assert "rank-0001.h5" in r.stderr and "Traceback" not in r.stderr
 
 
-def test_a_region_adopts_the_frames_of_a_run_that_left_only_its_parts(tmp_path):
+@pytest.mark.parametrize("name", ["region_grid.toml", "region_holes.toml"])
+def test_a_region_adopts_the_frames_of_a_run_that_left_only_its_parts(tmp_path, name):
     """A run killed after its checkpoint leaves its parts and no master: the restart takes its
     frames from the parts, each rank its own ranges (vertices by the range each part records),
     and the result is the uncut run's."""
-    case = DATA / "region_grid.toml"
+    case = DATA / name
     assert run_mpi(1, case, "--out", tmp_path / "full.h5", "-q", cwd=tmp_path).returncode == 0
     r = run_mpi(2, case, "--out", tmp_path / "cut.h5", "--checkpoint-every", "150", "--steps", "160", "-q",
                 cwd=tmp_path)
@@ -134,3 +137,25 @@ def test_a_region_adopts_the_frames_of_a_run_that_left_only_its_parts(tmp_path):
     b, _ = datasets(tmp_path / "cut.h5")
     for k in ("frames/step", "frames/position", "frames/vertices", "frames/traction"):
         assert np.array_equal(a[k], b[k]), k
+
+
+@pytest.mark.parametrize("bad, key", [
+    ('select = { box = [5.0, 5.0, 6.0, 6.0] }', "delete[0].select"),
+    ('select = { ids = [840] }', "delete[0].select.ids"),
+    ('select = { points = [[3.0, 3.0]] }', "delete[0].select.points"),
+    ('select = { all = true }', "delete"),
+])
+def test_a_bad_delete_stops_every_rank_of_a_region_as_one_rank(tmp_path, bad, key):
+    """[[delete]] decided by region (each rank over its own cells) refuses what the whole build
+    refuses, with the same one line on every rank count (exit 2)."""
+    text = (DATA / "region_holes.toml").read_text().replace('select = { ids = [300, 301, 421] }', bad, 1)
+    text = text.replace('select = { box = [0.6, 0.3, 1.1, 0.6] }', bad, 1)
+    case = tmp_path / "bad.toml"
+    case.write_text(text)
+    lines = []
+    for n in (1, 2, 3):
+        r = run_mpi(n, case, "--out", tmp_path / f"r{n}.h5", "-q", cwd=tmp_path, timeout=300)
+        assert r.returncode == 2, r.stderr
+        assert "Traceback" not in r.stderr and key in r.stderr, r.stderr
+        lines.append([ln for ln in r.stderr.splitlines() if key in ln][0])
+    assert len(set(lines)) == 1, lines

@@ -16,6 +16,12 @@ def ranges(n, size):
     return (np.arange(size + 1, dtype=np.int64) * n) // size
 
 
+def block_ranges(model, size):
+    """The ranks' output ranges of blocks: equal shares, or in a region's model (model/region.py)
+    each rank's own blocks (equal shares of the generated ids, less the [[delete]]d ones)."""
+    return model.scene["block_bounds"] if model.scene is not None else ranges(model.n_global, size)
+
+
 def bond_ranges(model, size):
     """The ranks' output ranges of bonds: equal shares, or in a region's model (model/region.py)
     the bonds of each rank's own blocks a, which are contiguous there."""
@@ -75,7 +81,7 @@ class FramePlan:
 
     def __init__(self, comm, dom, model):
         self.comm, self.dom, self.model = comm, dom, model
-        self.blocks = _Exchange(comm, dom.gid[:dom.n_own], model.n_global)
+        self.blocks = _Exchange(comm, dom.gid[:dom.n_own], model.n_global, block_ranges(model, comm.size))
         self.bonds = _Exchange(comm, dom.bond_gid, model.nbonds_global, bond_ranges(model, comm.size))
 
     def bound_to(self, dom):

@@ -109,7 +109,7 @@ class ResultsWriter:
     result, never overwritten: readable with h5py up to its last flush (a checkpoint flushes)."""
 
     def __init__(self, path, model, settings, comm, ranks, meta):
-        from .frames import bond_ranges, ranges
+        from .frames import block_ranges, bond_ranges
         self.path = Path(path)
         self.part = self.path.with_name(self.path.name + ".part")  # the master, until it is whole
         self.parts_root = self.path.with_name(self.path.name + ".parts")
@@ -122,7 +122,7 @@ class ResultsWriter:
         self._breaks, self._last_good = None, None
         r, size = comm.rank, comm.size
         nb, ni = model.n_global, model.nbonds_global
-        self.bb, self.ib = ranges(nb, size), bond_ranges(model, size)
+        self.bb, self.ib = block_ranges(model, size), bond_ranges(model, size)
         self.blo, self.bhi = int(self.bb[r]), int(self.bb[r + 1])
         self.ilo, self.ihi = int(self.ib[r]), int(self.ib[r + 1])
         if model.gid is None:

@@ -15,9 +15,12 @@ computes it, so each row equals the global model's row bit for bit, for any rank
     initial velocity's mean centre are decided collectively, so every rank raises the same error
     or takes the same value;
   - linear elements' sites (model/bonds.linear_sites) are decided in the same rounds as the
-    whole scene's, each rank for its own blocks, which are ghosts elsewhere (_region_sites).
+    whole scene's, each rank for its own blocks, which are ghosts elsewhere (_region_sites);
+  - [[delete]] removes cells of the region one by one (_region_deletes); a rank owns the blocks
+    kept of its share of the generated ids, renumbered by a scan of the kept counts, and its
+    ghosts' new ids come from their owners (_partner_ids).
 Used for bonded scenes of generated blocks without contacts (regional), of rigid blocks or linear
-elements; other scenes are built whole on every rank (build_model).
+elements, with holes or without; other scenes are built whole on every rank (build_model).
 """
 
 import numpy as np
@@ -42,14 +45,15 @@ def _domain_of(g):
 
 def regional(case, size):
     """Whether this scene is built by region on `size` ranks: bonded generated blocks (a grid, or
-    a Voronoi tessellation of more than one tile), rigid or linear elements, without strength,
-    joints, explicit or deleted blocks (no contacts: nothing moves between ranks)."""
+    a Voronoi tessellation of more than one tile, with or without [[delete]]), rigid or linear
+    elements, without strength, joints or explicit blocks (no contacts: nothing moves between
+    ranks)."""
     g = case["geometry"]
     if size < 2 or g["kind"] not in ("grid", "voronoi", "voronoi_disc") or not g["bonded"]:
         return False
     if (g["cells"][0] * g["cells"][1] if g["kind"] == "grid" else g["blocks"]) < 64 * size:
         return False  # a region per rank, each with blocks of its own
-    if case["blocks"] or case["deletes"] or case["joints"]:
+    if case["blocks"] or case["joints"]:
         return False
     if any(m["tensile_strength"] is not None or m["cohesion"] is not None for m in case["materials"].values()):
         return False
@@ -139,8 +143,83 @@ def _region_sites(comm, v, o, centroid, gen, a, b, p, q, kappa, ids, own, owner)
         site[rows] = centroid[rows]
 
 
+def _reaches_far_enough(comm, g, boundary, own, blocks=True):
+    """Collective: an own block's edge without a partner must lie on the scene's boundary, else
+    the region's generation missed a neighbour. own: per block (blocks) or per boundary edge."""
+    sel = own[boundary.block] if blocks else own
+    mid = 0.5 * (boundary.p[sel] + boundary.q[sel])
+    domain = _domain_of(g)[0] if g["kind"] != "grid" else rectangle(g["origin"], g["size"])
+    e = np.roll(domain, -1, axis=0) - domain
+    nrm = np.stack([e[:, 1], -e[:, 0]], axis=1) / np.hypot(e[:, 0], e[:, 1])[:, None]
+    off = np.abs(((mid[:, None, :] - domain[None, :, :]) * nrm[None, :, :]).sum(axis=2)).min(axis=1) \
+        if len(mid) else np.zeros(0)
+    span = float(np.ptp(domain, axis=0).max())
+    _all_ok(comm, not (off > 1e-9 * span).any(), "an own block's edge has no neighbour inside the scene (the "
+            "region's generation reached too short)")
+
+
+def _region_deletes(case, comm, v, o, ids, lo, hi, n):
+    """Which of the region's cells the [[delete]] entries remove (model/build._deleted: by
+    centroid, id before the removal or point), each cell decided alone; the checks that an entry
+    selects something and that something is left are decided over the ranks' own cells (ids lo..hi-1
+    of the n generated), so every rank raises the same error."""
+    src = case["source"]
+    _, centroid, _ = polygon_properties(v, o)
+    own = (ids >= lo) & (ids < hi)
+    gone = np.zeros(len(ids), bool)
+    for i, d in enumerate(case["deletes"]):
+        sel, key = d["select"], f"delete[{i}].select"
+        if "ids" in sel:
+            want = np.unique(np.asarray(sel["ids"], dtype=np.int64))
+            if want.max() >= n:
+                raise CaseError(src, f"{key}.ids", f"block id {int(want.max())} does not exist "
+                                f"(the scene has blocks 0..{n - 1})")
+            hit = np.isin(ids, want)
+        elif "all" in sel:
+            hit = np.ones(len(ids), bool)
+        elif "box" in sel:
+            hit = np.zeros(len(ids), bool)
+            hit[in_box(sel["box"], centroid)] = True
+        elif "points" in sel:
+            hit = np.zeros(len(ids), bool)
+            for pt in sel["points"]:
+                inside = _point_in_block(v, o, pt)
+                if comm.allreduce(int(own[inside].sum())) == 0:
+                    raise CaseError(src, f"{key}.points", f"point {pt} lies in no block")
+                hit[inside] = True
+        else:
+            raise CaseError(src, f"{key}.group", f"unknown group {sel['group']!r}; groups: none (only mesh files "
+                            "define groups)")
+        if comm.allreduce(int((hit & own).sum())) == 0:
+            raise CaseError(src, key, f"selects no block ({sel})")
+        gone |= hit
+    if comm.allreduce(int((~gone & own).sum())) == 0:
+        raise CaseError(src, "delete", "removes every block of the geometry")
+    return gone
+
+
+def _partner_ids(comm, ids, old_ids, own, a, b, owner):
+    """The ids after the removal of the region's cells: own ones given (ids), the others (-1)
+    from the ranks that own them, which send each of their own blocks to the ranks of its bond
+    partners (where it is a ghost: the bonds are the same pairs on both sides). Set-up only."""
+    size = comm.size
+    cross = own[a] != own[b]
+    mine = np.where(own[a], a, b)[cross]
+    theirs = np.where(own[a], b, a)[cross]
+    to = owner[theirs]
+    send = [np.stack([old_ids[mine[to == r]], ids[mine[to == r]]], axis=1) for r in range(size)]
+    got = np.concatenate(comm.alltoall(send), axis=0)
+    out = ids.copy()
+    at = np.searchsorted(old_ids, got[:, 0])
+    out[at] = got[:, 1]
+    partners = np.unique(theirs)
+    _all_ok(comm, (out[partners] >= 0).all(), "a ghost's id after the [[delete]] removal has not arrived")
+    return out
+
+
 def build_region_model(case, comm):
-    """This rank's region of the model (see the module's docstring)."""
+    """This rank's region of the model (see the module's docstring); None on every rank where
+    [[delete]] leaves some rank's range with fewer than 16 blocks (the scene is then built whole)."""
     src, g = case["source"], case["geometry"]
     rank, size = comm.rank, comm.size
     n = g["cells"][0] * g["cells"][1] if g["kind"] == "grid" else g["blocks"]
@@ -157,10 +236,32 @@ def build_region_model(case, comm):
     if errs:
         raise CaseError(src, "geometry", errs[0])
 
+    if case["deletes"]:
+        # the generation reached far enough (checked on the cells as generated: a deleted block
+        # leaves its neighbours' edges unshared), then the [[delete]] entries, ids renumbered
+        *_, boundary = raised_together(comm, lambda: find_shared_edges(v, o, src))
+        _reaches_far_enough(comm, g, boundary, (ids >= lo) & (ids < hi))
+        gone = _region_deletes(case, comm, v, o, ids, lo, hi, n)
+        v, o = _subset(v, o, np.flatnonzero(~gone))
+        gen = gen[~gone] if gen is not None else None
+        kept = int((~gone[(ids >= lo) & (ids < hi)]).sum())
+        if comm.allreduce(int(kept < 16), op=MPI.MAX):
+            return None  # a rank's range is (almost) all deleted: no region of its own
+        counts = np.array(comm.allgather(kept), np.int64)
+        old_ids, old_bounds = ids[~gone], bounds
+        bounds = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
+        n = int(bounds[-1])
+        own_old = (old_ids >= lo) & (old_ids < hi)
+        ids = np.full(len(old_ids), -1, np.int64)
+        ids[own_old] = bounds[rank] + np.arange(kept)
+        lo, hi = int(bounds[rank]), int(bounds[rank + 1])
+
     # the own blocks and their bond partners, and the bonds with an own block (in (a, b) order,
     # which keeping rows in id order keeps)
     a, b, p, q, boundary = raised_together(comm, lambda: find_shared_edges(v, o, src))
     own = (ids >= lo) & (ids < hi)
+    if case["deletes"]:  # the partners' new ids from their ranks (rows stay in id order: it is monotone)
+        ids = _partner_ids(comm, ids, old_ids, own, a, b, np.searchsorted(old_bounds, old_ids, side="right") - 1)
     keep = own[a] | own[b]
     a, b, p, q = a[keep], b[keep], p[keep], q[keep]
     near = own.copy()
@@ -169,7 +270,6 @@ def build_region_model(case, comm):
     new = np.full(len(ids), -1, np.int64)
     new[rows] = np.arange(len(rows))
     a, b = new[a], new[b]
-    # an own block's edge without a partner must lie on the scene's boundary: else a neighbour is missing
     mine = own[boundary.block]
     boundary = type(boundary)(new[boundary.block[mine]], boundary.p[mine], boundary.q[mine])
     v, o = _subset(v, o, rows)
@@ -180,16 +280,8 @@ def build_region_model(case, comm):
     area, centroid, polar = polygon_properties(v, o)
     nb = len(area)
     own_rows = np.flatnonzero(own)
-    domain = _domain_of(g)[0] if g["kind"] != "grid" else rectangle(g["origin"], g["size"])
-    nxt = np.roll(domain, -1, axis=0)
-    e = nxt - domain
-    nrm = np.stack([e[:, 1], -e[:, 0]], axis=1) / np.hypot(e[:, 0], e[:, 1])[:, None]
-    mid = 0.5 * (boundary.p + boundary.q)
-    off = np.abs(((mid[:, None, :] - domain[None, :, :]) * nrm[None, :, :]).sum(axis=2)).min(axis=1) \
-        if len(mid) else np.zeros(0)
-    span = float(np.ptp(domain, axis=0).max())
-    _all_ok(comm, not (off > 1e-9 * span).any(), "an own block's edge has no neighbour inside the scene (the "
-            "region's generation reached too short)")
+    if not case["deletes"]:
+        _reaches_far_enough(comm, g, boundary, np.ones(len(boundary.block), bool), blocks=False)
 
     names = list(case["materials"])
     material = np.full(nb, names.index(g["material"]), dtype=np.int64)

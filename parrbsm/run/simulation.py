@@ -139,7 +139,9 @@ class Simulation:
     def _set_up(self, t0):
         case = self.case
         # a bonded scene of generated blocks is built by region: no rank builds the whole
-        self.model = build_region_model(case, self.comm) if regional(case, self.comm.size) else build_model(case)
+        self.model = build_region_model(case, self.comm) if regional(case, self.comm.size) else None
+        if self.model is None:
+            self.model = build_model(case)
         restart = self._read_restart() if self.opts.restart is not None else None
         # this run's id (its parts folder), and the chain of restarts it belongs to
         self.run_id = self.comm.bcast(uuid.uuid4().hex[:16] if self.comm.rank == 0 else None, root=0) \

@@ -29,6 +29,21 @@ GEOMETRY = {
 LINEAR = '[model]\nelement = "linear"\n'
 GEOMETRY["grid_linear"] = GEOMETRY["grid"] + LINEAR
 GEOMETRY["voronoi_linear"] = GEOMETRY["voronoi"] + LINEAR
+# holes (model/build._deleted): by centroid, by id (before the removal) and by point, across the
+# regions' borders; ids and selections after it are the renumbered ones
+HOLES = """
+[[delete]]
+select = { box = [0.8, 0.2, 1.3, 0.55] }
+[[delete]]
+select = { ids = [5, 6, 7, 3000, 9999, 10000, 10001] }
+[[delete]]
+select = { points = [[1.6, 0.8], [0.25, 0.75]] }
+"""
+GEOMETRY["grid_holes"] = GEOMETRY["grid"] + HOLES
+GEOMETRY["voronoi_linear_holes"] = GEOMETRY["voronoi"] + LINEAR + HOLES
+# the upper part, which holds rank 1's whole range on 2 or 3 ranks, removed: built whole
+EMPTIED = '[[delete]]\nselect = { box = [-1.0, 0.3334, 3.0, 2.0] }\n'
+
 REST = """
 [materials.rock]
 E = 30.0e9
@@ -149,6 +164,8 @@ def main():
     for name, geo in GEOMETRY.items():
         res = compare(parse_case(geo + REST, f"<{name}>"), comm)
         out["scenes"][name] = comm.gather(res, root=0)
+    case = parse_case(GEOMETRY["grid"] + EMPTIED + REST.replace("0.97, 5.0, 5.0", "0.3, 5.0, 0.3334"), "<emptied>")
+    out["emptied_range_built_whole"] = comm.gather(build_region_model(case, comm) is None, root=0)
     # pairs that fall back (model/bonds.linear_sites), made common by skewing the first sites
     bonds.first_sites = region.first_sites = skewed_sites
     SKEWED[0] = True
