@@ -9,6 +9,7 @@ and MPI take about 150 MB of it before any block exists).
     python scripts/setup_scale.py                     # 1e5 and 1e6 blocks on 1 and 2 ranks
     python scripts/setup_scale.py --sizes 1e6 --ranks 1 2 4
     python scripts/setup_scale.py --element linear    # the same scene of linear elements
+    python scripts/setup_scale.py --geometry bricks   # a bonded brick wall
     PYTHONPATH=/path/to/older/checkout python scripts/setup_scale.py   # the same for another revision
 """
 
@@ -23,16 +24,31 @@ from bench_bonds import CASE as LATTICE
 from mpi_launch import run_worker
 
 OUTPUT = "\n[output]\nevery = 10\n"  # a frame at the start and one at the end
+WALL = LATTICE.replace("""kind = "voronoi"
+size = [{w}, {w}]
+blocks = {n}
+seed = 1
+""", """kind = "bricks"
+origin = [0.0, 0.0]
+brick = [0.02, 0.01]
+courses = {courses}
+bricks_per_course = {per_course}
+""")  # a bonded running-bond wall of bricks 2 x 1 cm, about square
 
 
-def worker(n, folder, element="rigid"):
+def worker(n, folder, element="rigid", geometry="voronoi"):
     from parrbsm.model.case import parse_case
     from parrbsm.run.simulation import RunOptions, Simulation, world
 
     comm = world()
     w = (n / 1e4) ** 0.5  # blocks of about 1 cm
-    case = parse_case(LATTICE.format(n=n, w=w, fix=0.02 * w, strength="", element=element, steps=10) + OUTPUT,
-                      "<setup_scale>")
+    if geometry == "bricks":
+        per_course = max(1, int(round((n / 2) ** 0.5)))
+        text = WALL.format(courses=int(round(n / per_course)), per_course=per_course, w=0.02 * per_course,
+                           fix=0.005, strength="", element=element, steps=10)
+    else:
+        text = LATTICE.format(n=n, w=w, fix=0.02 * w, strength="", element=element, steps=10)
+    case = parse_case(text + OUTPUT, "<setup_scale>")
     t0 = time.perf_counter()
     sim = Simulation(case, comm, RunOptions(out=str(Path(folder) / "r.h5"), overwrite=True))
     setup = time.perf_counter() - t0
@@ -52,11 +68,13 @@ def main():
     p.add_argument("--sizes", type=float, nargs="+", default=[1e5, 1e6])
     p.add_argument("--ranks", type=int, nargs="+", default=[1, 2])
     p.add_argument("--element", choices=["rigid", "linear"], default="rigid", help="the blocks' element")
+    p.add_argument("--geometry", choices=["voronoi", "bricks"], default="voronoi",
+                   help="a Voronoi lattice, or a bonded brick wall")
     p.add_argument("--worker", type=int, help=argparse.SUPPRESS)
     p.add_argument("--folder", help=argparse.SUPPRESS)
     a = p.parse_args()
     if a.worker:
-        return worker(a.worker, a.folder, a.element)
+        return worker(a.worker, a.folder, a.element, a.geometry)
     print(f"{'blocks':>9} {'ranks':>5} {'rank':>4} {'built':>8} {'known':>9} {'set-up s':>9} {'run s':>7} "
           f"{'peak MB':>8} {'set-up / 1 rank':>15} {'peak / 1 rank':>13}")
     out = []
@@ -65,7 +83,7 @@ def main():
         base = None
         for r in a.ranks:
             with tempfile.TemporaryDirectory() as d:
-                row = run_worker(__file__, r, n, "--folder", d, "--element", a.element)
+                row = run_worker(__file__, r, n, "--folder", d, "--element", a.element, "--geometry", a.geometry)
             per = row["per_rank"]
             if r == 1:
                 base = per[0]

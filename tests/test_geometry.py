@@ -195,3 +195,39 @@ def test_the_summary_line_counts_bonds_and_free_edges(tmp_path):
     (tmp_path / "g.toml").write_text(BASE)
     r = run_cli(tmp_path / "g.toml", "--no-output", cwd=tmp_path)
     assert r.returncode == 0 and "8 blocks, 10 bonds, 12 free edges" in r.stdout, r.stdout + r.stderr
+
+
+def _wall_by_definition(origin, brick, courses, per_course):
+    """A running-bond wall brick by brick: each polygon CCW from its lower left corner, with the
+    joints of the courses below and above strictly inside it as extra vertices."""
+    L, H = brick
+    W = L * per_course
+    joints = [np.arange(per_course + 1) * L if j % 2 == 0 else
+              np.concatenate([[0.0], L / 2 + np.arange(per_course) * L, [W]]) for j in range(courses)]
+    polys = []
+    for j in range(courses):
+        below = joints[j - 1] if j > 0 else []
+        above = joints[j + 1] if j + 1 < courses else []
+        for a, b in zip(joints[j][:-1], joints[j][1:]):
+            poly = [(a, j * H)] + [(x, j * H) for x in below if a < x < b] + [(b, j * H), (b, (j + 1) * H)]
+            poly += [(x, (j + 1) * H) for x in reversed(above) if a < x < b] + [(a, (j + 1) * H)]
+            polys.append(np.asarray(poly) + np.asarray(origin))
+    return polys
+
+
+@pytest.mark.parametrize("args", [((0.0, 0.0), (0.2, 0.1), 30, 20), ((1.5, -2.0), (0.37, 0.11), 7, 3),
+                                  ((0.0, 0.0), (1.0, 0.5), 1, 1), ((0.0, 0.0), (0.3, 0.1), 2, 1)])
+def test_a_brick_wall_is_its_definition_and_its_courses_are_the_walls(args):
+    """brick_blocks (a course at a time) gives the definition's polygons bit for bit, and a range
+    of courses alone (a region's, model/region.py) gives the whole wall's bricks of those courses."""
+    from parrbsm.geometry.generators import first_brick
+    v, o = brick_blocks(*args)
+    polys = _wall_by_definition(*args)
+    assert len(o) - 1 == len(polys) == first_brick(args[2], args[3])
+    for k, p in enumerate(polys):
+        assert np.array_equal(v[o[k]:o[k + 1]].view(np.uint8), p.view(np.uint8)), k
+    courses = args[2]
+    for rows in {(0, 1), (courses // 2, courses), (max(0, courses - 2), courses)}:
+        vr, orr = brick_blocks(*args, rows=rows)
+        a, b = first_brick(rows[0], args[3]), first_brick(rows[1], args[3])
+        assert np.array_equal(vr.view(np.uint8), v[o[a]:o[b]].view(np.uint8)) and np.array_equal(orr, o[a:b + 1] - o[a])

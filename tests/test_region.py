@@ -69,7 +69,8 @@ def same_output(one, other):
     return built_a, built_b
 
 
-@pytest.mark.parametrize("case", ["region_grid.toml", "region_voronoi.toml", "region_linear.toml", "region_holes.toml"])
+@pytest.mark.parametrize("case", ["region_grid.toml", "region_voronoi.toml", "region_linear.toml", "region_holes.toml",
+                                  "region_bricks.toml"])
 def test_a_scene_built_by_region_gives_the_one_rank_results(tmp_path, case):
     outs = {}
     for n in (1, 2, 3):

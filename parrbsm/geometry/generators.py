@@ -143,10 +143,12 @@ def voronoi_blocks(origin, size, blocks, seed=0, relax=0, domain=None, sites=Fal
     return vertices, offsets
 
 
-def brick_blocks(origin, brick, courses, bricks_per_course):
+def brick_blocks(origin, brick, courses, bricks_per_course, rows=None):
     """Running-bond wall: even courses hold whole bricks, odd courses start and end with a half
     brick so the wall ends are straight. Each brick carries the joint positions of the courses
-    above and below as extra (collinear) vertices, so its edges conform to its neighbours'."""
+    above and below as extra (collinear) vertices, so its edges conform to its neighbours'.
+    Bricks are numbered course by course (first_brick). rows: only the courses j0 .. j1 - 1,
+    the same bits as in the whole wall."""
     L, H = brick
     W = L * bricks_per_course
 
@@ -156,19 +158,41 @@ def brick_blocks(origin, brick, courses, bricks_per_course):
         inner = L / 2 + np.arange(bricks_per_course) * L
         return np.concatenate([[0.0], inner, [W]])
 
-    verts, counts = [], []
-    for j in range(courses):
+    xs_all, ys_all, counts = [], [], []
+    j0, j1 = (0, courses) if rows is None else rows
+    for j in range(j0, j1):  # a course at a time, its bricks at once
         xs = joints(j)
         below = joints(j - 1) if j > 0 else np.empty(0)
         above = joints(j + 1) if j + 1 < courses else np.empty(0)
         yb, yt = j * H, (j + 1) * H
-        for a, b in zip(xs[:-1], xs[1:]):
-            bot = [x for x in below if a < x < b]
-            top = [x for x in above if a < x < b]
-            poly = [(a, yb)] + [(x, yb) for x in bot] + [(b, yb), (b, yt)]
-            poly += [(x, yt) for x in reversed(top)] + [(a, yt)]
-            verts.extend(poly)
-            counts.append(len(poly))
-    vertices = np.asarray(verts, dtype=float) + np.asarray(origin)
+        a, b = xs[:-1], xs[1:]
+        # the joints of the courses below and above strictly inside each brick
+        b0, b1 = np.searchsorted(below, a, side="right"), np.searchsorted(below, b, side="left")
+        t0, t1 = np.searchsorted(above, a, side="right"), np.searchsorted(above, b, side="left")
+        nb, nt = b1 - b0, t1 - t0
+        cnt = 4 + nb + nt
+        start = np.concatenate([[0], np.cumsum(cnt)[:-1]])
+        X, Y = np.empty(int(cnt.sum())), np.empty(int(cnt.sum()))
+        X[start], Y[start] = a, yb  # counter-clockwise from the lower left corner
+        rb = np.arange(nb.sum()) - np.repeat(np.cumsum(nb) - nb, nb)
+        at = np.repeat(start + 1, nb) + rb
+        X[at], Y[at] = below[np.repeat(b0, nb) + rb], yb
+        X[start + 1 + nb], Y[start + 1 + nb] = b, yb
+        X[start + 2 + nb], Y[start + 2 + nb] = b, yt
+        rt = np.arange(nt.sum()) - np.repeat(np.cumsum(nt) - nt, nt)
+        at = np.repeat(start + 3 + nb, nt) + rt
+        X[at], Y[at] = above[np.repeat(t1 - 1, nt) - rt], yt
+        X[start + 3 + nb + nt], Y[start + 3 + nb + nt] = a, yt
+        xs_all.append(X)
+        ys_all.append(Y)
+        counts.append(cnt)
+    verts = np.stack([np.concatenate(xs_all), np.concatenate(ys_all)], axis=1) if xs_all else np.zeros((0, 2))
+    counts = np.concatenate(counts) if counts else np.zeros(0, np.int64)
+    vertices = np.asarray(verts, dtype=float).reshape(-1, 2) + np.asarray(origin)
     offsets = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
     return vertices, offsets
+
+
+def first_brick(course, bricks_per_course):
+    """Id of the first brick of a course (odd courses hold one brick more: two halves)."""
+    return course * bricks_per_course + course // 2

@@ -28,7 +28,7 @@ from mpi4py import MPI
 
 from ..errors import CaseError, raised_together
 from ..geometry.edges import find_shared_edges
-from ..geometry.generators import disc_polygon, grid_blocks, rectangle
+from ..geometry.generators import brick_blocks, disc_polygon, first_brick, grid_blocks, rectangle
 from ..geometry.polygons import check_blocks, polygon_properties
 from ..geometry.voronoi_tiles import tile_layout, voronoi_region
 from ..physics.stage import slot_ranges
@@ -37,6 +37,9 @@ from .build import Model, _point_in_block, gravity_of, in_box, interface_modulus
 
 
 def _domain_of(g):
+    if g["kind"] == "bricks":
+        L, H = g["brick"]
+        return rectangle(g["origin"], (L * g["bricks_per_course"], H * g["courses"])), True
     if g["kind"] == "voronoi":
         return rectangle(g["origin"], g["size"]), True
     sides = g["sides"] or 4 * max(4, int(round(1.5 * np.sqrt(np.pi * g["blocks"]))))
@@ -49,18 +52,27 @@ def regional(case, size):
     elements, without strength, joints or explicit blocks (no contacts: nothing moves between
     ranks)."""
     g = case["geometry"]
-    if size < 2 or g["kind"] not in ("grid", "voronoi", "voronoi_disc") or not g["bonded"]:
+    if size < 2 or g["kind"] not in ("grid", "voronoi", "voronoi_disc", "bricks") or not g["bonded"]:
         return False
-    if (g["cells"][0] * g["cells"][1] if g["kind"] == "grid" else g["blocks"]) < 64 * size:
+    if _generated(g) < 64 * size:
         return False  # a region per rank, each with blocks of its own
     if case["blocks"] or case["joints"]:
         return False
     if any(m["tensile_strength"] is not None or m["cohesion"] is not None for m in case["materials"].values()):
         return False
-    if g["kind"] != "grid":
+    if g["kind"] in ("voronoi", "voronoi_disc"):
         domain, _ = _domain_of(g)
         return tile_layout(domain, g["blocks"]).count > 1
     return True
+
+
+def _generated(g):
+    """The count of the generator's blocks."""
+    if g["kind"] == "grid":
+        return g["cells"][0] * g["cells"][1]
+    if g["kind"] == "bricks":
+        return first_brick(g["courses"], g["bricks_per_course"])
+    return g["blocks"]
 
 
 def global_median(comm, x):
@@ -103,6 +115,13 @@ def _region_cells(case, lo, hi):
         r0, r1 = max(0, lo // nx - 1), min(ny, (hi - 1) // nx + 2)
         v, o = grid_blocks(g["origin"], g["size"], g["cells"], rows=(r0, r1))
         return v, o, None, np.arange(r0 * nx, r1 * nx, dtype=np.int64)
+    if g["kind"] == "bricks":  # its courses and one more on either side
+        bpc, courses = g["bricks_per_course"], g["courses"]
+        starts = first_brick(np.arange(courses + 1), bpc)
+        c0 = max(0, int(np.searchsorted(starts, lo, side="right")) - 2)
+        c1 = min(courses, int(np.searchsorted(starts, hi - 1, side="right")) + 1)
+        v, o = brick_blocks(g["origin"], g["brick"], courses, bpc, rows=(c0, c1))
+        return v, o, None, np.arange(starts[c0], starts[c1], dtype=np.int64)
     domain, rect = _domain_of(g)
     return voronoi_region(domain, g["blocks"], lo, hi, g["seed"], g["relax"], rectangle=rect)
 
@@ -222,7 +241,7 @@ def build_region_model(case, comm):
     [[delete]] leaves some rank's range with fewer than 16 blocks (the scene is then built whole)."""
     src, g = case["source"], case["geometry"]
     rank, size = comm.rank, comm.size
-    n = g["cells"][0] * g["cells"][1] if g["kind"] == "grid" else g["blocks"]
+    n = _generated(g)
     bounds = (np.arange(size + 1, dtype=np.int64) * n) // size
     lo, hi = int(bounds[rank]), int(bounds[rank + 1])
     try:

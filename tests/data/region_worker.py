@@ -1,6 +1,6 @@
-"""MPI worker of tests/test_region.py: under mpirun, every rank builds its region of five
-bonded scenes (model/region.py: a grid, a twice-relaxed tiled Voronoi tessellation of a
-rectangle, a Voronoi disc, and the grid and the tessellation of linear elements) and the whole
+"""MPI worker of tests/test_region.py: under mpirun, every rank builds its region of bonded
+scenes (model/region.py: a grid, a twice-relaxed tiled Voronoi tessellation of a rectangle, a
+Voronoi disc, a brick wall, and some of them of linear elements and with holes) and the whole
 scene (model/build.py), and checks that each of its rows (blocks, bonds, supports, initial
 velocities, loads, the linear elements' sites, masses and stiffnesses) is the whole model's row
 bit for bit and that
@@ -26,6 +26,8 @@ GEOMETRY = {
     "disc": '[geometry]\nkind = "voronoi_disc"\ncenter = [1.0, 0.5]\nradius = 1.0\nblocks = 30000\nseed = 2\n'
             'material = "rock"\n',
 }
+GEOMETRY["bricks"] = ('[geometry]\nkind = "bricks"\norigin = [0.0, 0.0]\nbrick = [0.02, 0.01]\ncourses = 100\n'
+                      'bricks_per_course = 100\nmaterial = "rock"\n')
 LINEAR = '[model]\nelement = "linear"\n'
 GEOMETRY["grid_linear"] = GEOMETRY["grid"] + LINEAR
 GEOMETRY["voronoi_linear"] = GEOMETRY["voronoi"] + LINEAR
@@ -40,6 +42,7 @@ select = { ids = [5, 6, 7, 3000, 9999, 10000, 10001] }
 select = { points = [[1.6, 0.8], [0.25, 0.75]] }
 """
 GEOMETRY["grid_holes"] = GEOMETRY["grid"] + HOLES
+GEOMETRY["bricks_linear_holes"] = GEOMETRY["bricks"] + LINEAR + HOLES
 GEOMETRY["voronoi_linear_holes"] = GEOMETRY["voronoi"] + LINEAR + HOLES
 # the upper part, which holds rank 1's whole range on 2 or 3 ranks, removed: built whole
 EMPTIED = '[[delete]]\nselect = { box = [-1.0, 0.3334, 3.0, 2.0] }\n'
