@@ -10,6 +10,7 @@ and MPI take about 150 MB of it before any block exists).
     python scripts/setup_scale.py --sizes 1e6 --ranks 1 2 4
     python scripts/setup_scale.py --element linear    # the same scene of linear elements
     python scripts/setup_scale.py --geometry bricks   # a bonded brick wall
+    python scripts/setup_scale.py --geometry mesh     # a mesh file of triangles, read by rank 0
     PYTHONPATH=/path/to/older/checkout python scripts/setup_scale.py   # the same for another revision
 """
 
@@ -36,6 +37,30 @@ bricks_per_course = {per_course}
 """)  # a bonded running-bond wall of bricks 2 x 1 cm, about square
 
 
+MESH = LATTICE.replace("""kind = "voronoi"
+size = [{w}, {w}]
+blocks = {n}
+seed = 1
+""", """kind = "mesh"
+file = "{file}"
+""")  # a bonded mesh of triangles
+
+
+def write_triangles(path, n):
+    """A square of about n triangles of about 1 cm (two per cell of a grid, cells numbered row by
+    row), as a VTU file."""
+    import meshio
+    import numpy as np
+    k = max(1, int(round((n / 2) ** 0.5)))
+    x, y = np.meshgrid(np.linspace(0.0, 0.01 * k, k + 1), np.linspace(0.0, 0.01 * k, k + 1))
+    pts = np.stack([x.ravel(), y.ravel(), np.zeros(x.size)], axis=1)
+    j, i = (a.ravel() for a in np.meshgrid(np.arange(k), np.arange(k), indexing="ij"))
+    a, b, c, d = j * (k + 1) + i, j * (k + 1) + i + 1, (j + 1) * (k + 1) + i + 1, (j + 1) * (k + 1) + i
+    tris = np.stack([np.stack([a, b, c], 1), np.stack([a, c, d], 1)], axis=1).reshape(-1, 3)
+    meshio.write_points_cells(str(path), pts, [("triangle", tris)])
+    return 0.01 * k
+
+
 def worker(n, folder, element="rigid", geometry="voronoi"):
     from parrbsm.model.case import parse_case
     from parrbsm.run.simulation import RunOptions, Simulation, world
@@ -46,6 +71,10 @@ def worker(n, folder, element="rigid", geometry="voronoi"):
         per_course = max(1, int(round((n / 2) ** 0.5)))
         text = WALL.format(courses=int(round(n / per_course)), per_course=per_course, w=0.02 * per_course,
                            fix=0.005, strength="", element=element, steps=10)
+    elif geometry == "mesh":
+        k = max(1, int(round((n / 2) ** 0.5)))
+        text = MESH.format(file=Path(folder) / "m.vtu", w=0.01 * k, fix=0.005, strength="", element=element,
+                           steps=10)
     else:
         text = LATTICE.format(n=n, w=w, fix=0.02 * w, strength="", element=element, steps=10)
     case = parse_case(text + OUTPUT, "<setup_scale>")
@@ -68,8 +97,8 @@ def main():
     p.add_argument("--sizes", type=float, nargs="+", default=[1e5, 1e6])
     p.add_argument("--ranks", type=int, nargs="+", default=[1, 2])
     p.add_argument("--element", choices=["rigid", "linear"], default="rigid", help="the blocks' element")
-    p.add_argument("--geometry", choices=["voronoi", "bricks"], default="voronoi",
-                   help="a Voronoi lattice, or a bonded brick wall")
+    p.add_argument("--geometry", choices=["voronoi", "bricks", "mesh"], default="voronoi",
+                   help="a Voronoi lattice, a bonded brick wall, or a mesh file of triangles")
     p.add_argument("--worker", type=int, help=argparse.SUPPRESS)
     p.add_argument("--folder", help=argparse.SUPPRESS)
     a = p.parse_args()
@@ -83,6 +112,8 @@ def main():
         base = None
         for r in a.ranks:
             with tempfile.TemporaryDirectory() as d:
+                if a.geometry == "mesh":
+                    write_triangles(Path(d) / "m.vtu", n)
                 row = run_worker(__file__, r, n, "--folder", d, "--element", a.element, "--geometry", a.geometry)
             per = row["per_rank"]
             if r == 1:

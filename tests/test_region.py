@@ -15,6 +15,9 @@ import pytest
 
 from conftest import DATA, MPIRUN, ROOT, run_mpi
 
+sys.path.insert(0, str(DATA))
+from region_mesh import write_mesh  # noqa: E402
+
 pytestmark = pytest.mark.mpi
 ROUND_OFF = ("energy/", "supports/", "frames/rank")  # rank sums; the owning rank
 
@@ -34,8 +37,9 @@ def test_a_regions_rows_are_the_whole_models_bit_for_bit(ranks):
             if "holes" not in scene:  # with holes: the blocks kept of its range of the generated ids
                 assert res["own"] in (res["scene"] // ranks, res["scene"] // ranks + 1)
             # its region and a ghost layer, not the scene: the ghosts are at most 6.2% of its own
-            # blocks (measured: the middle of 3 strips of the 20,000-cell tessellation; the grid 4%)
-            assert res["known"] - res["own"] <= 0.08 * res["own"], (scene, k, res)
+            # blocks (measured: the middle of 3 strips of the 20,000-cell tessellation; the grid 4%;
+            # the middle of 3 strips of the mesh, 20 rows of cells deep, 10%)
+            assert res["known"] - res["own"] <= (0.12 if "mesh" in scene else 0.08) * res["own"], (scene, k, res)
     # the skewed sites fall back (model/bonds.linear_sites): in 4 rounds on the tessellation,
     # and on the ghosts of some rank, whose sites only their owners decide (model/region.py)
     skewed = out["scenes"]["voronoi_linear_skewed"]
@@ -158,5 +162,53 @@ def test_a_bad_delete_stops_every_rank_of_a_region_as_one_rank(tmp_path, bad, ke
         r = run_mpi(n, case, "--out", tmp_path / f"r{n}.h5", "-q", cwd=tmp_path, timeout=300)
         assert r.returncode == 2, r.stderr
         assert "Traceback" not in r.stderr and key in r.stderr, r.stderr
+        lines.append([ln for ln in r.stderr.splitlines() if key in ln][0])
+    assert len(set(lines)) == 1, lines
+
+
+def mesh_case(folder):
+    """region_linear.toml on a mesh file written into `folder`, with a material region and a
+    [[delete]] by its groups."""
+    write_mesh(folder / "m.vtu")
+    text = (DATA / "region_linear.toml").read_text().replace(
+        'kind = "grid"\nsize = [2.0, 1.0]\ncells = [40, 21]', 'kind = "mesh"\nfile = "m.vtu"\nmaterial = "rock"')
+    return text.replace("[gravity]", '[materials.soft]\nE = 3.0e9\nnu = 0.3\nrho = 2000.0\n[[material_region]]\n'
+                        'select = { group = "zone=2" }\nmaterial = "soft"\n[[delete]]\nselect = { group = "hole=1" }\n'
+                        '[gravity]')
+
+
+def test_a_mesh_read_by_one_rank_and_sent_by_region_gives_the_one_rank_results(tmp_path):
+    """A mesh file (tests/data/region_mesh.py: triangles and quads, groups from cell arrays) read
+    by rank 0, which sends each rank its region (model/region._mesh_regions), with a material
+    region and a [[delete]] by group and linear elements: the 1-rank run's output bit for bit,
+    its groups included (renumbered after the removal)."""
+    text = mesh_case(tmp_path)
+    case = tmp_path / "mesh.toml"
+    case.write_text(text)
+    outs = {}
+    for n in (1, 2, 3):
+        r = run_mpi(n, case, "--out", tmp_path / f"r{n}.h5", "-q", cwd=tmp_path)
+        assert r.returncode == 0, r.stderr
+        outs[n] = tmp_path / f"r{n}.h5"
+    with h5py.File(outs[1]) as f:
+        assert f["blocks/id"].shape == (4800 - 9,) and "zone=2" in json.loads(f["groups"].attrs["names"])
+    for n in (2, 3):
+        assert same_output(outs[1], outs[n]) == ("whole on every rank", "by region")
+
+
+@pytest.mark.parametrize("change, key", [
+    (("m.vtu", "nope.vtu"), "geometry.file"),
+    (('group = "hole=1"', 'group = "hole=7"'), "delete[0].select.group"),
+    (('group = "zone=2"', 'group = "zone=9"'), "material_region[0].select"),
+])
+def test_a_bad_mesh_case_stops_every_rank_as_one_rank(tmp_path, change, key):
+    """A mesh file that rank 0 alone reads, and its groups, refused with the 1-rank line (exit 2)."""
+    text = mesh_case(tmp_path)
+    case = tmp_path / "bad.toml"
+    case.write_text(text.replace(*change))
+    lines = []
+    for n in (1, 2):
+        r = run_mpi(n, case, "--out", tmp_path / f"r{n}.h5", "-q", cwd=tmp_path, timeout=300)
+        assert r.returncode == 2 and "Traceback" not in r.stderr and key in r.stderr, r.stderr
         lines.append([ln for ln in r.stderr.splitlines() if key in ln][0])
     assert len(set(lines)) == 1, lines

@@ -12,7 +12,9 @@ from .edges import block_edges
 _2D = ("triangle", "quad", "polygon")
 
 
-def read_mesh_blocks(path, scale=1.0, source=None, key="geometry.file"):
+def read_mesh_blocks(path, scale=1.0, source=None, key="geometry.file", nodes=False):
+    """(vertices, offsets, groups) of the mesh's 2D cells, each counter-clockwise; nodes=True:
+    also the mesh node of each vertex (cells that share a node touch)."""
     import meshio
 
     source = source or path
@@ -61,6 +63,7 @@ def read_mesh_blocks(path, scale=1.0, source=None, key="geometry.file"):
     for b in np.flatnonzero(signed < 0):
         s, e = offsets[b], offsets[b + 1]
         vertices[s:e] = vertices[s:e][::-1]
+        flat[s:e] = flat[s:e][::-1]
 
     groups = {}
     ncell = len(polys)
@@ -76,4 +79,4 @@ def read_mesh_blocks(path, scale=1.0, source=None, key="geometry.file"):
         for gname, (tag, dim) in getattr(mesh, "field_data", {}).items():
             if int(dim) == 2:
                 groups[gname] = np.flatnonzero(arr == int(tag))
-    return vertices, offsets, groups
+    return (vertices, offsets, groups, flat) if nodes else (vertices, offsets, groups)

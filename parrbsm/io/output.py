@@ -408,7 +408,7 @@ class ResultsWriter:
             if m.gid is None:
                 _static(h5, m)
             else:
-                _static_virtual(h5, m, part_name, self.bb, self.ib, self.vb)
+                _static_virtual(h5, m, part_name, self.bb, self.ib, self.vb, self.parts)
             fr = h5.create_group("frames")
             fr["time"], fr["step"] = own["frames/time"][()], own["frames/step"][()]
             nb, ni = m.n_global, m.nbonds_global
@@ -577,11 +577,16 @@ def _static_part(g, m, rlo, rhi, vlo, ilo, ihi):
     g["bond_normal"] = b.normal[sel]
     g["bond_length"] = b.length[sel]
     g["bond_midpoint"] = m.centroid[b.a[sel]] + b.arm_a[sel].mean(axis=1)
+    names = list(m.groups or {})  # its own blocks of each group, as CSR (a mesh's groups)
+    ids = [np.asarray(m.groups[k], np.int64) for k in names]
+    g.attrs["group_names"] = json.dumps(names)
+    g["group_offset"] = np.concatenate([[0], np.cumsum([len(x) for x in ids])]).astype(np.int64)
+    g["group_blocks"] = np.concatenate(ids) if ids else np.zeros(0, np.int64)
 
 
-def _static_virtual(h5, m, part_name, bb, ib, vb):
-    """The static data of a scene built by region: views (virtual datasets) of the ranks' parts,
-    laid out as _static writes them."""
+def _static_virtual(h5, m, part_name, bb, ib, vb, parts):
+    """The static data of a scene built by region: views (virtual datasets) of the ranks' parts
+    (in the folder `parts`), laid out as _static writes them."""
     nb, ni, nv = m.n_global, m.nbonds_global, m.nvertices_global
     size = len(bb) - 1
     cb = np.asarray(vb) + 2 * np.asarray(bb)  # connectivity: the vertices and two entries per block
@@ -616,10 +621,18 @@ def _static_virtual(h5, m, part_name, bb, ib, vb):
     it["thickness"] = float(m.case["model"]["thickness"])
     view(b, "support", "support", (3, nb), "i8", bb, axis=1)
     b.attrs["support_names"] = json.dumps(m.support_names)
-    gr = h5.create_group("groups")  # generated scenes have none
-    gr.attrs["names"] = json.dumps([])
-    gr["offset"] = np.zeros(1, np.int64)
-    gr["blocks"] = np.zeros(0, np.int64)
+    gr = h5.create_group("groups")  # a mesh's: each group's blocks of the parts, in rank order (ascending ids)
+    names, ids = [], []
+    for r in range(size):
+        with h5py.File(parts / f"rank-{r:04d}.h5", "r") as f:
+            st = f["static"]
+            names = json.loads(st.attrs["group_names"])
+            off, blk = st["group_offset"][()], st["group_blocks"][()]
+            ids.append([blk[off[k]:off[k + 1]] for k in range(len(names))])
+    per = [np.concatenate([x[k] for x in ids]) for k in range(len(names))]
+    gr.attrs["names"] = json.dumps(names)
+    gr["offset"] = np.concatenate([[0], np.cumsum([len(x) for x in per])]).astype(np.int64)
+    gr["blocks"] = np.concatenate(per) if per else np.zeros(0, np.int64)
 
 
 def _static(h5, m):

@@ -49,7 +49,7 @@ class Model:
     material_names: list
     E: np.ndarray
     nu: np.ndarray
-    groups: dict
+    groups: dict            # name -> block ids, ascending (a region's: of its own blocks only)
     bonds: Bonds
     boundary: object
     free: np.ndarray        # (3, nb) bool: False where the DOF is fixed or prescribed

@@ -52,10 +52,10 @@ def regional(case, size):
     elements, without strength, joints or explicit blocks (no contacts: nothing moves between
     ranks)."""
     g = case["geometry"]
-    if size < 2 or g["kind"] not in ("grid", "voronoi", "voronoi_disc", "bricks") or not g["bonded"]:
+    if size < 2 or g["kind"] not in ("grid", "voronoi", "voronoi_disc", "bricks", "mesh") or not g["bonded"]:
         return False
-    if _generated(g) < 64 * size:
-        return False  # a region per rank, each with blocks of its own
+    if g["kind"] != "mesh" and _generated(g) < 64 * size:
+        return False  # a region per rank, each with blocks of its own (a mesh's count: build_region_model)
     if case["blocks"] or case["joints"]:
         return False
     if any(m["tensile_strength"] is not None or m["cohesion"] is not None for m in case["materials"].values()):
@@ -108,7 +108,7 @@ def global_median(comm, x):
 
 def _region_cells(case, lo, hi):
     """(vertices, offsets, generators or None, ids) of blocks lo..hi-1 and enough around them for
-    their neighbours."""
+    their neighbours (a mesh's: _mesh_regions)."""
     g = case["geometry"]
     if g["kind"] == "grid":
         nx, ny = g["cells"]
@@ -124,6 +124,54 @@ def _region_cells(case, lo, hi):
         return v, o, None, np.arange(starts[c0], starts[c1], dtype=np.int64)
     domain, rect = _domain_of(g)
     return voronoi_region(domain, g["blocks"], lo, hi, g["seed"], g["relax"], rectangle=rect)
+
+
+MESH_TAG = 41
+
+
+def _mesh_regions(case, comm):
+    """Rank 0 reads the mesh file and sends each rank the cells of its id range (equal shares of
+    the file's cells) and every cell that shares a node with one of them, which holds every
+    partner an edge can have: (vertices, offsets, ids, {group: bool per cell}, the count of
+    cells). Rank 0 holds the whole mesh while it reads and sends (its nodes, its cells' vertices
+    and groups, and one rank's message at a time); the others only their cells. Set-up only."""
+    from ..geometry.meshes import read_mesh_blocks
+    g, src = case["geometry"], case["source"]
+    rank, size = comm.rank, comm.size
+    got = None
+    if rank == 0:
+        try:
+            v, o, groups, nodes = read_mesh_blocks(g["file"], g["scale"], source=src, nodes=True)
+            got = (len(o) - 1, list(groups))
+        except CaseError as exc:
+            got = (exc.source, exc.key, exc.message)
+    got = comm.bcast(got, root=0)
+    if len(got) == 3:
+        raise CaseError(*got)
+    n, names = got
+    bounds = (np.arange(size + 1, dtype=np.int64) * n) // size
+    if rank != 0:
+        return comm.recv(source=0, tag=MESH_TAG) + (n,)
+    counts = np.diff(o)
+    cell = np.repeat(np.arange(n, dtype=np.int64), counts)
+    by_node = np.argsort(nodes, kind="stable")  # node -> its cells (CSR over the sorted vertices)
+    node_ptr = np.concatenate([[0], np.cumsum(np.bincount(nodes, minlength=int(nodes.max()) + 1))])
+    masks = {k: np.zeros(n, bool) for k in names}
+    for k in names:
+        masks[k][groups[k]] = True
+    mine = None
+    for r in range(size):
+        lo, hi = int(bounds[r]), int(bounds[r + 1])
+        touched = np.unique(nodes[o[lo]:o[hi]])
+        span = node_ptr[touched + 1] - node_ptr[touched]
+        near = np.unique(np.concatenate([np.arange(lo, hi), cell[by_node[np.repeat(node_ptr[touched], span)
+                                                                          + slot_ranges(span)]]]))
+        msg = (*_subset(v, o, near), near, {k: masks[k][near] for k in names})
+        if r == 0:
+            mine = msg
+        else:
+            comm.send(msg, dest=r, tag=MESH_TAG)
+    return mine + (n,)
 
 
 def _subset(v, o, rows):
@@ -177,9 +225,17 @@ def _reaches_far_enough(comm, g, boundary, own, blocks=True):
             "region's generation reached too short)")
 
 
-def _region_deletes(case, comm, v, o, ids, lo, hi, n):
+def _group_mask(masks, name, src, key):
+    """A mesh group's cells (model/build.select_blocks' error where it has none of that name)."""
+    if name not in masks:
+        known = ", ".join(sorted(masks)) or "none (only mesh files define groups)"
+        raise CaseError(src, f"{key}.group", f"unknown group {name!r}; groups: {known}")
+    return masks[name]
+
+
+def _region_deletes(case, comm, v, o, ids, lo, hi, n, masks):
     """Which of the region's cells the [[delete]] entries remove (model/build._deleted: by
-    centroid, id before the removal or point), each cell decided alone; the checks that an entry
+    centroid, id before the removal, point or mesh group), each cell decided alone; the checks that an entry
     selects something and that something is left are decided over the ranks' own cells (ids lo..hi-1
     of the n generated), so every rank raises the same error."""
     src = case["source"]
@@ -207,8 +263,7 @@ def _region_deletes(case, comm, v, o, ids, lo, hi, n):
                     raise CaseError(src, f"{key}.points", f"point {pt} lies in no block")
                 hit[inside] = True
         else:
-            raise CaseError(src, f"{key}.group", f"unknown group {sel['group']!r}; groups: none (only mesh files "
-                            "define groups)")
+            hit = _group_mask(masks, sel["group"], src, key).copy()
         if comm.allreduce(int((hit & own).sum())) == 0:
             raise CaseError(src, key, f"selects no block ({sel})")
         gone |= hit
@@ -241,16 +296,24 @@ def build_region_model(case, comm):
     [[delete]] leaves some rank's range with fewer than 16 blocks (the scene is then built whole)."""
     src, g = case["source"], case["geometry"]
     rank, size = comm.rank, comm.size
-    n = _generated(g)
+    mesh = g["kind"] == "mesh"
+    masks = {}  # a mesh's groups: per cell, whether it belongs
+    if mesh:
+        v, o, ids, masks, n = _mesh_regions(case, comm)
+        gen = None
+        if n < 64 * size:
+            return None  # no region per rank with blocks of its own
+    else:
+        n = _generated(g)
     bounds = (np.arange(size + 1, dtype=np.int64) * n) // size
     lo, hi = int(bounds[rank]), int(bounds[rank + 1])
-    try:
-        v, o, gen, ids = _region_cells(case, lo, hi)
-    except RuntimeError as exc:
-        v = o = gen = ids = None
-        err = str(exc)
-    else:
-        err = None
+    err = None
+    if not mesh:
+        try:
+            v, o, gen, ids = _region_cells(case, lo, hi)
+        except RuntimeError as exc:
+            v = o = gen = ids = None
+            err = str(exc)
     errs = [e for e in comm.allgather(err) if e is not None]
     if errs:
         raise CaseError(src, "geometry", errs[0])
@@ -258,11 +321,13 @@ def build_region_model(case, comm):
     if case["deletes"]:
         # the generation reached far enough (checked on the cells as generated: a deleted block
         # leaves its neighbours' edges unshared), then the [[delete]] entries, ids renumbered
-        *_, boundary = raised_together(comm, lambda: find_shared_edges(v, o, src))
-        _reaches_far_enough(comm, g, boundary, (ids >= lo) & (ids < hi))
-        gone = _region_deletes(case, comm, v, o, ids, lo, hi, n)
+        if not mesh:  # (a mesh's region holds every cell that touches its own)
+            *_, boundary = raised_together(comm, lambda: find_shared_edges(v, o, src))
+            _reaches_far_enough(comm, g, boundary, (ids >= lo) & (ids < hi))
+        gone = _region_deletes(case, comm, v, o, ids, lo, hi, n, masks)
         v, o = _subset(v, o, np.flatnonzero(~gone))
         gen = gen[~gone] if gen is not None else None
+        masks = {k: m[~gone] for k, m in masks.items()}
         kept = int((~gone[(ids >= lo) & (ids < hi)]).sum())
         if comm.allreduce(int(kept < 16), op=MPI.MAX):
             return None  # a rank's range is (almost) all deleted: no region of its own
@@ -294,12 +359,13 @@ def build_region_model(case, comm):
     v, o = _subset(v, o, rows)
     ids = ids[rows]
     gen = gen[rows] if gen is not None else None
+    masks = {k: m[rows] for k, m in masks.items()}
     own = (ids >= lo) & (ids < hi)
     raised_together(comm, lambda: check_blocks(v, o, src, "geometry"))
     area, centroid, polar = polygon_properties(v, o)
     nb = len(area)
     own_rows = np.flatnonzero(own)
-    if not case["deletes"]:
+    if not case["deletes"] and not mesh:
         _reaches_far_enough(comm, g, boundary, np.ones(len(boundary.block), bool), blocks=False)
 
     names = list(case["materials"])
@@ -323,8 +389,7 @@ def build_region_model(case, comm):
                     raise CaseError(src, f"{key}.points", f"point {pt} lies in no block")
             found = np.unique(np.concatenate(hits))
         else:
-            raise CaseError(src, f"{key}.group", f"unknown group {sel['group']!r}; groups: none (only mesh files "
-                            "define groups)")
+            found = np.flatnonzero(_group_mask(masks, sel["group"], src, key))
         if comm.allreduce(int(own[found].sum())) == 0:
             raise CaseError(src, key, f"selects no block ({sel})")
         return found
@@ -408,7 +473,8 @@ def build_region_model(case, comm):
         name_of=name_of)
     gravity, gravity_function = gravity_of(case, functions)
     model = Model(case=case, vertices=v, offsets=o, area=area, centroid=centroid, mass=mass, material=material,
-                  material_names=names, E=E, nu=nu, groups={}, bonds=bonds, boundary=boundary, free=free,
+                  material_names=names, E=E, nu=nu, groups={k: ids[own & m] for k, m in masks.items()},
+                  bonds=bonds, boundary=boundary, free=free,
                   prescribed_group=pgroup, prescribed_velocity=pvel, support=support,
                   support_names=[e["name"] for e in case["fixed"] + case["prescribed_velocity"]], gravity=gravity,
                   gravity_function=gravity_function, loads=loads, functions=functions, velocity0=v0,

@@ -8,6 +8,9 @@ it holds its region, not the scene; and the exact distributed median against num
 prints one JSON line: per scene, per rank, the fields that differ and the blocks it holds."""
 
 import json
+import os
+import tempfile
+from pathlib import Path
 
 import numpy as np
 from mpi4py import MPI
@@ -19,6 +22,7 @@ from parrbsm.model.bonds import GAUSS, first_sites, sites_fall_back
 from parrbsm.model.build import build_model
 from parrbsm.model.case import parse_case
 from parrbsm.model.region import build_region_model, global_median, regional
+from region_mesh import write_mesh
 
 GEOMETRY = {
     "grid": '[geometry]\nkind = "grid"\nsize = [2.0, 1.0]\ncells = [80, 150]\nmaterial = "rock"\n',
@@ -44,6 +48,20 @@ select = { points = [[1.6, 0.8], [0.25, 0.75]] }
 GEOMETRY["grid_holes"] = GEOMETRY["grid"] + HOLES
 GEOMETRY["bricks_linear_holes"] = GEOMETRY["bricks"] + LINEAR + HOLES
 GEOMETRY["voronoi_linear_holes"] = GEOMETRY["voronoi"] + LINEAR + HOLES
+# a mesh file (read by rank 0, its cells sent by region: model/region._mesh_regions): triangles in
+# the lower half, quads in the upper, nodes jittered; groups from two cell arrays
+MESH = Path(tempfile.gettempdir()) / f"parrbsm-region-mesh-{os.getppid()}.vtu"
+MESH_GROUPS = """
+[[material_region]]
+select = { group = "zone=2" }
+material = "soft"
+[[delete]]
+select = { group = "hole=1" }
+"""
+
+
+GEOMETRY["mesh"] = f'[geometry]\nkind = "mesh"\nfile = "{MESH}"\nmaterial = "rock"\n'
+GEOMETRY["mesh_linear_holes"] = GEOMETRY["mesh"] + LINEAR + MESH_GROUPS
 # the upper part, which holds rank 1's whole range on 2 or 3 ranks, removed: built whole
 EMPTIED = '[[delete]]\nselect = { box = [-1.0, 0.3334, 3.0, 2.0] }\n'
 
@@ -108,6 +126,9 @@ def compare(case, comm):
     }
     for f in ("normal", "length", "arm_a", "arm_b", "weight", "kn", "ks"):
         pairs["bond_" + f] = (getattr(r.bonds, f), getattr(g.bonds, f)[bg])
+    pairs["groups"] = (list(r.groups), list(g.groups))
+    for k in g.groups:
+        pairs["group " + k] = (r.groups[k], np.intersect1d(g.groups[k], ids[own]))
     if g.element is not None:
         for f in ("sites", "kappa", "stiffness", "m4", "minv4", "minv_ee", "contact_inv_inertia"):
             pairs["element_" + f] = (getattr(r.element, f), getattr(g.element, f)[ids])
@@ -164,6 +185,9 @@ def fallbacks(case, ids, own):
 def main():
     comm = MPI.COMM_WORLD
     out = {"size": comm.size, "scenes": {}}
+    if comm.rank == 0:
+        write_mesh(MESH)
+    comm.Barrier()
     for name, geo in GEOMETRY.items():
         res = compare(parse_case(geo + REST, f"<{name}>"), comm)
         out["scenes"][name] = comm.gather(res, root=0)
@@ -183,7 +207,9 @@ def main():
         x = rng.random(n + comm.rank) if not ties else rng.integers(0, 5, n).astype(float)
         medians.append(bool(global_median(comm, x) == np.median(np.concatenate(comm.allgather(x)))))
     out["median"] = comm.gather(medians, root=0)
+    comm.Barrier()
     if comm.rank == 0:
+        MESH.unlink()
         print(json.dumps(out))
 
 

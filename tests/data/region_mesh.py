@@ -1,0 +1,36 @@
+"""A mesh file for the regional build's tests (tests/test_region.py, tests/data/region_worker.py):
+a 2 x 1 m rectangle of 80 x 40 cells, triangles in the lower half and quads in the upper (some
+clockwise), interior nodes jittered by up to 0.15 of the spacing, cells numbered row by row in
+each half; two integer cell arrays give groups: "zone" (1, or 2 for x < 0.75) and "hole" (1 on
+three triangles and six quads)."""
+
+import meshio
+import numpy as np
+
+
+def write_mesh(path):
+    nx, ny = 80, 40
+    x, y = np.meshgrid(np.linspace(0.0, 2.0, nx + 1), np.linspace(0.0, 1.0, ny + 1))
+    rng = np.random.default_rng(7)
+    jitter = 0.15 * 0.025 * (rng.random((ny + 1, nx + 1, 2)) - 0.5) * 2
+    jitter[[0, -1]] = 0.0
+    jitter[:, [0, -1]] = 0.0
+    pts = np.stack([x + jitter[..., 0], y + jitter[..., 1], np.zeros_like(x)], axis=-1).reshape(-1, 3)
+    node = lambda j, i: j * (nx + 1) + i  # noqa: E731
+    tris, quads, ztri, zquad = [], [], [], []
+    for j in range(ny):
+        for i in range(nx):
+            a, b, c, d = node(j, i), node(j, i + 1), node(j + 1, i + 1), node(j + 1, i)
+            if j < ny // 2:
+                tris += [[a, b, c], [a, c, d]] if (i + j) % 2 else [[a, b, d], [b, c, d]]
+                ztri += [1 + (i < 30)] * 2
+            else:
+                quads.append([a, b, c, d] if (i + j) % 3 else [d, c, b, a])  # some clockwise
+                zquad.append(1 + (i < 30))
+    zt, zq = np.array(ztri), np.array(zquad)
+    ht = np.zeros(len(tris), int)
+    ht[[100, 101, 1500]] = 1
+    hq = np.zeros(len(quads), int)
+    hq[800:806] = 1
+    meshio.write_points_cells(str(path), pts, [("triangle", np.array(tris)), ("quad", np.array(quads))],
+                              cell_data={"zone": [zt, zq], "hole": [ht, hq]})
