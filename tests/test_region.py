@@ -145,16 +145,22 @@ def test_a_region_adopts_the_frames_of_a_run_that_left_only_its_parts(tmp_path, 
 
 
 @pytest.mark.parametrize("bad, key", [
+    (("rho = 2600.0", "rho = 1.0e-200"), "materials.rho"),
+    (("[gravity]", "[model]\npenalty = 1.0e305\n[gravity]"), "model.penalty"),
     ('select = { box = [5.0, 5.0, 6.0, 6.0] }', "delete[0].select"),
     ('select = { ids = [840] }', "delete[0].select.ids"),
     ('select = { points = [[3.0, 3.0]] }', "delete[0].select.points"),
     ('select = { all = true }', "delete"),
 ])
 def test_a_bad_delete_stops_every_rank_of_a_region_as_one_rank(tmp_path, bad, key):
-    """[[delete]] decided by region (each rank over its own cells) refuses what the whole build
-    refuses, with the same one line on every rank count (exit 2)."""
-    text = (DATA / "region_holes.toml").read_text().replace('select = { ids = [300, 301, 421] }', bad, 1)
-    text = text.replace('select = { box = [0.6, 0.3, 1.1, 0.6] }', bad, 1)
+    """[[delete]] decided by region (each rank over its own cells), and the masses and springs,
+    refuse what the whole build refuses, with the same one line on every rank count (exit 2)."""
+    text = (DATA / "region_holes.toml").read_text()
+    if isinstance(bad, tuple):  # a bad material or model instead
+        text = text.replace(*bad)
+    else:
+        text = text.replace('select = { ids = [300, 301, 421] }', bad, 1)
+        text = text.replace('select = { box = [0.6, 0.3, 1.1, 0.6] }', bad, 1)
     case = tmp_path / "bad.toml"
     case.write_text(text)
     lines = []
@@ -166,10 +172,10 @@ def test_a_bad_delete_stops_every_rank_of_a_region_as_one_rank(tmp_path, bad, ke
     assert len(set(lines)) == 1, lines
 
 
-def mesh_case(folder):
-    """region_linear.toml on a mesh file written into `folder`, with a material region and a
-    [[delete]] by its groups."""
-    write_mesh(folder / "m.vtu")
+def mesh_case(folder, defect=None):
+    """region_linear.toml on a mesh file written into `folder` (region_mesh.write_mesh), with a
+    material region and a [[delete]] by its groups."""
+    write_mesh(folder / "m.vtu", defect=defect)
     text = (DATA / "region_linear.toml").read_text().replace(
         'kind = "grid"\nsize = [2.0, 1.0]\ncells = [40, 21]', 'kind = "mesh"\nfile = "m.vtu"\nmaterial = "rock"')
     return text.replace("[gravity]", '[materials.soft]\nE = 3.0e9\nnu = 0.3\nrho = 2000.0\n[[material_region]]\n'
@@ -196,16 +202,20 @@ def test_a_mesh_read_by_one_rank_and_sent_by_region_gives_the_one_rank_results(t
         assert same_output(outs[1], outs[n]) == ("whole on every rank", "by region")
 
 
-@pytest.mark.parametrize("change, key", [
-    (("m.vtu", "nope.vtu"), "geometry.file"),
-    (('group = "hole=1"', 'group = "hole=7"'), "delete[0].select.group"),
-    (('group = "zone=2"', 'group = "zone=9"'), "material_region[0].select"),
+@pytest.mark.parametrize("change, defect, key", [
+    (("m.vtu", "nope.vtu"), None, "geometry.file"),
+    (('group = "hole=1"', 'group = "hole=7"'), None, "delete[0].select.group"),
+    (('group = "zone=2"', 'group = "zone=9"'), None, "material_region[0].select"),
+    (None, "bowtie", "block 4100 is self-intersecting"),
+    (None, "degenerate", "block 1000 "),
+    (None, "overlap", "overlap"),
 ])
-def test_a_bad_mesh_case_stops_every_rank_as_one_rank(tmp_path, change, key):
-    """A mesh file that rank 0 alone reads, and its groups, refused with the 1-rank line (exit 2)."""
-    text = mesh_case(tmp_path)
+def test_a_bad_mesh_case_stops_every_rank_as_one_rank(tmp_path, change, defect, key):
+    """A mesh file that rank 0 alone reads, its cells (checked whole by rank 0: an overlap of two
+    cells that share no node is found too) and its groups, refused with the 1-rank line (exit 2)."""
+    text = mesh_case(tmp_path, defect)
     case = tmp_path / "bad.toml"
-    case.write_text(text.replace(*change))
+    case.write_text(text.replace(*change) if change else text)
     lines = []
     for n in (1, 2):
         r = run_mpi(n, case, "--out", tmp_path / f"r{n}.h5", "-q", cwd=tmp_path, timeout=300)

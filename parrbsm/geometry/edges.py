@@ -31,11 +31,18 @@ def block_edges(vertices, offsets):
 WELD = 1e-6  # vertices closer than this fraction of the shortest edge are one node
 
 
-def welded_vertices(vertices, e0, e1):
+def weld_tolerance(vertices, e0, e1):
+    """WELD times the shortest edge of positive length (0 where there is none)."""
+    length = np.hypot(*(vertices[e1] - vertices[e0]).T)
+    return WELD * length[length > 0].min() if (length > 0).any() else 0.0
+
+
+def welded_vertices(vertices, e0, e1, tol=None):
     """A node id per vertex: equal coordinates, or coordinates closer than WELD times the
     shortest edge (a mesh written with rounding: neighbouring cells whose shared nodes differ by
-    1e-13 m must still share their edge). Only vertices that are not already equal are searched
-    (scipy's cKDTree over the distinct ones)."""
+    1e-13 m must still share their edge; tol: that distance, where the blocks are part of a
+    scene whose shortest edge is elsewhere). Only vertices that are not already equal are
+    searched (scipy's cKDTree over the distinct ones)."""
     from scipy.sparse import coo_matrix
     from scipy.sparse.csgraph import connected_components
     from scipy.spatial import cKDTree
@@ -44,8 +51,7 @@ def welded_vertices(vertices, e0, e1):
     uz, vid = np.unique(z, return_inverse=True)
     uniq = np.stack([uz.real, uz.imag], axis=1)
     vid = vid.ravel()
-    length = np.hypot(*(vertices[e1] - vertices[e0]).T)
-    tol = WELD * length[length > 0].min() if (length > 0).any() else 0.0
+    tol = weld_tolerance(vertices, e0, e1) if tol is None else tol
     if tol == 0.0 or len(uniq) < 2:
         return vid
     pairs = cKDTree(uniq).query_pairs(tol, output_type="ndarray")
@@ -56,13 +62,14 @@ def welded_vertices(vertices, e0, e1):
     return node[vid]
 
 
-def find_shared_edges(vertices, offsets, source="", key="geometry"):
-    """Edges shared by two blocks (same two vertices, opposite directions) and boundary edges.
+def find_shared_edges(vertices, offsets, source="", key="geometry", tol=None):
+    """Edges shared by two blocks (same two vertices, opposite directions) and boundary edges
+    (vertices welded within tol: welded_vertices).
 
     Returns (a, b, p, q, boundary): for each shared edge, blocks a < b and the edge p -> q in a's
     counter-clockwise order; `boundary` are the Edges belonging to one block only."""
     owner, e0, e1 = block_edges(vertices, offsets)
-    vid = welded_vertices(vertices, e0, e1)
+    vid = welded_vertices(vertices, e0, e1, tol)
     i, j = vid[e0], vid[e1]
     lo, hi = np.minimum(i, j), np.maximum(i, j)
     order = np.lexsort((owner, hi, lo))

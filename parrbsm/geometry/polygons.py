@@ -142,8 +142,8 @@ def _pair_overlaps(vertices, offsets, pairs, tol):
     return out
 
 
-def check_blocks(vertices, offsets, source, key, rel_tol=1e-9):
-    """Raise CaseError for the first invalid polygon or overlapping pair."""
+def check_polygons(vertices, offsets, source, key, rel_tol=1e-9):
+    """Raise CaseError for the first invalid polygon (polygon_defects)."""
     codes = polygon_defects(vertices, offsets, rel_tol)
     bad = np.flatnonzero(codes)
     if bad.size:
@@ -151,6 +151,11 @@ def check_blocks(vertices, offsets, source, key, rel_tol=1e-9):
         pts = vertices[offsets[b]:offsets[b + 1]].tolist()
         raise CaseError(source, key, f"block {b} {DEFECTS[int(codes[b])]}: vertices {pts}"
                         + (f" ({bad.size} invalid blocks in all)" if bad.size > 1 else ""))
+
+
+def check_blocks(vertices, offsets, source, key, rel_tol=1e-9):
+    """Raise CaseError for the first invalid polygon or overlapping pair."""
+    check_polygons(vertices, offsets, source, key, rel_tol)
     area, cen, _ = polygon_properties(vertices, offsets)
     nb = offsets.size - 1
     owner = np.repeat(np.arange(nb), np.diff(offsets))

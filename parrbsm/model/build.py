@@ -13,7 +13,7 @@ from ..errors import CaseError
 from ..geometry.edges import block_edges, find_shared_edges
 from ..geometry.generators import brick_blocks, disc_polygon, grid_blocks, voronoi_blocks
 from ..geometry.meshes import read_mesh_blocks
-from ..geometry.polygons import bounding_radius, check_blocks, polygon_properties
+from ..geometry.polygons import bounding_radius, check_blocks, check_polygons, polygon_properties
 from ..physics.contact.parameters import contact_table
 from ..physics.element import (compensated_elasticity, contact_inertia, largest_modulus, rotation_strain_mass,
                                second_moments)
@@ -237,7 +237,9 @@ def _generated_part(case):
 
 def _deleted(case, v, o, groups, sites):
     """The generated part without the blocks that the [[delete]] entries select (by their
-    centroids or groups); the groups renumbered."""
+    centroids or groups); the groups renumbered. Its polygons are checked first (their
+    centroids must exist), so a bad one is named by its id before the removal."""
+    check_polygons(v, o, case["source"], "geometry")
     _, centroid, _ = polygon_properties(v, o)
     gone = np.zeros(len(o) - 1, dtype=bool)
     for i, d in enumerate(case["deletes"]):

@@ -3,7 +3,8 @@
 Rank r of P owns the blocks with ids in [N r / P, N (r + 1) / P) (the output's ranges, io/frames;
 ids run along a Z-order curve, so a range is a compact region). It generates those blocks, and
 the ones around them, from the generator alone: a tiled Voronoi tessellation's nearby tiles
-(geometry/voronoi_tiles.voronoi_region), a grid's neighbouring rows. It keeps its own blocks and
+(geometry/voronoi_tiles.voronoi_region), a grid's neighbouring rows, a brick wall's neighbouring
+courses; a mesh file's cells come from rank 0, which reads it (_mesh_regions). It keeps its own blocks and
 their bond partners (the ghosts), and the bonds with an own block. Every value it computes for
 them is computed from the same inputs, in the same order, as the global build (model/build.py)
 computes it, so each row equals the global model's row bit for bit, for any rank count:
@@ -19,8 +20,9 @@ computes it, so each row equals the global model's row bit for bit, for any rank
   - [[delete]] removes cells of the region one by one (_region_deletes); a rank owns the blocks
     kept of its share of the generated ids, renumbered by a scan of the kept counts, and its
     ghosts' new ids come from their owners (_partner_ids).
-Used for bonded scenes of generated blocks without contacts (regional), of rigid blocks or linear
-elements, with holes or without; other scenes are built whole on every rank (build_model).
+Used for bonded scenes of generated or meshed blocks without contacts (regional), of rigid blocks
+or linear elements, with holes or without; other scenes are built whole on every rank
+(build_model).
 """
 
 import numpy as np
@@ -47,10 +49,10 @@ def _domain_of(g):
 
 
 def regional(case, size):
-    """Whether this scene is built by region on `size` ranks: bonded generated blocks (a grid, or
-    a Voronoi tessellation of more than one tile, with or without [[delete]]), rigid or linear
-    elements, without strength, joints or explicit blocks (no contacts: nothing moves between
-    ranks)."""
+    """Whether this scene is built by region on `size` ranks: bonded generated or meshed blocks (a
+    grid, a brick wall, a Voronoi tessellation of more than one tile or a mesh file, with or
+    without [[delete]]), rigid or linear elements, without strength, joints or explicit blocks
+    (no contacts: nothing moves between ranks)."""
     g = case["geometry"]
     if size < 2 or g["kind"] not in ("grid", "voronoi", "voronoi_disc", "bricks", "mesh") or not g["bonded"]:
         return False
@@ -130,18 +132,27 @@ MESH_TAG = 41
 
 
 def _mesh_regions(case, comm):
-    """Rank 0 reads the mesh file and sends each rank the cells of its id range (equal shares of
-    the file's cells) and every cell that shares a node with one of them, which holds every
-    partner an edge can have: (vertices, offsets, ids, {group: bool per cell}, the count of
-    cells). Rank 0 holds the whole mesh while it reads and sends (its nodes, its cells' vertices
-    and groups, and one rank's message at a time); the others only their cells. Set-up only."""
+    """Rank 0 reads the mesh file, removes the [[delete]]d cells and checks the ones kept
+    (model/build: _deleted, check_blocks, so with the whole build's errors), then sends each rank
+    the cells of its share of the ids and every cell that shares a node with one of them, which
+    holds every partner an edge can have (nodes welded within 1e-3 of the median edge, farther
+    than find_shared_edges welds), with their groups: (vertices, offsets, ids, {group: rows of
+    the cells sent}, the count of cells). Rank 0 holds the whole mesh while it reads and sends
+    (its nodes and its cells' vertices, and one rank's message at a time); the others only their
+    cells. Set-up only."""
+    from ..geometry.edges import block_edges, welded_vertices
     from ..geometry.meshes import read_mesh_blocks
+    from ..geometry.polygons import check_blocks
+    from .build import _deleted
     g, src = case["geometry"], case["source"]
     rank, size = comm.rank, comm.size
     got = None
     if rank == 0:
         try:
-            v, o, groups, nodes = read_mesh_blocks(g["file"], g["scale"], source=src, nodes=True)
+            v, o, groups = read_mesh_blocks(g["file"], g["scale"], source=src)
+            if case["deletes"]:
+                v, o, groups, _ = _deleted(case, v, o, groups, None)
+            check_blocks(v, o, src, "geometry")
             got = (len(o) - 1, list(groups))
         except CaseError as exc:
             got = (exc.source, exc.key, exc.message)
@@ -149,16 +160,15 @@ def _mesh_regions(case, comm):
     if len(got) == 3:
         raise CaseError(*got)
     n, names = got
-    bounds = (np.arange(size + 1, dtype=np.int64) * n) // size
     if rank != 0:
         return comm.recv(source=0, tag=MESH_TAG) + (n,)
-    counts = np.diff(o)
-    cell = np.repeat(np.arange(n, dtype=np.int64), counts)
+    bounds = (np.arange(size + 1, dtype=np.int64) * n) // size
+    _, e0, e1 = block_edges(v, o)
+    length = np.hypot(*(v[e1] - v[e0]).T)
+    nodes = welded_vertices(v, e0, e1, tol=1e-3 * float(np.median(length)))
+    cell = np.repeat(np.arange(n, dtype=np.int64), np.diff(o))
     by_node = np.argsort(nodes, kind="stable")  # node -> its cells (CSR over the sorted vertices)
     node_ptr = np.concatenate([[0], np.cumsum(np.bincount(nodes, minlength=int(nodes.max()) + 1))])
-    masks = {k: np.zeros(n, bool) for k in names}
-    for k in names:
-        masks[k][groups[k]] = True
     mine = None
     for r in range(size):
         lo, hi = int(bounds[r]), int(bounds[r + 1])
@@ -166,12 +176,38 @@ def _mesh_regions(case, comm):
         span = node_ptr[touched + 1] - node_ptr[touched]
         near = np.unique(np.concatenate([np.arange(lo, hi), cell[by_node[np.repeat(node_ptr[touched], span)
                                                                           + slot_ranges(span)]]]))
-        msg = (*_subset(v, o, near), near, {k: masks[k][near] for k in names})
+        msg = (*_subset(v, o, near), near, {k: _rows_in(near, groups[k]) for k in names})
         if r == 0:
             mine = msg
         else:
             comm.send(msg, dest=r, tag=MESH_TAG)
     return mine + (n,)
+
+
+def _rows_in(ids, members):
+    """Rows of the sorted `ids` that are among the sorted `members`."""
+    at = np.searchsorted(ids, members)
+    hit = at < len(ids)
+    hit[hit] = ids[at[hit]] == members[hit]
+    return at[hit].astype(np.int64)
+
+
+def _kept_rows(rows, keep, n):
+    """The rows (ascending) among n that `keep` (ascending rows) keeps, renumbered as keep's."""
+    new = np.full(n, -1, np.int64)
+    new[keep] = np.arange(len(keep))
+    out = new[rows]
+    return out[out >= 0]
+
+
+def _weld_tolerance(comm, v, o):
+    """The whole scene's weld tolerance (geometry/edges.weld_tolerance) from the regions': the
+    shortest edge over all ranks' cells, which together hold every cell."""
+    from ..geometry.edges import WELD, block_edges
+    _, e0, e1 = block_edges(v, o)
+    length = np.hypot(*(v[e1] - v[e0]).T)
+    shortest = comm.allreduce(float(length[length > 0].min()) if (length > 0).any() else np.inf, op=MPI.MIN)
+    return WELD * shortest if np.isfinite(shortest) else 0.0
 
 
 def _subset(v, o, rows):
@@ -204,9 +240,10 @@ def _region_sites(comm, v, o, centroid, gen, a, b, p, q, kappa, ids, own, owner)
         hit = np.zeros(len(ids), bool)
         hit[a[bad]] = hit[b[bad]] = True
         site[hit] = centroid[hit]
-        sent = hit[blk] & own[blk]
-        got = comm.alltoall([ids[blk[sent & (to == r)]] for r in range(comm.size)])
-        rows = np.searchsorted(ids, np.concatenate(got)).astype(np.int64)
+        sent = hit[blk]
+        got = np.concatenate(comm.alltoall([ids[blk[sent & (to == r)]] for r in range(comm.size)]))
+        rows = np.minimum(np.searchsorted(ids, got), len(ids) - 1).astype(np.int64)
+        _all_ok(comm, np.array_equal(ids[rows], got), "a ghost whose site fell back is not in the region")
         site[rows] = centroid[rows]
 
 
@@ -225,17 +262,18 @@ def _reaches_far_enough(comm, g, boundary, own, blocks=True):
             "region's generation reached too short)")
 
 
-def _group_mask(masks, name, src, key):
-    """A mesh group's cells (model/build.select_blocks' error where it has none of that name)."""
-    if name not in masks:
-        known = ", ".join(sorted(masks)) or "none (only mesh files define groups)"
+def _group_rows(groups, name, src, key):
+    """A mesh group's rows (model/build.select_blocks' error where it has none of that name)."""
+    if name not in groups:
+        known = ", ".join(sorted(groups)) or "none (only mesh files define groups)"
         raise CaseError(src, f"{key}.group", f"unknown group {name!r}; groups: {known}")
-    return masks[name]
+    return groups[name]
 
 
-def _region_deletes(case, comm, v, o, ids, lo, hi, n, masks):
-    """Which of the region's cells the [[delete]] entries remove (model/build._deleted: by
-    centroid, id before the removal, point or mesh group), each cell decided alone; the checks that an entry
+def _region_deletes(case, comm, v, o, ids, lo, hi, n):
+    """Which of the region's generated cells the [[delete]] entries remove (model/build._deleted:
+    by centroid, id before the removal or point; a generator makes no groups), each cell decided
+    alone; the checks that an entry
     selects something and that something is left are decided over the ranks' own cells (ids lo..hi-1
     of the n generated), so every rank raises the same error."""
     src = case["source"]
@@ -263,7 +301,8 @@ def _region_deletes(case, comm, v, o, ids, lo, hi, n, masks):
                     raise CaseError(src, f"{key}.points", f"point {pt} lies in no block")
                 hit[inside] = True
         else:
-            hit = _group_mask(masks, sel["group"], src, key).copy()
+            hit = np.zeros(len(ids), bool)
+            hit[_group_rows({}, sel["group"], src, key)] = True
         if comm.allreduce(int((hit & own).sum())) == 0:
             raise CaseError(src, key, f"selects no block ({sel})")
         gone |= hit
@@ -284,7 +323,8 @@ def _partner_ids(comm, ids, old_ids, own, a, b, owner):
     send = [np.stack([old_ids[mine[to == r]], ids[mine[to == r]]], axis=1) for r in range(size)]
     got = np.concatenate(comm.alltoall(send), axis=0)
     out = ids.copy()
-    at = np.searchsorted(old_ids, got[:, 0])
+    at = np.minimum(np.searchsorted(old_ids, got[:, 0]), len(old_ids) - 1)
+    _all_ok(comm, np.array_equal(old_ids[at], got[:, 0]), "a block sent as a ghost is not in the region")
     out[at] = got[:, 1]
     partners = np.unique(theirs)
     _all_ok(comm, (out[partners] >= 0).all(), "a ghost's id after the [[delete]] removal has not arrived")
@@ -293,13 +333,14 @@ def _partner_ids(comm, ids, old_ids, own, a, b, owner):
 
 def build_region_model(case, comm):
     """This rank's region of the model (see the module's docstring); None on every rank where
-    [[delete]] leaves some rank's range with fewer than 16 blocks (the scene is then built whole)."""
+    [[delete]] leaves some rank's range with fewer than 16 blocks, or a mesh has fewer than 64
+    cells a rank (the scene is then built whole)."""
     src, g = case["source"], case["geometry"]
     rank, size = comm.rank, comm.size
     mesh = g["kind"] == "mesh"
-    masks = {}  # a mesh's groups: per cell, whether it belongs
-    if mesh:
-        v, o, ids, masks, n = _mesh_regions(case, comm)
+    groups = {}  # a mesh's groups: the rows of their cells
+    if mesh:  # its [[delete]]s done and its cells checked by rank 0 (_mesh_regions)
+        v, o, ids, groups, n = _mesh_regions(case, comm)
         gen = None
         if n < 64 * size:
             return None  # no region per rank with blocks of its own
@@ -318,16 +359,15 @@ def build_region_model(case, comm):
     if errs:
         raise CaseError(src, "geometry", errs[0])
 
-    if case["deletes"]:
+    deletes = bool(case["deletes"]) and not mesh
+    if deletes:
         # the generation reached far enough (checked on the cells as generated: a deleted block
         # leaves its neighbours' edges unshared), then the [[delete]] entries, ids renumbered
-        if not mesh:  # (a mesh's region holds every cell that touches its own)
-            *_, boundary = raised_together(comm, lambda: find_shared_edges(v, o, src))
-            _reaches_far_enough(comm, g, boundary, (ids >= lo) & (ids < hi))
-        gone = _region_deletes(case, comm, v, o, ids, lo, hi, n, masks)
+        *_, boundary = raised_together(comm, lambda: find_shared_edges(v, o, src, tol=_weld_tolerance(comm, v, o)))
+        _reaches_far_enough(comm, g, boundary, (ids >= lo) & (ids < hi))
+        gone = _region_deletes(case, comm, v, o, ids, lo, hi, n)
         v, o = _subset(v, o, np.flatnonzero(~gone))
         gen = gen[~gone] if gen is not None else None
-        masks = {k: m[~gone] for k, m in masks.items()}
         kept = int((~gone[(ids >= lo) & (ids < hi)]).sum())
         if comm.allreduce(int(kept < 16), op=MPI.MAX):
             return None  # a rank's range is (almost) all deleted: no region of its own
@@ -341,10 +381,11 @@ def build_region_model(case, comm):
         lo, hi = int(bounds[rank]), int(bounds[rank + 1])
 
     # the own blocks and their bond partners, and the bonds with an own block (in (a, b) order,
-    # which keeping rows in id order keeps)
-    a, b, p, q, boundary = raised_together(comm, lambda: find_shared_edges(v, o, src))
+    # which keeping rows in id order keeps); vertices welded as the whole scene welds them
+    tol = _weld_tolerance(comm, v, o)
+    a, b, p, q, boundary = raised_together(comm, lambda: find_shared_edges(v, o, src, tol=tol))
     own = (ids >= lo) & (ids < hi)
-    if case["deletes"]:  # the partners' new ids from their ranks (rows stay in id order: it is monotone)
+    if deletes:  # the partners' new ids from their ranks (rows stay in id order: it is monotone)
         ids = _partner_ids(comm, ids, old_ids, own, a, b, np.searchsorted(old_bounds, old_ids, side="right") - 1)
     keep = own[a] | own[b]
     a, b, p, q = a[keep], b[keep], p[keep], q[keep]
@@ -356,16 +397,17 @@ def build_region_model(case, comm):
     a, b = new[a], new[b]
     mine = own[boundary.block]
     boundary = type(boundary)(new[boundary.block[mine]], boundary.p[mine], boundary.q[mine])
+    groups = {k: _kept_rows(r, rows, len(ids)) for k, r in groups.items()}
     v, o = _subset(v, o, rows)
     ids = ids[rows]
     gen = gen[rows] if gen is not None else None
-    masks = {k: m[rows] for k, m in masks.items()}
     own = (ids >= lo) & (ids < hi)
-    raised_together(comm, lambda: check_blocks(v, o, src, "geometry"))
+    if not mesh:  # (rank 0 checked a mesh's cells, all of them)
+        raised_together(comm, lambda: check_blocks(v, o, src, "geometry"))
     area, centroid, polar = polygon_properties(v, o)
     nb = len(area)
     own_rows = np.flatnonzero(own)
-    if not case["deletes"] and not mesh:
+    if not deletes and not mesh:
         _reaches_far_enough(comm, g, boundary, np.ones(len(boundary.block), bool), blocks=False)
 
     names = list(case["materials"])
@@ -389,7 +431,7 @@ def build_region_model(case, comm):
                     raise CaseError(src, f"{key}.points", f"point {pt} lies in no block")
             found = np.unique(np.concatenate(hits))
         else:
-            found = np.flatnonzero(_group_mask(masks, sel["group"], src, key))
+            found = _group_rows(groups, sel["group"], src, key)
         if comm.allreduce(int(own[found].sum())) == 0:
             raise CaseError(src, key, f"selects no block ({sel})")
         return found
@@ -418,8 +460,11 @@ def build_region_model(case, comm):
     mass = np.stack([rho * t * area, rho * t * area, rho * t * polar])
     bad = not (np.isfinite(mass).all() and (mass > 1e-150).all() and (mass < 1e150).all())
     if comm.allreduce(int(bad)):
+        lo_rho = comm.allreduce(float(rho[own].min()) if own.any() else np.inf, op=MPI.MIN)
+        hi_rho = comm.allreduce(float(rho[own].max()) if own.any() else -np.inf, op=MPI.MAX)
         raise CaseError(src, "materials.rho", f"with [model] thickness = {t:g} m the block masses and inertias "
-                        f"rho t A, rho t J fall outside 1e-150 .. 1e150: use physical values")
+                        f"rho t A, rho t J fall outside 1e-150 .. 1e150 (rho from {lo_rho:g} to {hi_rho:g} "
+                        "kg/m^3): use physical values")
     element = None
     if case["model"]["element"] == "linear":
         part = np.zeros(nb, np.int64)
@@ -435,8 +480,9 @@ def build_region_model(case, comm):
                                                           case["model"]["penalty"], t, src))
     springs = np.concatenate([bonds.kn, bonds.ks, bonds.weight * bonds.kn])
     if comm.allreduce(int(not np.isfinite(springs).all())):
+        top = comm.allreduce(float(E[own].max()) if own.any() else 0.0, op=MPI.MAX)
         raise CaseError(src, "model.penalty", f"the bond springs overflow (penalty = {case['model']['penalty']:g}, "
-                        f"thickness = {t:g}): use physical values")
+                        f"thickness = {t:g}, E up to {top:g} Pa): use physical values")
 
     # global bond ids: the bonds of own blocks a, counted before; those of ghost a from a's rank
     owner = np.searchsorted(bounds, ids, side="right") - 1
@@ -473,7 +519,7 @@ def build_region_model(case, comm):
         name_of=name_of)
     gravity, gravity_function = gravity_of(case, functions)
     model = Model(case=case, vertices=v, offsets=o, area=area, centroid=centroid, mass=mass, material=material,
-                  material_names=names, E=E, nu=nu, groups={k: ids[own & m] for k, m in masks.items()},
+                  material_names=names, E=E, nu=nu, groups={k: ids[r[own[r]]] for k, r in groups.items()},
                   bonds=bonds, boundary=boundary, free=free,
                   prescribed_group=pgroup, prescribed_velocity=pvel, support=support,
                   support_names=[e["name"] for e in case["fixed"] + case["prescribed_velocity"]], gravity=gravity,

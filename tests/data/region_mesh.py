@@ -8,7 +8,10 @@ import meshio
 import numpy as np
 
 
-def write_mesh(path):
+def write_mesh(path, unshared=False, defect=None):
+    """unshared: every cell with nodes of its own (a mesh written cell by cell, whose cells touch
+    by coordinates only); defect: "bowtie" (quad 900's corners crossed), "degenerate" (triangle
+    1000's corners on a line) or "overlap" (an extra triangle over quad 10, with nodes of its own)."""
     nx, ny = 80, 40
     x, y = np.meshgrid(np.linspace(0.0, 2.0, nx + 1), np.linspace(0.0, 1.0, ny + 1))
     rng = np.random.default_rng(7)
@@ -32,5 +35,19 @@ def write_mesh(path):
     ht[[100, 101, 1500]] = 1
     hq = np.zeros(len(quads), int)
     hq[800:806] = 1
-    meshio.write_points_cells(str(path), pts, [("triangle", np.array(tris)), ("quad", np.array(quads))],
+    tris, quads = np.array(tris), np.array(quads)
+    if defect == "bowtie":
+        quads[900] = quads[900][[0, 2, 1, 3]]
+    elif defect == "degenerate":
+        tris[1000, 2] = tris[1000, 1]
+    elif defect == "overlap":
+        c = pts[quads[10]].mean(axis=0)
+        pts = np.concatenate([pts, c + np.array([[0.0, 0.0, 0.0], [0.01, 0.0, 0.0], [0.0, 0.01, 0.0]])])
+        tris = np.concatenate([tris, [[len(pts) - 3, len(pts) - 2, len(pts) - 1]]])
+        zt, ht = np.append(zt, 1), np.append(ht, 0)
+    if unshared:
+        pts = np.concatenate([pts[tris.ravel()], pts[quads.ravel()]])
+        tris = np.arange(tris.size).reshape(-1, 3)
+        quads = tris.size + np.arange(quads.size).reshape(-1, 4)
+    meshio.write_points_cells(str(path), pts, [("triangle", tris), ("quad", quads)],
                               cell_data={"zone": [zt, zq], "hole": [ht, hq]})

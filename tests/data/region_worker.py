@@ -62,6 +62,8 @@ select = { group = "hole=1" }
 
 GEOMETRY["mesh"] = f'[geometry]\nkind = "mesh"\nfile = "{MESH}"\nmaterial = "rock"\n'
 GEOMETRY["mesh_linear_holes"] = GEOMETRY["mesh"] + LINEAR + MESH_GROUPS
+UNSHARED = MESH.with_name(MESH.stem + "-unshared.vtu")
+GEOMETRY["mesh_unshared"] = f'[geometry]\nkind = "mesh"\nfile = "{UNSHARED}"\nmaterial = "rock"\n' + MESH_GROUPS
 # the upper part, which holds rank 1's whole range on 2 or 3 ranks, removed: built whole
 EMPTIED = '[[delete]]\nselect = { box = [-1.0, 0.3334, 3.0, 2.0] }\n'
 
@@ -187,6 +189,7 @@ def main():
     out = {"size": comm.size, "scenes": {}}
     if comm.rank == 0:
         write_mesh(MESH)
+        write_mesh(UNSHARED, unshared=True)
     comm.Barrier()
     for name, geo in GEOMETRY.items():
         res = compare(parse_case(geo + REST, f"<{name}>"), comm)
@@ -210,6 +213,7 @@ def main():
     comm.Barrier()
     if comm.rank == 0:
         MESH.unlink()
+        UNSHARED.unlink()
         print(json.dumps(out))
 
 
