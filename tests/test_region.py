@@ -209,6 +209,8 @@ def test_a_mesh_read_by_one_rank_and_sent_by_region_gives_the_one_rank_results(t
     (None, "bowtie", "block 4100 is self-intersecting"),
     (None, "degenerate", "block 1000 "),
     (None, "overlap", "overlap"),
+    (None, "sliver", "blocks 3197 and 4722 share an edge in the same direction"),  # ids after the removal
+    (('group = "zone=2"', 'group = "zone=9"'), "sliver", "material_region[0].select"),  # raised first, as on 1 rank
 ])
 def test_a_bad_mesh_case_stops_every_rank_as_one_rank(tmp_path, change, defect, key):
     """A mesh file that rank 0 alone reads, its cells (checked whole by rank 0: an overlap of two

@@ -62,14 +62,14 @@ def welded_vertices(vertices, e0, e1, tol=None):
     return node[vid]
 
 
-def find_shared_edges(vertices, offsets, source="", key="geometry", tol=None):
+def find_shared_edges(vertices, offsets, source="", key="geometry", tol=None, vid=None):
     """Edges shared by two blocks (same two vertices, opposite directions) and boundary edges
-    (vertices welded within tol: welded_vertices).
+    (vertices welded within tol: welded_vertices; vid: their welded node ids, known already).
 
     Returns (a, b, p, q, boundary): for each shared edge, blocks a < b and the edge p -> q in a's
     counter-clockwise order; `boundary` are the Edges belonging to one block only."""
     owner, e0, e1 = block_edges(vertices, offsets)
-    vid = welded_vertices(vertices, e0, e1, tol)
+    vid = welded_vertices(vertices, e0, e1, tol) if vid is None else vid
     i, j = vid[e0], vid[e1]
     lo, hi = np.minimum(i, j), np.maximum(i, j)
     order = np.lexsort((owner, hi, lo))

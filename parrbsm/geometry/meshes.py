@@ -12,9 +12,8 @@ from .edges import block_edges
 _2D = ("triangle", "quad", "polygon")
 
 
-def read_mesh_blocks(path, scale=1.0, source=None, key="geometry.file", nodes=False):
-    """(vertices, offsets, groups) of the mesh's 2D cells, each counter-clockwise; nodes=True:
-    also the mesh node of each vertex (cells that share a node touch)."""
+def read_mesh_blocks(path, scale=1.0, source=None, key="geometry.file"):
+    """(vertices, offsets, groups) of the mesh's 2D cells, each counter-clockwise."""
     import meshio
 
     source = source or path
@@ -63,7 +62,6 @@ def read_mesh_blocks(path, scale=1.0, source=None, key="geometry.file", nodes=Fa
     for b in np.flatnonzero(signed < 0):
         s, e = offsets[b], offsets[b + 1]
         vertices[s:e] = vertices[s:e][::-1]
-        flat[s:e] = flat[s:e][::-1]
 
     groups = {}
     ncell = len(polys)
@@ -79,4 +77,4 @@ def read_mesh_blocks(path, scale=1.0, source=None, key="geometry.file", nodes=Fa
         for gname, (tag, dim) in getattr(mesh, "field_data", {}).items():
             if int(dim) == 2:
                 groups[gname] = np.flatnonzero(arr == int(tag))
-    return (vertices, offsets, groups, flat) if nodes else (vertices, offsets, groups)
+    return vertices, offsets, groups

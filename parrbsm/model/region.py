@@ -19,7 +19,8 @@ computes it, so each row equals the global model's row bit for bit, for any rank
     whole scene's, each rank for its own blocks, which are ghosts elsewhere (_region_sites);
   - [[delete]] removes cells of the region one by one (_region_deletes); a rank owns the blocks
     kept of its share of the generated ids, renumbered by a scan of the kept counts, and its
-    ghosts' new ids come from their owners (_partner_ids).
+    ghosts' new ids come from their owners (_partner_ids); a mesh's rank 0 removes them from the
+    whole mesh before it sends the regions.
 Used for bonded scenes of generated or meshed blocks without contacts (regional), of rigid blocks
 or linear elements, with holes or without; other scenes are built whole on every rank
 (build_model).
@@ -29,7 +30,7 @@ import numpy as np
 from mpi4py import MPI
 
 from ..errors import CaseError, raised_together
-from ..geometry.edges import find_shared_edges
+from ..geometry.edges import Edges, find_shared_edges
 from ..geometry.generators import brick_blocks, disc_polygon, first_brick, grid_blocks, rectangle
 from ..geometry.polygons import check_blocks, polygon_properties
 from ..geometry.voronoi_tiles import tile_layout, voronoi_region
@@ -132,14 +133,16 @@ MESH_TAG = 41
 
 
 def _mesh_regions(case, comm):
-    """Rank 0 reads the mesh file, removes the [[delete]]d cells and checks the ones kept
-    (model/build: _deleted, check_blocks, so with the whole build's errors), then sends each rank
-    the cells of its share of the ids and every cell that shares a node with one of them, which
-    holds every partner an edge can have (nodes welded within 1e-3 of the median edge, farther
-    than find_shared_edges welds), with their groups: (vertices, offsets, ids, {group: rows of
-    the cells sent}, the count of cells). Rank 0 holds the whole mesh while it reads and sends
-    (its nodes and its cells' vertices, and one rank's message at a time); the others only their
-    cells. Set-up only."""
+    """Rank 0 reads the mesh file, removes the [[delete]]d cells, checks the ones kept and finds
+    their shared edges (model/build: _deleted, check_blocks, find_shared_edges, so with the whole
+    build's errors; the last one's is returned, to be raised where the whole build raises it).
+    It then sends each rank the cells of its share of the ids and every cell that shares a
+    welded node with one of them (the whole build's nodes), which holds every partner an edge can
+    have, with their groups. Returns (vertices, offsets, ids, {group: rows of the cells sent}, the
+    count of cells, the shared edges' error or None), or None on every rank where the mesh has
+    fewer than 64 cells a rank (built whole). Rank 0 holds the whole mesh while it reads and
+    sends (its cells' vertices, their nodes and the node-to-cell lists, one rank's message at a
+    time); the others only their cells. Set-up only."""
     from ..geometry.edges import block_edges, welded_vertices
     from ..geometry.meshes import read_mesh_blocks
     from ..geometry.polygons import check_blocks
@@ -153,19 +156,26 @@ def _mesh_regions(case, comm):
             if case["deletes"]:
                 v, o, groups, _ = _deleted(case, v, o, groups, None)
             check_blocks(v, o, src, "geometry")
-            got = (len(o) - 1, list(groups))
+            _, e0, e1 = block_edges(v, o)
+            nodes = welded_vertices(v, e0, e1)
+            del e0, e1
+            try:
+                find_shared_edges(v, o, src, vid=nodes)
+                later = None
+            except CaseError as exc:
+                later = (exc.source, exc.key, exc.message)
+            got = (len(o) - 1, list(groups), later)
         except CaseError as exc:
             got = (exc.source, exc.key, exc.message)
     got = comm.bcast(got, root=0)
-    if len(got) == 3:
+    if isinstance(got[0], str):
         raise CaseError(*got)
-    n, names = got
+    n, names, later = got
+    if n < 64 * size:
+        return None  # no region per rank with blocks of its own
     if rank != 0:
-        return comm.recv(source=0, tag=MESH_TAG) + (n,)
+        return comm.recv(source=0, tag=MESH_TAG) + (n, later)
     bounds = (np.arange(size + 1, dtype=np.int64) * n) // size
-    _, e0, e1 = block_edges(v, o)
-    length = np.hypot(*(v[e1] - v[e0]).T)
-    nodes = welded_vertices(v, e0, e1, tol=1e-3 * float(np.median(length)))
     cell = np.repeat(np.arange(n, dtype=np.int64), np.diff(o))
     by_node = np.argsort(nodes, kind="stable")  # node -> its cells (CSR over the sorted vertices)
     node_ptr = np.concatenate([[0], np.cumsum(np.bincount(nodes, minlength=int(nodes.max()) + 1))])
@@ -181,7 +191,7 @@ def _mesh_regions(case, comm):
             mine = msg
         else:
             comm.send(msg, dest=r, tag=MESH_TAG)
-    return mine + (n,)
+    return mine + (n, later)
 
 
 def _rows_in(ids, members):
@@ -300,9 +310,8 @@ def _region_deletes(case, comm, v, o, ids, lo, hi, n):
                 if comm.allreduce(int(own[inside].sum())) == 0:
                     raise CaseError(src, f"{key}.points", f"point {pt} lies in no block")
                 hit[inside] = True
-        else:
-            hit = np.zeros(len(ids), bool)
-            hit[_group_rows({}, sel["group"], src, key)] = True
+        else:  # a generator makes no groups
+            _group_rows({}, sel["group"], src, key)
         if comm.allreduce(int((hit & own).sum())) == 0:
             raise CaseError(src, key, f"selects no block ({sel})")
         gone |= hit
@@ -339,11 +348,13 @@ def build_region_model(case, comm):
     rank, size = comm.rank, comm.size
     mesh = g["kind"] == "mesh"
     groups = {}  # a mesh's groups: the rows of their cells
+    later = None  # a mesh's shared edges' error, raised where the whole build raises it
     if mesh:  # its [[delete]]s done and its cells checked by rank 0 (_mesh_regions)
-        v, o, ids, groups, n = _mesh_regions(case, comm)
+        cells = _mesh_regions(case, comm)
+        if cells is None:
+            return None
+        v, o, ids, groups, n, later = cells
         gen = None
-        if n < 64 * size:
-            return None  # no region per rank with blocks of its own
     else:
         n = _generated(g)
     bounds = (np.arange(size + 1, dtype=np.int64) * n) // size
@@ -363,7 +374,8 @@ def build_region_model(case, comm):
     if deletes:
         # the generation reached far enough (checked on the cells as generated: a deleted block
         # leaves its neighbours' edges unshared), then the [[delete]] entries, ids renumbered
-        *_, boundary = raised_together(comm, lambda: find_shared_edges(v, o, src, tol=_weld_tolerance(comm, v, o)))
+        tol = _weld_tolerance(comm, v, o)
+        *_, boundary = raised_together(comm, lambda: find_shared_edges(v, o, src, tol=tol))
         _reaches_far_enough(comm, g, boundary, (ids >= lo) & (ids < hi))
         gone = _region_deletes(case, comm, v, o, ids, lo, hi, n)
         v, o = _subset(v, o, np.flatnonzero(~gone))
@@ -383,7 +395,12 @@ def build_region_model(case, comm):
     # the own blocks and their bond partners, and the bonds with an own block (in (a, b) order,
     # which keeping rows in id order keeps); vertices welded as the whole scene welds them
     tol = _weld_tolerance(comm, v, o)
-    a, b, p, q, boundary = raised_together(comm, lambda: find_shared_edges(v, o, src, tol=tol))
+    if later is None:
+        a, b, p, q, boundary = raised_together(comm, lambda: find_shared_edges(v, o, src, tol=tol))
+    else:  # no bonds: only what the whole build checks before its shared edges is left to do
+        a = b = np.zeros(0, np.int64)
+        p = q = np.zeros((0, 2))
+        boundary = Edges(np.zeros(0, np.int64), p, q)
     own = (ids >= lo) & (ids < hi)
     if deletes:  # the partners' new ids from their ranks (rows stay in id order: it is monotone)
         ids = _partner_ids(comm, ids, old_ids, own, a, b, np.searchsorted(old_bounds, old_ids, side="right") - 1)
@@ -465,6 +482,8 @@ def build_region_model(case, comm):
         raise CaseError(src, "materials.rho", f"with [model] thickness = {t:g} m the block masses and inertias "
                         f"rho t A, rho t J fall outside 1e-150 .. 1e150 (rho from {lo_rho:g} to {hi_rho:g} "
                         "kg/m^3): use physical values")
+    if later is not None:
+        raise CaseError(*later)
     element = None
     if case["model"]["element"] == "linear":
         part = np.zeros(nb, np.int64)

@@ -11,7 +11,9 @@ import numpy as np
 def write_mesh(path, unshared=False, defect=None):
     """unshared: every cell with nodes of its own (a mesh written cell by cell, whose cells touch
     by coordinates only); defect: "bowtie" (quad 900's corners crossed), "degenerate" (triangle
-    1000's corners on a line) or "overlap" (an extra triangle over quad 10, with nodes of its own)."""
+    1000's corners on a line), "overlap" (an extra triangle over quad 10, with nodes of its own)
+    or "sliver" (an extra triangle under a top edge, which check_blocks passes and the shared
+    edges refuse)."""
     nx, ny = 80, 40
     x, y = np.meshgrid(np.linspace(0.0, 2.0, nx + 1), np.linspace(0.0, 1.0, ny + 1))
     rng = np.random.default_rng(7)
@@ -40,6 +42,16 @@ def write_mesh(path, unshared=False, defect=None):
         quads[900] = quads[900][[0, 2, 1, 3]]
     elif defect == "degenerate":
         tris[1000, 2] = tris[1000, 1]
+    elif defect == "sliver":  # a triangle 1e-8 m thin under quad 1530's top edge, in its direction
+        q = quads[1530]
+        xy = pts[q, :2]
+        if np.sum(xy[:, 0] * np.roll(xy[:, 1], -1) - np.roll(xy[:, 0], -1) * xy[:, 1]) < 0:
+            q = q[::-1]
+        k = next(i for i in range(4) if pts[q[i], 1] == 1.0 and pts[q[(i + 1) % 4], 1] == 1.0)
+        c, d = q[k], q[(k + 1) % 4]
+        pts = np.concatenate([pts, [0.5 * (pts[c] + pts[d]) - np.array([0.0, 1e-8, 0.0])]])
+        tris = np.concatenate([tris, [[c, d, len(pts) - 1]]])
+        zt, ht = np.append(zt, 1), np.append(ht, 0)
     elif defect == "overlap":
         c = pts[quads[10]].mean(axis=0)
         pts = np.concatenate([pts, c + np.array([[0.0, 0.0, 0.0], [0.01, 0.0, 0.0], [0.0, 0.01, 0.0]])])
