@@ -12,7 +12,7 @@ bytes and counts are right, their times are not.
 The projection (docs/performance.md, "Toward thousands of ranks") reads these figures:
 
     T(P) = t_work * imbalance + h sides(P) + m(P) alpha + b(P) / beta + c log2(P) alpha_c
-           + (rebuild collectives: 3 P alpha) / steps per rebuild
+           + (rebuild collectives: 2 P alpha) / steps per rebuild
 
 with t_work the 1-rank time per step at the same blocks per rank, the imbalance the 2-rank run's
 (slowest rank's compute over the mean), h the 2-rank run's halo stages' time per step (packing
@@ -20,8 +20,9 @@ and unpacking, one side), m and b the messages and bytes
 of the busiest rank's halo (an interior rank of a 2-D decomposition has at most 8 neighbours and
 4 sides: its bytes are the 2-rank cut's per side, its messages the 2-rank run's per neighbour;
 the 4-rank run checks these counts), c the collectives per step
-(each a tree of log2 P stages), and the O(P) collectives of a rebuild (the migration counts'
-Alltoall, the load tally, the frame plan's counts). alpha, beta and alpha_c are an interconnect's
+(each a tree of log2 P stages), and the O(P) collectives of a rebuild (the load tally and the
+frame plan's counts; the migration's counts go to the neighbours alone since 2026-12-14, unless
+the regions were cut again). alpha, beta and alpha_c are an interconnect's
 (defaults: 2 us, 10 GB/s, 3 us per tree stage: an InfiniBand cluster).
 
     python scripts/weak_scaling.py                  # 5000 blocks per rank, 1 2 4 ranks
@@ -105,7 +106,7 @@ def projection(rows, alpha, beta, alpha_c, collectives=2):
         b = side_bytes * side * SIDES.get(P, 4)
         m = side_msgs * NEIGHBOURS.get(P, 8)
         t = t_work * (imbalance if P > 1 else 1.0) + halo_time * SIDES.get(P, 4) + m * alpha + b / beta \
-            + collectives * math.log2(P) * alpha_c + (3 * P * alpha / steps_per_rebuild if P > 1 else 0.0)
+            + collectives * math.log2(P) * alpha_c + (2 * P * alpha / steps_per_rebuild if P > 1 else 0.0)
         out.append((P, t, t_work / t, b, m))
     strips = None
     four = next((r for r in rows if r["ranks"] == 4), None)

@@ -100,3 +100,32 @@ def test_relative_edges_are_the_slots_edges_on_their_blocks():
     hedge = np.where(state == 0, voff[on] + rel, np.where(state == 1, -1, -2 - rel))
     got = relative_edges(hedge, pslot, pa, pb, voff)
     assert np.array_equal(got, np.where(state == 0, rel, -1))
+
+
+@pytest.mark.mpi
+def test_migration_counts_between_neighbours_give_the_alltoalls_bits(tmp_path):
+    """A 2,000-block slump on 6 ranks: migrations whose blocks all go to neighbouring regions
+    exchange their counts with the neighbours alone (parallel/rebuild.ContactRebuild.route),
+    with sets smaller than the other ranks; the output is the one of the same run with every
+    count through the Alltoall, bit for bit."""
+    import json
+    import subprocess
+    import sys
+
+    import h5py
+
+    from conftest import DATA, MPIRUN
+    if not MPIRUN.exists():
+        pytest.skip(f"no mpirun beside {sys.executable}")
+    seen = {}
+    for mode in ("neighbours", "all"):
+        r = subprocess.run([str(MPIRUN), "-n", "6", sys.executable, str(DATA / "route_worker.py"), mode,
+                            str(tmp_path / f"{mode}.h5")], cwd=tmp_path, capture_output=True, text=True, timeout=600)
+        assert r.returncode == 0, r.stderr
+        seen[mode] = json.loads(r.stdout.strip().splitlines()[-1])
+    assert all(s["neighbours"] == 0 for s in seen["all"])
+    assert sum(s["neighbours"] for s in seen["neighbours"]) > 0
+    assert min(min(s["sizes"], default=5) for s in seen["neighbours"]) < 5  # not every rank a neighbour
+    with h5py.File(tmp_path / "neighbours.h5") as a, h5py.File(tmp_path / "all.h5") as b:
+        for k in ("frames/position", "frames/rotation", "frames/velocity", "contacts/normal_force", "energy/kinetic"):
+            assert np.array_equal(a[k][()].view(np.uint8), b[k][()].view(np.uint8)), k

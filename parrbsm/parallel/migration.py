@@ -8,7 +8,8 @@ its partial sums and maxima, which is what a rank count-independent total needs.
 destination: a header of counts (int64), then the arrays' bytes in the order of the stages and
 their fields, which every rank knows from its own packed states (the same stages everywhere), so
 nothing is pickled. Who sends to whom comes from one Alltoall of the block counts (an array of
-the rank count, not of the blocks).
+the rank count, not of the blocks), or, where every block goes to a neighbouring rank (a contact
+rebuild that did not re-cut the regions), from the neighbours' counts alone.
 """
 
 import numpy as np
@@ -16,7 +17,7 @@ from mpi4py import MPI
 
 from ..physics.stage import PairState, State, slot_ranges
 
-HEADER_TAG, PAYLOAD_TAG = 21, 22
+HEADER_TAG, PAYLOAD_TAG, COUNT_TAG = 21, 22, 23
 
 
 def _pair_names(states):
@@ -142,9 +143,11 @@ def unmoved(dom, states):
                                                for name, s in states.items()}, 0
 
 
-def migrate(comm, model, dom, states, dest, merge_pairs=True):
+def migrate(comm, model, dom, states, dest, merge_pairs=True, neighbours=None):
     """Move the own blocks whose new rank dest (n_own,) is another one there, with their state.
-    states: this rank's packed states ({name: State}, stage_states). Collective (an Alltoall).
+    states: this rank's packed states ({name: State}, stage_states). Collective (an Alltoall of
+    the block counts; with `neighbours`, the ranks every rank's blocks go to and come from, the
+    same relation on every rank, the counts go to and come from those alone).
     Returns (the new own block ids, sorted; the ids of the bonds they own (block a), sorted; the
     states of the new own blocks, bonds and pairs in the form restore() takes; the bytes
     received). merge_pairs=False leaves each stage's pairs a list (kept, then arrived; _merge),
@@ -164,7 +167,12 @@ def migrate(comm, model, dom, states, dest, merge_pairs=True):
     send_counts = np.bincount(dest, minlength=size).astype(np.int64)
     send_counts[rank] = 0
     recv_counts = np.zeros(size, np.int64)
-    comm.Alltoall(send_counts, recv_counts)
+    if neighbours is None:
+        comm.Alltoall(send_counts, recv_counts)
+    else:  # point to point: one count to and from each neighbour
+        reqs = [comm.Irecv(recv_counts[int(r):int(r) + 1], source=int(r), tag=COUNT_TAG) for r in neighbours]
+        reqs += [comm.Isend(send_counts[int(r):int(r) + 1], dest=int(r), tag=COUNT_TAG) for r in neighbours]
+        MPI.Request.Waitall(reqs)
     if not send_counts.any() and not recv_counts.any():
         return unmoved(dom, states)
     b, k, p = select(rank)

@@ -6,7 +6,8 @@ moved half the margin since the last broad phase, or a bond retired)
   - the bonds retired since the last rebuild are made known to all ranks (their ids only);
   - a block belongs to the rank whose region holds its centroid: blocks that left their region
     move to the rank that holds them now, point to point, with all their stage state
-    (parallel/migration.py). When the largest rank holds more than (1 + imbalance) times the
+    (parallel/migration.py; their counts too, between neighbours, unless the regions were cut
+    again or a block went past the neighbours). When the largest rank holds more than (1 + imbalance) times the
     mean, the regions are cut again first (partition.bisection_regions: histograms reduced over
     the ranks) and blocks move to their new ranks the same way;
   - each rank sends its neighbours (the ranks whose regions come within two radii and two
@@ -74,6 +75,7 @@ class ContactRebuild:
         self.rebalances = 0
         self.migrations = 0   # blocks that changed rank
         self.moved = 0        # of which at the last rebuild (on every rank: 0 means no own set changed)
+        self.route = None     # the ranks migration exchanges counts with (None: all, an Alltoall)
         self.time = 0.0       # wall time spent rebuilding
         self.time_broad = 0.0  # of which in the broad phase
         self.received = 0.0    # bytes this rank received in the rebuilds' messages
@@ -131,6 +133,10 @@ class ContactRebuild:
         return self.domain(own, q[:, own], v[:, own], pairs_from, detached=~self.holds)
 
     # -- the pieces of a rebuild ---------------------------------------------------------------------
+
+    def _slack(self, margins=1.0):
+        """The neighbourhood's reach beyond two radii: `margins` contact margins (and a little)."""
+        return margins * self.model.contact_margin + 1e-9 * self.model.size
 
     def neighbours(self, slack):
         """Ranks whose regions come within two of the largest radii and `slack` of this rank's."""
@@ -214,26 +220,32 @@ class ContactRebuild:
 
     def destinations(self, own, cen):
         """Collective: the rank each own block belongs to now (its region's; the regions are cut
-        again when the ranks' loads drift apart), and the count of blocks that change rank."""
+        again when the ranks' loads drift apart), and the count of blocks that change rank; and
+        whether every block that moves goes to a neighbouring region (then migration exchanges
+        its counts with the neighbours alone: self.route)."""
         comm, size = self.comm, self.comm.size
         if size == 1:
             self.moved = 0
             return np.zeros(own.size, np.int64)
         dest = region_of(cen, self.regions)
-        tally = np.zeros(size + 2, np.int64)
+        nbrs = self.neighbours(self._slack())
+        tally = np.zeros(size + 3, np.int64)
         tally[:size] = np.bincount(np.maximum(dest, 0), weights=self.weight[own], minlength=size)
         tally[size] = int((dest != comm.rank).sum())
         tally[size + 1] = int((dest < 0).sum())  # a centroid in no region: not a finite number
+        tally[size + 2] = int(((dest != comm.rank) & ~np.isin(dest, nbrs)).sum())  # beyond the neighbours
         total = np.empty_like(tally)
         comm.Allreduce(tally, total, op=MPI.SUM)
         if total[size + 1]:
             raise InstabilityError(f"{int(total[size + 1])} block centroids are not finite at a contact rebuild")
+        self.route = nbrs if not total[size + 2] else None  # migration's counts: the neighbours' (or all)
         load = total[:size]
         if load.max() > (1.0 + self.imbalance) * load.mean():
             self.rebalances += 1
             self.regions = bisection_regions(comm, cen, self.weight[own], size)
             dest = region_of(cen, self.regions)
             total[size] = comm.allreduce(int((dest != comm.rank).sum()), op=MPI.SUM)
+            self.route = None  # the new regions send blocks anywhere
         self.moved = int(total[size])
         self.migrations += self.moved
         return dest
@@ -246,7 +258,7 @@ class ContactRebuild:
         neighbourhood reaches 3.5 margins. detached: bonds retired before the last rebuild
         (domain.Domain)."""
         model, rank, margin = self.model, self.comm.rank, self.model.contact_margin
-        slack = (3.5 if pairs_from is not None else 1.0) * margin + 1e-9 * model.size
+        slack = self._slack(3.5 if pairs_from is not None else 1.0)
         ids, owners, qn, vn = self.neighbourhood(own, q, v, slack)
         is_own = owners == rank
         owner = np.full(model.nblocks, -1, np.int64)
@@ -314,8 +326,8 @@ class ContactRebuild:
         own = dom.gid[:dom.n_own]
         dest = self.destinations(own, np.ascontiguousarray(dom.q[:2, :dom.n_own].T))
         states = stage_states(dom, stages)
-        ids, _, states, nbytes = (migrate(self.comm, self.model, dom, states, dest, merge_pairs=False) if self.moved
-                                  else unmoved(dom, states))
+        ids, _, states, nbytes = (migrate(self.comm, self.model, dom, states, dest, merge_pairs=False,
+                                          neighbours=self.route) if self.moved else unmoved(dom, states))
         self.received += nbytes
         kin = states[DOMAIN].blocks
         new = self.domain(ids, kin["q"], kin["v"], detached=detached)
