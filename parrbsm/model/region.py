@@ -212,12 +212,11 @@ def _kept_rows(rows, keep, n):
 
 def _weld_tolerance(comm, v, o):
     """The whole scene's weld tolerance (geometry/edges.weld_tolerance) from the regions': the
-    shortest edge over all ranks' cells, which together hold every cell."""
-    from ..geometry.edges import WELD, block_edges
+    smallest over all ranks' cells, which together hold every cell."""
+    from ..geometry.edges import block_edges, weld_tolerance
     _, e0, e1 = block_edges(v, o)
-    length = np.hypot(*(v[e1] - v[e0]).T)
-    shortest = comm.allreduce(float(length[length > 0].min()) if (length > 0).any() else np.inf, op=MPI.MIN)
-    return WELD * shortest if np.isfinite(shortest) else 0.0
+    tol = comm.allreduce(weld_tolerance(v, e0, e1) or np.inf, op=MPI.MIN)  # 0: no edge of positive length
+    return tol if np.isfinite(tol) else 0.0
 
 
 def _subset(v, o, rows):
@@ -257,10 +256,10 @@ def _region_sites(comm, v, o, centroid, gen, a, b, p, q, kappa, ids, own, owner)
         site[rows] = centroid[rows]
 
 
-def _reaches_far_enough(comm, g, boundary, own, blocks=True):
-    """Collective: an own block's edge without a partner must lie on the scene's boundary, else
-    the region's generation missed a neighbour. own: per block (blocks) or per boundary edge."""
-    sel = own[boundary.block] if blocks else own
+def _reaches_far_enough(comm, g, boundary, own):
+    """Collective: an own block's (own: per block) edge without a partner must lie on the scene's
+    boundary, else the region's generation missed a neighbour."""
+    sel = own[boundary.block]
     mid = 0.5 * (boundary.p[sel] + boundary.q[sel])
     domain = _domain_of(g)[0] if g["kind"] != "grid" else rectangle(g["origin"], g["size"])
     e = np.roll(domain, -1, axis=0) - domain
@@ -397,6 +396,8 @@ def build_region_model(case, comm):
     tol = _weld_tolerance(comm, v, o)
     if later is None:
         a, b, p, q, boundary = raised_together(comm, lambda: find_shared_edges(v, o, src, tol=tol))
+        if not deletes and not mesh:  # (a [[delete]] scene checked it on its cells as generated)
+            _reaches_far_enough(comm, g, boundary, (ids >= lo) & (ids < hi))
     else:  # no bonds: only what the whole build checks before its shared edges is left to do
         a = b = np.zeros(0, np.int64)
         p = q = np.zeros((0, 2))
@@ -424,8 +425,6 @@ def build_region_model(case, comm):
     area, centroid, polar = polygon_properties(v, o)
     nb = len(area)
     own_rows = np.flatnonzero(own)
-    if not deletes and not mesh:
-        _reaches_far_enough(comm, g, boundary, np.ones(len(boundary.block), bool), blocks=False)
 
     names = list(case["materials"])
     material = np.full(nb, names.index(g["material"]), dtype=np.int64)
