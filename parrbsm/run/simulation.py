@@ -31,7 +31,6 @@ from ..parallel.state import DOMAIN, allgather_columns, combined_values, local_s
 from ..physics.stage import State
 from .checks import MISSED, StabilityCheck, characteristic_energy, missed_overlap, too_deep, too_fast
 from .dt import TimeStep
-from .memory import prefer_small_pages
 from .output_stage import OutputStage
 from .pipeline import Pipeline, build_pipeline
 from .signals import Interrupted, StopSignals, agreed_signal
@@ -129,7 +128,6 @@ class Simulation:
         self.case = case
         self.comm = comm or world()
         self.opts = options or RunOptions()
-        prefer_small_pages()  # a rebuild's fresh arrays would stall in the kernel's compaction (run/memory.py)
         t0 = _time.perf_counter()
         self.lock = self._claim_outputs()
         try:
