@@ -11,6 +11,7 @@ and MPI take about 150 MB of it before any block exists).
     python scripts/setup_scale.py --element linear    # the same scene of linear elements
     python scripts/setup_scale.py --geometry bricks   # a bonded brick wall
     python scripts/setup_scale.py --geometry mesh     # a mesh file of triangles, read by rank 0
+    python scripts/setup_scale.py --loose             # the same blocks loose: a contact scene
     PYTHONPATH=/path/to/older/checkout python scripts/setup_scale.py   # the same for another revision
 """
 
@@ -61,7 +62,7 @@ def write_triangles(path, n):
     return 0.01 * k
 
 
-def worker(n, folder, element="rigid", geometry="voronoi"):
+def worker(n, folder, element="rigid", geometry="voronoi", loose=False):
     from parrbsm.model.case import parse_case
     from parrbsm.run.simulation import RunOptions, Simulation, world
 
@@ -77,6 +78,8 @@ def worker(n, folder, element="rigid", geometry="voronoi"):
                            steps=10)
     else:
         text = LATTICE.format(n=n, w=w, fix=0.02 * w, strength="", element=element, steps=10)
+    if loose:  # the same blocks, not bonded: contacts (their rebuilds set up the first domain)
+        text = text.replace("[materials.rock]", "bonded = false\n\n[materials.rock]", 1)
     case = parse_case(text + OUTPUT, "<setup_scale>")
     t0 = time.perf_counter()
     sim = Simulation(case, comm, RunOptions(out=str(Path(folder) / "r.h5"), overwrite=True))
@@ -87,7 +90,8 @@ def worker(n, folder, element="rigid", geometry="voronoi"):
     rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0  # MB (Linux: KB)
     built = getattr(sim.model, "gid", None) is not None  # (older revisions have no regional build)
     rows = comm.gather({"setup": setup, "run": run, "rss_mb": rss, "regional": built,
-                        "known_blocks": int(sim.model.nblocks)}, root=0)
+                        "known_blocks": int(getattr(getattr(sim, "rebuild", None), "store", sim.model).nblocks)},
+                       root=0)  # a contact scene's: the blocks its rank holds now, own and ghosts
     if comm.rank == 0:
         print(json.dumps({"blocks": summary.blocks, "bonds": summary.bonds, "ranks": comm.size, "per_rank": rows}))
 
@@ -99,11 +103,12 @@ def main():
     p.add_argument("--element", choices=["rigid", "linear"], default="rigid", help="the blocks' element")
     p.add_argument("--geometry", choices=["voronoi", "bricks", "mesh"], default="voronoi",
                    help="a Voronoi lattice, a bonded brick wall, or a mesh file of triangles")
+    p.add_argument("--loose", action="store_true", help="the blocks loose (a contact scene), not bonded")
     p.add_argument("--worker", type=int, help=argparse.SUPPRESS)
     p.add_argument("--folder", help=argparse.SUPPRESS)
     a = p.parse_args()
     if a.worker:
-        return worker(a.worker, a.folder, a.element, a.geometry)
+        return worker(a.worker, a.folder, a.element, a.geometry, a.loose)
     print(f"{'blocks':>9} {'ranks':>5} {'rank':>4} {'built':>8} {'known':>9} {'set-up s':>9} {'run s':>7} "
           f"{'peak MB':>8} {'set-up / 1 rank':>15} {'peak / 1 rank':>13}")
     out = []
@@ -114,7 +119,8 @@ def main():
             with tempfile.TemporaryDirectory() as d:
                 if a.geometry == "mesh":
                     write_triangles(Path(d) / "m.vtu", n)
-                row = run_worker(__file__, r, n, "--folder", d, "--element", a.element, "--geometry", a.geometry)
+                row = run_worker(__file__, r, n, "--folder", d, "--element", a.element, "--geometry", a.geometry,
+                                 *(["--loose"] if a.loose else []))
             per = row["per_rank"]
             if r == 1:
                 base = per[0]

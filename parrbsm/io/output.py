@@ -350,8 +350,9 @@ class ResultsWriter:
         m, size = self.model, self.comm.size
         owner = np.searchsorted(self.bb, m.gid, side="right") - 1
         bowner = np.searchsorted(self.ib, m.bonds.gid, side="right") - 1
+        contacts = m.contacts is not None  # loose blocks: every rank's contacts may touch the range
         files = {int(s): h5py.File(self.parts / f"rank-{int(s):04d}.h5", "r")
-                 for s in np.unique(np.concatenate([owner, bowner]))}
+                 for s in (range(size) if contacts else np.unique(np.concatenate([owner, bowner])))}
         target = self.parts / f"stress-rank-{self.comm.rank:04d}.h5"
         tmp = target.with_name(target.name + ".part")
         n = self.rhi - self.rlo
@@ -384,7 +385,8 @@ class ResultsWriter:
                     for k in range(f1 - f0):
                         scale = np.array([m.functions[j](float(times[f0 + k])) for j in m.loads.function], dtype=float)
                         qk = np.ascontiguousarray(q[:, :, k])
-                        st = block_stress(m, qk, np.ascontiguousarray(tr[..., k]), None, scale)[self.rlo:self.rhi]
+                        c = self._range_contacts(files, f0 + k) if contacts else None
+                        st = block_stress(m, qk, np.ascontiguousarray(tr[..., k]), c, scale)[self.rlo:self.rhi]
                         ds[f0 + k] = st
                         dp[f0 + k] = principal_stresses(st)
                         if linear:
@@ -396,6 +398,35 @@ class ResultsWriter:
         finally:
             for h in files.values():
                 h.close()
+
+    def _range_contacts(self, files, f):
+        """Frame f's contacts of every rank (files: all parts) that touch this rank's range, in the
+        master's merged order (_merge_contacts: by blocks and point, ties in rank order), with
+        their blocks as the model's rows (-1: not here): block_stress then sums each block's in
+        the master's order. Each part's are cut to those before the next is read."""
+        m = self.model
+        names = ("blocks", "point", "normal", "normal_force", "shear_force")
+        kept = {k: [] for k in names}
+        for r in range(self.comm.size):
+            if "contacts" not in files[r]:
+                continue
+            g = files[r]["contacts"]
+            lo, hi = (int(x) for x in g["offset"][f:f + 2])
+            b = g["blocks"][lo:hi]
+            touch = np.flatnonzero(((b >= self.blo) & (b < self.bhi)).any(axis=1))
+            if touch.size:
+                kept["blocks"].append(b[touch])
+                for k in names[1:]:
+                    kept[k].append(g[k][lo:hi][touch])
+        cat = {k: np.concatenate(v) if v else np.zeros((0, 2) if k in ("blocks", "point", "normal") else (0,))
+               for k, v in kept.items()}
+        b, p = np.asarray(cat["blocks"], np.int64), cat["point"]
+        o = np.lexsort((p[:, 1], p[:, 0], b[:, 1], b[:, 0])) if len(b) else np.zeros(0, np.int64)
+        cat = {k: v[o] for k, v in cat.items()}
+        b = b[o]
+        inside = (b >= self.blo) & (b < self.bhi)
+        cat["blocks"] = np.where(inside, np.searchsorted(m.gid, b), -1)
+        return cat
 
     def _write_master(self, nf, status, attrs):
         m, size = self.model, self.comm.size
@@ -521,7 +552,8 @@ class ResultsWriter:
 
     def _merge_contacts(self, h5, nf, part_name):
         """The contacts of every rank, frame by frame, sorted by blocks and point so that they
-        read the same for any rank count (the ranks' pairs are disjoint)."""
+        read the same for any rank count (the ranks' pairs are disjoint); each frame is written
+        as it is merged, so the master holds one frame's contacts at a time."""
         srcs = [h5py.File(self.parts / f"rank-{r:04d}.h5", "r") for r in range(self.comm.size)]
         try:
             have = [s["contacts"] for s in srcs if "contacts" in s]
@@ -530,21 +562,18 @@ class ResultsWriter:
             c = h5.create_group("contacts")
             names = ("blocks", "point", "normal", "normal_force", "shear_force")
             offs = [g["offset"][()] for g in have]
-            data = {k: [g[k] for g in have] for k in names}
-            out = {k: [] for k in names}
+            total = int(sum(o[nf] for o in offs))
+            out = {k: c.create_dataset(k, (total,) + have[0][k].shape[1:], dtype=have[0][k].dtype) for k in names}
             offset = [0]
             for f in range(nf):
-                parts = {k: [data[k][i][offs[i][f]:offs[i][f + 1]] for i in range(len(have))] for k in names}
-                cat = {k: np.concatenate(v) for k, v in parts.items()}
+                cat = {k: np.concatenate([g[k][o[f]:o[f + 1]] for g, o in zip(have, offs)]) for k in names}
                 b, p = cat["blocks"], cat["point"]
                 o = np.lexsort((p[:, 1], p[:, 0], b[:, 1], b[:, 0])) if len(b) else np.zeros(0, np.int64)
-                for k in names:
-                    out[k].append(cat[k][o])
+                if len(o):
+                    for k in names:
+                        out[k][offset[-1]:offset[-1] + len(o)] = cat[k][o]
                 offset.append(offset[-1] + len(o))
             c["offset"] = np.asarray(offset, np.int64)
-            for k in names:
-                c[k] = np.concatenate(out[k]) if out[k] else np.zeros((0, 2) if k in ("blocks", "point", "normal")
-                                                                       else (0,))
         finally:
             for s in srcs:
                 s.close()

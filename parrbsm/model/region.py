@@ -22,8 +22,11 @@ computes it, so each row equals the global model's row bit for bit, for any rank
     ghosts' new ids come from their owners (_partner_ids); a mesh's rank 0 removes them from the
     whole mesh before it sends the regions.
 Used for bonded scenes of generated or meshed blocks without contacts (regional), of rigid blocks
-or linear elements, with holes or without; other scenes are built whole on every rank
-(build_model).
+or linear elements, with holes or without, and for loose rigid blocks of the same generators
+(contact scenes without point or edge loads): a rank then builds its share of the ids without
+ghosts, and the contact rebuilds move each block to the rank of its region with its static rows
+(parallel/store.py), so that no rank ever holds the scene. Other scenes are built whole on every
+rank (build_model), and so is a restart of loose blocks.
 """
 
 import numpy as np
@@ -34,6 +37,7 @@ from ..geometry.edges import Edges, find_shared_edges
 from ..geometry.generators import brick_blocks, disc_polygon, first_brick, grid_blocks, rectangle
 from ..geometry.polygons import check_blocks, polygon_properties
 from ..geometry.voronoi_tiles import tile_layout, voronoi_region
+from ..physics.contact.parameters import contact_table
 from ..physics.stage import slot_ranges
 from .bonds import build_bonds, build_linear_bonds, first_sites, sites_fall_back
 from .build import Model, _point_in_block, gravity_of, in_box, interface_modulus, linear_element, supports_and_loads
@@ -49,13 +53,17 @@ def _domain_of(g):
     return disc_polygon(g["center"], g["radius"], sides), False
 
 
-def regional(case, size):
-    """Whether this scene is built by region on `size` ranks: bonded generated or meshed blocks (a
-    grid, a brick wall, a Voronoi tessellation of more than one tile or a mesh file, with or
-    without [[delete]]), rigid or linear elements, without strength, joints or explicit blocks
-    (no contacts: nothing moves between ranks)."""
+def regional(case, size, restart=False):
+    """Whether this scene is built by region on `size` ranks: generated or meshed blocks (a grid,
+    a brick wall, a Voronoi tessellation of more than one tile or a mesh file, with or without
+    [[delete]]), without strength, joints or explicit blocks; bonded (rigid or linear elements:
+    nothing moves between ranks), or loose rigid blocks without point or edge loads, whose static
+    rows then travel with them (parallel/store.py; a restart of those is built whole)."""
     g = case["geometry"]
-    if size < 2 or g["kind"] not in ("grid", "voronoi", "voronoi_disc", "bricks", "mesh") or not g["bonded"]:
+    if size < 2 or g["kind"] not in ("grid", "voronoi", "voronoi_disc", "bricks", "mesh"):
+        return False
+    if not g["bonded"] and (restart or case["model"]["element"] == "linear" or case["point_loads"]
+                            or case["edge_loads"]):
         return False
     if g["kind"] != "mesh" and _generated(g) < 64 * size:
         return False  # a region per rank, each with blocks of its own (a mesh's count: build_region_model)
@@ -403,6 +411,9 @@ def build_region_model(case, comm):
         p = q = np.zeros((0, 2))
         boundary = Edges(np.zeros(0, np.int64), p, q)
     own = (ids >= lo) & (ids < hi)
+    if not g["bonded"]:  # loose blocks: no bonds, no ghosts (the contact rebuilds bring theirs)
+        a = b = np.zeros(0, np.int64)
+        p = q = np.zeros((0, 2))
     if deletes:  # the partners' new ids from their ranks (rows stay in id order: it is monotone)
         ids = _partner_ids(comm, ids, old_ids, own, a, b, np.searchsorted(old_bounds, old_ids, side="right") - 1)
     keep = own[a] | own[b]
@@ -542,7 +553,9 @@ def build_region_model(case, comm):
                   prescribed_group=pgroup, prescribed_velocity=pvel, support=support,
                   support_names=[e["name"] for e in case["fixed"] + case["prescribed_velocity"]], gravity=gravity,
                   gravity_function=gravity_function, loads=loads, functions=functions, velocity0=v0,
-                  part=np.zeros(nb, np.int64), strength=None, element=element, contacts=None, gid=ids,
+                  part=np.zeros(nb, np.int64), strength=None, element=element, gid=ids,
+                  contacts=None if g["bonded"] else contact_table(names, case["contact"], case["contact_pairs"],
+                                                                  case["contact"]["margin"]),
                   scene={"blocks": n, "bonds": nbonds, "vertices": int(vertex_bounds[-1]), "block_bounds": bounds,
                          "bond_bounds": bond_bounds, "vertex_bounds": vertex_bounds,
                          "loads": comm.allreduce(int(loads.count)),

@@ -111,7 +111,8 @@ class Domain:
         self.n_own, self.n_local = len(own), len(own) + len(ghosts)
         g2l = np.full(nb, -1, dtype=np.int64)
         g2l[self.rows] = np.arange(self.n_local)
-        self.g2l = g2l
+        self.g2l = g2l  # the model's rows -> local indices
+        self._row_ids = model.gid  # the model's rows' global ids (None: row = id)
 
         # state, structure of arrays: row 0 x, row 1 y, row 2 rotation (rows 3-5 the strains of
         # linear elements); ghosts after own blocks
@@ -173,6 +174,15 @@ class Domain:
         wanted = (owner[far] == rank) & (holder != rank)
         far, holder = far[wanted], holder[wanted]
         self.forward_send = {int(s): g2l[np.unique(far[holder == s])] for s in np.unique(holder)}
+
+
+    def local_of(self, gids):
+        """Local indices of blocks by global id (-1 where the model has no such row here)."""
+        gids = np.asarray(gids, np.int64)
+        if self._row_ids is None:
+            return self.g2l[gids]
+        rows = np.minimum(np.searchsorted(self._row_ids, gids), self._row_ids.size - 1)
+        return np.where(self._row_ids[rows] == gids, self.g2l[rows], -1)
 
 
 def ghosts_of(a, b, owner, rank):

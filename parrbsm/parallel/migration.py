@@ -156,9 +156,9 @@ def migrate(comm, model, dom, states, dest, merge_pairs=True, neighbours=None):
     n_own = dom.n_own
     own = dom.gid[:n_own]
     names = _pair_names(states)
-    nglobal = model.nblocks
+    nglobal = model.n_global
     bond_dest = dest[dom.g2l[model.bonds.a[dom.bond_rows]]] if dom.bonds_local else np.zeros(0, np.int64)
-    pair_dest = {name: dest[dom.g2l[states[name].pairs.keys // nglobal]] for name in names}
+    pair_dest = {name: dest[dom.local_of(states[name].pairs.keys // nglobal)] for name in names}
 
     def select(r):
         return (np.flatnonzero(dest == r), np.flatnonzero(bond_dest == r),

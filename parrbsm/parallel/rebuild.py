@@ -34,6 +34,7 @@ from .domain import Domain, bonds_of_blocks
 from .migration import migrate, unmoved
 from .partition import bisection_regions, box_distance, point_box_distance, region_of
 from .state import DOMAIN, RECEIVED, allgather_flat, restore, stage_states
+from .store import STATICS, radius_of, statics_of, store_model
 
 NEAR_TAG = 31
 
@@ -58,18 +59,27 @@ class ContactRebuild:
     name = "rebuild"
 
     def __init__(self, model, comm, imbalance=0.2):
-        self.model = model
+        self.model = model   # the set-up's: the whole scene, or a region's of loose blocks (parallel/store.py)
+        self.store = model   # the blocks this rank holds now: the whole scene's, or its own and ghosts' store
+        self.columns = None  # a store's static columns, its rows' (parallel/store.py)
         self.comm = comm
         self.imbalance = imbalance
+        self.regional = model.gid is not None  # loose blocks built by region: their static rows travel
         bonds = model.bonds
         self.all_bonded = np.sort(bonds.a * model.nblocks + bonds.b)
         self.corner_keys = corner_pairs(model.vertices, model.offsets, self.all_bonded) if bonds.count \
             else np.zeros(0, np.int64)
-        self.active = model.free.all(axis=0)
-        self.weight = (1 + np.bincount(bonds.a, minlength=model.nblocks)
-                       + np.bincount(bonds.b, minlength=model.nblocks)).astype(np.int64)
+        if self.regional:  # loose blocks: no bonds, so every block weighs 1 and every pair may touch
+            if bonds.count:
+                raise RuntimeError("a region's contact rebuilds take loose blocks only")
+            self.vmax = comm.allreduce(int(np.diff(model.offsets).max()) if model.nblocks else 0, op=MPI.MAX)
+            self.rmax = comm.allreduce(float(model.radius.max()) if model.nblocks else 0.0, op=MPI.MAX)
+        else:
+            self.active = model.free.all(axis=0)
+            self.weight = (1 + np.bincount(bonds.a, minlength=model.nblocks)
+                           + np.bincount(bonds.b, minlength=model.nblocks)).astype(np.int64)
+            self.rmax = float(model.radius.max()) if model.nblocks else 0.0
         self.holds = np.ones(bonds.count, dtype=bool)  # bonds that still hold (retirements are shared)
-        self.rmax = float(model.radius.max()) if model.nblocks else 0.0
         self.regions = None
         self.count = 0
         self.rebalances = 0
@@ -124,6 +134,8 @@ class ContactRebuild:
         comm, n = self.comm, self.model.nblocks
         if holds is not None:
             self.holds = np.asarray(holds, bool).copy()
+        if self.regional:
+            return self._start_region(q, v)
         if comm.size > 1:
             lo, hi = (comm.rank * n) // comm.size, ((comm.rank + 1) * n) // comm.size  # a fixed share of ids
             self.regions = bisection_regions(comm, q[:2, lo:hi].T, self.weight[lo:hi], comm.size)
@@ -131,6 +143,32 @@ class ContactRebuild:
         else:
             own = np.arange(n)
         return self.domain(own, q[:, own], v[:, own], pairs_from, detached=~self.holds)
+
+    def _start_region(self, q, v):
+        """start() of a region's loose blocks (its rows: its share of the ids): regions by
+        bisection of them, then each block, with its static columns, to the rank of its region."""
+        comm, model = self.comm, self.model
+        n = model.nblocks
+        cen = np.ascontiguousarray(q[:2].T)
+        self.regions = bisection_regions(comm, cen, np.ones(n, np.int64), comm.size)
+        dest = region_of(cen, self.regions)
+        if (dest < 0).any():
+            raise InstabilityError("block centroids are not finite at the set-up")
+        states = {DOMAIN: State(blocks={"q": q, "v": v}),
+                  STATICS: State(blocks={"columns": statics_of(model, np.arange(n), self.vmax)})}
+        held = _Holding(model.gid)
+        ids, _, states, nbytes = migrate(comm, model, held, states, dest)
+        self.received += nbytes
+        kin = states[DOMAIN].blocks
+        return self.domain(ids, kin["q"], kin["v"], statics=states[STATICS].blocks["columns"])
+
+    def _rows(self, gids):
+        """The store's rows of blocks gids (all of them held here)."""
+        return np.searchsorted(self.store.gid, gids) if self.regional else gids
+
+    def _weights(self, own):
+        """The bisection weights of own blocks (global ids): 1 + their bond count."""
+        return np.ones(len(own), np.int64) if self.regional else self.weight[own]
 
     # -- the pieces of a rebuild ---------------------------------------------------------------------
 
@@ -146,9 +184,10 @@ class ContactRebuild:
         d[self.comm.rank] = np.inf
         return np.flatnonzero(d <= 2.0 * self.rmax + slack)
 
-    def neighbourhood(self, own, q, v, slack):
+    def neighbourhood(self, own, q, v, slack, statics=None):
         """Own blocks and the neighbours' blocks near this rank's region: sorted ids, their owners,
-        q and v. A block goes to a neighbour whose region its circle comes within rmax + slack
+        q and v (and the static columns, where given for the own blocks: they travel with the
+        ghosts). A block goes to a neighbour whose region its circle comes within rmax + slack
         of. Two blocks closer than r_i + r_j + slack therefore reach the ranks that own either:
         with slack = margin (and a little) every pair the broad phase can find, and every bond
         that holds (its blocks touch, open by less than the margin; domain() checks it)."""
@@ -156,21 +195,23 @@ class ContactRebuild:
         ndof = q.shape[0]
         nbrs = self.neighbours(slack)
         if not nbrs.size:
-            return own, np.full(own.size, rank, np.int64), q, v
+            return own, np.full(own.size, rank, np.int64), q, v, statics
         cen = np.ascontiguousarray(q[:2].T)
-        rad = self.model.radius[own]
+        rad = self.model.radius[own] if statics is None else radius_of(statics)
         reach = self.rmax + slack
+        width = 1 + 2 * ndof + (0 if statics is None else statics.shape[0])
         out = {}
         for s in nbrs:
             sel = np.flatnonzero(point_box_distance(cen, self.regions[s]) <= rad + reach)
-            out[int(s)] = np.ascontiguousarray(np.concatenate([own[sel][None].astype(float), q[:, sel], v[:, sel]]).T)
+            cols = [own[sel][None].astype(float), q[:, sel], v[:, sel]] + ([] if statics is None else [statics[:, sel]])
+            out[int(s)] = np.ascontiguousarray(np.concatenate(cols).T)
         # one round: each message's length is read from its envelope (a probe), not sent first
         reqs = [comm.Isend(buf, dest=s, tag=NEAR_TAG) for s, buf in out.items()]
         got = {}
         status = MPI.Status()
         for s in nbrs:
             comm.Probe(source=int(s), tag=NEAR_TAG, status=status)
-            buf = np.empty((status.Get_count(MPI.DOUBLE) // (1 + 2 * ndof), 1 + 2 * ndof))
+            buf = np.empty((status.Get_count(MPI.DOUBLE) // width, width))
             comm.Recv(buf, source=int(s), tag=NEAR_TAG)
             got[int(s)] = buf
         MPI.Request.Waitall(reqs)
@@ -190,8 +231,12 @@ class ContactRebuild:
         owners[at_got] = gown
         qn, vn = np.empty((ndof, n)), np.empty((ndof, n))
         qn[:, at_own], qn[:, at_got] = q, g[:, 1:1 + ndof].T
-        vn[:, at_own], vn[:, at_got] = v, g[:, 1 + ndof:].T
-        return ids, owners, qn, vn
+        vn[:, at_own], vn[:, at_got] = v, g[:, 1 + ndof:1 + 2 * ndof].T
+        cols = None
+        if statics is not None:
+            cols = np.empty((statics.shape[0], n))
+            cols[:, at_own], cols[:, at_got] = statics, g[:, 1 + 2 * ndof:].T
+        return ids, owners, qn, vn, cols
 
     def retire(self, dom, stages):
         """Collective: the bonds that stopped holding since the last rebuild, known to all ranks
@@ -230,7 +275,7 @@ class ContactRebuild:
         dest = region_of(cen, self.regions)
         nbrs = self.neighbours(self._slack())
         tally = np.zeros(size + 3, np.int64)
-        tally[:size] = np.bincount(np.maximum(dest, 0), weights=self.weight[own], minlength=size)
+        tally[:size] = np.bincount(np.maximum(dest, 0), weights=self._weights(own), minlength=size)
         tally[size] = int((dest != comm.rank).sum())
         tally[size + 1] = int((dest < 0).sum())  # a centroid in no region: not a finite number
         tally[size + 2] = int(((dest != comm.rank) & ~np.isin(dest, nbrs)).sum())  # beyond the neighbours
@@ -242,7 +287,7 @@ class ContactRebuild:
         load = total[:size]
         if load.max() > (1.0 + self.imbalance) * load.mean():
             self.rebalances += 1
-            self.regions = bisection_regions(comm, cen, self.weight[own], size)
+            self.regions = bisection_regions(comm, cen, self._weights(own), size)
             dest = region_of(cen, self.regions)
             total[size] = comm.allreduce(int((dest != comm.rank).sum()), op=MPI.SUM)
             self.route = None  # the new regions send blocks anywhere
@@ -250,43 +295,52 @@ class ContactRebuild:
         self.migrations += self.moved
         return dest
 
-    def domain(self, own, q, v, pairs_from=None, detached=None):
+    def domain(self, own, q, v, pairs_from=None, detached=None, statics=None):
         """Collective: the domain of the own blocks `own` (sorted ids) at kinematics q, v (their
         columns): the neighbourhood, then the broad phase over it, or the given pairs (lo, hi), a
         checkpoint's, cut down to the pairs of own blocks. Those were found up to a margin/2 of
         drift and a step before the checkpoint, margin/2 at most, and the regions are new: their
         neighbourhood reaches 3.5 margins. detached: bonds retired before the last rebuild
-        (domain.Domain)."""
-        model, rank, margin = self.model, self.comm.rank, self.model.contact_margin
+        (domain.Domain). statics: the own blocks' static columns (a region's loose blocks): the
+        store is made anew from them and the ghosts' (parallel/store.py)."""
+        rank, margin = self.comm.rank, self.model.contact_margin
         slack = self._slack(3.5 if pairs_from is not None else 1.0)
-        ids, owners, qn, vn = self.neighbourhood(own, q, v, slack)
+        ids, owners, qn, vn, cols = self.neighbourhood(own, q, v, slack, statics)
+        if self.regional:
+            self.store, self.columns = store_model(self.model, ids, cols), cols
+        store = self.store
+        rows = self._rows(ids)
         is_own = owners == rank
-        owner = np.full(model.nblocks, -1, np.int64)
-        owner[ids] = owners
-        polygons = polygons_of(model, ids)  # for the broad phase and the contact bound
+        owner = np.full(store.nblocks, -1, np.int64)
+        owner[rows] = owners
+        polygons = polygons_of(store, rows)  # for the broad phase and the contact bound
         t0 = time.perf_counter()
         if pairs_from is None:
             keys, graph = self.bonded()
             voff, vrel, _ = polygons
-            lo, hi = contact_pairs(qn, model.radius[ids], vrel, voff, self.active[ids], margin, keys,
-                                   graph, self.corner_keys, ids=ids, own=is_own, nglobal=model.nblocks)
+            if self.regional:  # the store's rows are the neighbourhood's, in id order: its pairs' rows
+                lo, hi = contact_pairs(qn, store.radius, vrel, voff, store.free.all(axis=0), margin, keys, graph,
+                                       self.corner_keys, own=is_own)
+            else:
+                lo, hi = contact_pairs(qn, store.radius[rows], vrel, voff, self.active[ids], margin, keys,
+                                       graph, self.corner_keys, ids=ids, own=is_own, nglobal=self.model.n_global)
         else:
-            lo, hi = (np.asarray(x, np.int64) for x in pairs_from)
+            lo, hi = (self._rows(np.asarray(x, np.int64)) for x in pairs_from)
             mine = (owner[lo] == rank) | (owner[hi] == rank)
             lo, hi = lo[mine], hi[mine]
         self.time_broad += time.perf_counter() - t0
         self._known(owner, own, lo, hi, detached)
-        self.near = (ids, qn, np.flatnonzero(is_own), lo, hi, polygons)
-        dom = Domain(model, rank, self.comm.size, owner=owner, state=(qn, vn), ids=ids, pairs=(lo, hi),
+        self.near = (rows, qn, np.flatnonzero(is_own), lo, hi, polygons)
+        dom = Domain(store, rank, self.comm.size, owner=owner, state=(qn, vn), ids=ids, pairs=(lo, hi),
                      detached=detached)
         self.follow(dom)
         return dom
 
     def _known(self, owner, own, lo, hi, detached):
         """Collective: stop every rank together where a rank lacks the partner of one of its
-        pairs or holding bonds (a bond opened wider than the margin)."""
-        bonds = self.model.bonds
-        near = bonds_of_blocks(self.model, own)
+        pairs (lo, hi: the store's rows) or holding bonds (a bond opened wider than the margin)."""
+        bonds = self.store.bonds
+        near = bonds_of_blocks(self.store, self._rows(own)) if bonds.count else np.zeros(0, np.int64)
         if detached is not None:
             near = near[~detached[near]]
         missing = int((owner[bonds.a[near]] < 0).sum() + (owner[bonds.b[near]] < 0).sum()
@@ -301,8 +355,8 @@ class ContactRebuild:
     def contact_bounds(self):
         """Collective: the contacts' (omega_max^2, lambda_C) bounds of the last broad phase's pairs
         (run/dt.py), the largest own rows over the ranks."""
-        ids, q, rows, lo, hi, polygons = self.near
-        local = np.array(contact_bounds(self.model, q, lo, hi, ids=ids, rows=rows, polygons=polygons))
+        ids, q, rows, lo, hi, polygons = self.near  # ids, lo, hi: the store's rows
+        local = np.array(contact_bounds(self.store, q, lo, hi, ids=ids, rows=rows, polygons=polygons))
         if self.comm.size > 1:
             out = np.empty(2)
             self.comm.Allreduce(local, out, op=MPI.MAX)
@@ -312,7 +366,7 @@ class ContactRebuild:
     def follow(self, dom):
         """Reference positions for the drift: the domain's own blocks as they are now."""
         self.qref = dom.q[:, :dom.n_own].copy()
-        self.radius = np.ascontiguousarray(self.model.radius[dom.gid])
+        self.radius = np.ascontiguousarray(self.store.radius[dom.rows])
         self.bond_gid = dom.bond_gid
 
     def rebuild(self, dom, stages, build):
@@ -326,11 +380,14 @@ class ContactRebuild:
         own = dom.gid[:dom.n_own]
         dest = self.destinations(own, np.ascontiguousarray(dom.q[:2, :dom.n_own].T))
         states = stage_states(dom, stages)
-        ids, _, states, nbytes = (migrate(self.comm, self.model, dom, states, dest, merge_pairs=False,
+        if self.regional:  # the own blocks' columns of the store (they made it)
+            states[STATICS] = State(blocks={"columns": self.columns[:, dom.rows[:dom.n_own]]})
+        ids, _, states, nbytes = (migrate(self.comm, self.store, dom, states, dest, merge_pairs=False,
                                           neighbours=self.route) if self.moved else unmoved(dom, states))
         self.received += nbytes
         kin = states[DOMAIN].blocks
-        new = self.domain(ids, kin["q"], kin["v"], detached=detached)
+        statics = states.pop(STATICS).blocks["columns"] if self.regional else None
+        new = self.domain(ids, kin["q"], kin["v"], detached=detached, statics=statics)
         if any(len(a) != new.bonds_local for s in states.values() for a in s.bonds.values()):
             raise RuntimeError(f"rank {self.comm.rank}: the bonds that arrived are not those the new domain owns")
         new_stages = build(new)
@@ -339,3 +396,14 @@ class ContactRebuild:
         self.time += time.perf_counter() - t0
         self.received += RECEIVED[0] - received0
         return new, new_stages
+
+
+class _Holding:
+    """What migration reads of a domain, for blocks held before the first one: own blocks `gid`
+    (sorted), no bonds, no pairs."""
+
+    def __init__(self, gid):
+        self.gid = np.asarray(gid, np.int64)
+        self.n_own = self.gid.size
+        self.bonds_local = 0
+        self.bond_gid = np.zeros(0, np.int64)

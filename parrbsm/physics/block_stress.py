@@ -65,9 +65,12 @@ def bond_stress_sums(q, la, lb, normal, arm_a, arm_b, weight, traction, out):
 
 @njit(cache=True)
 def point_stress_sums(q, block, point, force, out):
-    """out[block[j]] += sym((point[j] - x_block) (x) force[j]), in the given order."""
+    """out[block[j]] += sym((point[j] - x_block) (x) force[j]), in the given order (block[j] < 0: a
+    block not in this model, a region's: skipped)."""
     for j in range(block.size):
         i = block[j]
+        if i < 0:
+            continue
         add_sym(out, i, point[j, 0] - q[0, i], point[j, 1] - q[1, i], force[j, 0], force[j, 1])
 
 

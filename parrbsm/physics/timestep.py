@@ -245,10 +245,11 @@ def candidate_reach(model):
     return max(model.contact_margin, 0.01 * model.size) + 1e-9 * model.size
 
 
-def contact_springs(model):
+def contact_springs(model, scene=None):
     """Per block: the stiffest vertex contact spring K = k t L_c it can meet (k the contact law's
     max_stiffness of the stiffest pair parameters it can meet, L_c half its longest edge), its
-    vertex count, mass, inertia, bounding radius and whether it is free."""
+    vertex count, mass, inertia, bounding radius and whether it is free. scene: scene_extremes,
+    where the model is a region's."""
     nb = model.nblocks
     counts = np.diff(model.offsets)
     owner, _, nxt = block_edges(model.vertices, model.offsets)
@@ -258,36 +259,52 @@ def contact_springs(model):
     m, I = model.mass[0], model.mass[2]
     free = model.free.any(axis=0)
     t = model.case["model"]["thickness"]
-    k = stiffest_contacts(model)
+    k = stiffest_contacts(model, scene)
     return k * t * Lc, counts, m, I, R, free
 
 
-def stiffest_contacts(model):
+def scene_extremes(model):
+    """What the a priori contact bounds read of the whole scene, from this model's blocks: the
+    materials present, the largest E and nu, the smallest h = sqrt(A)/2, the lowest vertex along
+    gravity (a region's combine them over the ranks: the union, maxima and minima)."""
+    h = 0.5 * np.sqrt(model.area)
+    out = {"materials": np.unique(model.material), "E": float(model.E.max()) if model.nblocks else -np.inf,
+           "nu": float(model.nu.max()) if model.nblocks else -np.inf,
+           "h": float(h.min()) if model.nblocks else np.inf, "lowest": -np.inf}
+    if model.gravity is not None and np.any(model.gravity) and model.nblocks:
+        g = np.asarray(model.gravity, float) * model.gravity_peak
+        out["lowest"] = float((model.vertices @ (g / np.linalg.norm(g))).max())
+    return out
+
+
+def stiffest_contacts(model, scene=None):
     """Per block, the largest max_stiffness (Pa/m) of the contact law over the parameters of the
     pairs it can form: a joint's k_n, k_s, or Kawai's from the blocks (the smallest h in the
-    scene gives the stiffest)."""
+    scene gives the stiffest). scene: scene_extremes of the whole scene (default: this model's)."""
     tab = model.contacts
+    scene = scene or scene_extremes(model)
     h = 0.5 * np.sqrt(model.area)
     mat = model.material
+    present = scene["materials"]
     k = np.zeros(model.nblocks)
     for mi in np.unique(mat):
         sel = mat == mi
         kmax = 0.0
-        for mj in np.unique(mat):
+        for mj in present:
             if tab.joint[mi, mj]:
                 kk = tab.penalty[mi, mj] * max_stiffness(tab.kn[mi, mj], tab.ks[mi, mj])
                 kmax = max(kmax, kk)
         k[sel] = kmax
-        blocks = ~np.array([tab.joint[mi, mj] for mj in np.unique(mat)]).all()
+        blocks = ~np.array([tab.joint[mi, mj] for mj in present]).all()
         if blocks:  # stiffness from the blocks: the smallest h in the scene gives the stiffest
             pen = tab.penalty[mi].max()
-            kn, ks = kawai_constants(model.E.max(), model.nu.max(), h[sel] + h.min(),
+            kn, ks = kawai_constants(scene["E"], scene["nu"], h[sel] + scene["h"],
                                      model.case["model"]["formulation"], pen)
             k[sel] = np.maximum(k[sel], max_stiffness(kn, ks))
     return k
 
 
-def impact_penetration(model):
+def impact_penetration(model, scene=None):
     """A priori overlap of the worst impact, as (fraction of the block's size 2R, block, speed,
     overlap): a block's translational kinetic energy (initial motion and fall under gravity, see
     block_speeds) into its stiffest contact on a whole edge, K = 2 K_vertex, against a fixed face:
@@ -297,8 +314,8 @@ def impact_penetration(model):
     rotational energy into the contact would predict 1.5)."""
     if model.contacts is None or model.nblocks == 0:
         return 0.0, -1, 0.0, 0.0
-    K, _, m, _, R, free = contact_springs(model)
-    v, _ = block_speeds(model, split=True)
+    K, _, m, _, R, free = contact_springs(model, scene)
+    v, _ = block_speeds(model, split=True, scene=scene)
     delta = v * np.sqrt(m / (2.0 * K))
     frac = np.where(free, delta / (2.0 * R), 0.0)
     i = int(np.argmax(frac))
@@ -324,14 +341,14 @@ def omega_max_bound(model, blocks=None):
     return math.sqrt(rows.max()) if rows.size else 0.0
 
 
-def speed_bound(model):
+def speed_bound(model, scene=None):
     """A priori bound on the speed of any vertex during the run (contact scenes):
         v_i <= sqrt(|v0_i|^2 + 2 |g| dH_i) + |omega0_i| R_i,    v_max = 2 max_i v_i
     with dH_i the height block i can fall (its centroid above the scene's lowest vertex along g)
     and prescribed (moving support) speeds at their peak; the factor 2 covers a light block struck
     by a heavy one (it leaves with up to twice the striker's speed). Loads other than gravity and
     chains of collisions that pass momentum on can exceed it: the run still checks every step."""
-    v = block_speeds(model)
+    v = block_speeds(model, scene=scene)
     free = model.free.any(axis=0)
     top = float(v[free].max()) if free.any() else 0.0
     radius = model.radius
@@ -344,10 +361,11 @@ def speed_bound(model):
     return 2.0 * top
 
 
-def block_speeds(model, split=False):
+def block_speeds(model, split=False, scene=None):
     """Per block: sqrt(|v0|^2 + 2 |g| dH) + |omega0| R, the fastest a vertex of it can move from
     its own initial motion and fall (dH: its centroid's height above the scene's lowest vertex);
-    split=True: the translational speed and |omega0| apart."""
+    split=True: the translational speed and |omega0| apart. scene: scene_extremes of the whole
+    scene (default: this model's)."""
     radius = model.radius
     v0 = model.velocity0 if model.velocity0 is not None else np.zeros((3, model.nblocks))
     fall = np.zeros(model.nblocks)
@@ -355,7 +373,8 @@ def block_speeds(model, split=False):
         g = np.asarray(model.gravity, float) * model.gravity_peak
         down = g / np.linalg.norm(g)
         # x . down grows downwards: the lowest vertex has the largest
-        fall = 2.0 * np.linalg.norm(g) * np.maximum((model.vertices @ down).max() - model.centroid @ down, 0.0)
+        lowest = (model.vertices @ down).max() if scene is None else scene["lowest"]
+        fall = 2.0 * np.linalg.norm(g) * np.maximum(lowest - model.centroid @ down, 0.0)
     v = np.sqrt(v0[0] ** 2 + v0[1] ** 2 + fall)
     return (v, np.abs(v0[2])) if split else v + np.abs(v0[2]) * radius
 

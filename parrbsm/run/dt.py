@@ -21,7 +21,7 @@ import numpy as np
 from mpi4py import MPI
 
 from ..errors import CaseError, InstabilityError
-from ..physics.timestep import critical_dt, impact_penetration, omega_max_bound, speed_bound
+from ..physics.timestep import critical_dt, impact_penetration, omega_max_bound, scene_extremes, speed_bound
 
 # An automatic dt changes only when it must: each change moves leapfrog's discrete energy by
 # (dt^n - dt^{n-1}) / 4 F . (v^{n-1/2} - v^{n+1/2}) (booked, physics/integrate.py), which in a
@@ -54,6 +54,7 @@ class TimeStep:
         """resuming: a restart, whose first run passed the set-up checks (its checkpoint says
         whether dt is automatic, see resume)."""
         self.case, self.model, self.unsafe = case, model, unsafe
+        self.comm = comm
         own = dom.rows[:dom.n_own]
         wb = omega_max_bound(model, own)
         self.w_bonds = comm.allreduce(wb, op=MPI.MAX) if comm.size > 1 else wb
@@ -73,9 +74,21 @@ class TimeStep:
         self.changes = 0
         self.low = self.high = None  # smallest and largest dt of the run
 
+    def _scene(self):
+        """scene_extremes of the whole scene, where the model is a region's (None: it is the whole)."""
+        model, comm = self.model, self.comm
+        if model.gid is None or comm.size == 1:
+            return None
+        loc = scene_extremes(model)
+        return {"materials": np.unique(np.concatenate(comm.allgather(loc["materials"]))),
+                "E": comm.allreduce(loc["E"], op=MPI.MAX), "nu": comm.allreduce(loc["nu"], op=MPI.MAX),
+                "h": comm.allreduce(loc["h"], op=MPI.MIN), "lowest": comm.allreduce(loc["lowest"], op=MPI.MAX)}
+
     def _speed_cap(self):
         if self.model.contacts is not None:
-            vmax = speed_bound(self.model)
+            vmax = speed_bound(self.model, self._scene())
+            if self.model.gid is not None and self.comm.size > 1:
+                vmax = self.comm.allreduce(vmax, op=MPI.MAX)
             if vmax > 0:
                 self.cap = 0.25 * self.model.contact_margin / vmax
 
@@ -97,7 +110,11 @@ class TimeStep:
 
     def _check_impact(self):
         model = self.model
-        frac, blk, v, delta = impact_penetration(model)
+        frac, blk, v, delta = impact_penetration(model, self._scene())
+        if model.gid is not None and self.comm.size > 1:  # the worst over the ranks, the lowest id of equals
+            blk = int(model.gid[blk]) if blk >= 0 else model.n_global
+            frac, blk, v, delta = min(self.comm.allgather((-frac, blk, v, delta)))
+            frac = -frac
         limit = self.case["checks"]["penetration"]
         if frac > limit:
             raise CaseError(self.case["source"], "initial_velocity", (

@@ -138,8 +138,9 @@ class Simulation:
 
     def _set_up(self, t0):
         case = self.case
-        # a bonded scene of generated blocks is built by region: no rank builds the whole
-        self.model = build_region_model(case, self.comm) if regional(case, self.comm.size) else None
+        # a scene of generated blocks, bonded or loose, is built by region: no rank builds the whole
+        self.model = build_region_model(case, self.comm) \
+            if regional(case, self.comm.size, restart=self.opts.restart is not None) else None
         if self.model is None:
             self.model = build_model(case)
         restart = self._read_restart() if self.opts.restart is not None else None
@@ -234,7 +235,7 @@ class Simulation:
         if self.rebuild is None:  # the checkpoint's arrays: of all blocks, or of the region's (model.gid)
             return Domain(model, comm.rank, comm.size, state=(q, v), ids=model.gid)
         holds = states[self.rebuild.name].bonds.get("holds") if self.rebuild.name in states else None
-        return self.rebuild.start(q, v, pairs_from=pairs_of(states, model.nblocks), holds=holds)
+        return self.rebuild.start(q, v, pairs_from=pairs_of(states, model.n_global), holds=holds)
 
     def _contact_bounds(self):
         """The contacts' (omega_max^2, lambda_C) bounds for the pairs of the last broad phase ((0, 0)
@@ -308,7 +309,8 @@ class Simulation:
     def _stages(self, dom, good=None, plan=None):
         """The stage list on domain dom: the physics, then the checks and the output (plan: the
         frame plan to keep, OutputStage)."""
-        physics = build_pipeline(self.model, dom, self.comm)
+        # the blocks' rows: the rebuild's store where loose blocks carry theirs (parallel/store.py)
+        physics = build_pipeline(self.rebuild.store if self.rebuild is not None else self.model, dom, self.comm)
         chk = self.case["checks"]
         check = StabilityCheck(self.comm, dom, chk["energy_tolerance"], chk["growth_factor"],
                                floor=self.energy_floor, stop_requested=self.signals.received,
@@ -493,11 +495,12 @@ class Simulation:
             self.writer.flush()
         self.ctx.step, self.ctx.time = step, self.time_at(step)
         comm, model, dom = self.comm, self.model, self.dom
+        store = self.rebuild.store if self.rebuild is not None else model
         states = stage_states(dom, self._stateful())
         values = combined_values(comm, states)
         bounds = (np.arange(comm.size + 1, dtype=np.int64) * model.n_global) // comm.size  # io/frames.ranges
         dest = np.searchsorted(bounds, dom.gid[:dom.n_own], side="right") - 1
-        ids, bond_ids, part, _ = migrate(comm, model, dom, states, dest)
+        ids, bond_ids, part, _ = migrate(comm, store, dom, states, dest)
         part = {name: State(blocks=s.blocks, bonds=s.bonds, pairs=s.pairs) for name, s in part.items()}
         self.checkpoints += 1
         write_checkpoint(self.ckpt_path, f"{self.run_id}-{step:010d}-{self.checkpoints}", ids, bond_ids, part, values,
@@ -586,6 +589,7 @@ def scene_pipeline(case, comm=None):
     sim.pipeline.time_step = sim.timestep.describe()
     m = sim.model
     sim.pipeline.model_line = (f"model: built by region, rank {sim.comm.rank}: {sim.dom.n_own} own blocks and "
-                               f"{m.nblocks - sim.dom.n_own} around them of {m.n_global} (model/region.py)"
+                               f"{sim.dom.n_local - sim.dom.n_own} around them of {m.n_global} (model/region.py"
+                               f"{', their static rows travel with them: parallel/store.py' if sim.rebuild else ''})"
                                if m.gid is not None else f"model: built whole on every rank ({m.n_global} blocks)")
     return sim.pipeline

@@ -492,10 +492,10 @@ class ContactStage(Stage):
         self.eps = 1e-9 * model.size
         self.corner = 0.01 * model.size  # "near a corner": within 1% of the block size of two edges
         self.work = np.zeros((2 * int(counts.max()) if dom.n_local else 1, 11))
-        self.nglobal = model.nblocks
+        self.nglobal = model.n_global
         plan = dom.pairs
         self.pa, self.pb = plan.a.astype(np.int64), plan.b.astype(np.int64)
-        self.keys = g[self.pa] * self.nglobal + g[self.pb]
+        self.keys = dom.gid[self.pa] * self.nglobal + dom.gid[self.pb]
         self.nslot = np.diff(self.voff)[self.pa] + np.diff(self.voff)[self.pb]
         self.pslot = np.concatenate([[0], np.cumsum(self.nslot)]).astype(np.int64)
         n = int(self.pslot[-1])

@@ -1,0 +1,101 @@
+"""A rank's store of loose blocks: the static rows of its own blocks and ghosts, which travel with them.
+
+In a contact scene of loose blocks built by region (model/region.py), no rank holds the whole
+model. A block's static rows (its polygon, area, centroid and mass in the reference
+configuration, its material and its supports) are columns of one float64 array, `statics`
+(integers and flags are exact in float64). They ride with the block wherever it goes: as the
+pseudo-stage STATICS of migration (parallel/migration.py: a block that changes rank takes its
+columns along) and beside a ghost's kinematics in the rebuild's neighbourhood exchange
+(parallel/rebuild.py). At every rebuild the rank's model is made anew from the columns of the
+blocks it now holds, own and ghosts, in global id order (store_model): the same rows, bit for
+bit, as the whole scene's model holds for them, so every stage computes what it computes on one
+rank. What is the scene's and not a block's (materials, contact table, gravity, time functions,
+the median block size, the counts and output ranges) stays the set-up model's.
+
+Columns, per block: the vertex count n_v, then 2 v_max coordinates (x_0, y_0, x_1, ..., padded
+with zeros; v_max the scene's largest vertex count), area, centroid (2), mass (m, m, I), material,
+E, nu, free (3), prescribed group, prescribed velocity (3), support (3), bounding radius.
+"""
+
+import dataclasses
+
+import numpy as np
+
+from ..physics.stage import slot_ranges
+
+STATICS = "statics"
+
+_TAIL = 20  # columns after the vertices
+
+
+def columns(vmax):
+    """The count of static columns of a scene whose blocks have at most vmax vertices."""
+    return 1 + 2 * vmax + _TAIL
+
+
+def statics_of(model, rows, vmax):
+    """(columns(vmax), len(rows)) static columns of the model's rows."""
+    rows = np.asarray(rows, np.int64)
+    n = rows.size
+    out = np.zeros((columns(vmax), n))
+    counts = np.diff(model.offsets)[rows]
+    if counts.size and counts.max() > vmax:
+        raise RuntimeError(f"a block has {int(counts.max())} vertices, more than the scene's {vmax}")
+    out[0] = counts
+    take = np.repeat(model.offsets[rows], counts) + slot_ranges(counts)
+    col = np.repeat(np.arange(n), counts)
+    k = slot_ranges(counts)
+    out[1 + 2 * k, col] = model.vertices[take, 0]
+    out[2 + 2 * k, col] = model.vertices[take, 1]
+    t = 1 + 2 * vmax
+    out[t] = model.area[rows]
+    out[t + 1:t + 3] = model.centroid[rows].T
+    out[t + 3:t + 6] = model.mass[:, rows]
+    out[t + 6] = model.material[rows]
+    out[t + 7] = model.E[rows]
+    out[t + 8] = model.nu[rows]
+    out[t + 9:t + 12] = model.free[:, rows]
+    out[t + 12] = model.prescribed_group[rows]
+    out[t + 13:t + 16] = model.prescribed_velocity[:, rows]
+    out[t + 16:t + 19] = model.support[:, rows]
+    out[t + 19] = model.radius[rows]
+    return out
+
+
+def store_model(scene, ids, cols):
+    """The model of blocks `ids` (ascending global ids) from their static columns: the set-up
+    model `scene` with its per-block rows replaced; no bonds, loads or groups (a loose scene has
+    none that the time loop reads), its scene-wide values (size, contact margin) kept."""
+    ids = np.asarray(ids, np.int64)
+    n = ids.size
+    vmax = (cols.shape[0] - 1 - _TAIL) // 2
+    counts = cols[0].astype(np.int64)
+    offsets = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
+    col = np.repeat(np.arange(n), counts)
+    k = slot_ranges(counts)
+    vertices = np.empty((int(offsets[-1]), 2))
+    vertices[:, 0] = cols[1 + 2 * k, col]
+    vertices[:, 1] = cols[2 + 2 * k, col]
+    t = 1 + 2 * vmax
+    bonds = scene.bonds
+    empty = dataclasses.replace(bonds, **{f.name: getattr(bonds, f.name)[:0] for f in dataclasses.fields(bonds)
+                                          if isinstance(getattr(bonds, f.name), np.ndarray)})
+    loads = scene.loads
+    model = dataclasses.replace(
+        scene, vertices=vertices, offsets=offsets, area=cols[t].copy(),
+        centroid=np.ascontiguousarray(cols[t + 1:t + 3].T), mass=np.ascontiguousarray(cols[t + 3:t + 6]),
+        material=cols[t + 6].astype(np.int64), E=cols[t + 7].copy(), nu=cols[t + 8].copy(),
+        free=cols[t + 9:t + 12] != 0, prescribed_group=cols[t + 12].astype(np.int64),
+        prescribed_velocity=np.ascontiguousarray(cols[t + 13:t + 16]), support=cols[t + 16:t + 19].astype(np.int64),
+        velocity0=np.zeros((3, n)), part=np.zeros(n, np.int64), groups={}, bonds=empty,
+        loads=dataclasses.replace(loads, **{f.name: getattr(loads, f.name)[:0] for f in dataclasses.fields(loads)}),
+        gid=ids)
+    for name in ("size", "contact_margin"):  # the scene's (cached on the set-up model), not this store's
+        model.__dict__[name] = getattr(scene, name)
+    model.__dict__["radius"] = cols[t + 19].copy()  # the set-up's bounding_radius, bit for bit
+    return model
+
+
+def radius_of(cols):
+    """The bounding radii in static columns."""
+    return cols[-1]

@@ -1,0 +1,107 @@
+"""Loose blocks built by region (model/region.py) with their static rows travelling with them
+(parallel/store.py): on more than one rank no rank holds the scene, yet a run gives the 1-rank
+run's output bit for bit (frames, contacts, static data, block stresses; the energies and
+reactions are rank sums, equal to round-off), while blocks cross the regions and migrate."""
+
+import numpy as np
+import pytest
+
+from conftest import DATA, run_mpi
+from test_region import datasets, same_output
+
+pytestmark = pytest.mark.mpi
+
+
+def _migrations(stdout):
+    """The block migrations the summary line counts (0 where it names none)."""
+    line = [ln for ln in stdout.splitlines() if ln.startswith("parrbsm ")][-1]
+    return int(line.split(" block migrations")[0].rsplit(", ", 1)[-1]) if " block migrations" in line else 0
+
+
+@pytest.mark.parametrize("case", ["region_slump.toml", "region_loose_wall.toml"])
+def test_loose_blocks_built_by_region_give_the_one_rank_results(tmp_path, case):
+    outs, moves = {}, {}
+    for n in (1, 2, 3):
+        r = run_mpi(n, DATA / case, "--out", tmp_path / f"r{n}.h5", "-q", cwd=tmp_path)
+        assert r.returncode == 0, r.stderr
+        outs[n], moves[n] = tmp_path / f"r{n}.h5", _migrations(r.stdout)
+    a, _ = datasets(outs[1])
+    moved = np.hypot(*(a["frames/position"][-1] - a["frames/position"][0]).T)
+    size = np.sqrt(np.median(a["blocks/mass"][:, 0]) / (2600.0 if "slump" in case else 1800.0))  # rho A, t = 1 m
+    assert moved.max() > 0.5 * size  # blocks travel (the migrations below say they cross the regions)
+    assert a["contacts/offset"][-1] > 0 and np.abs(a["frames/block_stress"][-1]).max() > 0
+    for n in (2, 3):
+        assert same_output(outs[1], outs[n]) == ("whole on every rank", "by region")
+        assert moves[n] > 0, "no block changed rank: the test would show nothing"
+
+
+def test_a_loose_region_s_checkpoint_restarts_on_another_rank_count_bit_for_bit(tmp_path):
+    """Cut at step 600 on 2 ranks (built by region), restarted on 3 (a restart of loose blocks is
+    built whole: model/region.regional): the frames and contacts of the uncut 1-rank run."""
+    case = DATA / "region_slump.toml"
+    assert run_mpi(1, case, "--out", tmp_path / "full.h5", "-q", cwd=tmp_path).returncode == 0
+    r = run_mpi(2, case, "--out", tmp_path / "cut.h5", "--checkpoint-every", "600", "--steps", "700", "-q",
+                cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    assert _migrations(r.stdout) > 0
+    r = run_mpi(3, case, "--out", tmp_path / "cut.h5", "--restart", tmp_path / "cut.ckpt.h5", "-q", cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    a, _ = datasets(tmp_path / "full.h5")
+    b, _ = datasets(tmp_path / "cut.h5")
+    for k in ("frames/step", "frames/position", "frames/rotation", "frames/velocity", "frames/block_stress",
+              "contacts/offset", "contacts/blocks", "contacts/point", "contacts/normal_force", "contacts/shear_force"):
+        assert np.array_equal(a[k], b[k]), k
+
+
+def test_a_store_s_rows_are_the_models_bit_for_bit():
+    """The static columns of a model's blocks (parallel/store.py) make a model whose rows are the
+    model's bit for bit, derived rows included (relative vertices, bounding radii, edge
+    lengths), on Voronoi cells of 3 to 10 vertices with supports and material regions."""
+    from parrbsm.model.build import build_model
+    from parrbsm.model.case import parse_case
+    from parrbsm.parallel.store import statics_of, store_model
+    case = parse_case("""
+[geometry]
+kind = "voronoi"
+size = [1.0, 0.5]
+blocks = 400
+seed = 2
+bonded = false
+material = "rock"
+[materials.rock]
+E = 30.0e9
+nu = 0.2
+rho = 2600.0
+[materials.soft]
+E = 1.0e9
+nu = 0.3
+rho = 2000.0
+[[material_region]]
+material = "soft"
+select = { box = [0.5, 0.0, 1.0, 0.5] }
+[[fixed]]
+select = { box = [-1.0, -1.0, 2.0, 0.05] }
+dofs = ["x", "y"]
+[[prescribed_velocity]]
+select = { box = [-1.0, 0.45, 2.0, 1.0] }
+velocity = [0.1, 0.0]
+[time]
+steps = 1
+""")
+    m = build_model(case)
+    counts = np.diff(m.offsets)
+    assert counts.min() <= 4 and counts.max() >= 8
+    rows = np.array([3, 4, 17, 200, 201, 399])
+    vmax = int(counts.max())
+    s = store_model(m, rows, statics_of(m, rows, vmax))
+    take = np.concatenate([np.arange(m.offsets[r], m.offsets[r + 1]) for r in rows])
+    same = lambda x, y: np.array_equal(np.ascontiguousarray(x).view(np.uint8), np.ascontiguousarray(y).view(np.uint8))  # noqa: E731
+    assert np.array_equal(s.gid, rows) and np.array_equal(np.diff(s.offsets), counts[rows])
+    for name in ("area", "centroid", "material", "E", "nu", "radius", "prescribed_group"):
+        assert same(getattr(s, name), getattr(m, name)[rows]), name
+    for name in ("mass", "free", "support", "prescribed_velocity"):
+        assert same(getattr(s, name), getattr(m, name)[:, rows]), name
+    for name in ("vertices", "relative_vertices", "edge_length"):
+        assert same(getattr(s, name), getattr(m, name)[take]), name
+    assert s.size == m.size and s.contact_margin == m.contact_margin
+    assert s.bonds.count == 0 and s.loads.count == 0
