@@ -152,8 +152,9 @@ class ContactRebuild:
         cen = np.ascontiguousarray(q[:2].T)
         self.regions = bisection_regions(comm, cen, np.ones(n, np.int64), comm.size)
         dest = region_of(cen, self.regions)
-        if (dest < 0).any():
-            raise InstabilityError("block centroids are not finite at the set-up")
+        bad = comm.allreduce(int((dest < 0).sum()), op=MPI.SUM)  # every rank stops together
+        if bad:
+            raise InstabilityError(f"{bad} block centroids are not finite at the set-up")
         states = {DOMAIN: State(blocks={"q": q, "v": v}),
                   STATICS: State(blocks={"columns": statics_of(model, np.arange(n), self.vmax)})}
         held = _Holding(model.gid)
@@ -257,7 +258,7 @@ class ContactRebuild:
         """Sorted keys and graph of the bonds that hold (computed again only when bonds retired)."""
         keys, graph = self._bonded
         if keys is None:
-            m = self.model
+            m = self.store
             a, b = m.bonds.a[self.holds], m.bonds.b[self.holds]
             keys, graph = np.sort(a * m.nblocks + b), bond_graph(a, b, m.nblocks)
             self._bonded = (keys, graph)

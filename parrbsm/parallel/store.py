@@ -64,8 +64,9 @@ def statics_of(model, rows, vmax):
 
 def store_model(scene, ids, cols):
     """The model of blocks `ids` (ascending global ids) from their static columns: the set-up
-    model `scene` with its per-block rows replaced; no bonds, loads or groups (a loose scene has
-    none that the time loop reads), its scene-wide values (size, contact margin) kept."""
+    model `scene` (a region's) with its per-block rows replaced; no bonds, loads, groups, free
+    edges or initial velocities (the time loop reads none of them: the kinematics travel as the
+    blocks' state), its scene-wide values (size, contact margin, counts) kept."""
     ids = np.asarray(ids, np.int64)
     n = ids.size
     vmax = (cols.shape[0] - 1 - _TAIL) // 2
@@ -81,6 +82,7 @@ def store_model(scene, ids, cols):
     empty = dataclasses.replace(bonds, **{f.name: getattr(bonds, f.name)[:0] for f in dataclasses.fields(bonds)
                                           if isinstance(getattr(bonds, f.name), np.ndarray)})
     loads = scene.loads
+    edges = scene.boundary
     model = dataclasses.replace(
         scene, vertices=vertices, offsets=offsets, area=cols[t].copy(),
         centroid=np.ascontiguousarray(cols[t + 1:t + 3].T), mass=np.ascontiguousarray(cols[t + 3:t + 6]),
@@ -88,6 +90,7 @@ def store_model(scene, ids, cols):
         free=cols[t + 9:t + 12] != 0, prescribed_group=cols[t + 12].astype(np.int64),
         prescribed_velocity=np.ascontiguousarray(cols[t + 13:t + 16]), support=cols[t + 16:t + 19].astype(np.int64),
         velocity0=np.zeros((3, n)), part=np.zeros(n, np.int64), groups={}, bonds=empty,
+        boundary=type(edges)(edges.block[:0], edges.p[:0], edges.q[:0]),
         loads=dataclasses.replace(loads, **{f.name: getattr(loads, f.name)[:0] for f in dataclasses.fields(loads)}),
         gid=ids)
     for name in ("size", "contact_margin"):  # the scene's (cached on the set-up model), not this store's
