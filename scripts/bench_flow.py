@@ -122,7 +122,7 @@ def bytes_worker(n, every=20, rebuilds=4):
         sim.step(k)
     got = np.array(comm.allgather(reb.received - got0))
     if comm.rank == 0:
-        print(json.dumps({"blocks": int(sim.model.nblocks), "ranks": comm.size, "rebuilds": reb.count - count0,
+        print(json.dumps({"blocks": int(sim.model.n_global), "ranks": comm.size, "rebuilds": reb.count - count0,
                           "received": [float(got.max()), float(got.mean())]}))
 
 
