@@ -111,9 +111,16 @@ class FramePlan:
         return self.bonds(arr.reshape(len(arr), k)).reshape((-1,) + tail)
 
 
+def contact_order(blocks, point):
+    """The order of contacts by blocks, then point (stable): the order of every rank's snapshot
+    and of the master's merge, so that contacts read (and block stresses sum) the same for any
+    rank count."""
+    return np.lexsort((point[:, 1], point[:, 0], blocks[:, 1], blocks[:, 0])) if len(blocks) \
+        else np.zeros(0, np.int64)
+
+
 def sorted_contacts(snap):
-    """A rank's contact snapshot (blocks, point, normal, fn, fs) sorted by blocks and point: the
-    order the master's merge keeps, so that contacts read the same for any rank count."""
+    """A rank's contact snapshot (blocks, point, normal, fn, fs) in contact_order."""
     blocks, point, normal, fn, fs = snap
-    o = np.lexsort((point[:, 1], point[:, 0], blocks[:, 1], blocks[:, 0]))
+    o = contact_order(blocks, point)
     return blocks[o], point[o], normal[o], fn[o], fs[o]

@@ -45,6 +45,7 @@ import numpy as np
 
 from .. import __version__
 from ..errors import OutputError
+from .frames import block_ranges, bond_ranges, contact_order
 from .paths import companion, ensure_space, write_failure
 from .xdmf import xdmf_text
 
@@ -109,7 +110,6 @@ class ResultsWriter:
     result, never overwritten: readable with h5py up to its last flush (a checkpoint flushes)."""
 
     def __init__(self, path, model, settings, comm, ranks, meta):
-        from .frames import block_ranges, bond_ranges
         self.path = Path(path)
         self.part = self.path.with_name(self.path.name + ".part")  # the master, until it is whole
         self.parts_root = self.path.with_name(self.path.name + ".parts")
@@ -420,8 +420,8 @@ class ResultsWriter:
                     kept[k].append(g[k][lo:hi][touch])
         cat = {k: np.concatenate(v) if v else np.zeros((0, 2) if k in ("blocks", "point", "normal") else (0,))
                for k, v in kept.items()}
-        b, p = np.asarray(cat["blocks"], np.int64), cat["point"]
-        o = np.lexsort((p[:, 1], p[:, 0], b[:, 1], b[:, 0])) if len(b) else np.zeros(0, np.int64)
+        b = np.asarray(cat["blocks"], np.int64)
+        o = contact_order(b, cat["point"])
         cat = {k: v[o] for k, v in cat.items()}
         b = b[o]
         inside = (b >= self.blo) & (b < self.bhi)
@@ -567,8 +567,7 @@ class ResultsWriter:
             offset = [0]
             for f in range(nf):
                 cat = {k: np.concatenate([g[k][o[f]:o[f + 1]] for g, o in zip(have, offs)]) for k in names}
-                b, p = cat["blocks"], cat["point"]
-                o = np.lexsort((p[:, 1], p[:, 0], b[:, 1], b[:, 0])) if len(b) else np.zeros(0, np.int64)
+                o = contact_order(cat["blocks"], cat["point"])
                 if len(o):
                     for k in names:
                         out[k][offset[-1]:offset[-1] + len(o)] = cat[k][o]

@@ -16,6 +16,7 @@ step. Bonds only retire, and a retired bond asks for a rebuild before its pair's
 """
 
 import math
+from functools import cached_property
 
 import numpy as np
 from mpi4py import MPI
@@ -76,8 +77,10 @@ class TimeStep:
         self.changes = 0
         self.low = self.high = None  # smallest and largest dt of the run
 
+    @cached_property
     def _scene(self):
-        """scene_extremes of the whole scene, where the model is a region's (None: it is the whole)."""
+        """Collective, once: scene_extremes of the whole scene, where the model is a region's
+        (None: it is the whole)."""
         model, comm = self.model, self.comm
         if model.gid is None or comm.size == 1:
             return None
@@ -88,7 +91,7 @@ class TimeStep:
 
     def _speed_cap(self):
         if self.model.contacts is not None:
-            vmax = speed_bound(self.model, self._scene())
+            vmax = speed_bound(self.model, self._scene)
             if self.model.gid is not None and self.comm.size > 1:
                 vmax = self.comm.allreduce(vmax, op=MPI.MAX)
             if vmax > 0:
@@ -112,7 +115,7 @@ class TimeStep:
 
     def _check_impact(self):
         model = self.model
-        frac, blk, v, delta = impact_penetration(model, self._scene())
+        frac, blk, v, delta = impact_penetration(model, self._scene)
         if model.gid is not None and self.comm.size > 1:  # the worst over the ranks, the lowest id of equals
             blk = int(model.gid[blk]) if blk >= 0 else model.n_global
             frac, blk, v, delta = min(self.comm.allgather((-frac, blk, v, delta)))

@@ -309,8 +309,7 @@ class Simulation:
     def _stages(self, dom, good=None, plan=None):
         """The stage list on domain dom: the physics, then the checks and the output (plan: the
         frame plan to keep, OutputStage)."""
-        # the blocks' rows: the rebuild's store where loose blocks carry theirs (parallel/store.py)
-        physics = build_pipeline(self.rebuild.store if self.rebuild is not None else self.model, dom, self.comm)
+        physics = build_pipeline(self._store(), dom, self.comm)
         chk = self.case["checks"]
         check = StabilityCheck(self.comm, dom, chk["energy_tolerance"], chk["growth_factor"],
                                floor=self.energy_floor, stop_requested=self.signals.received,
@@ -325,6 +324,11 @@ class Simulation:
                                       fracture=next((s for s in physics if hasattr(s, "intact")), None),
                                       plan=plan))
         return stages
+
+    def _store(self):
+        """The model of the blocks this rank holds now: the rebuild's store where loose blocks
+        carry their rows (parallel/store.py), else the set-up's."""
+        return self.rebuild.store if self.rebuild is not None else self.model
 
     def _stateful(self):
         """Everything whose state a checkpoint carries: the stages, the rebuilds, the run."""
@@ -495,12 +499,11 @@ class Simulation:
             self.writer.flush()
         self.ctx.step, self.ctx.time = step, self.time_at(step)
         comm, model, dom = self.comm, self.model, self.dom
-        store = self.rebuild.store if self.rebuild is not None else model
         states = stage_states(dom, self._stateful())
         values = combined_values(comm, states)
         bounds = (np.arange(comm.size + 1, dtype=np.int64) * model.n_global) // comm.size  # io/frames.ranges
         dest = np.searchsorted(bounds, dom.gid[:dom.n_own], side="right") - 1
-        ids, bond_ids, part, _ = migrate(comm, store, dom, states, dest)
+        ids, bond_ids, part, _ = migrate(comm, self._store(), dom, states, dest)
         part = {name: State(blocks=s.blocks, bonds=s.bonds, pairs=s.pairs) for name, s in part.items()}
         self.checkpoints += 1
         write_checkpoint(self.ckpt_path, f"{self.run_id}-{step:010d}-{self.checkpoints}", ids, bond_ids, part, values,
