@@ -3,6 +3,8 @@
 run's output bit for bit (frames, contacts, static data, block stresses; the energies and
 reactions are rank sums, equal to round-off), while blocks cross the regions and migrate."""
 
+import shutil
+
 import numpy as np
 import pytest
 
@@ -36,21 +38,27 @@ def test_loose_blocks_built_by_region_give_the_one_rank_results(tmp_path, case):
 
 
 def test_a_loose_region_s_checkpoint_restarts_on_another_rank_count_bit_for_bit(tmp_path):
-    """Cut at step 600 on 2 ranks (built by region), restarted on 3 (a restart of loose blocks is
-    built whole: model/region.regional): the frames and contacts of the uncut 1-rank run."""
+    """Cut at step 600 on 2 ranks (built by region), restarted on 3 and on 2 (by region: each
+    rank reads its share's states and pairs, which move with its blocks to their regions) and
+    on 1 (whole): the frames and contacts of the uncut 1-rank run. The cut falls between two
+    rebuilds, so the restart's pairs are the checkpoint's and their histories go on."""
     case = DATA / "region_slump.toml"
     assert run_mpi(1, case, "--out", tmp_path / "full.h5", "-q", cwd=tmp_path).returncode == 0
     r = run_mpi(2, case, "--out", tmp_path / "cut.h5", "--checkpoint-every", "600", "--steps", "700", "-q",
                 cwd=tmp_path)
     assert r.returncode == 0, r.stderr
     assert _migrations(r.stdout) > 0
-    r = run_mpi(3, case, "--out", tmp_path / "cut.h5", "--restart", tmp_path / "cut.ckpt.h5", "-q", cwd=tmp_path)
-    assert r.returncode == 0, r.stderr
     a, _ = datasets(tmp_path / "full.h5")
-    b, _ = datasets(tmp_path / "cut.h5")
-    for k in ("frames/step", "frames/position", "frames/rotation", "frames/velocity", "frames/block_stress",
-              "contacts/offset", "contacts/blocks", "contacts/point", "contacts/normal_force", "contacts/shear_force"):
-        assert np.array_equal(a[k], b[k]), k
+    for n in (3, 2, 1):
+        out = tmp_path / f"cut{n}.h5"
+        shutil.copy(tmp_path / "cut.h5", out)
+        r = run_mpi(n, case, "--out", out, "--restart", tmp_path / "cut.ckpt.h5", "-q", cwd=tmp_path)
+        assert r.returncode == 0, r.stderr
+        b, _ = datasets(out)
+        for k in ("frames/step", "frames/position", "frames/rotation", "frames/velocity", "frames/block_stress",
+                  "contacts/offset", "contacts/blocks", "contacts/point", "contacts/normal_force",
+                  "contacts/shear_force"):
+            assert np.array_equal(a[k], b[k]), (n, k)
 
 
 def test_a_store_s_rows_are_the_models_bit_for_bit():

@@ -1,6 +1,8 @@
 """Checkpoints: the whole state of a run between two steps, for a restart on any number of ranks,
-written by every rank at once, like the output: no rank holds the whole state to write it (a
-restart reads every part on every rank, as its set-up builds the global model on every rank).
+written by every rank at once, like the output: no rank holds the whole state to write it. A
+restart of a scene built by region (model/region.py) reads on each rank the parts that hold its
+share of the ids, and of those only its share's blocks, bonds and pairs; one built whole reads
+every part on every rank.
 
 What is in it is what the stages, the contact rebuilds and the run declare through the
 stage-state protocol (physics/stage.py). Before a checkpoint the states move (parallel/migration,
@@ -34,7 +36,7 @@ from mpi4py import MPI
 
 from .. import __version__
 from ..errors import CaseError, OutputError
-from ..physics.stage import PairState, State
+from ..physics.stage import PairState, State, slot_ranges
 from .paths import ensure_space, write_failure
 
 FORMAT = 5  # 4: the run's clock (dt_prev, the epoch of dt) and the step work of dt's changes; 5: a part per rank
@@ -213,7 +215,8 @@ def read_checkpoint(path, case, nblocks, nbonds, ids=None, bond_ids=None):
     restarts and against every part's checksum. ids, bond_ids (ascending): only these blocks
     (k, len(ids)) and bonds, read from the parts that hold them (a region's restart,
     model/region.py: a part holds its writer's id range, io/frames.ranges, and the bonds of its
-    blocks a, and a region's bonds have their a among its blocks)."""
+    blocks a, and a region's bonds have their a among its blocks; and the pairs whose lower-id
+    block is among ids, each in the part of that block)."""
     path = Path(path)
     if not path.exists():
         raise CaseError("command line", "--restart", f"no checkpoint {path}")
@@ -258,7 +261,7 @@ def read_checkpoint(path, case, nblocks, nbonds, ids=None, bond_ids=None):
                             "changed or damaged since it was written; restart from an earlier checkpoint")
         parts.append((part_ids, part_bonds, part))
     if ids is not None:
-        return _selected(shell, parts, ids, bond_ids, path), dict(scalars, chain=chain), ranks
+        return _selected(shell, parts, ids, bond_ids, nblocks, path), dict(scalars, chain=chain), ranks
     return _joined(shell, parts, nblocks, nbonds), dict(scalars, chain=chain), ranks
 
 
@@ -290,17 +293,14 @@ def _joined(shell, parts, nblocks, nbonds):
     return out
 
 
-def _selected(shell, parts, ids, bond_ids, path):
-    """The states of blocks ids and bonds bond_ids from the parts that hold them (no pairs: a
-    region has no contacts)."""
+def _selected(shell, parts, ids, bond_ids, nblocks, path):
+    """The states of blocks ids and bonds bond_ids, and of the pairs whose lower-id block is
+    among ids (sorted by key), from the parts that hold them."""
     out = {}
     for name, s in shell.items():
         g = State(values=s.values)
         first = parts[0][2][name]
-        if first.pairs is not None:
-            raise CaseError("command line", "--restart", f"{path} holds contact pairs, which this scene (built "
-                            "by region) has none of: it was written by another case")
-        for kind, want, at in (("blocks", ids, 0), ("bonds", bond_ids, 1)):
+        for kind, want in (("blocks", ids), ("bonds", bond_ids)):
             for f, a in getattr(first, kind).items():
                 shape = (a.shape[0], len(want)) if kind == "blocks" else (len(want),) + a.shape[1:]
                 arr = np.zeros(shape, a.dtype)
@@ -319,8 +319,24 @@ def _selected(shell, parts, ids, bond_ids, path):
                     raise CaseError("command line", "--restart", f"{path} lacks {len(want) - found} of this rank's "
                                     f"{kind}: it was written by another case")
                 getattr(g, kind)[f] = arr
+        if first.pairs is not None:
+            g.pairs = _pairs_of_blocks([p[name].pairs for _, _, p in parts], ids, nblocks)
         out[name] = g
     return out
+
+
+def _pairs_of_blocks(pairs, ids, nblocks):
+    """The pairs of the PairStates `pairs` whose lower-id block is among ids (sorted), with
+    their slots, sorted by key."""
+    keep = [np.flatnonzero(np.isin(p.keys // nblocks, ids)) for p in pairs]
+    keys = np.concatenate([p.keys[k] for p, k in zip(pairs, keep)])
+    nslot = np.concatenate([p.nslot[k] for p, k in zip(pairs, keep)])
+    takes = [np.repeat(p.starts[k], p.nslot[k]) + slot_ranges(p.nslot[k]) for p, k in zip(pairs, keep)]
+    slots = {f: np.concatenate([p.slots[f][t] for p, t in zip(pairs, takes)]) for f in pairs[0].slots}
+    order = np.argsort(keys, kind="stable")  # the parts' ranges ascend, so this is their order already
+    take = np.repeat(np.concatenate([[0], np.cumsum(nslot)[:-1]]).astype(np.int64)[order], nslot[order]) \
+        + slot_ranges(nslot[order])
+    return PairState(keys[order], nslot[order], {f: a[take] for f, a in slots.items()})
 
 
 def pairs_of(states, nblocks):

@@ -25,8 +25,9 @@ Used for bonded scenes of generated or meshed blocks without contacts (regional)
 or linear elements, with holes or without, and for loose rigid blocks of the same generators
 (contact scenes without point or edge loads): a rank then builds its share of the ids without
 ghosts, and the contact rebuilds move each block to the rank of its region with its static rows
-(parallel/store.py), so that no rank ever holds the scene. Other scenes are built whole on every
-rank (build_model), and so is a restart of loose blocks.
+(parallel/store.py), so that no rank ever holds the scene; a restart reads its share's states and
+the pairs they own from the checkpoint's parts and moves them the same way. Other scenes are built
+whole on every rank (build_model).
 """
 
 import numpy as np
@@ -53,17 +54,16 @@ def _domain_of(g):
     return disc_polygon(g["center"], g["radius"], sides), False
 
 
-def regional(case, size, restart=False):
+def regional(case, size):
     """Whether this scene is built by region on `size` ranks: generated or meshed blocks (a grid,
     a brick wall, a Voronoi tessellation of more than one tile or a mesh file, with or without
     [[delete]]), without strength, joints or explicit blocks; bonded (rigid or linear elements:
     nothing moves between ranks), or loose rigid blocks without point or edge loads, whose static
-    rows then travel with them (parallel/store.py; a restart of those is built whole)."""
+    rows then travel with them (parallel/store.py). A restart is built the same way."""
     g = case["geometry"]
     if size < 2 or g["kind"] not in ("grid", "voronoi", "voronoi_disc", "bricks", "mesh"):
         return False
-    if not g["bonded"] and (restart or case["model"]["element"] == "linear" or case["point_loads"]
-                            or case["edge_loads"]):
+    if not g["bonded"] and (case["model"]["element"] == "linear" or case["point_loads"] or case["edge_loads"]):
         return False
     if g["kind"] != "mesh" and _generated(g) < 64 * size:
         return False  # a region per rank, each with blocks of its own (a mesh's count: build_region_model)

@@ -36,7 +36,7 @@ from .partition import bisection_regions, box_distance, point_box_distance, regi
 from .state import DOMAIN, RECEIVED, allgather_flat, restore, stage_states
 from .store import STATICS, radius_of, statics_of, store_model
 
-NEAR_TAG = 31
+NEAR_TAG, PAIRS_TAG = 31, 32
 
 
 @dataclass
@@ -96,6 +96,7 @@ class ContactRebuild:
         self.radius = None    # (n_own,) their bounding radii
         self.bond_gid = None  # the domain's own bonds
         self.near = None      # (ids, q, own rows, lo, hi, polygons) of the last broad phase
+        self.carried = None   # a region's restart: the checkpoint's states that came to this rank
 
     def pack(self):
         """The drift's reference positions, the count, and which own bonds still hold (a restart
@@ -126,16 +127,17 @@ class ContactRebuild:
 
     # -- set-up ----------------------------------------------------------------------------------
 
-    def start(self, q, v, pairs_from=None, holds=None):
+    def start(self, q, v, pairs_from=None, holds=None, carried=None):
         """The first domain, from the model-wide kinematics q, v of the set-up (the reference
         state, or a checkpoint's, with its pairs (lo, hi), which must go on, and which bonds
         held at its last rebuild): regions by bisection, then the same neighbourhood and broad
-        phase as every rebuild."""
+        phase as every rebuild. A region's loose blocks: q, v of its rows, and at a restart
+        carried, the checkpoint's states of them and of the pairs they own (_start_region)."""
         comm, n = self.comm, self.model.nblocks
         if holds is not None:
             self.holds = np.asarray(holds, bool).copy()
         if self.regional:
-            return self._start_region(q, v)
+            return self._start_region(q, v, carried)
         if comm.size > 1:
             lo, hi = (comm.rank * n) // comm.size, ((comm.rank + 1) * n) // comm.size  # a fixed share of ids
             self.regions = bisection_regions(comm, q[:2, lo:hi].T, self.weight[lo:hi], comm.size)
@@ -144,9 +146,12 @@ class ContactRebuild:
             own = np.arange(n)
         return self.domain(own, q[:, own], v[:, own], pairs_from, detached=~self.holds)
 
-    def _start_region(self, q, v):
+    def _start_region(self, q, v, carried=None):
         """start() of a region's loose blocks (its rows: its share of the ids): regions by
-        bisection of them, then each block, with its static columns, to the rank of its region."""
+        bisection of them, then each block, with its static columns, to the rank of its region.
+        A restart's carried states (the share's blocks and the pairs they own, values as this
+        rank restores them) go with them, and their pairs go on (domain(): pairs_from); the
+        states that arrived wait in self.carried for the stages (run/simulation.py)."""
         comm, model = self.comm, self.model
         n = model.nblocks
         cen = np.ascontiguousarray(q[:2].T)
@@ -155,13 +160,21 @@ class ContactRebuild:
         bad = comm.allreduce(int((dest < 0).sum()), op=MPI.SUM)  # every rank stops together
         if bad:
             raise InstabilityError(f"{bad} block centroids are not finite at the set-up")
-        states = {DOMAIN: State(blocks={"q": q, "v": v}),
-                  STATICS: State(blocks={"columns": statics_of(model, np.arange(n), self.vmax)})}
+        states = dict(carried or {})
+        states[DOMAIN] = State(blocks={"q": q, "v": v})
+        states[STATICS] = State(blocks={"columns": statics_of(model, np.arange(n), self.vmax)})
         held = _Holding(model.gid)
         ids, _, states, nbytes = migrate(comm, model, held, states, dest)
         self.received += nbytes
         kin = states[DOMAIN].blocks
-        return self.domain(ids, kin["q"], kin["v"], statics=states[STATICS].blocks["columns"])
+        statics = states.pop(STATICS).blocks["columns"]
+        pairs = None
+        if carried is not None:
+            self.carried = states
+            keys = [s.pairs.keys for s in states.values() if s.pairs is not None]
+            keys = np.unique(np.concatenate(keys)) if keys else np.zeros(0, np.int64)
+            pairs = (keys // model.n_global, keys % model.n_global)
+        return self.domain(ids, kin["q"], kin["v"], pairs_from=pairs, statics=statics)
 
     def _rows(self, gids):
         """The store's rows of blocks gids (all of them held here)."""
@@ -326,26 +339,67 @@ class ContactRebuild:
                 lo, hi = contact_pairs(qn, store.radius[rows], vrel, voff, self.active[ids], margin, keys,
                                        graph, self.corner_keys, ids=ids, own=is_own, nglobal=self.model.n_global)
         else:
-            lo, hi = (self._rows(np.asarray(x, np.int64)) for x in pairs_from)
+            lo, hi = (np.asarray(x, np.int64) for x in pairs_from)
+            lost = 0
+            if self.regional:  # its own pairs (lower id own); those of its blocks of higher id are the neighbours'
+                lo, hi = self._shared_pairs(lo, hi, ids, owners, slack)
+                lo, hi, lost = self._held_pairs(lo, hi)
+            lo, hi = self._rows(lo), self._rows(hi)
             mine = (owner[lo] == rank) | (owner[hi] == rank)
             lo, hi = lo[mine], hi[mine]
         self.time_broad += time.perf_counter() - t0
-        self._known(owner, own, lo, hi, detached)
+        self._known(owner, own, lo, hi, detached, lost if pairs_from is not None else 0)
         self.near = (rows, qn, np.flatnonzero(is_own), lo, hi, polygons)
         dom = Domain(store, rank, self.comm.size, owner=owner, state=(qn, vn), ids=ids, pairs=(lo, hi),
                      detached=detached)
         self.follow(dom)
         return dom
 
-    def _known(self, owner, own, lo, hi, detached):
+    def _shared_pairs(self, lo, hi, ids, owners, slack):
+        """Collective, a region's restart: the pairs (lo, hi: global ids) of blocks own here, from
+        its own pairs (lo own) and those the neighbours own whose block hi is own here, sorted by
+        key; each rank sends each neighbour (neighbours(slack), as the neighbourhood's) the keys
+        of its pairs whose hi that neighbour owns."""
+        comm, rank, n = self.comm, self.comm.rank, self.model.n_global
+        keys = lo * n + hi
+        at = np.minimum(np.searchsorted(ids, hi), max(ids.size - 1, 0))
+        far = np.where(ids[at] == hi, owners[at], rank) if ids.size else np.full(hi.size, rank)
+        nbrs = self.neighbours(slack)
+        if not nbrs.size:
+            return lo, hi
+        reqs = [comm.Isend(np.ascontiguousarray(keys[far == s]), dest=int(s), tag=PAIRS_TAG) for s in nbrs]
+        got = [keys]
+        status = MPI.Status()
+        for s in nbrs:
+            comm.Probe(source=int(s), tag=PAIRS_TAG, status=status)
+            buf = np.empty(status.Get_count(MPI.INT64_T), np.int64)
+            comm.Recv(buf, source=int(s), tag=PAIRS_TAG)
+            got.append(buf)
+            self.received += buf.nbytes
+        MPI.Request.Waitall(reqs)
+        keys = np.sort(np.concatenate(got))
+        return keys // n, keys % n
+
+    def _held_pairs(self, lo, hi):
+        """The pairs (global ids) both of whose blocks the store holds, and the count of the
+        others (partners beyond the neighbourhood: _known stops the run)."""
+        gid = self.store.gid
+        held = np.ones(lo.size, bool)
+        for x in (lo, hi):
+            at = np.minimum(np.searchsorted(gid, x), gid.size - 1)
+            held &= gid[at] == x
+        return lo[held], hi[held], int((~held).sum())
+
+    def _known(self, owner, own, lo, hi, detached, lost=0):
         """Collective: stop every rank together where a rank lacks the partner of one of its
-        pairs (lo, hi: the store's rows) or holding bonds (a bond opened wider than the margin)."""
+        pairs (lo, hi: the store's rows; lost: pairs whose partner is not in the store) or
+        holding bonds (a bond opened wider than the margin)."""
         bonds = self.store.bonds
         near = bonds_of_blocks(self.store, self._rows(own)) if bonds.count else np.zeros(0, np.int64)
         if detached is not None:
             near = near[~detached[near]]
         missing = int((owner[bonds.a[near]] < 0).sum() + (owner[bonds.b[near]] < 0).sum()
-                      + (owner[lo] < 0).sum() + (owner[hi] < 0).sum())
+                      + (owner[lo] < 0).sum() + (owner[hi] < 0).sum()) + lost
         if self.comm.size > 1:
             missing = self.comm.allreduce(missing, op=MPI.SUM)
         if missing:
@@ -408,3 +462,7 @@ class _Holding:
         self.n_own = self.gid.size
         self.bonds_local = 0
         self.bond_gid = np.zeros(0, np.int64)
+
+    def local_of(self, gids):
+        """Own indices of blocks by global id (a carried pair's lower-id block is own here)."""
+        return np.searchsorted(self.gid, np.asarray(gids, np.int64))

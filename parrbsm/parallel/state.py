@@ -87,11 +87,19 @@ def local_states(glob, dom, rank, ids=None, bond_ids=None):
     for name, g in glob.items():
         s = State(blocks={f: np.ascontiguousarray(a[:, own]) for f, a in g.blocks.items()},
                   bonds={f: a[bonds] for f, a in g.bonds.items()}, pairs=g.pairs)
-        for f, (arr, how) in g.values.items():
-            if how in ("sum", "rows") and rank != 0:
-                arr = np.zeros_like(arr) if how == "sum" else arr[:0]
-            s.values[f] = arr
+        s.values = {f: arr for f, (arr, _) in rank_values(g.values, rank).items()}
         out[name] = s
+    return out
+
+
+def rank_values(values, rank):
+    """A checkpoint's values ({field: (array, how)}) as rank `rank` restores them: "sum" and
+    "rows" values on rank 0 only (zero, or no rows, elsewhere), the others on every rank."""
+    out = {}
+    for f, (arr, how) in values.items():
+        if how in ("sum", "rows") and rank != 0:
+            arr = np.zeros_like(arr) if how == "sum" else arr[:0]
+        out[f] = (arr, how)
     return out
 
 

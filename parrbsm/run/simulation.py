@@ -27,7 +27,7 @@ from ..model.region import build_region_model, regional
 from ..parallel.domain import Domain
 from ..parallel.migration import migrate
 from ..parallel.rebuild import ContactRebuild
-from ..parallel.state import DOMAIN, allgather_columns, combined_values, local_states, restore, stage_states
+from ..parallel.state import DOMAIN, allgather_columns, combined_values, local_states, rank_values, restore, stage_states
 from ..physics.stage import State
 from .checks import MISSED, StabilityCheck, characteristic_energy, missed_overlap, too_deep, too_fast
 from .dt import TimeStep
@@ -140,7 +140,7 @@ class Simulation:
         case = self.case
         # a scene of generated blocks, bonded or loose, is built by region: no rank builds the whole
         self.model = build_region_model(case, self.comm) \
-            if regional(case, self.comm.size, restart=self.opts.restart is not None) else None
+            if regional(case, self.comm.size) else None
         if self.model is None:
             self.model = build_model(case)
         restart = self._read_restart() if self.opts.restart is not None else None
@@ -234,6 +234,10 @@ class Simulation:
         q, v = states[DOMAIN].blocks["q"], states[DOMAIN].blocks["v"]
         if self.rebuild is None:  # the checkpoint's arrays: of all blocks, or of the region's (model.gid)
             return Domain(model, comm.rank, comm.size, state=(q, v), ids=model.gid)
+        if self.rebuild.regional:  # the share's states go with its blocks to their regions' ranks
+            carried = {name: State(blocks=s.blocks, bonds=s.bonds, pairs=s.pairs, values=rank_values(s.values, comm.rank))
+                       for name, s in states.items() if name != DOMAIN}
+            return self.rebuild.start(q, v, carried=carried)
         holds = states[self.rebuild.name].bonds.get("holds") if self.rebuild.name in states else None
         return self.rebuild.start(q, v, pairs_from=pairs_of(states, model.n_global), holds=holds)
 
@@ -338,8 +342,12 @@ class Simulation:
         states, scalars, _ = restart
         start = int(scalars["step"])
         m = self.model
-        restore(self._stateful(), local_states(states, self.dom, self.comm.rank, ids=m.gid,
-                                               bond_ids=None if m.gid is None else m.bonds.gid))
+        if self.rebuild is not None and self.rebuild.regional:  # they came with their blocks (_first_domain)
+            states, self.rebuild.carried = self.rebuild.carried, None
+        else:
+            states = local_states(states, self.dom, self.comm.rank, ids=m.gid,
+                                  bond_ids=None if m.gid is None else m.bonds.gid)
+        restore(self._stateful(), states)
         return start
 
     # -- the time loop -------------------------------------------------------------------------
