@@ -64,10 +64,11 @@ def test_a_loose_region_s_checkpoint_restarts_on_another_rank_count_bit_for_bit(
 def test_a_store_s_rows_are_the_models_bit_for_bit():
     """The static columns of a model's blocks (parallel/store.py) make a model whose rows are the
     model's bit for bit, derived rows included (relative vertices, bounding radii, edge
-    lengths), on Voronoi cells of 3 to 10 vertices with supports and material regions."""
+    lengths), on Voronoi cells of 3 to 10 vertices with supports and material regions; and so
+    are its own blocks' loads, from their load columns."""
     from parrbsm.model.build import build_model
     from parrbsm.model.case import parse_case
-    from parrbsm.parallel.store import statics_of, store_model
+    from parrbsm.parallel.store import load_columns, loads_per_block, statics_of, store_model
     case = parse_case("""
 [geometry]
 kind = "voronoi"
@@ -93,6 +94,17 @@ dofs = ["x", "y"]
 [[prescribed_velocity]]
 select = { box = [-1.0, 0.45, 2.0, 1.0] }
 velocity = [0.1, 0.0]
+[[point_load]]
+at = [0.5, 0.25]
+force = [1.0e3, -2.0e3]
+moment = 30.0
+[[point_load]]
+at = [0.502, 0.251]
+force = [-5.0e2, 1.0e2]
+function = { kind = "ramp", duration = 0.1 }
+[[edge_load]]
+select = { box = [0.95, 0.0, 1.5, 0.5] }
+traction = [-1.0e5, 2.0e4]
 [time]
 steps = 1
 """)
@@ -113,3 +125,14 @@ steps = 1
         assert same(getattr(s, name), getattr(m, name)[take]), name
     assert s.size == m.size and s.contact_margin == m.contact_margin
     assert s.bonds.count == 0 and s.loads.count == 0
+    # the loads of own blocks among them (point loads and tractions on the right edge), and blocks without
+    lmax = loads_per_block(m)
+    own = np.unique(np.concatenate([m.loads.block[m.loads.function == 1], m.loads.block[m.loads.function == 3][:4],
+                                    [5, 6]]))
+    rows = np.unique(np.concatenate([rows, own]))
+    s = store_model(m, rows, statics_of(m, rows, vmax), (np.searchsorted(rows, own), load_columns(m, own, lmax)))
+    mine = np.isin(m.loads.block, own)
+    assert lmax == 2 and mine.sum() >= 6 and (np.bincount(m.loads.block[mine]) == 2).any()
+    assert np.array_equal(rows[s.loads.block], m.loads.block[mine])
+    for name in ("force", "moment", "arm", "function"):
+        assert same(getattr(s.loads, name), getattr(m.loads, name)[mine]), name

@@ -23,9 +23,9 @@ computes it, so each row equals the global model's row bit for bit, for any rank
     whole mesh before it sends the regions.
 Used for bonded scenes of generated or meshed blocks without contacts (regional), of rigid blocks
 or linear elements, with holes or without, and for loose rigid blocks of the same generators
-(contact scenes without point or edge loads): a rank then builds its share of the ids without
+(contact scenes, point and edge loads included): a rank then builds its share of the ids without
 ghosts, and the contact rebuilds move each block to the rank of its region with its static rows
-(parallel/store.py), so that no rank ever holds the scene; a restart reads its share's states and
+and loads (parallel/store.py), so that no rank ever holds the scene; a restart reads its share's states and
 the pairs they own from the checkpoint's parts and moves them the same way. Other scenes are built
 whole on every rank (build_model).
 """
@@ -58,12 +58,12 @@ def regional(case, size):
     """Whether this scene is built by region on `size` ranks: generated or meshed blocks (a grid,
     a brick wall, a Voronoi tessellation of more than one tile or a mesh file, with or without
     [[delete]]), without strength, joints or explicit blocks; bonded (rigid or linear elements:
-    nothing moves between ranks), or loose rigid blocks without point or edge loads, whose static
-    rows then travel with them (parallel/store.py). A restart is built the same way."""
+    nothing moves between ranks), or loose rigid blocks, whose static rows (loads included) then
+    travel with them (parallel/store.py). A restart is built the same way."""
     g = case["geometry"]
     if size < 2 or g["kind"] not in ("grid", "voronoi", "voronoi_disc", "bricks", "mesh"):
         return False
-    if not g["bonded"] and (case["model"]["element"] == "linear" or case["point_loads"] or case["edge_loads"]):
+    if not g["bonded"] and case["model"]["element"] == "linear":
         return False
     if g["kind"] != "mesh" and _generated(g) < 64 * size:
         return False  # a region per rank, each with blocks of its own (a mesh's count: build_region_model)

@@ -34,7 +34,7 @@ from .domain import Domain, bonds_of_blocks
 from .migration import migrate, unmoved
 from .partition import bisection_regions, box_distance, point_box_distance, region_of
 from .state import DOMAIN, RECEIVED, allgather_flat, restore, stage_states
-from .store import STATICS, radius_of, statics_of, store_model
+from .store import STATICS, load_columns, loads_per_block, radius_of, statics_of, store_model
 
 NEAR_TAG, PAIRS_TAG = 31, 32
 
@@ -62,6 +62,7 @@ class ContactRebuild:
         self.model = model   # the set-up's: the whole scene, or a region's of loose blocks (parallel/store.py)
         self.store = model   # the blocks this rank holds now: the whole scene's, or its own and ghosts' store
         self.columns = None  # a store's static columns, its rows' (parallel/store.py)
+        self.load_columns = None  # and its own blocks' load columns (a scene with loads)
         self.comm = comm
         self.imbalance = imbalance
         self.regional = model.gid is not None  # loose blocks built by region: their static rows travel
@@ -73,6 +74,7 @@ class ContactRebuild:
             if bonds.count:
                 raise RuntimeError("a region's contact rebuilds take loose blocks only")
             self.vmax = comm.allreduce(int(np.diff(model.offsets).max()) if model.nblocks else 0, op=MPI.MAX)
+            self.lmax = comm.allreduce(loads_per_block(model), op=MPI.MAX)  # 0: no loads, no load columns
             self.rmax = comm.allreduce(float(model.radius.max()) if model.nblocks else 0.0, op=MPI.MAX)
         else:
             self.active = model.free.all(axis=0)
@@ -162,12 +164,13 @@ class ContactRebuild:
             raise InstabilityError(f"{bad} block centroids are not finite at the set-up")
         states = dict(carried or {})
         states[DOMAIN] = State(blocks={"q": q, "v": v})
-        states[STATICS] = State(blocks={"columns": statics_of(model, np.arange(n), self.vmax)})
+        states[STATICS] = State(blocks=self._statics(statics_of(model, np.arange(n), self.vmax),
+                                                     lambda: load_columns(model, np.arange(n), self.lmax)))
         held = _Holding(model.gid)
         ids, _, states, nbytes = migrate(comm, model, held, states, dest)
         self.received += nbytes
         kin = states[DOMAIN].blocks
-        statics = states.pop(STATICS).blocks["columns"]
+        statics = states.pop(STATICS).blocks
         pairs = None
         if carried is not None:
             self.carried = states
@@ -175,6 +178,11 @@ class ContactRebuild:
             keys = np.unique(np.concatenate(keys)) if keys else np.zeros(0, np.int64)
             pairs = (keys // model.n_global, keys % model.n_global)
         return self.domain(ids, kin["q"], kin["v"], pairs_from=pairs, statics=statics)
+
+    def _statics(self, columns, loads):
+        """The STATICS pseudo-stage's arrays of own blocks: their static columns, and their load
+        columns (loads(): computed only where the scene has loads)."""
+        return {"columns": columns, **({"loads": loads()} if self.lmax else {})}
 
     def _rows(self, gids):
         """The store's rows of blocks gids (all of them held here)."""
@@ -315,13 +323,16 @@ class ContactRebuild:
         checkpoint's, cut down to the pairs of own blocks. Those were found up to a margin/2 of
         drift and a step before the checkpoint, margin/2 at most, and the regions are new: their
         neighbourhood reaches 3.5 margins. detached: bonds retired before the last rebuild
-        (domain.Domain). statics: the own blocks' static columns (a region's loose blocks): the
+        (domain.Domain). statics: the own blocks' static arrays (a region's loose blocks: their
+        columns, and their load columns where the scene has loads; _statics): the
         store is made anew from them and the ghosts' (parallel/store.py)."""
         rank, margin = self.comm.rank, self.model.contact_margin
         slack = self._slack(3.5 if pairs_from is not None else 1.0)
-        ids, owners, qn, vn, cols = self.neighbourhood(own, q, v, slack, statics)
+        ids, owners, qn, vn, cols = self.neighbourhood(own, q, v, slack, None if statics is None else statics["columns"])
         if self.regional:
-            self.store, self.columns = store_model(self.model, ids, cols), cols
+            self.load_columns = statics.get("loads")
+            loads = None if self.load_columns is None else (np.searchsorted(ids, own), self.load_columns)
+            self.store, self.columns = store_model(self.model, ids, cols, loads), cols
         store = self.store
         rows = self._rows(ids)
         is_own = owners == rank
@@ -436,12 +447,12 @@ class ContactRebuild:
         dest = self.destinations(own, np.ascontiguousarray(dom.q[:2, :dom.n_own].T))
         states = stage_states(dom, stages)
         if self.regional:  # the own blocks' columns of the store (they made it)
-            states[STATICS] = State(blocks={"columns": self.columns[:, dom.rows[:dom.n_own]]})
+            states[STATICS] = State(blocks=self._statics(self.columns[:, dom.rows[:dom.n_own]], lambda: self.load_columns))
         ids, _, states, nbytes = (migrate(self.comm, self.store, dom, states, dest, merge_pairs=False,
                                           neighbours=self.route) if self.moved else unmoved(dom, states))
         self.received += nbytes
         kin = states[DOMAIN].blocks
-        statics = states.pop(STATICS).blocks["columns"] if self.regional else None
+        statics = states.pop(STATICS).blocks if self.regional else None
         new = self.domain(ids, kin["q"], kin["v"], detached=detached, statics=statics)
         if any(len(a) != new.bonds_local for s in states.values() for a in s.bonds.values()):
             raise RuntimeError(f"rank {self.comm.rank}: the bonds that arrived are not those the new domain owns")

@@ -15,6 +15,11 @@ the median block size, the counts and output ranges) stays the set-up model's.
 Columns, per block: the vertex count n_v, then 2 v_max coordinates (x_0, y_0, x_1, ..., padded
 with zeros; v_max the scene's largest vertex count), area, centroid (2), mass (m, m, I), material,
 E, nu, free (3), prescribed group, prescribed velocity (3), support (3), bounding radius.
+
+A scene with point or edge loads has a second array, the loads' columns (load_columns): per block
+its load count, then per load (up to the scene's most on one block) force (2), moment, arm (2)
+and time function. They travel with migration only: a load acts on its block's owner, so a ghost
+needs none.
 """
 
 import dataclasses
@@ -62,11 +67,49 @@ def statics_of(model, rows, vmax):
     return out
 
 
-def store_model(scene, ids, cols):
+LOAD_WIDTH = 6  # force (2), moment, arm (2), time function
+
+
+def loads_per_block(model):
+    """The most loads any one block of the model carries."""
+    return int(np.bincount(model.loads.block).max()) if model.loads.count else 0
+
+
+def load_columns(model, rows, lmax):
+    """(1 + 6 lmax, len(rows)) load columns of the model's rows: the count, then each load's
+    force, moment, arm and function, in the model's order (by block, then case order)."""
+    rows = np.asarray(rows, np.int64)
+    L = model.loads
+    start, end = np.searchsorted(L.block, rows, side="left"), np.searchsorted(L.block, rows, side="right")
+    counts = end - start
+    if counts.size and counts.max() > lmax:
+        raise RuntimeError(f"a block carries {int(counts.max())} loads, more than the scene's {lmax}")
+    out = np.zeros((1 + LOAD_WIDTH * lmax, rows.size))
+    out[0] = counts
+    take = np.repeat(start, counts) + slot_ranges(counts)
+    col, at = np.repeat(np.arange(rows.size), counts), 1 + LOAD_WIDTH * slot_ranges(counts)
+    for j, x in enumerate((L.force[take, 0], L.force[take, 1], L.moment[take], L.arm[take, 0], L.arm[take, 1],
+                           L.function[take])):
+        out[at + j, col] = x
+    return out
+
+
+def _loads_of(loads, rows, cols):
+    """The Loads of the store's rows `rows` (ascending) from their load columns."""
+    counts = cols[0].astype(np.int64)
+    col, at = np.repeat(np.arange(counts.size), counts), 1 + LOAD_WIDTH * slot_ranges(counts)
+    return dataclasses.replace(
+        loads, block=np.asarray(rows, np.int64)[col], force=np.stack([cols[at, col], cols[at + 1, col]], axis=1),
+        moment=cols[at + 2, col], arm=np.stack([cols[at + 3, col], cols[at + 4, col]], axis=1),
+        function=cols[at + 5, col].astype(np.int64))
+
+
+def store_model(scene, ids, cols, loads=None):
     """The model of blocks `ids` (ascending global ids) from their static columns: the set-up
-    model `scene` (a region's) with its per-block rows replaced; no bonds, loads, groups, free
-    edges or initial velocities (the time loop reads none of them: the kinematics travel as the
-    blocks' state), its scene-wide values (size, contact margin, counts) kept."""
+    model `scene` (a region's) with its per-block rows replaced, and loads = (rows, load columns)
+    the loads of the own blocks at those rows; no bonds, groups, free edges or initial
+    velocities (the time loop reads none of them: the kinematics travel as the blocks' state),
+    its scene-wide values (size, contact margin, counts) kept."""
     ids = np.asarray(ids, np.int64)
     n = ids.size
     vmax = (cols.shape[0] - 1 - _TAIL) // 2
@@ -81,7 +124,6 @@ def store_model(scene, ids, cols):
     bonds = scene.bonds
     empty = dataclasses.replace(bonds, **{f.name: getattr(bonds, f.name)[:0] for f in dataclasses.fields(bonds)
                                           if isinstance(getattr(bonds, f.name), np.ndarray)})
-    loads = scene.loads
     edges = scene.boundary
     model = dataclasses.replace(
         scene, vertices=vertices, offsets=offsets, area=cols[t].copy(),
@@ -91,7 +133,8 @@ def store_model(scene, ids, cols):
         prescribed_velocity=np.ascontiguousarray(cols[t + 13:t + 16]), support=cols[t + 16:t + 19].astype(np.int64),
         velocity0=np.zeros((3, n)), part=np.zeros(n, np.int64), groups={}, bonds=empty,
         boundary=type(edges)(edges.block[:0], edges.p[:0], edges.q[:0]),
-        loads=dataclasses.replace(loads, **{f.name: getattr(loads, f.name)[:0] for f in dataclasses.fields(loads)}),
+        loads=_loads_of(scene.loads, *loads) if loads is not None else
+        dataclasses.replace(scene.loads, **{f.name: getattr(scene.loads, f.name)[:0] for f in dataclasses.fields(scene.loads)}),
         gid=ids)
     for name in ("size", "contact_margin"):  # the scene's (cached on the set-up model), not this store's
         model.__dict__[name] = getattr(scene, name)
