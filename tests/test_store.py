@@ -20,8 +20,9 @@ def _migrations(stdout):
     return int(line.split(" block migrations")[0].rsplit(", ", 1)[-1]) if " block migrations" in line else 0
 
 
-@pytest.mark.parametrize("case", ["region_slump.toml", "region_loose_wall.toml"])
-def test_loose_blocks_built_by_region_give_the_one_rank_results(tmp_path, case):
+@pytest.mark.parametrize("case, rho", [("region_slump.toml", 2600.0), ("region_loose_wall.toml", 1800.0),
+                                       ("region_loose_linear.toml", 2600.0)])
+def test_loose_blocks_built_by_region_give_the_one_rank_results(tmp_path, case, rho):
     outs, moves = {}, {}
     for n in (1, 2, 3):
         r = run_mpi(n, DATA / case, "--out", tmp_path / f"r{n}.h5", "-q", cwd=tmp_path)
@@ -29,7 +30,7 @@ def test_loose_blocks_built_by_region_give_the_one_rank_results(tmp_path, case):
         outs[n], moves[n] = tmp_path / f"r{n}.h5", _migrations(r.stdout)
     a, _ = datasets(outs[1])
     moved = np.hypot(*(a["frames/position"][-1] - a["frames/position"][0]).T)
-    size = np.sqrt(np.median(a["blocks/mass"][:, 0]) / (2600.0 if "slump" in case else 1800.0))  # rho A, t = 1 m
+    size = np.sqrt(np.median(a["blocks/mass"][:, 0]) / rho)  # m = rho A t, t = 1 m
     assert moved.max() > 0.5 * size  # blocks travel (the migrations below say they cross the regions)
     assert a["contacts/offset"][-1] > 0 and np.abs(a["frames/block_stress"][-1]).max() > 0
     for n in (2, 3):
@@ -136,3 +137,18 @@ steps = 1
     assert np.array_equal(rows[s.loads.block], m.loads.block[mine])
     for name in ("force", "moment", "arm", "function"):
         assert same(getattr(s.loads, name), getattr(m.loads, name)[mine]), name
+
+
+def test_a_store_s_linear_elements_are_the_models_bit_for_bit():
+    """A loose linear element's rows (sites, kappa, stiffness, masses and their inverses, the
+    contacts' inverse inertia) come back from its static columns bit for bit."""
+    from parrbsm.model.build import build_model
+    from parrbsm.model.case import parse_case
+    from parrbsm.parallel.store import ELEMENT, statics_of, store_model
+    m = build_model(parse_case((DATA / "region_loose_linear.toml").read_text()))
+    rows = np.array([0, 7, 100, 101, m.nblocks - 1])
+    s = store_model(m, rows, statics_of(m, rows, int(np.diff(m.offsets).max())))
+    for name, _ in ELEMENT:
+        a, b = getattr(s.element, name), np.ascontiguousarray(getattr(m.element, name)[rows])
+        assert a.shape == b.shape and np.array_equal(a.view(np.uint8), b.view(np.uint8)), name
+    assert np.array_equal(s.mass.view(np.uint8), np.ascontiguousarray(m.mass[:, rows]).view(np.uint8))

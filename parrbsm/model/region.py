@@ -22,8 +22,8 @@ computes it, so each row equals the global model's row bit for bit, for any rank
     ghosts' new ids come from their owners (_partner_ids); a mesh's rank 0 removes them from the
     whole mesh before it sends the regions.
 Used for bonded scenes of generated or meshed blocks without contacts (regional), of rigid blocks
-or linear elements, with holes or without, and for loose rigid blocks of the same generators
-(contact scenes, point and edge loads included): a rank then builds its share of the ids without
+or linear elements, with holes or without, and for loose blocks of the same generators, rigid or
+linear (contact scenes, point and edge loads included): a rank then builds its share of the ids without
 ghosts, and the contact rebuilds move each block to the rank of its region with its static rows
 and loads (parallel/store.py), so that no rank ever holds the scene; a restart reads its share's states and
 the pairs they own from the checkpoint's parts and moves them the same way. Other scenes are built
@@ -57,13 +57,11 @@ def _domain_of(g):
 def regional(case, size):
     """Whether this scene is built by region on `size` ranks: generated or meshed blocks (a grid,
     a brick wall, a Voronoi tessellation of more than one tile or a mesh file, with or without
-    [[delete]]), without strength, joints or explicit blocks; bonded (rigid or linear elements:
-    nothing moves between ranks), or loose rigid blocks, whose static rows (loads included) then
+    [[delete]]), rigid or linear elements, without strength, joints or explicit blocks; bonded
+    (nothing moves between ranks), or loose, whose static rows (loads and elements included) then
     travel with them (parallel/store.py). A restart is built the same way."""
     g = case["geometry"]
     if size < 2 or g["kind"] not in ("grid", "voronoi", "voronoi_disc", "bricks", "mesh"):
-        return False
-    if not g["bonded"] and case["model"]["element"] == "linear":
         return False
     if g["kind"] != "mesh" and _generated(g) < 64 * size:
         return False  # a region per rank, each with blocks of its own (a mesh's count: build_region_model)

@@ -328,7 +328,8 @@ class ContactRebuild:
         store is made anew from them and the ghosts' (parallel/store.py)."""
         rank, margin = self.comm.rank, self.model.contact_margin
         slack = self._slack(3.5 if pairs_from is not None else 1.0)
-        ids, owners, qn, vn, cols = self.neighbourhood(own, q, v, slack, None if statics is None else statics["columns"])
+        ids, owners, qn, vn, cols = self.neighbourhood(own, q, v, slack,
+                                                       None if statics is None else statics["columns"])
         if self.regional:
             self.load_columns = statics.get("loads")
             loads = None if self.load_columns is None else (np.searchsorted(ids, own), self.load_columns)
@@ -447,7 +448,8 @@ class ContactRebuild:
         dest = self.destinations(own, np.ascontiguousarray(dom.q[:2, :dom.n_own].T))
         states = stage_states(dom, stages)
         if self.regional:  # the own blocks' columns of the store (they made it)
-            states[STATICS] = State(blocks=self._statics(self.columns[:, dom.rows[:dom.n_own]], lambda: self.load_columns))
+            states[STATICS] = State(blocks=self._statics(self.columns[:, dom.rows[:dom.n_own]],
+                                                         lambda: self.load_columns))
         ids, _, states, nbytes = (migrate(self.comm, self.store, dom, states, dest, merge_pairs=False,
                                           neighbours=self.route) if self.moved else unmoved(dom, states))
         self.received += nbytes

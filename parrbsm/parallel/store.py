@@ -14,7 +14,9 @@ the median block size, the counts and output ranges) stays the set-up model's.
 
 Columns, per block: the vertex count n_v, then 2 v_max coordinates (x_0, y_0, x_1, ..., padded
 with zeros; v_max the scene's largest vertex count), area, centroid (2), mass (m, m, I), material,
-E, nu, free (3), prescribed group, prescribed velocity (3), support (3), bounding radius.
+E, nu, free (3), prescribed group, prescribed velocity (3), support (3), for linear elements
+their rows (ELEMENT: site (2), kappa, stiffness (9), the masses and inverses (16, 16, 9), the
+contacts' inverse inertia), and last the bounding radius.
 
 A scene with point or edge loads has a second array, the loads' columns (load_columns): per block
 its load count, then per load (up to the scene's most on one block) force (2), moment, arm (2)
@@ -30,19 +32,23 @@ from ..physics.stage import slot_ranges
 
 STATICS = "statics"
 
-_TAIL = 20  # columns after the vertices
+_TAIL = 20  # columns after the vertices, a linear element's rows aside
+ELEMENT = (("sites", (2,)), ("kappa", ()), ("stiffness", (3, 3)), ("m4", (4, 4)), ("minv4", (4, 4)),
+           ("minv_ee", (3, 3)), ("contact_inv_inertia", ()))  # model/build.LinearElement's rows
+_ELEMENT_WIDTH = sum(int(np.prod(shape)) for _, shape in ELEMENT)
 
 
-def columns(vmax):
-    """The count of static columns of a scene whose blocks have at most vmax vertices."""
-    return 1 + 2 * vmax + _TAIL
+def columns(vmax, linear=False):
+    """The count of static columns of a scene whose blocks have at most vmax vertices (and are
+    linear elements)."""
+    return 1 + 2 * vmax + _TAIL + (_ELEMENT_WIDTH if linear else 0)
 
 
 def statics_of(model, rows, vmax):
-    """(columns(vmax), len(rows)) static columns of the model's rows."""
+    """(columns(vmax, linear), len(rows)) static columns of the model's rows."""
     rows = np.asarray(rows, np.int64)
     n = rows.size
-    out = np.zeros((columns(vmax), n))
+    out = np.zeros((columns(vmax, model.element is not None), n))
     counts = np.diff(model.offsets)[rows]
     if counts.size and counts.max() > vmax:
         raise RuntimeError(f"a block has {int(counts.max())} vertices, more than the scene's {vmax}")
@@ -63,7 +69,13 @@ def statics_of(model, rows, vmax):
     out[t + 12] = model.prescribed_group[rows]
     out[t + 13:t + 16] = model.prescribed_velocity[:, rows]
     out[t + 16:t + 19] = model.support[:, rows]
-    out[t + 19] = model.radius[rows]
+    if model.element is not None:
+        at = t + 19
+        for name, shape in ELEMENT:
+            k = int(np.prod(shape))
+            out[at:at + k] = getattr(model.element, name)[rows].reshape(n, k).T
+            at += k
+    out[-1] = model.radius[rows]
     return out
 
 
@@ -112,7 +124,7 @@ def store_model(scene, ids, cols, loads=None):
     its scene-wide values (size, contact margin, counts) kept."""
     ids = np.asarray(ids, np.int64)
     n = ids.size
-    vmax = (cols.shape[0] - 1 - _TAIL) // 2
+    vmax = (cols.shape[0] - 1 - _TAIL - (_ELEMENT_WIDTH if scene.element is not None else 0)) // 2
     counts = cols[0].astype(np.int64)
     offsets = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
     col = np.repeat(np.arange(n), counts)
@@ -133,12 +145,18 @@ def store_model(scene, ids, cols, loads=None):
         prescribed_velocity=np.ascontiguousarray(cols[t + 13:t + 16]), support=cols[t + 16:t + 19].astype(np.int64),
         velocity0=np.zeros((3, n)), part=np.zeros(n, np.int64), groups={}, bonds=empty,
         boundary=type(edges)(edges.block[:0], edges.p[:0], edges.q[:0]),
-        loads=_loads_of(scene.loads, *loads) if loads is not None else
-        dataclasses.replace(scene.loads, **{f.name: getattr(scene.loads, f.name)[:0] for f in dataclasses.fields(scene.loads)}),
+        loads=_loads_of(scene.loads, *loads) if loads is not None else _loads_of(scene.loads, [], np.zeros((1, 0))),
         gid=ids)
     for name in ("size", "contact_margin"):  # the scene's (cached on the set-up model), not this store's
         model.__dict__[name] = getattr(scene, name)
-    model.__dict__["radius"] = cols[t + 19].copy()  # the set-up's bounding_radius, bit for bit
+    model.__dict__["radius"] = cols[-1].copy()  # the set-up's bounding_radius, bit for bit
+    if scene.element is not None:
+        rows, at = {}, t + 19
+        for name, shape in ELEMENT:
+            k = int(np.prod(shape))
+            rows[name] = np.ascontiguousarray(cols[at:at + k].T).reshape((n,) + shape)
+            at += k
+        model.element = dataclasses.replace(scene.element, **rows)
     return model
 
 
