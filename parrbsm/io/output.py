@@ -350,9 +350,9 @@ class ResultsWriter:
         m, size = self.model, self.comm.size
         owner = np.searchsorted(self.bb, m.gid, side="right") - 1
         bowner = np.searchsorted(self.ib, m.bonds.gid, side="right") - 1
-        contacts = m.contacts is not None  # loose blocks: every rank's contacts may touch the range
+        contacts = m.contacts is not None  # loose blocks: every rank's contacts may touch the range (_range_contacts)
         files = {int(s): h5py.File(self.parts / f"rank-{int(s):04d}.h5", "r")
-                 for s in (range(size) if contacts else np.unique(np.concatenate([owner, bowner])))}
+                 for s in np.unique(np.concatenate([owner, bowner, [self.comm.rank]]))}
         target = self.parts / f"stress-rank-{self.comm.rank:04d}.h5"
         tmp = target.with_name(target.name + ".part")
         n = self.rhi - self.rlo
@@ -400,33 +400,33 @@ class ResultsWriter:
                 h.close()
 
     def _range_contacts(self, files, f):
-        """Frame f's contacts of every rank (files: all parts) that touch this rank's range, in the
+        """Collective: frame f's contacts of every rank that touch this rank's range, in the
         master's merged order (_merge_contacts: by blocks and point, ties in rank order), with
         their blocks as the model's rows (-1: not here): block_stress then sums each block's in
-        the master's order. Each part's are cut to those before the next is read."""
-        m = self.model
-        names = ("blocks", "point", "normal", "normal_force", "shear_force")
-        kept = {k: [] for k in names}
-        for r in range(self.comm.size):
-            if "contacts" not in files[r]:
-                continue
-            g = files[r]["contacts"]
+        the master's order. Each rank reads its own part's and sends each contact to the ranks
+        whose ranges hold its blocks (an Alltoallv, in rank order, file order within a rank), so
+        no rank reads another's contacts."""
+        m, comm = self.model, self.comm
+        g = files[comm.rank].get("contacts")
+        rows = np.zeros((0, 8))
+        if g is not None:
             lo, hi = (int(x) for x in g["offset"][f:f + 2])
-            b = g["blocks"][lo:hi]
-            touch = np.flatnonzero(((b >= self.blo) & (b < self.bhi)).any(axis=1))
-            if touch.size:
-                kept["blocks"].append(b[touch])
-                for k in names[1:]:
-                    kept[k].append(g[k][lo:hi][touch])
-        cat = {k: np.concatenate(v) if v else np.zeros((0, 2) if k in ("blocks", "point", "normal") else (0,))
-               for k, v in kept.items()}
-        b = np.asarray(cat["blocks"], np.int64)
-        o = contact_order(b, cat["point"])
-        cat = {k: v[o] for k, v in cat.items()}
-        b = b[o]
+            b = np.asarray(g["blocks"][lo:hi], np.int64)
+            rows = np.concatenate([b.astype(float), g["point"][lo:hi], g["normal"][lo:hi],
+                                   g["normal_force"][lo:hi][:, None], g["shear_force"][lo:hi][:, None]], axis=1)
+        dest = [np.searchsorted(self.bb, rows[:, k].astype(np.int64), side="right") - 1 for k in (0, 1)]
+        send = [rows[(dest[0] == r) | (dest[1] == r)] for r in range(comm.size)]
+        counts = np.array([len(x) for x in send], np.int64)
+        got = np.empty_like(counts)
+        comm.Alltoall(counts, got)
+        buf = np.empty((int(got.sum()), 8))
+        comm.Alltoallv([np.concatenate(send), counts * 8], [buf, got * 8])
+        b = buf[:, :2].astype(np.int64)
+        o = contact_order(b, buf[:, 2:4])
+        buf, b = buf[o], b[o]
         inside = (b >= self.blo) & (b < self.bhi)
-        cat["blocks"] = np.where(inside, np.searchsorted(m.gid, b), -1)
-        return cat
+        return {"blocks": np.where(inside, np.searchsorted(m.gid, b), -1), "point": buf[:, 2:4],
+                "normal": buf[:, 4:6], "normal_force": buf[:, 6], "shear_force": buf[:, 7]}
 
     def _write_master(self, nf, status, attrs):
         m, size = self.model, self.comm.size
