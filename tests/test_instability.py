@@ -2,9 +2,10 @@
 
 import numpy as np
 import h5py
+import pytest
 
 from parrbsm import open_results
-from conftest import CASES, run_cli
+from conftest import CASES, run_cli, run_mpi
 
 
 def test_forced_dt_above_the_bound_is_stopped(tmp_path):
@@ -39,3 +40,19 @@ def test_nonfinite_input_cannot_run(tmp_path):
                                                                        "velocity = [0.0, nan]"))
     r = run_cli(p, cwd=tmp_path)
     assert r.returncode == 2 and "initial_velocity[0].velocity" in r.stderr
+
+
+@pytest.mark.mpi
+def test_the_last_good_state_on_two_ranks_is_the_one_rank_state(tmp_path):
+    """On 2 ranks the blow-up stops at the same step, and the last good state, gathered on the
+    master alone (run/simulation._close_unstable), is the 1-rank run's bit for bit."""
+    case = CASES / "voronoi_vibration.toml"
+    got = {}
+    for n in (1, 2):
+        out = tmp_path / f"boom{n}.h5"
+        r = run_mpi(n, case, "--dt", "7e-6", "--unsafe-dt", "--out", out, "-q", cwd=tmp_path)
+        assert r.returncode == 3, r.stderr
+        got[n] = open_results(out).last_good
+    assert got[1]["step"] == got[2]["step"]
+    for k in ("position", "velocity"):
+        assert np.array_equal(got[1][k], got[2][k]), k

@@ -19,16 +19,18 @@ DOMAIN = "domain"
 RECEIVED = np.zeros(1)
 
 
-def allgather_columns(comm, local, gid, n):
-    """(k, n_own) arrays of every rank -> (k, n) in global order on every rank."""
+def gather_columns(comm, local, gid, n, root=0):
+    """(k, n_own) arrays of every rank -> (k, n) in global order on rank `root` (None on the
+    others, which hold no array of the scene's size)."""
     k = local.shape[0]
     counts = np.array(comm.allgather(local.shape[1]))
-    send = np.ascontiguousarray(local.T)
-    recv = np.empty((counts.sum(), k))
-    comm.Allgatherv(send, [recv, counts * k])
-    gids = np.empty(counts.sum(), dtype=np.int64)
-    comm.Allgatherv(np.ascontiguousarray(gid, dtype=np.int64), [gids, counts])
-    RECEIVED[0] += (counts.sum() - local.shape[1]) * (8 * k + 8)
+    mine = comm.rank == root
+    recv = np.empty((counts.sum(), k)) if mine else None
+    comm.Gatherv(np.ascontiguousarray(local.T), [recv, counts * k] if mine else None, root=root)
+    gids = np.empty(counts.sum(), dtype=np.int64) if mine else None
+    comm.Gatherv(np.ascontiguousarray(gid, dtype=np.int64), [gids, counts] if mine else None, root=root)
+    if not mine:
+        return None
     out = np.zeros((k, n))
     out[:, gids] = recv.T
     return out

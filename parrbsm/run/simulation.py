@@ -27,7 +27,7 @@ from ..model.region import build_region_model, regional
 from ..parallel.domain import Domain
 from ..parallel.migration import migrate
 from ..parallel.rebuild import ContactRebuild
-from ..parallel.state import DOMAIN, allgather_columns, combined_values, local_states, rank_values, restore, stage_states
+from ..parallel.state import DOMAIN, combined_values, gather_columns, local_states, rank_values, restore, stage_states
 from ..physics.stage import State
 from .checks import MISSED, StabilityCheck, characteristic_energy, missed_overlap, too_deep, too_fast
 from .dt import TimeStep
@@ -537,8 +537,8 @@ class Simulation:
         good = self.pipeline.stage("checks").good
         if good is not None:
             own = self.dom.gid[:self.dom.n_own]
-            q = allgather_columns(self.comm, good[2], own, self.model.n_global)
-            v = allgather_columns(self.comm, good[3], own, self.model.n_global)
+            q = gather_columns(self.comm, good[2], own, self.model.n_global)  # on the master only
+            v = gather_columns(self.comm, good[3], own, self.model.n_global)
             if self.writer.is_master:
                 self.writer.write_last_good(good[0], good[1], q, v)
         self.writer.close("unstable", failure=str(exc), last_good_step=good[0] if good else -1)
