@@ -118,7 +118,8 @@ def test_a_plain_install_runs_shipped_cases_from_any_folder(tmp_path):
     zipfile.ZipFile(wheel).extractall(site)
     away = tmp_path / "elsewhere"
     away.mkdir()
-    env = dict(os.environ, PYTHONPATH=str(site))
+    # what this checks is the packaging; the kernels run as Python (compiling them for the copy took 25 s)
+    env = dict(os.environ, PYTHONPATH=str(site), NUMBA_DISABLE_JIT="1")
 
     def cli(*args):
         return subprocess.run([sys.executable, "-c", "import sys, parrbsm.cli; sys.exit(parrbsm.cli.main())", *args],

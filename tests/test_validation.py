@@ -7,18 +7,27 @@ from parrbsm import open_results
 from parrbsm.model.case import load_case
 from parrbsm.run.reference import check_reference
 from parrbsm.run.simulation import run_case
-from conftest import CASES
+from conftest import CASES, run_mpi
 
 SHIPPED = sorted(CASES.glob("*.toml"))
+# the longest run on 2 ranks, which the CI machine has: their results are the 1-rank run's bit for
+# bit (tests/test_mpi.py, test_notched_beam.py), in 0.6 to 0.75 of its time
+TWO_RANKS = {"notched_beam", "kalthoff_winkler"}
 
 
 @pytest.mark.parametrize("path", SHIPPED, ids=[p.stem for p in SHIPPED])
 def test_shipped_case_meets_its_reference(path, tmp_path):
     case = load_case(path)
     assert case["reference"], f"{path.name} has no [reference]"
-    summary = run_case(case, out=tmp_path / f"{path.stem}.h5")
-    assert summary.status == "complete"
-    rows = check_reference(case, open_results(summary.output))
+    out = tmp_path / f"{path.stem}.h5"
+    if path.stem in TWO_RANKS:
+        r = run_mpi(2, path, "--out", out, "-q", cwd=tmp_path)
+        assert r.returncode == 0, r.stderr
+    else:
+        out = run_case(case, out=out).output
+    res = open_results(out)
+    assert res.status == "complete"
+    rows = check_reference(case, res)
     assert rows
     for row in rows:
         assert row["ok"], row
