@@ -377,11 +377,14 @@ def build_region_model(case, comm):
 
     deletes = bool(case["deletes"]) and not mesh
     if deletes:
-        # the generation reached far enough (checked on the cells as generated: a deleted block
-        # leaves its neighbours' edges unshared), then the [[delete]] entries, ids renumbered
-        tol = _weld_tolerance(comm, v, o)
-        *_, boundary = raised_together(comm, lambda: find_shared_edges(v, o, src, tol=tol))
-        _reaches_far_enough(comm, g, boundary, (ids >= lo) & (ids < hi))
+        # a tessellation's generation reached far enough (checked on the cells as generated: a
+        # deleted block leaves its neighbours' edges unshared; a grid's or a wall's takes the rows
+        # or courses around its own by construction, and most of a grid may be deleted: 6.5 million
+        # cells a rank for the 10^6 slump, 20 s), then the [[delete]] entries, ids renumbered
+        if g["kind"] in ("voronoi", "voronoi_disc"):
+            tol = _weld_tolerance(comm, v, o)
+            *_, boundary = raised_together(comm, lambda: find_shared_edges(v, o, src, tol=tol))
+            _reaches_far_enough(comm, g, boundary, (ids >= lo) & (ids < hi))
         gone = _region_deletes(case, comm, v, o, ids, lo, hi, n)
         v, o = _subset(v, o, np.flatnonzero(~gone))
         gen = gen[~gone] if gen is not None else None
