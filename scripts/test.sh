@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Install parrbsm with its test dependencies into .venv (from pyproject.toml) and YADE (Debian
-# package, for the cross-check tests), then run the tests.
+# package, for the cross-check tests), then run the tests (given arguments: pytest's, in one run).
 # MPI comes from the mpich wheel, so no system MPI is needed; the MPI tests use .venv/bin/mpirun
 # (YADE brings Debian's Open MPI, whose /usr/bin/mpirun must not launch parrbsm).
 # PARRBSM_NO_YADE=1 skips the YADE install; its tests are then skipped with the reason printed.
@@ -20,4 +20,10 @@ fi
 python3 -m venv .venv
 .venv/bin/python -m pip install -q --upgrade pip
 .venv/bin/python -m pip install -q -e ".[test]"
-exec .venv/bin/python -m pytest -q "$@"
+if [ "$#" -gt 0 ]; then
+  exec .venv/bin/python -m pytest -q "$@"
+fi
+# the single-process tests on every core (pytest-xdist), then the MPI ones (marked mpi) alone:
+# each launches 2 to 6 ranks, which must not share the cores with other tests
+.venv/bin/python -m pytest -q -n auto -m "not mpi"
+exec .venv/bin/python -m pytest -q -m mpi

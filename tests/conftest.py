@@ -34,6 +34,8 @@ def run_cli(*args, cwd=None, timeout=600):
 
 
 def run_mpi(n, *args, cwd=None, timeout=600):
+    if os.environ.get("PYTEST_XDIST_WORKER"):  # scripts/test.sh runs unmarked tests side by side
+        pytest.fail("a test that runs mpirun must be marked mpi (pytest.mark.mpi): it needs the cores alone")
     if not MPIRUN.exists():
         pytest.skip(f"no mpirun beside {sys.executable}")
     return subprocess.run([str(MPIRUN), "-n", str(n), sys.executable, "-m", "parrbsm", *map(str, args)],

@@ -3,6 +3,8 @@ per-phase timing table on 1 and 2 ranks, the list of shipped cases."""
 
 import re
 
+import pytest
+
 from conftest import CASES, DATA, run_cli, run_mpi
 
 
@@ -17,6 +19,7 @@ def test_quiet_keeps_the_summary_line_and_logs_get_no_bar(tmp_path):
     assert untimed[0] == untimed[1]
 
 
+@pytest.mark.mpi
 def test_timing_table_names_every_stage_on_one_and_two_ranks(tmp_path):
     one = run_cli(DATA / "mpi_wall.toml", "--steps", "300", "--no-output", "--timing", cwd=tmp_path)
     assert one.returncode == 0, one.stderr

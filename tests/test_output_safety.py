@@ -122,6 +122,7 @@ def test_a_damaged_checkpoint_is_refused(write_case, tmp_path):
     refused(run_cli(case, "--restart", ckpt, "--out", tmp_path / "c.h5", cwd=tmp_path), "fails its checksum")
 
 
+@pytest.mark.mpi
 def test_more_ranks_than_blocks(tmp_path):
     """Two blocks on three ranks: a rank with no blocks writes an empty part, and the output reads
     back as the one-rank run's."""

@@ -15,7 +15,8 @@ SHIPPED = sorted(CASES.glob("*.toml"))
 TWO_RANKS = {"notched_beam", "kalthoff_winkler"}
 
 
-@pytest.mark.parametrize("path", SHIPPED, ids=[p.stem for p in SHIPPED])
+@pytest.mark.parametrize("path", [pytest.param(p, marks=pytest.mark.mpi) if p.stem in TWO_RANKS else p
+                                  for p in SHIPPED], ids=[p.stem for p in SHIPPED])
 def test_shipped_case_meets_its_reference(path, tmp_path):
     case = load_case(path)
     assert case["reference"], f"{path.name} has no [reference]"
