@@ -36,7 +36,7 @@ from mpi4py import MPI
 
 from .. import __version__
 from ..errors import CaseError, OutputError
-from ..physics.stage import PairState, State, slot_ranges
+from ..physics.stage import PairState, State
 from .paths import ensure_space, write_failure
 
 FORMAT = 5  # 4: the run's clock (dt_prev, the epoch of dt) and the step work of dt's changes; 5: a part per rank
@@ -285,10 +285,8 @@ def _joined(shell, parts, nblocks, nbonds):
             for _, bids, p in parts:
                 glob[bids] = p[name].bonds[f]
             g.bonds[f] = glob
-        if first.pairs is not None:
-            ps = [p[name].pairs for _, _, p in parts]  # ranges in order: the keys are sorted already
-            g.pairs = PairState(np.concatenate([p.keys for p in ps]), np.concatenate([p.nslot for p in ps]),
-                                {f: np.concatenate([p.slots[f] for p in ps]) for f in first.pairs.slots})
+        if first.pairs is not None:  # ranges in order: the keys are sorted already
+            g.pairs = PairState.joined([p[name].pairs for _, _, p in parts])
         out[name] = g
     return out
 
@@ -326,23 +324,6 @@ def _selected(shell, parts, ids, bond_ids, nblocks, path):
 
 
 def _pairs_of_blocks(pairs, ids, nblocks):
-    """The pairs of the PairStates `pairs` whose lower-id block is among ids (sorted), with
-    their slots, sorted by key."""
-    keep = [np.flatnonzero(np.isin(p.keys // nblocks, ids)) for p in pairs]
-    keys = np.concatenate([p.keys[k] for p, k in zip(pairs, keep)])
-    nslot = np.concatenate([p.nslot[k] for p, k in zip(pairs, keep)])
-    takes = [np.repeat(p.starts[k], p.nslot[k]) + slot_ranges(p.nslot[k]) for p, k in zip(pairs, keep)]
-    slots = {f: np.concatenate([p.slots[f][t] for p, t in zip(pairs, takes)]) for f in pairs[0].slots}
-    order = np.argsort(keys, kind="stable")  # the parts' ranges ascend, so this is their order already
-    take = np.repeat(np.concatenate([[0], np.cumsum(nslot)[:-1]]).astype(np.int64)[order], nslot[order]) \
-        + slot_ranges(nslot[order])
-    return PairState(keys[order], nslot[order], {f: a[take] for f, a in slots.items()})
-
-
-def pairs_of(states, nblocks):
-    """The candidate pairs (lo, hi) the checkpoint's states hold (sorted by key), or None."""
-    keys = [s.pairs.keys for s in states.values() if s.pairs is not None]
-    if not keys:
-        return None
-    keys = np.unique(np.concatenate(keys))
-    return keys // nblocks, keys % nblocks
+    """The pairs of the parts' PairStates `pairs` whose lower-id block is among ids, with their
+    slots: sorted by key, as the parts' id ranges ascend."""
+    return PairState.joined([p.subset(np.flatnonzero(np.isin(p.keys // nblocks, ids))) for p in pairs])

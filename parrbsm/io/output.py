@@ -350,7 +350,7 @@ class ResultsWriter:
         m, size = self.model, self.comm.size
         owner = np.searchsorted(self.bb, m.gid, side="right") - 1
         bowner = np.searchsorted(self.ib, m.bonds.gid, side="right") - 1
-        contacts = m.contacts is not None  # loose blocks: every rank's contacts may touch the range (_range_contacts)
+        contacts = m.contacts is not None  # loose blocks: the ranks send their contacts (_range_contacts)
         files = {int(s): h5py.File(self.parts / f"rank-{int(s):04d}.h5", "r")
                  for s in np.unique(np.concatenate([owner, bowner, [self.comm.rank]]))}
         target = self.parts / f"stress-rank-{self.comm.rank:04d}.h5"
@@ -414,13 +414,15 @@ class ResultsWriter:
             b = np.asarray(g["blocks"][lo:hi], np.int64)
             rows = np.concatenate([b.astype(float), g["point"][lo:hi], g["normal"][lo:hi],
                                    g["normal_force"][lo:hi][:, None], g["shear_force"][lo:hi][:, None]], axis=1)
-        dest = [np.searchsorted(self.bb, rows[:, k].astype(np.int64), side="right") - 1 for k in (0, 1)]
-        send = [rows[(dest[0] == r) | (dest[1] == r)] for r in range(comm.size)]
-        counts = np.array([len(x) for x in send], np.int64)
+        r0, r1 = (np.searchsorted(self.bb, rows[:, k].astype(np.int64), side="right") - 1 for k in (0, 1))
+        both = np.flatnonzero(r1 != r0)  # a contact across two ranges goes to both
+        dest, idx = np.concatenate([r0, r1[both]]), np.concatenate([np.arange(len(rows)), both])
+        order = np.lexsort((idx, dest))  # by destination, file order within one
+        counts = np.bincount(dest, minlength=comm.size).astype(np.int64)
         got = np.empty_like(counts)
         comm.Alltoall(counts, got)
         buf = np.empty((int(got.sum()), 8))
-        comm.Alltoallv([np.concatenate(send), counts * 8], [buf, got * 8])
+        comm.Alltoallv([np.ascontiguousarray(rows[idx[order]]), counts * 8], [buf, got * 8])
         b = buf[:, :2].astype(np.int64)
         o = contact_order(b, buf[:, 2:4])
         buf, b = buf[o], b[o]

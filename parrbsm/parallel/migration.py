@@ -15,7 +15,7 @@ rebuild that did not re-cut the regions), from the neighbours' counts alone.
 import numpy as np
 from mpi4py import MPI
 
-from ..physics.stage import PairState, State, slot_ranges
+from ..physics.stage import PairState, State
 
 HEADER_TAG, PAYLOAD_TAG, COUNT_TAG = 21, 22, 23
 
@@ -33,10 +33,8 @@ def _arrays(states, nglobal, blocks, bonds, pairs):
         out += [None if blocks is None else np.ascontiguousarray(a[:, blocks]) for a in s.blocks.values()]
         out += [np.ascontiguousarray(a[bonds]) for a in s.bonds.values()]
         if s.pairs is not None:
-            p = s.pairs
-            sel = pairs[name]
-            take = np.repeat(p.starts[sel], p.nslot[sel]) + slot_ranges(p.nslot[sel])
-            out += [p.keys[sel], p.nslot[sel]] + [np.ascontiguousarray(a[take]) for a in p.slots.values()]
+            sub = s.pairs.subset(pairs[name])
+            out += [sub.keys, sub.nslot] + list(sub.slots.values())
     return out
 
 
@@ -120,17 +118,11 @@ def _merge(states, parts, own_ids, bond_ids, keep, kept_pairs=None):
                                             for p in parts[1:]]
             at += n
         elif s.pairs is not None:
-            keys = np.concatenate([p[at] for p in parts])
-            nslot = np.concatenate([p[at + 1] for p in parts])
-            at += 2
-            order = np.argsort(keys, kind="stable")
-            starts = np.concatenate([[0], np.cumsum(nslot)])[:-1].astype(np.int64)
-            take = np.repeat(starts[order], nslot[order]) + slot_ranges(nslot[order])
-            slots = {}
-            for f in s.pairs.slots:
-                slots[f] = np.concatenate([p[at] for p in parts])[take]
-                at += 1
-            m.pairs = PairState(keys[order], nslot[order], slots)
+            n = 2 + len(s.pairs.slots)
+            joined = PairState.joined([PairState(p[at], p[at + 1], dict(zip(s.pairs.slots, p[at + 2:at + n])))
+                                       for p in parts])
+            at += n
+            m.pairs = joined.subset(np.argsort(joined.keys, kind="stable"))
         merged[name] = m
     return ids[border], bids[korder], merged
 

@@ -28,7 +28,7 @@ from mpi4py import MPI
 
 from ..errors import InstabilityError
 from ..physics.contact.broadphase import bond_graph, contact_pairs, corner_pairs, max_drift, max_step
-from ..physics.stage import State
+from ..physics.stage import State, pairs_of
 from ..physics.timestep import contact_bounds, polygons_of
 from .domain import Domain, bonds_of_blocks
 from .migration import migrate, unmoved
@@ -174,9 +174,7 @@ class ContactRebuild:
         pairs = None
         if carried is not None:
             self.carried = states
-            keys = [s.pairs.keys for s in states.values() if s.pairs is not None]
-            keys = np.unique(np.concatenate(keys)) if keys else np.zeros(0, np.int64)
-            pairs = (keys // model.n_global, keys % model.n_global)
+            pairs = pairs_of(states, model.n_global) or (np.zeros(0, np.int64), np.zeros(0, np.int64))
         return self.domain(ids, kin["q"], kin["v"], pairs_from=pairs, statics=statics)
 
     def _statics(self, columns, loads):

@@ -45,6 +45,28 @@ class PairState:
     def starts(self):
         return np.concatenate([[0], np.cumsum(self.nslot)[:-1]]).astype(np.int64)
 
+    def subset(self, sel):
+        """The pairs at indices sel (in that order), with their slots."""
+        sel = np.asarray(sel, np.int64)
+        take = np.repeat(self.starts[sel], self.nslot[sel]) + slot_ranges(self.nslot[sel])
+        return PairState(self.keys[sel], self.nslot[sel], {f: a[take] for f, a in self.slots.items()})
+
+    @staticmethod
+    def joined(parts):
+        """PairStates one after the other (sorted where their key ranges ascend)."""
+        return PairState(np.concatenate([p.keys for p in parts]), np.concatenate([p.nslot for p in parts]),
+                         {f: np.concatenate([p.slots[f] for p in parts]) for f in parts[0].slots})
+
+
+def pairs_of(states, nblocks):
+    """The candidate pairs (lo, hi) that the states ({name: State}) hold, sorted by key, or None
+    where none holds pairs."""
+    keys = [s.pairs.keys for s in states.values() if s.pairs is not None]
+    if not keys:
+        return None
+    keys = np.unique(np.concatenate(keys))
+    return keys // nblocks, keys % nblocks
+
 
 def slot_ranges(lens):
     """Concatenated aranges 0..len-1 for each length (the slots of each pair, say)."""

@@ -18,7 +18,7 @@ import numpy as np
 from mpi4py import MPI
 
 from ..errors import CaseError, InstabilityError, raised_together
-from ..io.checkpoint import pairs_of, read_checkpoint, write_checkpoint
+from ..io.checkpoint import read_checkpoint, write_checkpoint
 from ..io.output import ResultsWriter
 from ..io.paths import OutputLock, check_target, companion, same_chain
 from ..io.schedule import passes_multiple
@@ -28,7 +28,7 @@ from ..parallel.domain import Domain
 from ..parallel.migration import migrate
 from ..parallel.rebuild import ContactRebuild
 from ..parallel.state import DOMAIN, combined_values, gather_columns, local_states, rank_values, restore, stage_states
-from ..physics.stage import State
+from ..physics.stage import State, pairs_of
 from .checks import MISSED, StabilityCheck, characteristic_energy, missed_overlap, too_deep, too_fast
 from .dt import TimeStep
 from .output_stage import OutputStage
