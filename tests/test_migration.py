@@ -129,3 +129,26 @@ def test_migration_counts_between_neighbours_give_the_alltoalls_bits(tmp_path):
     with h5py.File(tmp_path / "neighbours.h5") as a, h5py.File(tmp_path / "all.h5") as b:
         for k in ("frames/position", "frames/rotation", "frames/velocity", "contacts/normal_force", "energy/kinetic"):
             assert np.array_equal(a[k][()].view(np.uint8), b[k][()].view(np.uint8)), k
+
+
+@pytest.mark.mpi
+def test_ranks_that_disagree_on_a_shared_pair_stop_with_a_message_instead_of_waiting(tmp_path):
+    """Rank 1 of 2 loses one pair it shares with rank 0 at its first broad phase (a mutant of the
+    broad phase in tests/data/disagree_worker.py): the halo plans no longer match, which would
+    leave a rank waiting forever in the first force exchange. Both ranks find it when the domain
+    is built (parallel/rebuild.ContactRebuild._agreed) and stop, each with the message."""
+    import json
+    import subprocess
+    import sys
+
+    from conftest import DATA, MPIRUN
+    if not MPIRUN.exists():
+        pytest.skip(f"no mpirun beside {sys.executable}")
+    r = subprocess.run([str(MPIRUN), "-n", "2", sys.executable, str(DATA / "disagree_worker.py")], cwd=tmp_path,
+                       capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    got = json.loads(r.stdout.strip().splitlines()[-1])
+    for rank, stopped in enumerate(got):
+        assert stopped["type"] == "RuntimeError", (rank, stopped)
+        assert "halo exchanges of a rebuild would not match" in stopped["message"], stopped
+        assert f"ranks [{1 - rank}]" in stopped["message"], stopped

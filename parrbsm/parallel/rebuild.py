@@ -14,7 +14,8 @@ moved half the margin since the last broad phase, or a bond retired)
     margins of its own) the blocks near their regions, and runs the broad phase over its own
     and these blocks (physics/contact/broadphase.py): O(N/P). A pair belongs to the rank of its
     lower-id block, which keeps its history and sends the far block's force back;
-  - the domain and its pipeline are built anew, and every stage takes its state back.
+  - the domain and its pipeline are built anew (each rank and its neighbours checking that their
+    halo plans match: _agreed), and every stage takes its state back.
 A pair's test reads its two blocks only, and each own row of the time step's contact bound sums
 the same pairs in the same order on any rank count, so the run continues as if nothing happened:
 results do not depend on the rank count.
@@ -36,7 +37,7 @@ from .partition import bisection_regions, box_distance, point_box_distance, regi
 from .state import DOMAIN, RECEIVED, allgather_flat, restore, stage_states
 from .store import STATICS, load_columns, loads_per_block, radius_of, statics_of, store_model
 
-NEAR_TAG, PAIRS_TAG = 31, 32
+NEAR_TAG, PAIRS_TAG, AGREE_TAG = 31, 32, 33
 
 
 @dataclass
@@ -362,8 +363,49 @@ class ContactRebuild:
         self.near = (rows, qn, np.flatnonzero(is_own), lo, hi, polygons)
         dom = Domain(store, rank, self.comm.size, owner=owner, state=(qn, vn), ids=ids, pairs=(lo, hi),
                      detached=detached)
+        self._agreed(dom, owner, lo, hi, slack)
         self.follow(dom)
         return dom
+
+    def _agreed(self, dom, owner, lo, hi, slack):
+        """Point to point with the neighbours (neighbours(slack), the neighbourhood's): each pair of
+        ranks agrees on what its halo exchanges will carry, or the run stops with a message where
+        it would otherwise wait forever for a message never sent. Each rank sends each neighbour
+        s the count of ghost states, bond forces and pair forces it will send s, and a hash of the
+        keys of the pairs it shares with s (one block own, the other s's); s compares them with
+        what it will receive from this rank and with its own hash of the same pairs. Four
+        integers a neighbour, and no collective."""
+        comm, rank = self.comm, self.comm.rank
+        if comm.size == 1:
+            return
+        nbrs = self.neighbours(slack)
+        planned = (set(dom.forward_send) | set(dom.forward_recv) | set(dom.reverse_send) | set(dom.reverse_recv)
+                   | set(dom.pairs.send) | set(dom.pairs.recv))
+        beyond = sorted(planned - {int(s) for s in nbrs})
+        other = np.where(owner[lo] == rank, owner[hi], owner[lo])  # lo, hi: the store's rows
+        shared = np.flatnonzero(other != rank)
+        gid = self.store.gid
+        glo, ghi = (lo[shared], hi[shared]) if gid is None else (gid[lo[shared]], gid[hi[shared]])
+        digest = _pair_digest(glo * self.model.n_global + ghi, other[shared])
+        sent = {int(s): np.array([dom.forward_send[s].size if s in dom.forward_send else 0,
+                                  dom.reverse_send[s].size if s in dom.reverse_send else 0,
+                                  dom.pairs.send[s].size if s in dom.pairs.send else 0,
+                                  digest.get(int(s), 0)], np.int64) for s in map(int, nbrs)}
+        reqs = [comm.Isend(buf, dest=s, tag=AGREE_TAG) for s, buf in sent.items()]
+        disagree = []
+        got = np.empty(4, np.int64)
+        for s in map(int, nbrs):
+            comm.Recv(got, source=s, tag=AGREE_TAG)
+            expect = [dom.forward_recv[s].size if s in dom.forward_recv else 0,
+                      dom.reverse_recv[s][1] if s in dom.reverse_recv else 0,
+                      dom.pairs.recv[s][1] if s in dom.pairs.recv else 0, digest.get(s, 0)]
+            if list(got) != expect:
+                disagree.append(s)
+        MPI.Request.Waitall(reqs)
+        if beyond or disagree:
+            raise RuntimeError(f"rank {rank}: the halo exchanges of a rebuild would not match: ranks "
+                               f"{beyond + disagree} hold other ghosts or pairs of the blocks this rank "
+                               "shares with them (an internal inconsistency; please report it)")
 
     def _shared_pairs(self, lo, hi, ids, owners, slack):
         """Collective, a region's restart: the pairs (lo, hi: global ids) of blocks own here, from
@@ -462,6 +504,21 @@ class ContactRebuild:
         self.time += time.perf_counter() - t0
         self.received += RECEIVED[0] - received0
         return new, new_stages
+
+
+def _pair_digest(keys, other):
+    """Per rank s of `other` (the rank of each pair's block that is not own): a hash of the pairs'
+    keys, the same for any order (a sum of splitmix64 mixes, wrapping in 64 bits)."""
+    x = keys.astype(np.uint64)
+    with np.errstate(over="ignore"):
+        x = x + np.uint64(0x9E3779B97F4A7C15)
+        x = (x ^ (x >> np.uint64(30))) * np.uint64(0xBF58476D1CE4E5B9)
+        x = (x ^ (x >> np.uint64(27))) * np.uint64(0x94D049BB133111EB)
+        x = x ^ (x >> np.uint64(31))
+    out = {}
+    for s in np.unique(other):
+        out[int(s)] = int(np.sum(x[other == s], dtype=np.uint64).view(np.int64))
+    return out
 
 
 class _Holding:

@@ -1,0 +1,46 @@
+"""MPI worker of tests/test_migration.py: a slumping column of about 2,000 loose blocks on 2 ranks
+(scripts/bench_flow.slump_case) in which rank 1's first broad phase loses one pair it shares with
+rank 0, as a bug would. Each rank runs until it raises; rank 0 prints one JSON line: per rank,
+the type and message of what stopped it and the step it stopped at (or none)."""
+
+import json
+import sys
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "scripts"))
+
+import numpy as np  # noqa: E402
+
+import parrbsm.parallel.rebuild as rebuild  # noqa: E402
+from bench_flow import slump_case  # noqa: E402
+from parrbsm.model.case import parse_case  # noqa: E402
+from parrbsm.run.simulation import RunOptions, Simulation, world  # noqa: E402
+
+
+def main():
+    comm = world()
+    find = rebuild.contact_pairs
+
+    def lossy(*args, own=None, **kw):
+        lo, hi = find(*args, own=own, **kw)
+        if comm.rank == 1:  # the store's rows of a region's blocks: own says which are this rank's
+            cross = np.flatnonzero(own[lo] != own[hi])
+            keep = np.ones(lo.size, bool)
+            keep[cross[:1]] = False
+            lo, hi = lo[keep], hi[keep]
+        return lo, hi
+
+    rebuild.contact_pairs = lossy
+    stopped = {"type": None, "message": None}
+    try:
+        sim = Simulation(parse_case(slump_case(2000, steps=20)), comm, RunOptions(out=False))
+        sim.run()
+    except Exception as exc:  # noqa: BLE001 - what stopped each rank is the test's subject
+        stopped = {"type": type(exc).__name__, "message": str(exc)}
+    got = comm.gather(stopped, root=0)
+    if comm.rank == 0:
+        print(json.dumps(got))
+
+
+if __name__ == "__main__":
+    main()
