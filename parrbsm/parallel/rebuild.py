@@ -168,14 +168,15 @@ class ContactRebuild:
         states[STATICS] = State(blocks=self._statics(statics_of(model, np.arange(n), self.vmax),
                                                      lambda: load_columns(model, np.arange(n), self.lmax)))
         held = _Holding(model.gid)
-        ids, _, states, nbytes = migrate(comm, model, held, states, dest)
+        # a restart's pairs stay lists (kept whole, then arrived), as at a rebuild: no slot is sorted
+        ids, _, states, nbytes = migrate(comm, model, held, states, dest, merge_pairs=False)
         self.received += nbytes
         kin = states[DOMAIN].blocks
         statics = states.pop(STATICS).blocks
         pairs = None
         if carried is not None:
             self.carried = states
-            pairs = pairs_of(states, model.n_global) or (np.zeros(0, np.int64), np.zeros(0, np.int64))
+            pairs = pairs_of(states, model.n_global, own=ids) or (np.zeros(0, np.int64), np.zeros(0, np.int64))
         return self.domain(ids, kin["q"], kin["v"], pairs_from=pairs, statics=statics)
 
     def _statics(self, columns, loads):

@@ -58,14 +58,23 @@ class PairState:
                          {f: np.concatenate([p.slots[f] for p in parts]) for f in parts[0].slots})
 
 
-def pairs_of(states, nblocks):
+def pairs_of(states, nblocks, own=None):
     """The candidate pairs (lo, hi) that the states ({name: State}) hold, sorted by key, or None
-    where none holds pairs."""
-    keys = [s.pairs.keys for s in states.values() if s.pairs is not None]
+    where none holds pairs. A state's pairs may be a list of PairStates (migration's, kept and
+    arrived: a superset); own (sorted ids) keeps the pairs whose lower-id block is among them."""
+    keys = [p.keys for s in states.values() if s.pairs is not None
+            for p in (s.pairs if isinstance(s.pairs, list) else [s.pairs])]
     if not keys:
         return None
     keys = np.unique(np.concatenate(keys))
-    return keys // nblocks, keys % nblocks
+    lo = keys // nblocks
+    if own is not None and own.size:
+        at = np.minimum(np.searchsorted(own, lo), own.size - 1)
+        keys = keys[own[at] == lo]
+        lo = keys // nblocks
+    elif own is not None:
+        keys = lo = keys[:0]
+    return lo, keys % nblocks
 
 
 def slot_ranges(lens):
