@@ -11,7 +11,7 @@ of bonds owned elsewhere arrive in contrib[2 nb_local:], one contiguous run per 
 import numpy as np
 
 from ..physics.contact.stage import BOUND as CONTACT_BOUND
-from ..physics.stage import slot_ranges
+from ..physics.stage import give_back, slot_ranges, spare_array
 from .partition import recursive_bisection
 
 
@@ -27,7 +27,7 @@ class InteractionPlan:
     that appear in the lists are visited, so the plan costs O(interactions here), not O(ranks).
     """
 
-    def __init__(self, a, b, order_a, order_b, owner, rank, g2l, n_own, ndof=3, bound=0):
+    def __init__(self, a, b, order_a, order_b, owner, rank, g2l, n_own, ndof=3, bound=0, spare=None):
         oa, ob = owner[a], owner[b]
         mine = np.flatnonzero(oa == rank)
         self.index = mine            # positions in the lists (ascending)
@@ -43,8 +43,11 @@ class InteractionPlan:
         first = 2 * len(mine)
         for s, at, n in zip(*np.unique(oa[inc], return_index=True, return_counts=True)):
             self.recv[int(s)] = (first + int(at), int(n))
-        self.contrib = np.zeros((first + inc.size, ndof))  # force, moment (and strain forces of linear elements)
-        self.bound = np.zeros((first + inc.size, bound))  # the contacts' time-step bound terms, row by row
+        # force, moment (and strain forces of linear elements); the contacts' time-step bound terms
+        self.spare = spare  # the name its arrays are given back under (release), or None: fresh ones
+        rows = first + inc.size
+        self.contrib = spare_array(f"{spare}/contrib", (rows, ndof)) if spare else np.zeros((rows, ndof))
+        self.bound = spare_array(f"{spare}/bound", (rows, bound)) if spare else np.zeros((rows, bound))
         blk = np.concatenate([g2l[a[mine]], g2l[b[mine]], g2l[b[inc]]])
         key = np.concatenate([order_a[mine], order_b[mine], order_b[inc]])
         slot = np.concatenate([2 * np.arange(len(mine)), 2 * np.arange(len(mine)) + 1,
@@ -54,6 +57,13 @@ class InteractionPlan:
         o = np.lexsort((key, blk))
         self.csr_slot = slot[o].astype(np.int64)
         self.csr_ptr = np.concatenate([[0], np.cumsum(np.bincount(blk, minlength=n_own))]).astype(np.int64)
+
+    def release(self):
+        """Leave the contributions' arrays to the next plan of the same name (once nothing reads them)."""
+        if self.spare:
+            give_back(f"{self.spare}/contrib", self.contrib)
+            give_back(f"{self.spare}/bound", self.bound)
+            self.contrib = self.bound = None
 
 
 def bonds_of_blocks(model, blocks):
@@ -155,7 +165,8 @@ class Domain:
 
         # contact pairs owned here: a pair belongs to the rank of its lower-id block
         # beside its contributions, the time step's bound terms, row for row (contact/stage.py)
-        self.pairs = InteractionPlan(pa, pb, pb, pa, owner, rank, g2l, self.n_own, self.ndof, CONTACT_BOUND)
+        self.pairs = InteractionPlan(pa, pb, pb, pa, owner, rank, g2l, self.n_own, self.ndof, CONTACT_BOUND,
+                                     spare="pairs")
 
         # loads on own blocks, in global (block, case order) order
         L = model.loads

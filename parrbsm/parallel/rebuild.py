@@ -501,6 +501,10 @@ class ContactRebuild:
             raise RuntimeError(f"rank {self.comm.rank}: the bonds that arrived are not those the new domain owns")
         new_stages = build(new)
         restore(new_stages, states)
+        for st in stages:  # their state is in the new stages now: nothing reads their arrays
+            if hasattr(st, "release"):
+                st.release()
+        dom.pairs.release()
         self.count += 1
         self.time += time.perf_counter() - t0
         self.received += RECEIVED[0] - received0

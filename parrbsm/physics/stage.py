@@ -77,6 +77,30 @@ def pairs_of(states, nblocks, own=None):
     return lo, keys % nblocks
 
 
+_SPARE = {}  # name -> an array that no stage or domain reads any more (give_back)
+
+
+def spare_array(name, shape, dtype=np.float64, fill=0):
+    """A C-contiguous array of `shape` filled with `fill`, made from the array last given back
+    under `name` where that is large enough, else fresh with a quarter more room. Contact rebuilds
+    make their domain and stages anew, and writing pages the process has never touched costs far
+    more than filling touched ones: on the machine of docs/performance.md, half a rebuild. Each
+    name holds one array, so a new stage and the old one it restores from never share one."""
+    n = int(np.prod(shape))
+    base = _SPARE.pop(name, None)
+    if base is None or base.size < n or base.dtype != np.dtype(dtype):
+        base = np.empty(n + n // 4 + 16, dtype)
+    out = base[:n].reshape(shape)
+    out.fill(fill)
+    return out
+
+
+def give_back(name, array):
+    """Leave `array` (no longer read by anyone) to the next spare_array(name)."""
+    if array is not None:
+        _SPARE[name] = array if array.base is None else array.base
+
+
 def slot_ranges(lens):
     """Concatenated aranges 0..len-1 for each length (the slots of each pair, say)."""
     lens = np.asarray(lens, np.int64)

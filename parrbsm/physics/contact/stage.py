@@ -15,7 +15,7 @@ from numba import njit
 
 from ..element import point_velocity, strain_forces_at
 from ..ledger import spring_dissipation
-from ..stage import PairState, Stage, State, slot_ranges
+from ..stage import PairState, Stage, State, give_back, slot_ranges, spare_array
 from .geometry import end_taper, find_edge, gap, keeps_edge, place_vertices, polygon_overlap, tributary_length
 from ..timestep import contact_mass_scales
 from .geometry import longest_edge, within
@@ -462,6 +462,18 @@ def unresisted_overlap(vcur, tcur, voff, radius, pa, pb, pdepth):
     return worst, pair
 
 
+HISTORIES = ("edge", "anchor", "normal_force", "shear_force", "depth", "shear_gap", "tangential_force",
+             "stored_energy")  # a slot's history arrays, in the stage's order (hedge ... henergy)
+
+
+def slot_histories(n):
+    """The 8 history arrays of n contact slots: the edge (-1: none), then anchor, normal and shear
+    force, delta_n, elastic delta_s, tangential force and stored energy (0), from the spare
+    arrays where a released stage left them (physics/stage.spare_array)."""
+    return [spare_array(f"contacts/{name}", (n,), np.int64 if name == "edge" else np.float64,
+                        -1 if name == "edge" else 0) for name in HISTORIES]
+
+
 class ContactStage(Stage):
     """Narrow phase and forces every step, over the candidate pairs the domain brought."""
     name = "contacts"
@@ -498,11 +510,10 @@ class ContactStage(Stage):
         self.keys = dom.gid[self.pa] * self.nglobal + dom.gid[self.pb]
         self.nslot = np.diff(self.voff)[self.pa] + np.diff(self.voff)[self.pb]
         self.pslot = np.concatenate([[0], np.cumsum(self.nslot)]).astype(np.int64)
-        n = int(self.pslot[-1])
-        self.hedge = np.full(n, -1, np.int64)
-        self.hanchor, self.hforce, self.hshear = np.zeros(n), np.zeros(n), np.zeros(n)
-        # the ledger's history: last delta_n, elastic delta_s, tangential force and stored energy
-        self.hdn, self.hds, self.htan, self.henergy = np.zeros(n), np.zeros(n), np.zeros(n), np.zeros(n)
+        # the ledger's history beside the slots' edge, anchor and forces: last delta_n, elastic
+        # delta_s, tangential force and stored energy
+        (self.hedge, self.hanchor, self.hforce, self.hshear, self.hdn, self.hds, self.htan,
+         self.henergy) = slot_histories(int(self.pslot[-1]))
         self.contrib, self.csr_ptr, self.csr_slot = plan.contrib, plan.csr_ptr, plan.csr_slot
         self.bound = plan.bound
         self.pkn, self.pks, self.pmeff = pair_springs(self.pa, self.pb, self.mat, self.E, self.nu, self.hsize,
@@ -571,6 +582,15 @@ class ContactStage(Stage):
         return sorted(out, key=lambda x: -x[0])[:n]
 
     # -- state: the pairs' histories ---------------------------------------------------------------
+
+    def release(self):
+        """Leave the slot histories to the next stage (slot_histories): called once this stage's
+        state is in its successor, when nothing reads them any more."""
+        for name, a in zip(HISTORIES, (self.hedge, self.hanchor, self.hforce, self.hshear, self.hdn, self.hds,
+                                       self.htan, self.henergy)):
+            give_back(f"contacts/{name}", a)
+        self.hedge = self.hanchor = self.hforce = self.hshear = None
+        self.hdn = self.hds = self.htan = self.henergy = None
 
     def pack(self):
         """Histories per vertex slot with edges relative to the edge's block (domain-independent)."""
