@@ -86,8 +86,12 @@ class Context:
     name = "run"
 
     def pack(self):
-        """The run's own state: work done so far (per-rank sums) and the rebuild request."""
+        """The run's own state: work done so far (per-rank sums), the rebuild request and the
+        contact checks' running maxima (the run's deepest contact and largest unresisted overlap,
+        which its output and summary report over the whole run, restarts included)."""
         return State(values={"work": (self.work.copy(), "sum"), "dt_carry": (np.array([self.dt_carry]), "sum"),
+                "penetration": (np.array([self.penetration]), "max"),
+                "max_unresisted": (np.array([self.max_unresisted]), "max"),
                              "rebuild_requested": (np.array([int(self.rebuild_requested)]), "max"),
                 "contact_rows": (self.contact_rows.copy(), "max"),
                 "dt_may_rise": (np.array([int(self.dt_may_rise)]), "max"),
@@ -103,6 +107,9 @@ class Context:
             self.dt_may_rise = bool(state.values["dt_may_rise"][0])
             self.vertex_step = float(state.values["vertex_step"][0])
             self.bound_due = bool(state.values["bound_due"][0])
+        if "penetration" in state.values:  # a checkpoint of before 2026-12-14's third session has none
+            self.penetration = float(state.values["penetration"][0])
+            self.max_unresisted = float(state.values["max_unresisted"][0])
 
 
 @dataclass
