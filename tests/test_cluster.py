@@ -27,7 +27,7 @@ def same_frames(a, b, contacts=True):
             for k in ("offset", "blocks", "normal_force", "shear_force"):
                 assert np.array_equal(x["contacts/" + k][()], y["contacts/" + k][()]), k
         for k in WHOLE_RUN:  # what the output says of the whole run, a restart's part included
-            assert k not in x.attrs or x.attrs[k] == y.attrs[k], (k, x.attrs[k], y.attrs[k])
+            assert k in x.attrs and x.attrs[k] == y.attrs[k], (k, x.attrs.get(k), y.attrs.get(k))
         # a ratio of energy differences from rank sums: the sums' round-off (1e-16 of the energies),
         # over a balance error of 1e-5 and more of them, is 1e-11 of it (5e-11 measured)
         assert np.isclose(x.attrs["balance_error"], y.attrs["balance_error"], rtol=1e-9, atol=1e-14)

@@ -132,11 +132,13 @@ def test_migration_counts_between_neighbours_give_the_alltoalls_bits(tmp_path):
 
 
 @pytest.mark.mpi
-def test_ranks_that_disagree_on_a_shared_pair_stop_with_a_message_instead_of_waiting(tmp_path):
-    """Rank 1 of 2 loses one pair it shares with rank 0 at its first broad phase (a mutant of the
-    broad phase in tests/data/disagree_worker.py): the halo plans no longer match, which would
-    leave a rank waiting forever in the first force exchange. Both ranks find it when the domain
-    is built (parallel/rebuild.ContactRebuild._agreed) and stop, each with the message."""
+@pytest.mark.parametrize("mode", ["pairs", "ghosts"])
+def test_ranks_that_disagree_on_their_halo_stop_with_a_message_instead_of_waiting(tmp_path, mode):
+    """Rank 1 of 2 loses one pair it shares with rank 0 at its first broad phase, or expects one
+    ghost fewer from rank 0 than rank 0 sends (mutants in tests/data/disagree_worker.py): the halo
+    plans no longer match, which would leave a rank waiting forever in the first exchange. Both
+    ranks find it when the domain is built (parallel/rebuild.ContactRebuild._agreed: each checks
+    what the other sends and expects) and stop, each with the message."""
     import json
     import subprocess
     import sys
@@ -144,8 +146,8 @@ def test_ranks_that_disagree_on_a_shared_pair_stop_with_a_message_instead_of_wai
     from conftest import DATA, MPIRUN
     if not MPIRUN.exists():
         pytest.skip(f"no mpirun beside {sys.executable}")
-    r = subprocess.run([str(MPIRUN), "-n", "2", sys.executable, str(DATA / "disagree_worker.py")], cwd=tmp_path,
-                       capture_output=True, text=True, timeout=300)
+    r = subprocess.run([str(MPIRUN), "-n", "2", sys.executable, str(DATA / "disagree_worker.py"), mode],
+                       cwd=tmp_path, capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stderr
     got = json.loads(r.stdout.strip().splitlines()[-1])
     for rank, stopped in enumerate(got):

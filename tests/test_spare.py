@@ -57,11 +57,11 @@ def test_a_run_on_spare_arrays_is_the_run_on_fresh_ones(monkeypatch):
         assert a.shape == b.shape and np.array_equal(a.view(np.uint8), b.view(np.uint8))
 
 
-def test_a_spare_array_comes_filled_shaped_and_never_shared():
+def test_a_spare_array_comes_filled_and_shaped_once():
     """What the run above does not see, since a slot out of contact keeps whatever it holds until
     it touches: an array given back full of other values comes back filled, C-contiguous, of the
-    shape and dtype asked; one too small or of another dtype is not used; and a name's array is
-    handed out once."""
+    shape and dtype asked; one too small, of another dtype, or far larger than asked is not used;
+    and a name's array is handed out once."""
     stage._SPARE.clear()
     old = np.arange(40, dtype=np.float64)
     stage.give_back("t/x", old[:30].reshape(10, 3))  # a view: its base goes back
@@ -74,4 +74,8 @@ def test_a_spare_array_comes_filled_shaped_and_never_shared():
     assert e.dtype == np.int64 and (e == -1).all() and not np.shares_memory(e, old)
     stage.give_back("t/x", np.full(3, 7.0))
     assert not np.shares_memory(stage.spare_array("t/x", (8,)), old)  # too small: fresh
-    stage._SPARE.clear()
+    stage.give_back("t/x", np.zeros(5000))
+    small = stage.spare_array("t/x", (10,))  # not pinned behind a view of a five-hundredth of it
+    assert small.base is None or small.base.size < 100
+    stage.drop_spares()
+    assert not stage._SPARE

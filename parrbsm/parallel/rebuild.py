@@ -369,38 +369,43 @@ class ContactRebuild:
         return dom
 
     def _agreed(self, dom, owner, lo, hi, slack):
-        """Point to point with the neighbours (neighbours(slack), the neighbourhood's): each pair of
-        ranks agrees on what its halo exchanges will carry, or the run stops with a message where
-        it would otherwise wait forever for a message never sent. Each rank sends each neighbour
-        s the count of ghost states, bond forces and pair forces it will send s, and a hash of the
-        keys of the pairs it shares with s (one block own, the other s's); s compares them with
-        what it will receive from this rank and with its own hash of the same pairs. Four
-        integers a neighbour, and no collective."""
+        """Point to point with the neighbours (neighbours(slack), the neighbourhood's, a symmetric
+        relation): each pair of ranks agrees on what its halo exchanges will carry, or both stop
+        with a message where one would otherwise wait forever for a message never sent. Each rank
+        sends each neighbour s the counts of ghost states, bond forces and pair forces it will
+        send s and those it expects from s, and a hash of the keys of the pairs it shares with s
+        (one block own, the other s's); s checks both directions against its own, so both ranks
+        of a mismatch see it. Seven integers a neighbour, and no collective."""
         comm, rank = self.comm, self.comm.rank
         if comm.size == 1:
             return
-        nbrs = self.neighbours(slack)
+        nbrs = [int(s) for s in self.neighbours(slack)]
         planned = (set(dom.forward_send) | set(dom.forward_recv) | set(dom.reverse_send) | set(dom.reverse_recv)
                    | set(dom.pairs.send) | set(dom.pairs.recv))
-        beyond = sorted(planned - {int(s) for s in nbrs})
+        beyond = sorted(planned - set(nbrs))  # ghosts come from neighbours only: not on a correct path
         other = np.where(owner[lo] == rank, owner[hi], owner[lo])  # lo, hi: the store's rows
         shared = np.flatnonzero(other != rank)
         gid = self.store.gid
         glo, ghi = (lo[shared], hi[shared]) if gid is None else (gid[lo[shared]], gid[hi[shared]])
         digest = _pair_digest(glo * self.model.n_global + ghi, other[shared])
-        sent = {int(s): np.array([dom.forward_send[s].size if s in dom.forward_send else 0,
-                                  dom.reverse_send[s].size if s in dom.reverse_send else 0,
-                                  dom.pairs.send[s].size if s in dom.pairs.send else 0,
-                                  digest.get(int(s), 0)], np.int64) for s in map(int, nbrs)}
-        reqs = [comm.Isend(buf, dest=s, tag=AGREE_TAG) for s, buf in sent.items()]
+
+        def sends(s):
+            return [dom.forward_send[s].size if s in dom.forward_send else 0,
+                    dom.reverse_send[s].size if s in dom.reverse_send else 0,
+                    dom.pairs.send[s].size if s in dom.pairs.send else 0]
+
+        def expects(s):
+            return [dom.forward_recv[s].size if s in dom.forward_recv else 0,
+                    dom.reverse_recv[s][1] if s in dom.reverse_recv else 0,
+                    dom.pairs.recv[s][1] if s in dom.pairs.recv else 0]
+
+        out = {s: np.array(sends(s) + expects(s) + [digest.get(s, 0)], np.int64) for s in nbrs}
+        reqs = [comm.Isend(buf, dest=s, tag=AGREE_TAG) for s, buf in out.items()]
         disagree = []
-        got = np.empty(4, np.int64)
-        for s in map(int, nbrs):
+        got = np.empty(7, np.int64)
+        for s in nbrs:
             comm.Recv(got, source=s, tag=AGREE_TAG)
-            expect = [dom.forward_recv[s].size if s in dom.forward_recv else 0,
-                      dom.reverse_recv[s][1] if s in dom.reverse_recv else 0,
-                      dom.pairs.recv[s][1] if s in dom.pairs.recv else 0, digest.get(s, 0)]
-            if list(got) != expect:
+            if list(got) != expects(s) + sends(s) + [digest.get(s, 0)]:
                 disagree.append(s)
         MPI.Request.Waitall(reqs)
         if beyond or disagree:

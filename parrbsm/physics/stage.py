@@ -87,8 +87,10 @@ def spare_array(name, shape, dtype=np.float64, fill=0):
     more than filling touched ones: on the machine of docs/performance.md, half a rebuild. Each
     name holds one array, so a new stage and the old one it restores from never share one."""
     n = int(np.prod(shape))
-    base = _SPARE.pop(name, None)
-    if base is None or base.size < n or base.dtype != np.dtype(dtype):
+    base = _SPARE.get(name)
+    if base is not None and n <= base.size <= 2 * n + 1024 and base.dtype == np.dtype(dtype):
+        del _SPARE[name]  # handed out once
+    else:  # none, or not one to pin behind a much smaller view: fresh
         base = np.empty(n + n // 4 + 16, dtype)
     out = base[:n].reshape(shape)
     out.fill(fill)
@@ -99,6 +101,11 @@ def give_back(name, array):
     """Leave `array` (no longer read by anyone) to the next spare_array(name)."""
     if array is not None:
         _SPARE[name] = array if array.base is None else array.base
+
+
+def drop_spares():
+    """Let the spare arrays go (a run's end: the next run's sizes are another's)."""
+    _SPARE.clear()
 
 
 def slot_ranges(lens):

@@ -28,7 +28,7 @@ from ..parallel.domain import Domain
 from ..parallel.migration import migrate
 from ..parallel.rebuild import ContactRebuild
 from ..parallel.state import DOMAIN, combined_values, gather_columns, local_states, rank_values, restore, stage_states
-from ..physics.stage import State, pairs_of
+from ..physics.stage import State, drop_spares, pairs_of
 from .checks import MISSED, StabilityCheck, characteristic_energy, missed_overlap, too_deep, too_fast
 from .dt import TimeStep
 from .output_stage import OutputStage
@@ -378,6 +378,7 @@ class Simulation:
             raise
         finally:
             self.pipeline.close()
+            drop_spares()  # the rebuilds' spare arrays (physics/stage.spare_array) outlive no run
             self.lock.release()
             if bar is not None:
                 if status == "complete":

@@ -1,7 +1,9 @@
 """MPI worker of tests/test_migration.py: a slumping column of about 2,000 loose blocks on 2 ranks
-(scripts/bench_flow.slump_case) in which rank 1's first broad phase loses one pair it shares with
-rank 0, as a bug would. Each rank runs until it raises; rank 0 prints one JSON line: per rank,
-the type and message of what stopped it and the step it stopped at (or none)."""
+(scripts/bench_flow.slump_case) in which, as a bug would, rank 1's first broad phase loses one
+pair it shares with rank 0 (`pairs`), or rank 1's first domain expects one ghost fewer from rank
+0 than rank 0 sends (`ghosts`: a mismatch only the receiving side's counts show). Each rank runs
+until it raises; rank 0 prints one JSON line: per rank, the type and message of what stopped it
+(or none)."""
 
 import json
 import sys
@@ -18,8 +20,9 @@ from parrbsm.run.simulation import RunOptions, Simulation, world  # noqa: E402
 
 
 def main():
+    mode = sys.argv[1]
     comm = world()
-    find = rebuild.contact_pairs
+    find, build = rebuild.contact_pairs, rebuild.Domain
 
     def lossy(*args, own=None, **kw):
         lo, hi = find(*args, own=own, **kw)
@@ -30,7 +33,16 @@ def main():
             lo, hi = lo[keep], hi[keep]
         return lo, hi
 
-    rebuild.contact_pairs = lossy
+    def short(*args, **kw):
+        dom = build(*args, **kw)
+        if comm.rank == 1 and 0 in dom.forward_recv:
+            dom.forward_recv[0] = dom.forward_recv[0][1:]
+        return dom
+
+    if mode == "pairs":
+        rebuild.contact_pairs = lossy
+    else:
+        rebuild.Domain = short
     stopped = {"type": None, "message": None}
     try:
         sim = Simulation(parse_case(slump_case(2000, steps=20)), comm, RunOptions(out=False))
