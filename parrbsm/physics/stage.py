@@ -67,14 +67,9 @@ def pairs_of(states, nblocks, own=None):
     if not keys:
         return None
     keys = np.unique(np.concatenate(keys))
-    lo = keys // nblocks
-    if own is not None and own.size:
-        at = np.minimum(np.searchsorted(own, lo), own.size - 1)
-        keys = keys[own[at] == lo]
-        lo = keys // nblocks
-    elif own is not None:
-        keys = lo = keys[:0]
-    return lo, keys % nblocks
+    if own is not None:
+        keys = keys[np.isin(keys // nblocks, own)]
+    return keys // nblocks, keys % nblocks
 
 
 _SPARE = {}  # name -> an array that no stage or domain reads any more (give_back)

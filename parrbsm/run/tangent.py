@@ -25,8 +25,7 @@ class _Probe:
         self.sim, self.model, self.ctx, self.dom = sim, sim.model, sim.ctx, sim.dom
         self.contact = sim.pipeline.stage("contacts")
         c = self.contact
-        self.history = (c.hedge, c.hanchor, c.hforce, c.hshear, c.hdn, c.hds, c.htan, c.henergy, self.ctx.work,
-                        self.ctx.ledger)
+        self.history = (*c.histories(), self.ctx.work, self.ctx.ledger)
         self.saved = [a.copy() for a in self.history]
         self.q0, self.v0 = self.dom.q.copy(), self.dom.v.copy()
         self.free = np.flatnonzero(self.model.free.ravel())

@@ -583,11 +583,14 @@ class ContactStage(Stage):
 
     # -- state: the pairs' histories ---------------------------------------------------------------
 
+    def histories(self):
+        """The slots' history arrays, in HISTORIES' order (the edge as this domain numbers it)."""
+        return (self.hedge, self.hanchor, self.hforce, self.hshear, self.hdn, self.hds, self.htan, self.henergy)
+
     def release(self):
         """Leave the slot histories to the next stage (slot_histories): called once this stage's
         state is in its successor, when nothing reads them any more."""
-        for name, a in zip(HISTORIES, (self.hedge, self.hanchor, self.hforce, self.hshear, self.hdn, self.hds,
-                                       self.htan, self.henergy)):
+        for name, a in zip(HISTORIES, self.histories()):
             give_back(f"contacts/{name}", a)
         self.hedge = self.hanchor = self.hforce = self.hshear = None
         self.hdn = self.hds = self.htan = self.henergy = None
@@ -595,11 +598,7 @@ class ContactStage(Stage):
     def pack(self):
         """Histories per vertex slot with edges relative to the edge's block (domain-independent)."""
         rel = relative_edges(self.hedge, self.pslot, self.pa, self.pb, self.voff)
-        pairs = PairState(self.keys, self.nslot, {"edge": rel, "anchor": self.hanchor, "normal_force": self.hforce,
-                                                  "shear_force": self.hshear, "depth": self.hdn,
-                                                  "shear_gap": self.hds, "tangential_force": self.htan,
-                                                  "stored_energy": self.henergy})
-        return State(pairs=pairs)
+        return State(pairs=PairState(self.keys, self.nslot, dict(zip(HISTORIES, (rel,) + self.histories()[1:]))))
 
     def unpack(self, state):
         """Histories of the pairs found in the state (pairs it lacks start untouched); its pairs
