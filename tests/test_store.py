@@ -5,6 +5,7 @@ reactions are rank sums, equal to round-off), while blocks cross the regions and
 
 import shutil
 
+import h5py
 import numpy as np
 import pytest
 
@@ -60,6 +61,89 @@ def test_a_loose_region_s_checkpoint_restarts_on_another_rank_count_bit_for_bit(
                   "contacts/offset", "contacts/blocks", "contacts/point", "contacts/normal_force",
                   "contacts/shear_force"):
             assert np.array_equal(a[k], b[k]), (n, k)
+
+
+@pytest.mark.parametrize("case, migrates", [("region_fracture.toml", True), ("region_joint_wall.toml", True),
+                                            ("region_voronoi_fracture.toml", False)])
+def test_bonded_blocks_that_break_built_by_region_give_the_one_rank_results(tmp_path, case, migrates):
+    """Bonds that break (softening on a grid and on Voronoi tiles, brittle mortar in a wall) and
+    joints, built by region: each bond rides with its block a, whether it holds with it, and the
+    corner pairs with their lower-id block; a run on 2 and 3 ranks gives the 1-rank output bit
+    for bit (frames, damage, breaks, contacts, static data, block stresses and damage)."""
+    outs, moves = {}, {}
+    for n in (1, 2, 3):
+        r = run_mpi(n, DATA / case, "--out", tmp_path / f"r{n}.h5", "-q", cwd=tmp_path)
+        assert r.returncode == 0, r.stderr
+        outs[n], moves[n] = tmp_path / f"r{n}.h5", _migrations(r.stdout)
+    a, _ = datasets(outs[1])
+    retired = int((a["frames/intact"][-1] == 0).sum())
+    assert retired > 50 and a["fracture/bond"].size > retired  # bonds broke and handed over to contacts
+    assert a["contacts/offset"][-1] > 0 and a["frames/block_damage"][-1].max() > 0.5
+    for n in (2, 3):
+        assert same_output(outs[1], outs[n]) == ("whole on every rank", "by region")
+    if migrates:
+        assert moves[2] > 0 and moves[3] > 0, "no block changed rank: the test would show nothing"
+
+
+def same_states(one, other, case):
+    """Two checkpoints' states (their parts joined) equal bit for bit: every stage's block, bond
+    and pair arrays (the pairs' slots in contact); the bonds that still hold among them."""
+    from parrbsm.io.checkpoint import read_checkpoint
+    from parrbsm.model.case import parse_case
+    c = parse_case(case.read_text(), source=str(case))
+    with h5py.File(one.with_name(one.name.replace(".ckpt.h5", ".h5"))) as f:
+        nb, ni = f["frames/position"].shape[1], f["frames/traction"].shape[1]
+    a, b = (read_checkpoint(p, c, nb, ni)[0] for p in (one, other))
+    assert sorted(a) == sorted(b) and "holds" in a["rebuild"].bonds and not a["rebuild"].bonds["holds"].all()
+    bits = lambda x: np.ascontiguousarray(x).view(np.uint8)  # noqa: E731
+    for name in a:
+        for kind in ("blocks", "bonds"):
+            x, y = getattr(a[name], kind), getattr(b[name], kind)
+            assert sorted(x) == sorted(y), (name, kind)
+            for f in x:
+                assert x[f].shape == y[f].shape and np.array_equal(bits(x[f]), bits(y[f])), (name, kind, f)
+        if a[name].pairs is not None:  # a slot out of contact (edge -1) keeps what it last held: unread
+            p, q = a[name].pairs, b[name].pairs
+            assert np.array_equal(p.keys, q.keys) and np.array_equal(p.nslot, q.nslot), name
+            on = p.slots["edge"] >= 0
+            assert np.array_equal(p.slots["edge"], q.slots["edge"]) and on.any(), name
+            for f in p.slots:
+                assert np.array_equal(bits(p.slots[f][on]), bits(q.slots[f][on])), (name, f)
+
+
+def test_a_region_that_breaks_restarts_on_another_rank_count_bit_for_bit(tmp_path):
+    """The cracking beam cut at step 2000 on 2 ranks (built by region: each rank's checkpoint part
+    holds the bonds of its range's blocks a, with whether they hold), restarted on 3 and 2 (by
+    region) and on 1: the frames, breaks and contacts of the uncut 1-rank run. Bonds had retired
+    before the cut, so the restart must carry that they no longer hold."""
+    case = DATA / "region_fracture.toml"
+    assert run_mpi(1, case, "--out", tmp_path / "full.h5", "-q", cwd=tmp_path).returncode == 0
+    r = run_mpi(2, case, "--out", tmp_path / "cut.h5", "--checkpoint-every", "2000", "--steps", "2100", "-q",
+                cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    a, _ = datasets(tmp_path / "full.h5")
+    cut = int(np.searchsorted(a["frames/step"], 2000))
+    assert (a["frames/intact"][cut - 1] == 0).sum() > 20  # retired before the cut
+    # one step on: the restart's states (every stage's, which bonds hold among them, before a
+    # rebuild would derive them again) are the uncut run's
+    for n, args in ((1, ()), (3, ("--restart", tmp_path / "cut.ckpt.h5"))):
+        out = tmp_path / f"next{n}.h5"
+        if args:
+            shutil.copy(tmp_path / "cut.h5", out)
+        r = run_mpi(n, case, "--out", out, *args, "--steps", "2002", "--checkpoint-every", "2001", "-q", cwd=tmp_path)
+        assert r.returncode == 0, r.stderr
+    same_states(tmp_path / "next1.ckpt.h5", tmp_path / "next3.ckpt.h5", case)
+    for n in (3, 2, 1):
+        out = tmp_path / f"cut{n}.h5"
+        shutil.copy(tmp_path / "cut.h5", out)
+        r = run_mpi(n, case, "--out", out, "--restart", tmp_path / "cut.ckpt.h5", "-q", cwd=tmp_path)
+        assert r.returncode == 0, r.stderr
+        b, built = datasets(out)
+        assert built == ("by region" if n > 1 else "whole on every rank")
+        for k in a:
+            if k.startswith(("frames/", "contacts/", "fracture/")) and k != "frames/rank":
+                x, y = np.asarray(a[k]), np.asarray(b[k])
+                assert x.shape == y.shape and np.array_equal(x.view(np.uint8), y.view(np.uint8)), (n, k)
 
 
 def test_a_store_s_rows_are_the_models_bit_for_bit():
@@ -152,3 +236,48 @@ def test_a_store_s_linear_elements_are_the_models_bit_for_bit():
         a, b = getattr(s.element, name), np.ascontiguousarray(getattr(m.element, name)[rows])
         assert a.shape == b.shape and np.array_equal(a.view(np.uint8), b.view(np.uint8)), name
     assert np.array_equal(s.mass.view(np.uint8), np.ascontiguousarray(m.mass[:, rows]).view(np.uint8))
+
+
+def test_a_store_s_bonds_and_corners_are_the_models_bit_for_bit():
+    """The bonds of a store's blocks come back from their static columns (each carried by its
+    block a) bit for bit, with their strengths and whether they hold: those with both blocks in
+    the store, and those of a retired bond whose block b is not; a holding bond whose b is
+    missing is reported lost. The corner pairs (a shared vertex, no bond) of the store's blocks
+    are the whole model's among them."""
+    from parrbsm.model.build import build_model
+    from parrbsm.model.case import parse_case
+    from parrbsm.physics.contact.broadphase import corner_pairs
+    from parrbsm.parallel.store import (Layout, bonds_of_columns, bonds_per_block, corners_of_columns,
+                                        corners_per_block, statics_of, store_model)
+    text = (DATA / "region_fracture.toml").read_text()
+    m = build_model(parse_case(text))
+    assert m.strength is not None and m.strength[3] is not None
+    n = m.nblocks
+    keys = np.sort(m.bonds.a * n + m.bonds.b)
+    corners = corner_pairs(m.vertices, m.offsets, keys)
+    assert corners.size > 100
+    rows = np.concatenate([np.arange(0, 40), np.arange(57, 130), [n - 1]])
+    holds = np.ones(m.bonds.count, bool)
+    holds[::7] = False
+    layout = Layout(int(np.diff(m.offsets).max()), False, bonds_per_block(m, np.arange(n)), 5,
+                    corners_per_block(m, np.arange(n), corners))
+    cols = statics_of(m, rows, layout, holds, corners)
+    sb = bonds_of_columns(m, rows, cols, layout)
+    s = store_model(m, rows, cols, layout=layout, bonds=sb)
+    same = lambda x, y: np.array_equal(np.ascontiguousarray(x).view(np.uint8), np.ascontiguousarray(y).view(np.uint8))  # noqa: E731
+    inside = np.isin(m.bonds.a, rows) & np.isin(m.bonds.b, rows)
+    gone = np.isin(m.bonds.a, rows) & ~np.isin(m.bonds.b, rows)
+    want = np.flatnonzero(inside | (gone & ~holds))
+    assert np.array_equal(s.bonds.gid, want) and (gone & ~holds).any() and (gone & holds).any()
+    assert np.array_equal(rows[s.bonds.a], m.bonds.a[want])
+    assert np.array_equal(rows[s.bonds.b], np.where(inside[want], m.bonds.b[want], m.bonds.a[want]))
+    for name in ("normal", "length", "arm_a", "arm_b", "weight", "kn", "ks"):
+        assert same(getattr(s.bonds, name), getattr(m.bonds, name)[want]), name
+    for x, y in zip(s.strength, m.strength):
+        assert same(x, y[want])
+    assert np.array_equal(sb.holds, holds[want])
+    assert np.array_equal(np.sort(rows[sb.lost]), np.sort(m.bonds.a[gone & holds]))
+    got = corners_of_columns(rows, cols, layout)
+    lo, hi = got // rows.size, got % rows.size
+    expect = corners[np.isin(corners // n, rows) & np.isin(corners % n, rows)]
+    assert np.array_equal(rows[lo] * n + rows[hi], expect) and expect.size > 10

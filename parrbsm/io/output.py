@@ -280,9 +280,9 @@ class ResultsWriter:
             self.h5.flush()
             os.fsync(self.h5.id.get_vfd_handle())  # a restart from this checkpoint finds these frames
 
-    def write_breaks(self, breaks, model):
-        """Bond failures (rank 0, all ranks' breaks): written into the master at close."""
-        self._breaks = breaks
+    def write_breaks(self, rows):
+        """Bond failures (break_rows: on the master, every rank's): written into the master at close."""
+        self._breaks = rows
 
     def write_energy(self, time, values, reactions=None):
         """One row of the energy terms at t^n, and the support groups' reactions R^n (groups, 3)."""
@@ -330,6 +330,9 @@ class ResultsWriter:
         self.comm.Barrier()
         if self.model.gid is not None and _writes_stresses(self.settings, self.model, nf):
             self._region_stresses(nf)  # each rank its range's, from the parts
+            self.comm.Barrier()
+        if self.model.gid is not None and _writes_damage(self.settings, self.model, nf):
+            self._region_damage(nf)
             self.comm.Barrier()
         if self.is_master:
             try:
@@ -391,6 +394,39 @@ class ResultsWriter:
                         dp[f0 + k] = principal_stresses(st)
                         if linear:
                             de[f0 + k] = element_stress(m, qk)[self.rlo:self.rhi]
+            os.replace(tmp, target)
+        except OSError as exc:
+            tmp.unlink(missing_ok=True)
+            raise OutputError(target, write_failure(exc)) from None
+        finally:
+            for h in files.values():
+                h.close()
+
+    def _region_damage(self, nf):
+        """/frames/block_damage of this rank's range, for a scene built by region: the largest mean
+        damage of each own block's bonds (all of them are in its set-up model), from the parts
+        that hold those bonds' frames, frame by frame (a maximum, so the whole scene's bits).
+        Written to damage-rank-RRRR.h5 in the parts folder, which the master views."""
+        m = self.model
+        own = m.share_rows(self.comm.rank)
+        bowner = np.searchsorted(self.ib, m.bonds.gid, side="right") - 1
+        target = self.parts / f"damage-rank-{self.comm.rank:04d}.h5"
+        tmp = target.with_name(target.name + ".part")
+        files = {int(s): h5py.File(self.parts / f"rank-{int(s):04d}.h5", "r") for s in np.unique(bowner)}
+        try:
+            with h5py.File(tmp, "w") as out:
+                out.attrs.update({"rank": self.comm.rank, "chain": str(self.meta["chain"]),
+                                  "run_id": str(self.meta["run_id"])})
+                ds = out.create_dataset("block_damage", (nf, own.size), dtype="f8")
+                for f in range(nf):
+                    d = np.zeros(m.bonds.count)
+                    for s, h in files.items():
+                        rows = np.flatnonzero(bowner == s)
+                        d[rows] = h["frames/damage"][f, m.bonds.gid[rows] - self.ib[s]].mean(axis=1)
+                    row = np.zeros(m.nblocks)
+                    np.maximum.at(row, m.bonds.a, d)
+                    np.maximum.at(row, m.bonds.b, d)
+                    ds[f] = row[own]
             os.replace(tmp, target)
         except OSError as exc:
             tmp.unlink(missing_ok=True)
@@ -468,7 +504,16 @@ class ResultsWriter:
                         src = h5py.VirtualSource(part_name(r), "frames/" + name, shape=(nf, hi - lo) + shape[1:])
                         layout[:, lo:hi] = src
                 fr.create_virtual_dataset(name, layout, fillvalue=np.nan if layout.dtype.kind == "f" else 0)
-            if "damage" in fr and nf:
+            if "damage" in fr and nf and m.gid is not None:
+                layout = h5py.VirtualLayout(shape=(nf, nb), dtype=np.float64)
+                for r in range(size):
+                    lo, hi = int(self.bb[r]), int(self.bb[r + 1])
+                    if hi > lo:
+                        layout[:, lo:hi] = h5py.VirtualSource(
+                            f"{self.parts_root.name}/{self.parts.name}/damage-rank-{r:04d}.h5", "block_damage",
+                            shape=(nf, hi - lo))
+                fr.create_virtual_dataset("block_damage", layout, fillvalue=np.nan)
+            elif "damage" in fr and nf:
                 _block_damage(fr, m, nf, [own] + [self.parts / f"rank-{r:04d}.h5" for r in range(1, size)])
             for group in ("energy", "supports"):
                 if group in own:
@@ -492,7 +537,7 @@ class ResultsWriter:
             elif _writes_stresses(st, m, nf):
                 _block_stress(h5, fr, m, nf, [own] + [self.parts / f"rank-{r:04d}.h5" for r in range(1, size)])
             if self._breaks is not None:
-                _breaks(h5, self._breaks, m)
+                _breaks(h5, self._breaks)
             if self._last_good is not None:
                 step, time, q, v = self._last_good
                 g = h5.create_group("last_good")
@@ -539,7 +584,7 @@ class ResultsWriter:
             if d == self.parts or not d.is_dir():
                 continue
             files = list(d.iterdir())
-            whole = files and all(f.name.startswith(("rank-", "stress-rank-")) and f.suffix == ".h5" for f in files)
+            whole = files and all(f.name.startswith(("rank-", "stress-rank-", "damage-rank-")) and f.suffix == ".h5" for f in files)
             if whole or self._of_chain(d):
                 shutil.rmtree(d)
 
@@ -728,6 +773,11 @@ def _block_damage(fr, m, nf, parts):
                 h.close()
 
 
+def _writes_damage(settings, m, nf):
+    """Block damage: a scene whose bonds break, its interfaces written."""
+    return bool(nf and m.strength is not None and settings["interfaces"] and m.nbonds_global)
+
+
 def _writes_stresses(settings, m, nf):
     """Block stresses need the blocks' positions and, in a bonded scene, the bond tractions."""
     return bool(settings.get("stresses", True) and settings["blocks"] and nf
@@ -774,13 +824,32 @@ def _block_stress(h5, fr, m, nf, parts):
                 h.close()
 
 
-def _breaks(h5, breaks, model):
+def break_rows(comm, model, breaks):
+    """Collective: every rank's breaks (time, global bond id, Gauss point, mode) as rows (time,
+    bond, point, mode, x, y) sorted, on the master (None elsewhere), each with its Gauss point in
+    the reference configuration. In a region's model (which holds the bonds of its own blocks
+    only) each break goes to the rank whose bond range holds it, which knows its point."""
+    rows = np.array(breaks, dtype=float).reshape(-1, 4)
+    if model.gid is not None and comm.size > 1:
+        dest = np.searchsorted(model.scene["bond_bounds"], rows[:, 1].astype(np.int64), side="right") - 1
+        rows = np.concatenate(comm.alltoall([rows[dest == r] for r in range(comm.size)])).reshape(-1, 4)
+    bond, gp = rows[:, 1].astype(np.int64), rows[:, 2].astype(np.int64)
+    b = model.bonds
+    at = bond if b.gid is None else np.searchsorted(b.gid, bond)
+    point = model.centroid[b.a[at]] + b.arm_a[at, gp] if len(at) else np.zeros((0, 2))
+    rows = np.concatenate([rows, point], axis=1)
+    if comm.size > 1:
+        parts = comm.gather(rows, root=0)
+        if comm.rank != 0:
+            return None
+        rows = np.concatenate(parts)
+    return rows[np.lexsort(rows[:, ::-1].T)] if len(rows) else rows
+
+
+def _breaks(h5, rows):
     g = h5.require_group("fracture")
-    arr = np.array(sorted(breaks), dtype=float).reshape(-1, 4)
-    bond = arr[:, 1].astype(np.int64)
-    gp = arr[:, 2].astype(np.int64)
-    g["time"] = arr[:, 0]
-    g["bond"] = bond
-    g["gauss_point"] = gp
-    g["mode"] = arr[:, 3].astype(np.int8)
-    g["point"] = model.centroid[model.bonds.a[bond]] + model.bonds.arm_a[bond, gp] if len(bond) else np.zeros((0, 2))
+    g["time"] = rows[:, 0]
+    g["bond"] = rows[:, 1].astype(np.int64)
+    g["gauss_point"] = rows[:, 2].astype(np.int64)
+    g["mode"] = rows[:, 3].astype(np.int8)
+    g["point"] = np.ascontiguousarray(rows[:, 4:6])

@@ -101,6 +101,14 @@ class Model:
         """Global block ids of model rows."""
         return rows if self.gid is None else self.gid[rows]
 
+    def share_rows(self, rank):
+        """The rows of the blocks in rank's share of the ids: a region's own blocks, without the
+        bond partners around them (all rows of the whole scene)."""
+        if self.scene is None:
+            return np.arange(self.nblocks)
+        b = self.scene["block_bounds"]
+        return np.flatnonzero((self.gid >= b[rank]) & (self.gid < b[rank + 1]))
+
     @property
     def ndof(self):
         """DOFs per block: 3 (rigid: x, y, theta) or 6 (linear: and eps_xx, eps_yy, gamma_xy)."""
@@ -494,11 +502,15 @@ def _crosses_polyline(p0, p1, poly):
     return hit
 
 
-def joint_cut(case, groups, a, b, p, q, size, centroid=None):
+def joint_cut(case, groups, a, b, p, q, size, centroid=None, count=None):
     """Bonds across a joint: a line or polyline that separates the two blocks' centroids and runs
     through their shared edge, or that the shared edge lies on (within the joint's tolerance,
     default 1e-6 of the block size): on a Voronoi tessellation the joint follows the cells'
-    edges nearest to it, as a rough joint would; or the boundary of a group of blocks."""
+    edges nearest to it, as a rough joint would; or the boundary of a group of blocks. count
+    (a region's, model/region.py): count(cut) the scene's count of the bonds `cut` selects
+    (each counted once over the ranks), so every rank refuses a joint that cuts none."""
+    if count is None:
+        count = lambda sel: int(sel.sum())  # noqa: E731
     cut = np.zeros(len(a), dtype=bool)
     for i, j in enumerate(case["joints"]):
         before = cut.copy()
@@ -517,22 +529,24 @@ def joint_cut(case, groups, a, b, p, q, size, centroid=None):
             cut |= _on_polyline(p, poly, tol) & _on_polyline(q, poly, tol)
             if centroid is not None:
                 cut |= _crosses_polyline(centroid[a], centroid[b], poly)
-        if len(a) and not (cut & ~before).any():
+        if count(np.ones(len(a), bool)) and not count(cut & ~before):
             # a joint that misses the blocks would still switch on the contact stage, silently
             raise CaseError(case["source"], f"joint[{i}]", "cuts no bond: it runs through no shared edge "
                             "of the geometry (check its coordinates, or its tolerance)")
     return cut
 
 
-def bond_strength(case, names, material, bonds):
+def bond_strength(case, names, material, bonds, ids=None):
     """(tensile strength, cohesion, tan(friction), G_I, G_II) per bond, the weaker material of
     the two governing; the fracture energies are None where no material gives one (brittle
     bonds), 0 for a bond whose governing material gives none; None when no material has a
     strength (bonds never break). Softening needs delta_nc = 2 G_I / f_t above the opening at
-    the strength f_t / k_n (and the same in shear): the interface is refused otherwise."""
+    the strength f_t / k_n (and the same in shear): the interface is refused otherwise. ids: the
+    global ids of the bonds' block rows (a region's), for the message."""
     mats = [case["materials"][m] for m in names]
     if all(m["tensile_strength"] is None and m["cohesion"] is None for m in mats):
         return None
+    name = (lambda r: int(r)) if ids is None else (lambda r: int(ids[r]))  # a block's id in messages
     ft = np.array([m["tensile_strength"] if m["tensile_strength"] is not None else np.inf for m in mats])
     co = np.array([m["cohesion"] if m["cohesion"] is not None else np.inf for m in mats])
     tp = np.tan(np.radians([m["friction"] for m in mats]))
@@ -559,7 +573,7 @@ def bond_strength(case, names, material, bonds):
             mat = names[material[bonds.a[i]] if (a_weak if key == "fracture_energy" else s_weak)[i]
                         else material[bonds.b[i]]]
             raise CaseError(case["source"], f"materials.{mat}.{key}",
-                            f"{g[i]:g} J/m^2 is below what the bond of blocks {bonds.a[i]}-{bonds.b[i]} holds "
+                            f"{g[i]:g} J/m^2 is below what the bond of blocks {name(bonds.a[i])}-{name(bonds.b[i])} holds "
                             f"elastically at its {what} ({need[i]:g} J/m^2 = {what}^2 / (2 k)): its crack "
                             f"would snap back. Use smaller blocks (k grows as 1/h), a larger {key} or a "
                             f"lower {what}")

@@ -38,10 +38,12 @@ from ..geometry.edges import Edges, find_shared_edges
 from ..geometry.generators import brick_blocks, disc_polygon, first_brick, grid_blocks, rectangle
 from ..geometry.polygons import check_blocks, polygon_properties
 from ..geometry.voronoi_tiles import tile_layout, voronoi_region
+from ..physics.contact.broadphase import corner_pairs
 from ..physics.contact.parameters import contact_table
 from ..physics.stage import slot_ranges
 from .bonds import build_bonds, build_linear_bonds, first_sites, sites_fall_back
-from .build import Model, _point_in_block, gravity_of, in_box, interface_modulus, linear_element, supports_and_loads
+from .build import (Model, _point_in_block, bond_strength, gravity_of, in_box, interface_modulus, joint_cut,
+                    linear_element, supports_and_loads)
 
 
 def _domain_of(g):
@@ -57,22 +59,26 @@ def _domain_of(g):
 def regional(case, size):
     """Whether this scene is built by region on `size` ranks: generated or meshed blocks (a grid,
     a brick wall, a Voronoi tessellation of more than one tile or a mesh file, with or without
-    [[delete]]), rigid or linear elements, without strength, joints or explicit blocks; bonded
-    (nothing moves between ranks), or loose, whose static rows (loads and elements included) then
-    travel with them (parallel/store.py). A restart is built the same way."""
+    [[delete]]), rigid or linear elements, without explicit blocks; bonded without strength or
+    joints (nothing moves between ranks), or loose, or bonded with strength or joints (bonds
+    break, joints open, blocks move), whose static rows (loads, elements and bonds included)
+    then travel with them (parallel/store.py). A restart is built the same way."""
     g = case["geometry"]
     if size < 2 or g["kind"] not in ("grid", "voronoi", "voronoi_disc", "bricks", "mesh"):
         return False
     if g["kind"] != "mesh" and _generated(g) < 64 * size:
         return False  # a region per rank, each with blocks of its own (a mesh's count: build_region_model)
-    if case["blocks"] or case["joints"]:
-        return False
-    if any(m["tensile_strength"] is not None or m["cohesion"] is not None for m in case["materials"].values()):
+    if case["blocks"]:
         return False
     if g["kind"] in ("voronoi", "voronoi_disc"):
         domain, _ = _domain_of(g)
         return tile_layout(domain, g["blocks"]).count > 1
     return True
+
+
+def _has_strength(case):
+    """Whether a material gives bonds a strength (they break)."""
+    return any(m["tensile_strength"] is not None or m["cohesion"] is not None for m in case["materials"].values())
 
 
 def _generated(g):
@@ -412,11 +418,25 @@ def build_region_model(case, comm):
         p = q = np.zeros((0, 2))
         boundary = Edges(np.zeros(0, np.int64), p, q)
     own = (ids >= lo) & (ids < hi)
+    if case["joints"]:  # no bond across a joint (model/build.joint_cut, on the cells around the own ones)
+        area0, centroid0, _ = polygon_properties(v, o)
+        size0 = float(np.sqrt(global_median(comm, area0[own])))
+        cut = raised_together(comm, lambda: joint_cut(case, groups, a, b, p, q, size0, centroid0,
+                                                      count=lambda sel: comm.allreduce(int((sel & own[a]).sum()))))
+        a, b, p, q = a[~cut], b[~cut], p[~cut], q[~cut]
     if not g["bonded"]:  # loose blocks: no bonds, no ghosts (the contact rebuilds bring theirs)
         a = b = np.zeros(0, np.int64)
         p = q = np.zeros((0, 2))
+    breaks = g["bonded"] and (_has_strength(case) or bool(case["joints"]))  # bonds, and contacts
+    ca = cb = np.zeros(0, np.int64)
+    if breaks:  # the corner pairs of own blocks (a shared vertex, no bond), from the cells around them
+        ck = corner_pairs(v, o, np.sort(a * len(ids) + b))
+        ca, cb = ck // len(ids), ck % len(ids)
+        ca, cb = ca[own[ca] | own[cb]], cb[own[ca] | own[cb]]
     if deletes:  # the partners' new ids from their ranks (rows stay in id order: it is monotone)
-        ids = _partner_ids(comm, ids, old_ids, own, a, b, np.searchsorted(old_bounds, old_ids, side="right") - 1)
+        ids = _partner_ids(comm, ids, old_ids, own, np.concatenate([a, ca]), np.concatenate([b, cb]),
+                           np.searchsorted(old_bounds, old_ids, side="right") - 1)
+    corner_keys = np.sort(ids[ca[own[ca]]] * n + ids[cb[own[ca]]])  # those this rank's blocks carry (lo own)
     keep = own[a] | own[b]
     a, b, p, q = a[keep], b[keep], p[keep], q[keep]
     near = own.copy()
@@ -513,6 +533,8 @@ def build_region_model(case, comm):
         top = comm.allreduce(float(E[own].max()) if own.any() else 0.0, op=MPI.MAX)
         raise CaseError(src, "model.penalty", f"the bond springs overflow (penalty = {case['model']['penalty']:g}, "
                         f"thickness = {t:g}, E up to {top:g} Pa): use physical values")
+    strength = raised_together(comm, lambda: bond_strength(case, names, material, bonds, ids)) \
+        if g["bonded"] and _has_strength(case) else None
 
     # global bond ids: the bonds of own blocks a, counted before; those of ghost a from a's rank
     owner = np.searchsorted(bounds, ids, side="right") - 1
@@ -554,13 +576,14 @@ def build_region_model(case, comm):
                   prescribed_group=pgroup, prescribed_velocity=pvel, support=support,
                   support_names=[e["name"] for e in case["fixed"] + case["prescribed_velocity"]], gravity=gravity,
                   gravity_function=gravity_function, loads=loads, functions=functions, velocity0=v0,
-                  part=np.zeros(nb, np.int64), strength=None, element=element, gid=ids,
-                  contacts=None if g["bonded"] else contact_table(names, case["contact"], case["contact_pairs"],
-                                                                  case["contact"]["margin"]),
+                  part=np.zeros(nb, np.int64), strength=strength, element=element, gid=ids,
+                  contacts=None if g["bonded"] and not breaks else contact_table(
+                      names, case["contact"], case["contact_pairs"], case["contact"]["margin"]),
                   scene={"blocks": n, "bonds": nbonds, "vertices": int(vertex_bounds[-1]), "block_bounds": bounds,
                          "bond_bounds": bond_bounds, "vertex_bounds": vertex_bounds,
                          "loads": comm.allreduce(int(loads.count)),
                          "constrained": bool(comm.allreduce(int(not free[:, own].all()))),
-                         "moving": bool(comm.allreduce(int((pgroup[own] >= 0).any())))})
+                         "moving": bool(comm.allreduce(int((pgroup[own] >= 0).any()))),
+                         "corner_keys": corner_keys})
     model.__dict__["size"] = float(np.sqrt(global_median(comm, area[own])))
     return model

@@ -35,7 +35,8 @@ from .domain import Domain, bonds_of_blocks
 from .migration import migrate, unmoved
 from .partition import bisection_regions, box_distance, point_box_distance, region_of
 from .state import DOMAIN, RECEIVED, allgather_flat, restore, stage_states
-from .store import STATICS, load_columns, loads_per_block, radius_of, statics_of, store_model
+from .store import (STATICS, Layout, bonds_of_columns, bonds_per_block, corners_of_columns, corners_per_block,
+                    load_columns, loads_per_block, radius_of, retire_in_columns, statics_of, store_model)
 
 NEAR_TAG, PAIRS_TAG, AGREE_TAG = 31, 32, 33
 
@@ -66,23 +67,29 @@ class ContactRebuild:
         self.load_columns = None  # and its own blocks' load columns (a scene with loads)
         self.comm = comm
         self.imbalance = imbalance
-        self.regional = model.gid is not None  # loose blocks built by region: their static rows travel
+        self.regional = model.gid is not None  # built by region: the blocks' static rows (and bonds) travel
         bonds = model.bonds
-        self.all_bonded = np.sort(bonds.a * model.nblocks + bonds.b)
-        self.corner_keys = corner_pairs(model.vertices, model.offsets, self.all_bonded) if bonds.count \
-            else np.zeros(0, np.int64)
-        if self.regional:  # loose blocks: no bonds, so every block weighs 1 and every pair may touch
-            if bonds.count:
-                raise RuntimeError("a region's contact rebuilds take loose blocks only")
-            self.vmax = comm.allreduce(int(np.diff(model.offsets).max()) if model.nblocks else 0, op=MPI.MAX)
+        if self.regional:  # every block weighs 1 in the bisection
+            self.share = model.share_rows(comm.rank)  # the set-up's own rows (not the bond partners)
+            keys = model.scene.get("corner_keys", np.zeros(0, np.int64))
+            mx = lambda x: comm.allreduce(int(x), op=MPI.MAX)  # noqa: E731
+            st = model.strength
+            self.layout = Layout(mx(np.diff(model.offsets).max() if model.nblocks else 0), model.element is not None,
+                                 mx(bonds_per_block(model, self.share)), 0 if st is None else (3 if st[3] is None else 5),
+                                 mx(corners_per_block(model, self.share, keys)))
             self.lmax = comm.allreduce(loads_per_block(model), op=MPI.MAX)  # 0: no loads, no load columns
             self.rmax = comm.allreduce(float(model.radius.max()) if model.nblocks else 0.0, op=MPI.MAX)
+            self.corner_keys = np.zeros(0, np.int64)  # the store's (its rows), from the columns (domain())
+            self.holds = np.zeros(0, bool)  # per store bond (domain()); retirements are shared
         else:
             self.active = model.free.all(axis=0)
             self.weight = (1 + np.bincount(bonds.a, minlength=model.nblocks)
                            + np.bincount(bonds.b, minlength=model.nblocks)).astype(np.int64)
             self.rmax = float(model.radius.max()) if model.nblocks else 0.0
-        self.holds = np.ones(bonds.count, dtype=bool)  # bonds that still hold (retirements are shared)
+            self.all_bonded = np.sort(bonds.a * model.nblocks + bonds.b)
+            self.corner_keys = corner_pairs(model.vertices, model.offsets, self.all_bonded) if bonds.count \
+                else np.zeros(0, np.int64)
+            self.holds = np.ones(bonds.count, dtype=bool)  # bonds that still hold (retirements are shared)
         self.regions = None
         self.count = 0
         self.rebalances = 0
@@ -98,13 +105,14 @@ class ContactRebuild:
         self.qref = None      # (3, n_own) positions of own blocks at the last broad phase
         self.radius = None    # (n_own,) their bounding radii
         self.bond_gid = None  # the domain's own bonds
+        self.bond_rows = None  # and their rows in the store
         self.near = None      # (ids, q, own rows, lo, hi, polygons) of the last broad phase
         self.carried = None   # a region's restart: the checkpoint's states that came to this rank
 
     def pack(self):
         """The drift's reference positions, the count, and which own bonds still hold (a restart
         needs the bonds retired before it: domain())."""
-        return State(blocks={"qref": self.qref}, bonds={"holds": self.holds[self.bond_gid]},
+        return State(blocks={"qref": self.qref}, bonds={"holds": self.holds[self.bond_rows if self.regional else self.bond_gid]},
                      values={"count": (np.array([self.count], np.int64), "max")})
 
     def unpack(self, state):
@@ -156,18 +164,24 @@ class ContactRebuild:
         rank restores them) go with them, and their pairs go on (domain(): pairs_from); the
         states that arrived wait in self.carried for the stages (run/simulation.py)."""
         comm, model = self.comm, self.model
-        n = model.nblocks
+        rows = self.share
+        if q.shape[1] != rows.size:  # the model's rows: keep the share's (a bonded region has its partners too)
+            q, v = q[:, rows], v[:, rows]
         cen = np.ascontiguousarray(q[:2].T)
-        self.regions = bisection_regions(comm, cen, np.ones(n, np.int64), comm.size)
+        self.regions = bisection_regions(comm, cen, np.ones(rows.size, np.int64), comm.size)
         dest = region_of(cen, self.regions)
         bad = comm.allreduce(int((dest < 0).sum()), op=MPI.SUM)  # every rank stops together
         if bad:
             raise InstabilityError(f"{bad} block centroids are not finite at the set-up")
         states = dict(carried or {})
         states[DOMAIN] = State(blocks={"q": q, "v": v})
-        states[STATICS] = State(blocks=self._statics(statics_of(model, np.arange(n), self.vmax),
-                                                     lambda: load_columns(model, np.arange(n), self.lmax)))
-        held = _Holding(model.gid)
+        holds = None
+        if self.name in states and "holds" in states[self.name].bonds:  # a restart's: of the share's bonds (block a)
+            holds = np.ones(model.bonds.count, bool)
+            holds[np.isin(model.bonds.a, rows)] = states[self.name].bonds["holds"]
+        cols = statics_of(model, rows, self.layout, holds, model.scene.get("corner_keys"))
+        states[STATICS] = State(blocks=self._statics(cols, lambda: load_columns(model, rows, self.lmax)))
+        held = _Holding(model, rows)
         # a restart's pairs stay lists (kept whole, then arrived), as at a rebuild: no slot is sorted
         ids, _, states, nbytes = migrate(comm, model, held, states, dest, merge_pairs=False)
         self.received += nbytes
@@ -266,11 +280,17 @@ class ContactRebuild:
         before = ~self.holds
         if not self.model.nbonds_global:  # loose blocks: nothing to retire, and no message
             return before
-        gone = [dom.bond_gid[~st.holding() & self.holds[dom.bond_gid]] for st in stages if hasattr(st, "holding")]
+        at = dom.bond_rows if self.regional else dom.bond_gid
+        gone = [dom.bond_gid[~st.holding() & self.holds[at]] for st in stages if hasattr(st, "holding")]
         gone = np.concatenate(gone) if gone else np.zeros(0, np.int64)
         if self.comm.size > 1:
             gone = allgather_flat(self.comm, gone, np.int64)
-        if gone.size:
+        if gone.size and self.regional:  # the store's bonds, and those the own blocks' columns carry on
+            gone = np.sort(gone)
+            self.holds &= ~np.isin(self.store.bonds.gid, gone)
+            retire_in_columns(self.columns, self.layout, gone)
+            self._bonded = (None, None)
+        elif gone.size:
             self.holds[gone] = False
             self._bonded = (None, None)
         return before
@@ -330,13 +350,19 @@ class ContactRebuild:
         slack = self._slack(3.5 if pairs_from is not None else 1.0)
         ids, owners, qn, vn, cols = self.neighbourhood(own, q, v, slack,
                                                        None if statics is None else statics["columns"])
+        lost = 0
+        is_own = owners == rank
         if self.regional:
             self.load_columns = statics.get("loads")
             loads = None if self.load_columns is None else (np.searchsorted(ids, own), self.load_columns)
-            self.store, self.columns = store_model(self.model, ids, cols, loads), cols
+            carried = bonds_of_columns(self.model, ids, cols, self.layout)
+            self.store, self.columns = store_model(self.model, ids, cols, loads, self.layout, carried), cols
+            self.holds, detached = carried.holds, ~carried.holds
+            self.corner_keys = corners_of_columns(ids, cols, self.layout)
+            self._bonded = (None, None)
+            lost = int(is_own[carried.lost].sum())  # holding bonds of own blocks whose partner is not here
         store = self.store
         rows = self._rows(ids)
-        is_own = owners == rank
         owner = np.full(store.nblocks, -1, np.int64)
         owner[rows] = owners
         polygons = polygons_of(store, rows)  # for the broad phase and the contact bound
@@ -352,15 +378,15 @@ class ContactRebuild:
                                        graph, self.corner_keys, ids=ids, own=is_own, nglobal=self.model.n_global)
         else:
             lo, hi = (np.asarray(x, np.int64) for x in pairs_from)
-            lost = 0
             if self.regional:  # its own pairs (lower id own); those of its blocks of higher id are the neighbours'
                 lo, hi = self._shared_pairs(lo, hi, ids, owners, slack)
-                lo, hi, lost = self._held_pairs(lo, hi)
+                lo, hi, unheld = self._held_pairs(lo, hi)
+                lost += unheld
             lo, hi = self._rows(lo), self._rows(hi)
             mine = (owner[lo] == rank) | (owner[hi] == rank)
             lo, hi = lo[mine], hi[mine]
         self.time_broad += time.perf_counter() - t0
-        self._known(owner, own, lo, hi, detached, lost if pairs_from is not None else 0)
+        self._known(owner, own, lo, hi, detached, lost)
         self.near = (rows, qn, np.flatnonzero(is_own), lo, hi, polygons)
         dom = Domain(store, rank, self.comm.size, owner=owner, state=(qn, vn), ids=ids, pairs=(lo, hi),
                      detached=detached)
@@ -481,6 +507,7 @@ class ContactRebuild:
         self.qref = dom.q[:, :dom.n_own].copy()
         self.radius = np.ascontiguousarray(self.store.radius[dom.rows])
         self.bond_gid = dom.bond_gid
+        self.bond_rows = dom.bond_rows
 
     def rebuild(self, dom, stages, build):
         """Retire, migrate, find the pairs, build the new domain and stages (build(dom) gives the
@@ -532,14 +559,17 @@ def _pair_digest(keys, other):
 
 
 class _Holding:
-    """What migration reads of a domain, for blocks held before the first one: own blocks `gid`
-    (sorted), no bonds, no pairs."""
+    """What migration reads of a domain, for blocks held before the first one: the set-up model's
+    rows `rows` (its share, ascending), the bonds of which they are block a, no pairs."""
 
-    def __init__(self, gid):
-        self.gid = np.asarray(gid, np.int64)
+    def __init__(self, model, rows):
+        self.gid = model.gid[rows]
         self.n_own = self.gid.size
-        self.bonds_local = 0
-        self.bond_gid = np.zeros(0, np.int64)
+        self.g2l = np.full(model.nblocks, -1, np.int64)
+        self.g2l[rows] = np.arange(rows.size)
+        self.bond_rows = np.flatnonzero(np.isin(model.bonds.a, rows))
+        self.bonds_local = self.bond_rows.size
+        self.bond_gid = model.bonds.gid[self.bond_rows] if self.bonds_local else np.zeros(0, np.int64)
 
     def local_of(self, gids):
         """Own indices of blocks by global id (a carried pair's lower-id block is own here)."""

@@ -36,19 +36,75 @@ _TAIL = 20  # columns after the vertices, a linear element's rows aside
 ELEMENT = (("sites", (2,)), ("kappa", ()), ("stiffness", (3, 3)), ("m4", (4, 4)), ("minv4", (4, 4)),
            ("minv_ee", (3, 3)), ("contact_inv_inertia", ()))  # model/build.LinearElement's rows
 _ELEMENT_WIDTH = sum(int(np.prod(shape)) for _, shape in ELEMENT)
+# a bond's columns: its global id, block b's id, then model/bonds.Bonds' rows, whether it holds,
+# and its strength (tensile, cohesion, tan phi, and for softening bonds G_I, G_II)
+BOND = (("gid", ()), ("b", ()), ("normal", (2,)), ("length", ()), ("arm_a", (2, 2)), ("arm_b", (2, 2)),
+        ("weight", ()), ("kn", ()), ("ks", ()), ("holds", ()))
+_BOND_WIDTH = sum(int(np.prod(shape)) for _, shape in BOND)
+
+
+@dataclasses.dataclass(frozen=True)
+class Layout:
+    """The static columns of a scene's blocks: at most vmax vertices; linear elements or not; at
+    most bmax bonds of which the block is a (the lower id, the bond's owner side), with `strength`
+    strength columns each (0: bonds never break, 3: brittle, 5: softening); at most cmax corner
+    partners of higher id (blocks that share a reference vertex and no bond)."""
+    vmax: int
+    linear: bool = False
+    bmax: int = 0
+    strength: int = 0
+    cmax: int = 0
+
+    @property
+    def bond_width(self):
+        return _BOND_WIDTH + self.strength
+
+    @property
+    def bonds_at(self):
+        return 1 + 2 * self.vmax + _TAIL + (_ELEMENT_WIDTH if self.linear else 0)
+
+    @property
+    def corners_at(self):
+        return self.bonds_at + ((1 + self.bmax * self.bond_width) if self.bmax else 0)
+
+    @property
+    def rows(self):
+        return self.corners_at + ((1 + self.cmax) if self.cmax else 0) + 1
 
 
 def columns(vmax, linear=False):
-    """The count of static columns of a scene whose blocks have at most vmax vertices (and are
+    """The count of static columns of a scene of loose blocks with at most vmax vertices (and
     linear elements)."""
-    return 1 + 2 * vmax + _TAIL + (_ELEMENT_WIDTH if linear else 0)
+    return Layout(vmax, linear).rows
 
 
-def statics_of(model, rows, vmax):
-    """(columns(vmax, linear), len(rows)) static columns of the model's rows."""
+def bonds_per_block(model, rows):
+    """The most bonds of which one of the model's rows is block a."""
+    if not model.bonds.count or not len(rows):
+        return 0
+    return int(np.bincount(model.bonds.a, minlength=model.nblocks)[rows].max())
+
+
+def corners_per_block(model, rows, corner_keys):
+    """The most corner partners of higher id (corner_keys: lo * N + hi, global ids) of one row."""
+    if not corner_keys.size or not len(rows):
+        return 0
+    lo = corner_keys // model.n_global
+    gids = model.ids_of(np.asarray(rows, np.int64))
+    return int((np.searchsorted(lo, gids, side="right") - np.searchsorted(lo, gids, side="left")).max())
+
+
+def statics_of(model, rows, layout, holds=None, corner_keys=None):
+    """(layout.rows, len(rows)) static columns of the model's rows (a Layout, or vmax for loose
+    rigid blocks). With layout.bmax: each row's bonds of which it is block a, in the model's
+    (a, b) order, and whether they hold (holds: per model bond; default all); with layout.cmax:
+    its corner partners of higher id from corner_keys (global lo * N + hi, sorted)."""
+    if not isinstance(layout, Layout):
+        layout = Layout(int(layout), model.element is not None)
     rows = np.asarray(rows, np.int64)
     n = rows.size
-    out = np.zeros((columns(vmax, model.element is not None), n))
+    vmax = layout.vmax
+    out = np.zeros((layout.rows, n))
     counts = np.diff(model.offsets)[rows]
     if counts.size and counts.max() > vmax:
         raise RuntimeError(f"a block has {int(counts.max())} vertices, more than the scene's {vmax}")
@@ -69,14 +125,122 @@ def statics_of(model, rows, vmax):
     out[t + 12] = model.prescribed_group[rows]
     out[t + 13:t + 16] = model.prescribed_velocity[:, rows]
     out[t + 16:t + 19] = model.support[:, rows]
-    if model.element is not None:
+    if layout.linear:
         at = t + 19
         for name, shape in ELEMENT:
             k = int(np.prod(shape))
             out[at:at + k] = getattr(model.element, name)[rows].reshape(n, k).T
             at += k
+    if layout.bmax:
+        _bond_columns(model, rows, layout, holds, out)
+    if layout.cmax:
+        _corner_columns(model, rows, layout, corner_keys, out)
     out[-1] = model.radius[rows]
     return out
+
+
+def _bond_columns(model, rows, layout, holds, out):
+    bd = model.bonds
+    start, end = np.searchsorted(bd.a, rows, side="left"), np.searchsorted(bd.a, rows, side="right")
+    counts = end - start
+    if counts.size and counts.max() > layout.bmax:
+        raise RuntimeError(f"a block is block a of {int(counts.max())} bonds, more than the scene's {layout.bmax}")
+    at0 = layout.bonds_at
+    out[at0] = counts
+    take = np.repeat(start, counts) + slot_ranges(counts)
+    col, at = np.repeat(np.arange(rows.size), counts), at0 + 1 + layout.bond_width * slot_ranges(counts)
+    gid = take if bd.gid is None else bd.gid[take]
+    fields = {"gid": gid, "b": model.ids_of(bd.b[take]), "normal": bd.normal[take], "length": bd.length[take],
+              "arm_a": bd.arm_a[take], "arm_b": bd.arm_b[take], "weight": bd.weight[take], "kn": bd.kn[take],
+              "ks": bd.ks[take], "holds": np.ones(take.size) if holds is None else holds[take]}
+    j = 0
+    for name, shape in BOND:
+        x = np.asarray(fields[name], float).reshape(take.size, -1)
+        for c in range(x.shape[1]):
+            out[at + j, col] = x[:, c]
+            j += 1
+    for s in model.strength[:layout.strength] if layout.strength else ():
+        out[at + j, col] = s[take]
+        j += 1
+
+
+def _corner_columns(model, rows, layout, keys, out):
+    n = model.n_global
+    gids = model.ids_of(rows)
+    lo = keys // n
+    start, end = np.searchsorted(lo, gids, side="left"), np.searchsorted(lo, gids, side="right")
+    counts = end - start
+    if counts.size and counts.max() > layout.cmax:
+        raise RuntimeError(f"a block has {int(counts.max())} corner partners, more than the scene's {layout.cmax}")
+    at0 = layout.corners_at
+    out[at0] = counts
+    take = np.repeat(start, counts) + slot_ranges(counts)
+    out[at0 + 1 + slot_ranges(counts), np.repeat(np.arange(rows.size), counts)] = keys[take] % n
+
+
+_HOLDS = sum(int(np.prod(shape)) for name, shape in BOND[:[n for n, _ in BOND].index("holds")])
+
+
+def retire_in_columns(cols, layout, gone):
+    """Mark the bonds `gone` (sorted global ids) as no longer holding in the columns that carry them."""
+    counts = cols[layout.bonds_at].astype(np.int64)
+    col = np.repeat(np.arange(cols.shape[1]), counts)
+    at = layout.bonds_at + 1 + layout.bond_width * slot_ranges(counts)
+    hit = np.isin(cols[at, col].astype(np.int64), gone)
+    cols[at[hit] + _HOLDS, col[hit]] = 0.0
+
+
+@dataclasses.dataclass
+class StoreBonds:
+    """The bonds of a store's blocks (parallel/store.bonds_of_columns), in global (a, b) order."""
+    bonds: object        # model/bonds.Bonds over the store's rows, gid set
+    strength: object     # the strength tuple per bond, or None
+    holds: np.ndarray    # (nb,) bool: the bond still holds
+    lost: np.ndarray     # the store rows a of holding bonds whose block b is not in the store
+
+
+def bonds_of_columns(scene, ids, cols, layout):
+    """The bonds carried by the store's blocks `ids` (ascending) in their static columns: every
+    bond whose blocks are both in the store, and every one that no longer holds (its b may have
+    gone: it then reads b = a, as domain.Domain treats a detached bond)."""
+    counts = cols[layout.bonds_at].astype(np.int64) if layout.bmax else np.zeros(ids.size, np.int64)
+    col, at = np.repeat(np.arange(ids.size), counts), layout.bonds_at + 1 + layout.bond_width * slot_ranges(counts)
+    fields, j = {}, 0
+    for name, shape in BOND:
+        k = int(np.prod(shape))
+        fields[name] = np.stack([cols[at + j + c, col] for c in range(k)], axis=1).reshape((col.size,) + shape) \
+            if shape else cols[at + j, col]
+        j += k
+    strength = [cols[at + j + c, col] for c in range(layout.strength)]
+    b_gid = fields["b"].astype(np.int64)
+    pos = np.minimum(np.searchsorted(ids, b_gid), max(ids.size - 1, 0))
+    present = ids[pos] == b_gid if ids.size else np.zeros(0, bool)
+    holds = fields["holds"] != 0
+    keep = present | ~holds
+    lost = col[~present & holds]
+    b = np.where(present, pos, col)[keep]
+    bonds = dataclasses.replace(
+        scene.bonds, a=col[keep].astype(np.int64), b=b.astype(np.int64), normal=np.ascontiguousarray(fields["normal"][keep]),
+        length=fields["length"][keep], arm_a=np.ascontiguousarray(fields["arm_a"][keep]),
+        arm_b=np.ascontiguousarray(fields["arm_b"][keep]), weight=fields["weight"][keep], kn=fields["kn"][keep],
+        ks=fields["ks"][keep], gid=fields["gid"][keep].astype(np.int64))
+    st = None
+    if layout.strength:
+        st = tuple(s[keep] for s in strength) + ((None, None) if layout.strength == 3 else ())
+    return StoreBonds(bonds, st, holds[keep], lost)
+
+
+def corners_of_columns(ids, cols, layout):
+    """Sorted keys (rows: lo * n + hi, n the store's blocks) of the corner pairs whose blocks are
+    both in the store."""
+    if not layout.cmax:
+        return np.zeros(0, np.int64)
+    counts = cols[layout.corners_at].astype(np.int64)
+    col = np.repeat(np.arange(ids.size), counts)
+    hi = cols[layout.corners_at + 1 + slot_ranges(counts), col].astype(np.int64)
+    pos = np.minimum(np.searchsorted(ids, hi), max(ids.size - 1, 0))
+    hit = ids[pos] == hi
+    return col[hit] * ids.size + pos[hit]
 
 
 LOAD_WIDTH = 6  # force (2), moment, arm (2), time function
@@ -116,15 +280,20 @@ def _loads_of(loads, rows, cols):
         function=cols[at + 5, col].astype(np.int64))
 
 
-def store_model(scene, ids, cols, loads=None):
-    """The model of blocks `ids` (ascending global ids) from their static columns: the set-up
-    model `scene` (a region's) with its per-block rows replaced, and loads = (rows, load columns)
-    the loads of the own blocks at those rows; no bonds, groups, free edges or initial
-    velocities (the time loop reads none of them: the kinematics travel as the blocks' state),
-    its scene-wide values (size, contact margin, counts) kept."""
+def store_model(scene, ids, cols, loads=None, layout=None, bonds=None):
+    """The model of blocks `ids` (ascending global ids) from their static columns (a Layout;
+    default: loose blocks of the scene's element kind): the set-up model `scene` (a region's) with
+    its per-block rows replaced, and loads = (rows, load columns) the loads of the own blocks at
+    those rows; its bonds those the columns carry (bonds: bonds_of_columns' answer, if the caller
+    has it), no groups, free edges or initial velocities (the time loop reads none of them: the
+    kinematics travel as the blocks' state), its scene-wide values (size, contact margin,
+    counts) kept."""
     ids = np.asarray(ids, np.int64)
     n = ids.size
-    vmax = (cols.shape[0] - 1 - _TAIL - (_ELEMENT_WIDTH if scene.element is not None else 0)) // 2
+    if layout is None:
+        linear = scene.element is not None
+        layout = Layout((cols.shape[0] - 2 - _TAIL - (_ELEMENT_WIDTH if linear else 0)) // 2, linear)
+    vmax = layout.vmax
     counts = cols[0].astype(np.int64)
     offsets = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
     col = np.repeat(np.arange(n), counts)
@@ -133,9 +302,8 @@ def store_model(scene, ids, cols, loads=None):
     vertices[:, 0] = cols[1 + 2 * k, col]
     vertices[:, 1] = cols[2 + 2 * k, col]
     t = 1 + 2 * vmax
-    bonds = scene.bonds
-    empty = dataclasses.replace(bonds, **{f.name: getattr(bonds, f.name)[:0] for f in dataclasses.fields(bonds)
-                                          if isinstance(getattr(bonds, f.name), np.ndarray)})
+    if bonds is None:
+        bonds = bonds_of_columns(scene, ids, cols, layout)
     edges = scene.boundary
     model = dataclasses.replace(
         scene, vertices=vertices, offsets=offsets, area=cols[t].copy(),
@@ -143,14 +311,14 @@ def store_model(scene, ids, cols, loads=None):
         material=cols[t + 6].astype(np.int64), E=cols[t + 7].copy(), nu=cols[t + 8].copy(),
         free=cols[t + 9:t + 12] != 0, prescribed_group=cols[t + 12].astype(np.int64),
         prescribed_velocity=np.ascontiguousarray(cols[t + 13:t + 16]), support=cols[t + 16:t + 19].astype(np.int64),
-        velocity0=np.zeros((3, n)), part=np.zeros(n, np.int64), groups={}, bonds=empty,
-        boundary=type(edges)(edges.block[:0], edges.p[:0], edges.q[:0]),
+        velocity0=np.zeros((3, n)), part=np.zeros(n, np.int64), groups={}, bonds=bonds.bonds,
+        strength=bonds.strength, boundary=type(edges)(edges.block[:0], edges.p[:0], edges.q[:0]),
         loads=_loads_of(scene.loads, *loads) if loads is not None else _loads_of(scene.loads, [], np.zeros((1, 0))),
         gid=ids)
     for name in ("size", "contact_margin"):  # the scene's (cached on the set-up model), not this store's
         model.__dict__[name] = getattr(scene, name)
     model.__dict__["radius"] = cols[-1].copy()  # the set-up's bounding_radius, bit for bit
-    if scene.element is not None:
+    if layout.linear:
         rows, at = {}, t + 19
         for name, shape in ELEMENT:
             k = int(np.prod(shape))

@@ -56,9 +56,8 @@ class TimeStep:
         whether dt is automatic, see resume)."""
         self.case, self.model, self.unsafe = case, model, unsafe
         self.comm = comm
-        # the set-up model's own rows (a region of loose blocks: all of its rows; dom's are the store's)
-        own = np.arange(model.nblocks) if (model.gid is not None and model.contacts is not None) \
-            else dom.rows[:dom.n_own]
+        # the set-up model's own rows (a region's: its share of the ids; with contacts dom's rows are the store's)
+        own = model.share_rows(comm.rank) if model.gid is not None else dom.rows[:dom.n_own]
         wb = omega_max_bound(model, own)
         self.w_bonds = comm.allreduce(wb, op=MPI.MAX) if comm.size > 1 else wb
         self.alpha = case["damping"]["mass"]

@@ -19,7 +19,7 @@ from mpi4py import MPI
 
 from ..errors import CaseError, InstabilityError, raised_together
 from ..io.checkpoint import read_checkpoint, write_checkpoint
-from ..io.output import ResultsWriter
+from ..io.output import ResultsWriter, break_rows
 from ..io.paths import OutputLock, check_target, companion, same_chain
 from ..io.schedule import passes_multiple
 from ..model.build import build_model
@@ -242,11 +242,31 @@ class Simulation:
         if self.rebuild is None:  # the checkpoint's arrays: of all blocks, or of the region's (model.gid)
             return Domain(model, comm.rank, comm.size, state=(q, v), ids=model.gid)
         if self.rebuild.regional:  # the share's states go with its blocks to their regions' ranks
-            carried = {name: State(blocks=s.blocks, bonds=s.bonds, pairs=s.pairs, values=rank_values(s.values, comm.rank))
-                       for name, s in states.items() if name != DOMAIN}
-            return self.rebuild.start(q, v, carried=carried)
+            return self.rebuild.start(q, v, carried=self._share_states(states))
         holds = states[self.rebuild.name].bonds.get("holds") if self.rebuild.name in states else None
         return self.rebuild.start(q, v, pairs_from=pairs_of(states, model.n_global), holds=holds)
+
+    def _share_states(self, states):
+        """A region's checkpoint states (of its rows: the share and, in a bonded scene, the bond
+        partners around it) cut to those its share carries: its blocks, the bonds of which they
+        are block a, and the pairs whose lower-id block is among them; values as this rank
+        restores them."""
+        m, rank = self.model, self.comm.rank
+        share = self.rebuild.share
+        whole = share.size == m.nblocks
+        bonds = np.flatnonzero(np.isin(m.bonds.a, share))
+        gids = m.gid[share]
+        out = {}
+        for name, s in states.items():
+            if name == DOMAIN:
+                continue
+            pairs = s.pairs
+            if pairs is not None and not whole:
+                pairs = pairs.subset(np.flatnonzero(np.isin(pairs.keys // m.n_global, gids)))
+            out[name] = State(blocks=s.blocks if whole else {f: a[:, share] for f, a in s.blocks.items()},
+                              bonds={f: a[bonds] for f, a in s.bonds.items()}, pairs=pairs,
+                              values=rank_values(s.values, rank))
+        return out
 
     def _contact_bounds(self):
         """The contacts' (omega_max^2, lambda_C) bounds for the pairs of the last broad phase ((0, 0)
@@ -562,11 +582,7 @@ class Simulation:
             output.frame(self.nsteps, self.time_at(self.nsteps))
         fracture = output.fracture
         if fracture is not None:
-            breaks = fracture.breaks
-            if self.comm.size > 1:
-                breaks = [b for part in self.comm.allgather(breaks) for b in part]
-            if self.writer.is_master:
-                self.writer.write_breaks(sorted(breaks), self.model)
+            self.writer.write_breaks(break_rows(self.comm, self.model, fracture.breaks))
         deepest, unresisted = self._contact_extremes()
         ts = self.timestep
         self.writer.close("complete", wall_time=wall, setup_time=self.setup_time, steps=self.nsteps,
