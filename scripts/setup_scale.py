@@ -12,6 +12,7 @@ and MPI take about 150 MB of it before any block exists).
     python scripts/setup_scale.py --geometry bricks   # a bonded brick wall
     python scripts/setup_scale.py --geometry mesh     # a mesh file of triangles, read by rank 0
     python scripts/setup_scale.py --loose             # the same blocks loose: a contact scene
+    python scripts/setup_scale.py --bonds softening   # bonds that break (a contact scene too)
     PYTHONPATH=/path/to/older/checkout python scripts/setup_scale.py   # the same for another revision
 """
 
@@ -23,6 +24,7 @@ import time
 from pathlib import Path
 
 from bench_bonds import CASE as LATTICE
+from bench_bonds import STRENGTH
 from mpi_launch import run_worker
 
 OUTPUT = "\n[output]\nevery = 10\n"  # a frame at the start and one at the end
@@ -62,7 +64,7 @@ def write_triangles(path, n):
     return 0.01 * k
 
 
-def worker(n, folder, element="rigid", geometry="voronoi", loose=False):
+def worker(n, folder, element="rigid", geometry="voronoi", loose=False, bonds="elastic"):
     from parrbsm.model.case import parse_case
     from parrbsm.run.simulation import RunOptions, Simulation, world
 
@@ -71,13 +73,13 @@ def worker(n, folder, element="rigid", geometry="voronoi", loose=False):
     if geometry == "bricks":
         per_course = max(1, int(round((n / 2) ** 0.5)))
         text = WALL.format(courses=int(round(n / per_course)), per_course=per_course, w=0.02 * per_course,
-                           fix=0.005, strength="", element=element, steps=10)
+                           fix=0.005, strength=STRENGTH[bonds], element=element, steps=10)
     elif geometry == "mesh":
         k = max(1, int(round((n / 2) ** 0.5)))
-        text = MESH.format(file=Path(folder) / "m.vtu", w=0.01 * k, fix=0.005, strength="", element=element,
-                           steps=10)
+        text = MESH.format(file=Path(folder) / "m.vtu", w=0.01 * k, fix=0.005, strength=STRENGTH[bonds],
+                           element=element, steps=10)
     else:
-        text = LATTICE.format(n=n, w=w, fix=0.02 * w, strength="", element=element, steps=10)
+        text = LATTICE.format(n=n, w=w, fix=0.02 * w, strength=STRENGTH[bonds], element=element, steps=10)
     if loose:  # the same blocks, not bonded: contacts (their rebuilds set up the first domain)
         text = text.replace("[materials.rock]", "bonded = false\n\n[materials.rock]", 1)
     case = parse_case(text + OUTPUT, "<setup_scale>")
@@ -104,11 +106,13 @@ def main():
     p.add_argument("--geometry", choices=["voronoi", "bricks", "mesh"], default="voronoi",
                    help="a Voronoi lattice, a bonded brick wall, or a mesh file of triangles")
     p.add_argument("--loose", action="store_true", help="the blocks loose (a contact scene), not bonded")
+    p.add_argument("--bonds", choices=sorted(STRENGTH), default="elastic",
+                   help="bonds that never break, or that break (brittle, softening: a contact scene)")
     p.add_argument("--worker", type=int, help=argparse.SUPPRESS)
     p.add_argument("--folder", help=argparse.SUPPRESS)
     a = p.parse_args()
     if a.worker:
-        return worker(a.worker, a.folder, a.element, a.geometry, a.loose)
+        return worker(a.worker, a.folder, a.element, a.geometry, a.loose, a.bonds)
     print(f"{'blocks':>9} {'ranks':>5} {'rank':>4} {'built':>8} {'known':>9} {'set-up s':>9} {'run s':>7} "
           f"{'peak MB':>8} {'set-up / 1 rank':>15} {'peak / 1 rank':>13}")
     out = []
@@ -120,7 +124,7 @@ def main():
                 if a.geometry == "mesh":
                     write_triangles(Path(d) / "m.vtu", n)
                 row = run_worker(__file__, r, n, "--folder", d, "--element", a.element, "--geometry", a.geometry,
-                                 *(["--loose"] if a.loose else []))
+                                 "--bonds", a.bonds, *(["--loose"] if a.loose else []))
             per = row["per_rank"]
             if r == 1:
                 base = per[0]

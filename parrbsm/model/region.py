@@ -22,12 +22,16 @@ computes it, so each row equals the global model's row bit for bit, for any rank
     ghosts' new ids come from their owners (_partner_ids); a mesh's rank 0 removes them from the
     whole mesh before it sends the regions.
 Used for bonded scenes of generated or meshed blocks without contacts (regional), of rigid blocks
-or linear elements, with holes or without, and for loose blocks of the same generators, rigid or
-linear (contact scenes, point and edge loads included): a rank then builds its share of the ids without
-ghosts, and the contact rebuilds move each block to the rank of its region with its static rows
-and loads (parallel/store.py), so that no rank ever holds the scene; a restart reads its share's states and
-the pairs they own from the checkpoint's parts and moves them the same way. Other scenes are built
-whole on every rank (build_model).
+or linear elements, with holes or without, and for contact scenes of the same generators: loose
+blocks, rigid or linear (point and edge loads included), and bonded blocks whose bonds break
+(strengths) or that joints cut. In a contact scene the contact rebuilds move each block of a
+rank's share to the rank of its region with its static rows, loads and the bonds of which it is
+block a (parallel/store.py), so that no rank ever holds the scene; a restart reads its share's
+states, its bonds' and the pairs they own from the checkpoint's parts and moves them the same
+way. A bonded contact scene also needs, per own block, the joints' cuts (model/build.joint_cut
+on the cells around it, a joint that cuts no bond refused over all ranks) and its corner pairs
+(blocks that share a vertex and no bond), found on the cells generated around it. Explicit
+[[block]] lists are built whole on every rank (build_model).
 """
 
 import numpy as np

@@ -1,22 +1,37 @@
-"""A rank's store of loose blocks: the static rows of its own blocks and ghosts, which travel with them.
+"""A rank's store of blocks that move: the static rows of its own blocks and ghosts, which travel with them.
 
-In a contact scene of loose blocks built by region (model/region.py), no rank holds the whole
-model. A block's static rows (its polygon, area, centroid and mass in the reference
-configuration, its material and its supports) are columns of one float64 array, `statics`
-(integers and flags are exact in float64). They ride with the block wherever it goes: as the
-pseudo-stage STATICS of migration (parallel/migration.py: a block that changes rank takes its
-columns along) and beside a ghost's kinematics in the rebuild's neighbourhood exchange
-(parallel/rebuild.py). At every rebuild the rank's model is made anew from the columns of the
-blocks it now holds, own and ghosts, in global id order (store_model): the same rows, bit for
-bit, as the whole scene's model holds for them, so every stage computes what it computes on one
-rank. What is the scene's and not a block's (materials, contact table, gravity, time functions,
-the median block size, the counts and output ranges) stays the set-up model's.
+In a contact scene built by region (model/region.py: loose blocks, or bonded blocks whose bonds
+break or open on joints), no rank holds the whole model. A block's static rows (its polygon,
+area, centroid and mass in the reference configuration, its material and its supports) are
+columns of one float64 array, `statics` (integers and flags are exact in float64). They ride
+with the block wherever it goes: as the pseudo-stage STATICS of migration (parallel/migration.py:
+a block that changes rank takes its columns along) and beside a ghost's kinematics in the
+rebuild's neighbourhood exchange (parallel/rebuild.py). At every rebuild the rank's model is made
+anew from the columns of the blocks it now holds, own and ghosts, in global id order
+(store_model): the same rows, bit for bit, as the whole scene's model holds for them, so every
+stage computes what it computes on one rank. What is the scene's and not a block's (materials,
+contact table, gravity, time functions, the median block size, the counts and output ranges)
+stays the set-up model's.
 
-Columns, per block: the vertex count n_v, then 2 v_max coordinates (x_0, y_0, x_1, ..., padded
-with zeros; v_max the scene's largest vertex count), area, centroid (2), mass (m, m, I), material,
-E, nu, free (3), prescribed group, prescribed velocity (3), support (3), for linear elements
-their rows (ELEMENT: site (2), kappa, stiffness (9), the masses and inverses (16, 16, 9), the
-contacts' inverse inertia), and last the bounding radius.
+Columns, per block (Layout): the vertex count n_v, then 2 v_max coordinates (x_0, y_0, x_1, ...,
+padded with zeros; v_max the scene's largest vertex count), area, centroid (2), mass (m, m, I),
+material, E, nu, free (3), prescribed group, prescribed velocity (3), support (3), for linear
+elements their rows (ELEMENT: site (2), kappa, stiffness (9), the masses and inverses (16, 16, 9),
+the contacts' inverse inertia), then in a scene with bonds the bonds of which the block is a
+(the lower id: a bond belongs to the rank of its block a) and its corner partners, and last the
+bounding radius.
+  - A bond's columns (BOND): its global id, block b's id, its normal, length, Gauss points' arms
+    from both centroids, weight and springs (model/bonds.Bonds' rows), whether it still holds,
+    and its strength (tensile, cohesion, tan phi; G_I, G_II where bonds soften). A store's bonds
+    are those its blocks carry whose b it holds too, and the retired ones of its blocks a
+    (bonds_of_columns): every bond of an own block while it holds (its partner lies within the
+    contact margin, so within the neighbourhood), in global (a, b) order, as the whole model
+    orders them. When a bond retires, every rank learns its id at the next rebuild and marks it
+    in the columns of its own blocks (retire_in_columns), which are what travels on.
+  - A block's corner partners: the blocks of higher id that share a reference vertex with it but
+    no bond (physics/contact/broadphase.corner_pairs, found by the set-up around the own blocks).
+    The broad phase keeps such a pair out of contact while a third block holds both by bonds, as
+    the whole scene does (corners_of_columns).
 
 A scene with point or edge loads has a second array, the loads' columns (load_columns): per block
 its load count, then per load (up to the scene's most on one block) force (2), moment, arm (2)
