@@ -132,13 +132,15 @@ def test_migration_counts_between_neighbours_give_the_alltoalls_bits(tmp_path):
 
 
 @pytest.mark.mpi
-@pytest.mark.parametrize("mode", ["pairs", "ghosts"])
+@pytest.mark.parametrize("mode", ["pairs", "ghosts", "bonds"])
 def test_ranks_that_disagree_on_their_halo_stop_with_a_message_instead_of_waiting(tmp_path, mode):
     """Rank 1 of 2 loses one pair it shares with rank 0 at its first broad phase, or expects one
     ghost fewer from rank 0 than rank 0 sends (mutants in tests/data/disagree_worker.py): the halo
     plans no longer match, which would leave a rank waiting forever in the first exchange. Both
     ranks find it when the domain is built (parallel/rebuild.ContactRebuild._agreed: each checks
-    what the other sends and expects) and stop, each with the message."""
+    what the other sends and expects) and stop, each with the message. In the cracking beam built
+    by region, rank 1 lacks the ghost block a of a bond whose b it owns (`bonds`): both ranks stop
+    with the instability a bond partner beyond the contact margin is, as built whole they would."""
     import json
     import subprocess
     import sys
@@ -151,6 +153,11 @@ def test_ranks_that_disagree_on_their_halo_stop_with_a_message_instead_of_waitin
     assert r.returncode == 0, r.stderr
     got = json.loads(r.stdout.strip().splitlines()[-1])
     for rank, stopped in enumerate(got):
+        if mode == "bonds":  # the instability a bond partner too far is, on both ranks
+            assert stopped["type"] == "InstabilityError", (rank, stopped)
+            assert "partners lie farther from their blocks than the contact margin" in stopped["message"], stopped
+            assert f"(ranks {rank} and [{1 - rank}])" in stopped["message"], stopped
+            continue
         assert stopped["type"] == "RuntimeError", (rank, stopped)
         assert "halo exchanges of a rebuild would not match" in stopped["message"], stopped
         assert f"ranks [{1 - rank}]" in stopped["message"], stopped

@@ -85,6 +85,24 @@ def test_bonded_blocks_that_break_built_by_region_give_the_one_rank_results(tmp_
         assert moves[2] > 0 and moves[3] > 0, "no block changed rank: the test would show nothing"
 
 
+def test_a_region_refuses_the_bond_the_whole_build_refuses(tmp_path):
+    """A softening bond whose fracture energy is below what its spring holds at its strength is
+    refused (exit 2) with the same line on 1, 2 and 3 ranks: the worst bond over all ranks (a
+    weaker material in the upper ranks' range), not each rank's own."""
+    text = (DATA / "region_fracture.toml").read_text().replace("fracture_energy = 60.0", "fracture_energy = 14.0")
+    text += ('\n[materials.weak]\nE = 30.0e9\nnu = 0.2\nrho = 2400.0\ntensile_strength = 3.0e6\ncohesion = 6.0e6\n'
+             'fracture_energy = 13.0\nshear_fracture_energy = 600.0\n\n[[material_region]]\nmaterial = "weak"\n'
+             'select = { box = [3.0, 0.5, 3.5, 0.8] }\n')
+    case = tmp_path / "weak.toml"
+    case.write_text(text)
+    lines = set()
+    for n in (1, 2, 3):
+        r = run_mpi(n, case, "--out", tmp_path / f"w{n}.h5", "-q", cwd=tmp_path)
+        assert r.returncode == 2, r.stderr
+        lines.add([ln for ln in r.stderr.splitlines() if ln.startswith("parrbsm: error:")][0])
+    assert len(lines) == 1 and "materials.weak.fracture_energy" in lines.pop()
+
+
 def same_states(one, other, case):
     """Two checkpoints' states (their parts joined) equal bit for bit: every stage's block, bond
     and pair arrays (the pairs' slots in contact); the bonds that still hold among them."""
@@ -240,15 +258,15 @@ def test_a_store_s_linear_elements_are_the_models_bit_for_bit():
 
 def test_a_store_s_bonds_and_corners_are_the_models_bit_for_bit():
     """The bonds of a store's blocks come back from their static columns (each carried by its
-    block a) bit for bit, with their strengths and whether they hold: those with both blocks in
-    the store, and those of a retired bond whose block b is not; a holding bond whose b is
-    missing is reported lost. The corner pairs (a shared vertex, no bond) of the store's blocks
+    block a) bit for bit, with whether they hold: those with both blocks in the store, and those
+    of a retired bond whose block b is not; a holding bond whose b is missing is reported lost.
+    The bonds of own blocks a get their rows (geometry, springs, strengths) bit for bit. The corner pairs (a shared vertex, no bond) of the store's blocks
     are the whole model's among them."""
     from parrbsm.model.build import build_model
     from parrbsm.model.case import parse_case
     from parrbsm.physics.contact.broadphase import corner_pairs
-    from parrbsm.parallel.store import (Layout, bonds_of_columns, bonds_per_block, corners_of_columns,
-                                        corners_per_block, statics_of, store_model)
+    from parrbsm.parallel.store import (Layout, bond_rows_of, bonds_of_columns, bonds_per_block, corners_of_columns,
+                                        corners_per_block, retire_in_columns, statics_of, store_model)
     text = (DATA / "region_fracture.toml").read_text()
     m = build_model(parse_case(text))
     assert m.strength is not None and m.strength[3] is not None
@@ -262,7 +280,8 @@ def test_a_store_s_bonds_and_corners_are_the_models_bit_for_bit():
     layout = Layout(int(np.diff(m.offsets).max()), False, bonds_per_block(m, np.arange(n)), 5,
                     corners_per_block(m, np.arange(n), corners))
     cols = statics_of(m, rows, layout, holds, corners)
-    sb = bonds_of_columns(m, rows, cols, layout)
+    mine = np.flatnonzero(np.isin(m.bonds.a, rows[rows % 3 > 0]))  # the bonds of the blocks a owned here
+    sb = bonds_of_columns(m, rows, cols, layout, (mine, bond_rows_of(m, mine, layout)))
     s = store_model(m, rows, cols, layout=layout, bonds=sb)
     same = lambda x, y: np.array_equal(np.ascontiguousarray(x).view(np.uint8), np.ascontiguousarray(y).view(np.uint8))  # noqa: E731
     inside = np.isin(m.bonds.a, rows) & np.isin(m.bonds.b, rows)
@@ -271,12 +290,27 @@ def test_a_store_s_bonds_and_corners_are_the_models_bit_for_bit():
     assert np.array_equal(s.bonds.gid, want) and (gone & ~holds).any() and (gone & holds).any()
     assert np.array_equal(rows[s.bonds.a], m.bonds.a[want])
     assert np.array_equal(rows[s.bonds.b], np.where(inside[want], m.bonds.b[want], m.bonds.a[want]))
+    own = np.isin(want, mine)  # their rows came with them; the others' no stage here reads
+    assert own.any() and not own.all()
     for name in ("normal", "length", "arm_a", "arm_b", "weight", "kn", "ks"):
-        assert same(getattr(s.bonds, name), getattr(m.bonds, name)[want]), name
+        assert same(getattr(s.bonds, name)[own], getattr(m.bonds, name)[want[own]]), name
+        assert np.isnan(getattr(s.bonds, name)[~own]).all(), name
     for x, y in zip(s.strength, m.strength):
-        assert same(x, y[want])
+        assert same(x[own], y[want[own]]) and np.isnan(x[~own]).all()
     assert np.array_equal(sb.holds, holds[want])
     assert np.array_equal(np.sort(rows[sb.lost]), np.sort(m.bonds.a[gone & holds]))
+    # a bond retired since the last rebuild keeps its blocks until the next one (as on one rank,
+    # where a rebuild detaches the bonds retired before it): still lost if b is missing
+    lone = m.bonds.a[gone & holds][:1]  # a block a with a holding bond whose b is not here
+    newly = np.flatnonzero(gone & holds & (m.bonds.a == lone[0]))[:1]
+    retire_in_columns(cols, layout, newly)
+    sb2 = bonds_of_columns(m, rows, cols, layout)
+    assert newly[0] not in sb2.bonds.gid and np.isin(lone, rows[sb2.lost]).all()
+    assert np.array_equal(sb2.detached, ~holds[sb2.bonds.gid]) and not sb2.holds[np.isin(sb2.bonds.gid, newly)].any()
+    retire_in_columns(cols, layout, np.zeros(0, np.int64))  # the next rebuild: detached now
+    sb3 = bonds_of_columns(m, rows, cols, layout)
+    at = np.searchsorted(sb3.bonds.gid, newly)
+    assert np.array_equal(sb3.bonds.gid[at], newly) and sb3.detached[at].all() and sb3.bonds.b[at] == sb3.bonds.a[at]
     got = corners_of_columns(rows, cols, layout)
     lo, hi = got // rows.size, got % rows.size
     expect = corners[np.isin(corners // n, rows) & np.isin(corners % n, rows)]

@@ -331,7 +331,7 @@ class ResultsWriter:
         if self.model.gid is not None and _writes_stresses(self.settings, self.model, nf):
             self._region_stresses(nf)  # each rank its range's, from the parts
             self.comm.Barrier()
-        if self.model.gid is not None and _writes_damage(self.settings, self.model, nf):
+        if self.model.gid is not None and nf and _writes_damage(self.settings, self.model):
             self._region_damage(nf)
             self.comm.Barrier()
         if self.is_master:
@@ -354,79 +354,81 @@ class ResultsWriter:
         owner = np.searchsorted(self.bb, m.gid, side="right") - 1
         bowner = np.searchsorted(self.ib, m.bonds.gid, side="right") - 1
         contacts = m.contacts is not None  # loose blocks: the ranks send their contacts (_range_contacts)
-        files = {int(s): h5py.File(self.parts / f"rank-{int(s):04d}.h5", "r")
-                 for s in np.unique(np.concatenate([owner, bowner, [self.comm.rank]]))}
-        target = self.parts / f"stress-rank-{self.comm.rank:04d}.h5"
-        tmp = target.with_name(target.name + ".part")
         n = self.rhi - self.rlo
-        try:
-            with h5py.File(tmp, "w") as out:
-                out.attrs.update({"rank": self.comm.rank, "chain": str(self.meta["chain"]),
-                                  "run_id": str(self.meta["run_id"])})
-                ds = out.create_dataset("block_stress", (nf, n, 3), dtype="f8")
-                dp = out.create_dataset("principal_stress", (nf, n, 2), dtype="f8")
-                linear = m.element is not None
-                de = out.create_dataset("element_stress", (nf, n, 3), dtype="f8") if linear else None
-                times = files[self.comm.rank]["frames/time"][()]
-                batch = max(1, min(nf, 2 ** 22 // max(1, (48 if linear else 24) * len(m.gid))))
-                for f0 in range(0, nf, batch):
-                    f1 = min(nf, f0 + batch)
-                    q = np.zeros((6 if linear else 3, len(m.gid), f1 - f0))
-                    tr = np.zeros((m.bonds.count, 2, 2, f1 - f0))
-                    for s, h in files.items():
-                        rows = np.flatnonzero(owner == s)
-                        if rows.size:
-                            idx = m.gid[rows] - self.bb[s]
-                            pos, rot = _columns(h["frames/position"], f0, f1, idx), _columns(h["frames/rotation"], f0, f1, idx)
-                            q[0, rows], q[1, rows], q[2, rows] = pos[..., 0].T, pos[..., 1].T, rot.T
-                            if linear:
-                                q[3:, rows] = np.moveaxis(_columns(h["frames/strain"], f0, f1, idx), 0, -1).transpose(1, 0, 2)
-                        rows = np.flatnonzero(bowner == s)
-                        if rows.size:
-                            idx = m.bonds.gid[rows] - self.ib[s]
-                            tr[rows] = np.moveaxis(_columns(h["frames/traction"], f0, f1, idx), 0, -1)
-                    for k in range(f1 - f0):
-                        scale = np.array([m.functions[j](float(times[f0 + k])) for j in m.loads.function], dtype=float)
-                        qk = np.ascontiguousarray(q[:, :, k])
-                        c = self._range_contacts(files, f0 + k) if contacts else None
-                        st = block_stress(m, qk, np.ascontiguousarray(tr[..., k]), c, scale)[self.rlo:self.rhi]
-                        ds[f0 + k] = st
-                        dp[f0 + k] = principal_stresses(st)
+
+        def fill(out, files):
+            ds = out.create_dataset("block_stress", (nf, n, 3), dtype="f8")
+            dp = out.create_dataset("principal_stress", (nf, n, 2), dtype="f8")
+            linear = m.element is not None
+            de = out.create_dataset("element_stress", (nf, n, 3), dtype="f8") if linear else None
+            times = files[self.comm.rank]["frames/time"][()]
+            batch = max(1, min(nf, 2 ** 22 // max(1, (48 if linear else 24) * len(m.gid))))
+            for f0 in range(0, nf, batch):
+                f1 = min(nf, f0 + batch)
+                q = np.zeros((6 if linear else 3, len(m.gid), f1 - f0))
+                tr = np.zeros((m.bonds.count, 2, 2, f1 - f0))
+                for s, h in files.items():
+                    rows = np.flatnonzero(owner == s)
+                    if rows.size:
+                        idx = m.gid[rows] - self.bb[s]
+                        pos, rot = _columns(h["frames/position"], f0, f1, idx), _columns(h["frames/rotation"], f0, f1, idx)
+                        q[0, rows], q[1, rows], q[2, rows] = pos[..., 0].T, pos[..., 1].T, rot.T
                         if linear:
-                            de[f0 + k] = element_stress(m, qk)[self.rlo:self.rhi]
-            os.replace(tmp, target)
-        except OSError as exc:
-            tmp.unlink(missing_ok=True)
-            raise OutputError(target, write_failure(exc)) from None
-        finally:
-            for h in files.values():
-                h.close()
+                            q[3:, rows] = np.moveaxis(_columns(h["frames/strain"], f0, f1, idx), 0, -1).transpose(1, 0, 2)
+                    rows = np.flatnonzero(bowner == s)
+                    if rows.size:
+                        idx = m.bonds.gid[rows] - self.ib[s]
+                        tr[rows] = np.moveaxis(_columns(h["frames/traction"], f0, f1, idx), 0, -1)
+                for k in range(f1 - f0):
+                    scale = np.array([m.functions[j](float(times[f0 + k])) for j in m.loads.function], dtype=float)
+                    qk = np.ascontiguousarray(q[:, :, k])
+                    c = self._range_contacts(files, f0 + k) if contacts else None
+                    st = block_stress(m, qk, np.ascontiguousarray(tr[..., k]), c, scale)[self.rlo:self.rhi]
+                    ds[f0 + k] = st
+                    dp[f0 + k] = principal_stresses(st)
+                    if linear:
+                        de[f0 + k] = element_stress(m, qk)[self.rlo:self.rhi]
+
+        self._range_file("stress", np.unique(np.concatenate([owner, bowner, [self.comm.rank]])), fill)
 
     def _region_damage(self, nf):
         """/frames/block_damage of this rank's range, for a scene built by region: the largest mean
         damage of each own block's bonds (all of them are in its set-up model), from the parts
-        that hold those bonds' frames, frame by frame (a maximum, so the whole scene's bits).
+        that hold those bonds' frames, in batches of frames (a maximum, so the whole scene's bits).
         Written to damage-rank-RRRR.h5 in the parts folder, which the master views."""
         m = self.model
         own = m.share_rows(self.comm.rank)
         bowner = np.searchsorted(self.ib, m.bonds.gid, side="right") - 1
-        target = self.parts / f"damage-rank-{self.comm.rank:04d}.h5"
+        batch = max(1, min(nf, 2 ** 22 // max(1, 16 * m.bonds.count)))
+
+        def fill(out, files):
+            ds = out.create_dataset("block_damage", (nf, own.size), dtype="f8")
+            for f0 in range(0, nf, batch):
+                f1 = min(nf, f0 + batch)
+                d = np.zeros((m.bonds.count, f1 - f0))
+                for s, h in files.items():
+                    rows = np.flatnonzero(bowner == s)
+                    if rows.size:
+                        d[rows] = _columns(h["frames/damage"], f0, f1, m.bonds.gid[rows] - self.ib[s]).mean(axis=2).T
+                for k in range(f1 - f0):
+                    row = np.zeros(m.nblocks)
+                    np.maximum.at(row, m.bonds.a, d[:, k])
+                    np.maximum.at(row, m.bonds.b, d[:, k])
+                    ds[f0 + k] = row[own]
+
+        self._range_file("damage", np.unique(bowner), fill)
+
+    def _range_file(self, kind, sources, fill):
+        """Write KIND-rank-RRRR.h5 in the parts folder whole (a temporary name, one rename): fill(h5,
+        {rank: its closed part, read-only}) for the parts of the ranks `sources`."""
+        target = self.parts / f"{kind}-rank-{self.comm.rank:04d}.h5"
         tmp = target.with_name(target.name + ".part")
-        files = {int(s): h5py.File(self.parts / f"rank-{int(s):04d}.h5", "r") for s in np.unique(bowner)}
+        files = {int(s): h5py.File(self.parts / f"rank-{int(s):04d}.h5", "r") for s in sources}
         try:
             with h5py.File(tmp, "w") as out:
                 out.attrs.update({"rank": self.comm.rank, "chain": str(self.meta["chain"]),
                                   "run_id": str(self.meta["run_id"])})
-                ds = out.create_dataset("block_damage", (nf, own.size), dtype="f8")
-                for f in range(nf):
-                    d = np.zeros(m.bonds.count)
-                    for s, h in files.items():
-                        rows = np.flatnonzero(bowner == s)
-                        d[rows] = h["frames/damage"][f, m.bonds.gid[rows] - self.ib[s]].mean(axis=1)
-                    row = np.zeros(m.nblocks)
-                    np.maximum.at(row, m.bonds.a, d)
-                    np.maximum.at(row, m.bonds.b, d)
-                    ds[f] = row[own]
+                fill(out, files)
             os.replace(tmp, target)
         except OSError as exc:
             tmp.unlink(missing_ok=True)
@@ -492,7 +494,7 @@ class ResultsWriter:
                        "strain": st["blocks"] and m.element is not None,
                        "vertices": st["vertices"], "traction": st["interfaces"] and ni > 0,
                        "intact": st["interfaces"] and ni > 0,
-                       "damage": st["interfaces"] and ni > 0 and m.strength is not None}
+                       "damage": _writes_damage(st, m)}
             for name, shape in glob.items():
                 if not written[name]:
                     continue
@@ -504,16 +506,9 @@ class ResultsWriter:
                         src = h5py.VirtualSource(part_name(r), "frames/" + name, shape=(nf, hi - lo) + shape[1:])
                         layout[:, lo:hi] = src
                 fr.create_virtual_dataset(name, layout, fillvalue=np.nan if layout.dtype.kind == "f" else 0)
-            if "damage" in fr and nf and m.gid is not None:
-                layout = h5py.VirtualLayout(shape=(nf, nb), dtype=np.float64)
-                for r in range(size):
-                    lo, hi = int(self.bb[r]), int(self.bb[r + 1])
-                    if hi > lo:
-                        layout[:, lo:hi] = h5py.VirtualSource(
-                            f"{self.parts_root.name}/{self.parts.name}/damage-rank-{r:04d}.h5", "block_damage",
-                            shape=(nf, hi - lo))
-                fr.create_virtual_dataset("block_damage", layout, fillvalue=np.nan)
-            elif "damage" in fr and nf:
+            if nf and _writes_damage(st, m) and m.gid is not None:
+                self._range_view(fr, "damage", "block_damage", (), nf)
+            elif nf and _writes_damage(st, m):
                 _block_damage(fr, m, nf, [own] + [self.parts / f"rank-{r:04d}.h5" for r in range(1, size)])
             for group in ("energy", "supports"):
                 if group in own:
@@ -526,14 +521,7 @@ class ResultsWriter:
                 views = (("block_stress", 3), ("principal_stress", 2)) + ((("element_stress", 3),) if m.element is not None
                                                                           else ())
                 for name, width in views:
-                    layout = h5py.VirtualLayout(shape=(nf, nb, width), dtype=np.float64)
-                    for r in range(size):
-                        lo, hi = int(self.bb[r]), int(self.bb[r + 1])
-                        if hi > lo:
-                            layout[:, lo:hi] = h5py.VirtualSource(
-                                f"{self.parts_root.name}/{self.parts.name}/stress-rank-{r:04d}.h5", name,
-                                shape=(nf, hi - lo, width))
-                    fr.create_virtual_dataset(name, layout, fillvalue=np.nan)
+                    self._range_view(fr, "stress", name, (width,), nf)
             elif _writes_stresses(st, m, nf):
                 _block_stress(h5, fr, m, nf, [own] + [self.parts / f"rank-{r:04d}.h5" for r in range(1, size)])
             if self._breaks is not None:
@@ -556,6 +544,17 @@ class ResultsWriter:
         if tmp.exists():
             os.replace(tmp, xdmf)
         self._drop_replaced()
+
+    def _range_view(self, fr, kind, name, tail, nf):
+        """The master's /frames/NAME (nf, blocks) + tail: a view of each rank's KIND-rank-RRRR.h5
+        (_range_file) over its block range."""
+        layout = h5py.VirtualLayout(shape=(nf, self.model.n_global) + tail, dtype=np.float64)
+        for r in range(self.comm.size):
+            lo, hi = int(self.bb[r]), int(self.bb[r + 1])
+            if hi > lo:
+                layout[:, lo:hi] = h5py.VirtualSource(f"{self.parts_root.name}/{self.parts.name}/{kind}-rank-{r:04d}.h5",
+                                                      name, shape=(nf, hi - lo) + tail)
+        fr.create_virtual_dataset(name, layout, fillvalue=np.nan)
 
     def _master_bytes(self, nf):
         """What the master holds beyond references to the parts: the scene, the merged contacts,
@@ -773,9 +772,9 @@ def _block_damage(fr, m, nf, parts):
                 h.close()
 
 
-def _writes_damage(settings, m, nf):
-    """Block damage: a scene whose bonds break, its interfaces written."""
-    return bool(nf and m.strength is not None and settings["interfaces"] and m.nbonds_global)
+def _writes_damage(settings, m):
+    """Damage (of the bonds, and the blocks' from them): a scene whose bonds break, its interfaces written."""
+    return bool(m.strength is not None and settings["interfaces"] and m.nbonds_global)
 
 
 def _writes_stresses(settings, m, nf):
@@ -835,7 +834,9 @@ def break_rows(comm, model, breaks):
         rows = np.concatenate(comm.alltoall([rows[dest == r] for r in range(comm.size)])).reshape(-1, 4)
     bond, gp = rows[:, 1].astype(np.int64), rows[:, 2].astype(np.int64)
     b = model.bonds
-    at = bond if b.gid is None else np.searchsorted(b.gid, bond)
+    at = bond if b.gid is None else np.minimum(np.searchsorted(b.gid, bond), max(b.count - 1, 0))
+    if b.gid is not None and len(at) and not np.array_equal(b.gid[at], bond):
+        raise RuntimeError(f"rank {comm.rank}: a break's bond is not in this rank's bond range")
     point = model.centroid[b.a[at]] + b.arm_a[at, gp] if len(at) else np.zeros((0, 2))
     rows = np.concatenate([rows, point], axis=1)
     if comm.size > 1:

@@ -536,15 +536,22 @@ def joint_cut(case, groups, a, b, p, q, size, centroid=None, count=None):
     return cut
 
 
-def bond_strength(case, names, material, bonds, ids=None):
+def has_strength(case):
+    """Whether a material gives bonds a strength (they break)."""
+    return any(m["tensile_strength"] is not None or m["cohesion"] is not None for m in case["materials"].values())
+
+
+def bond_strength(case, names, material, bonds, ids=None, mine=None, reduce=None):
     """(tensile strength, cohesion, tan(friction), G_I, G_II) per bond, the weaker material of
     the two governing; the fracture energies are None where no material gives one (brittle
     bonds), 0 for a bond whose governing material gives none; None when no material has a
     strength (bonds never break). Softening needs delta_nc = 2 G_I / f_t above the opening at
-    the strength f_t / k_n (and the same in shear): the interface is refused otherwise. ids: the
-    global ids of the bonds' block rows (a region's), for the message."""
+    the strength f_t / k_n (and the same in shear): the interface is refused otherwise. A
+    region's (model/region.py): ids, the global ids of the bonds' block rows; mine, the bonds it
+    checks (those of its own blocks a); reduce(worst), the worst of every rank's (None where a
+    rank has none), so that every rank refuses the bond the whole build refuses."""
     mats = [case["materials"][m] for m in names]
-    if all(m["tensile_strength"] is None and m["cohesion"] is None for m in mats):
+    if not has_strength(case):
         return None
     name = (lambda r: int(r)) if ids is None else (lambda r: int(ids[r]))  # a block's id in messages
     ft = np.array([m["tensile_strength"] if m["tensile_strength"] is not None else np.inf for m in mats])
@@ -567,14 +574,20 @@ def bond_strength(case, names, material, bonds, ids=None):
         with np.errstate(invalid="ignore", divide="ignore"):
             need = np.where(np.isfinite(s) & (g > 0), s * s / (2.0 * k), 0.0)
         bad = np.flatnonzero(g < need * (1.0 + 1e-12))
-        bad = bad[g[bad] > 0]
+        bad = bad[(g[bad] > 0) & (True if mine is None else mine[bad])]
+        worst = None  # the bond that misses most (the lowest (a, b) of equals): (ratio, a, b, G, need, material)
         if bad.size:
             i = int(bad[np.argmax(need[bad] / g[bad])])
             mat = names[material[bonds.a[i]] if (a_weak if key == "fracture_energy" else s_weak)[i]
                         else material[bonds.b[i]]]
+            worst = (float(need[i] / g[i]), name(bonds.a[i]), name(bonds.b[i]), float(g[i]), float(need[i]), mat)
+        if reduce is not None:
+            worst = reduce(worst)
+        if worst is not None:
+            _, ba, bb, gi, ni, mat = worst
             raise CaseError(case["source"], f"materials.{mat}.{key}",
-                            f"{g[i]:g} J/m^2 is below what the bond of blocks {name(bonds.a[i])}-{name(bonds.b[i])} holds "
-                            f"elastically at its {what} ({need[i]:g} J/m^2 = {what}^2 / (2 k)): its crack "
+                            f"{gi:g} J/m^2 is below what the bond of blocks {ba}-{bb} holds "
+                            f"elastically at its {what} ({ni:g} J/m^2 = {what}^2 / (2 k)): its crack "
                             f"would snap back. Use smaller blocks (k grows as 1/h), a larger {key} or a "
                             f"lower {what}")
     return (ft_b, co_b, np.minimum(tp[ma], tp[mb]), gI_b, gII_b)

@@ -46,8 +46,8 @@ from ..physics.contact.broadphase import corner_pairs
 from ..physics.contact.parameters import contact_table
 from ..physics.stage import slot_ranges
 from .bonds import build_bonds, build_linear_bonds, first_sites, sites_fall_back
-from .build import (Model, _point_in_block, bond_strength, gravity_of, in_box, interface_modulus, joint_cut,
-                    linear_element, supports_and_loads)
+from .build import (Model, _point_in_block, bond_strength, gravity_of, has_strength, in_box, interface_modulus,
+                    joint_cut, linear_element, supports_and_loads)
 
 
 def _domain_of(g):
@@ -78,11 +78,6 @@ def regional(case, size):
         domain, _ = _domain_of(g)
         return tile_layout(domain, g["blocks"]).count > 1
     return True
-
-
-def _has_strength(case):
-    """Whether a material gives bonds a strength (they break)."""
-    return any(m["tensile_strength"] is not None or m["cohesion"] is not None for m in case["materials"].values())
 
 
 def _generated(g):
@@ -422,21 +417,23 @@ def build_region_model(case, comm):
         p = q = np.zeros((0, 2))
         boundary = Edges(np.zeros(0, np.int64), p, q)
     own = (ids >= lo) & (ids < hi)
+    block_size = None  # the median block size (model.size), where the joints need it before the model
     if case["joints"]:  # no bond across a joint (model/build.joint_cut, on the cells around the own ones)
         area0, centroid0, _ = polygon_properties(v, o)
-        size0 = float(np.sqrt(global_median(comm, area0[own])))
-        cut = raised_together(comm, lambda: joint_cut(case, groups, a, b, p, q, size0, centroid0,
+        block_size = float(np.sqrt(global_median(comm, area0[own])))
+        cut = raised_together(comm, lambda: joint_cut(case, groups, a, b, p, q, block_size, centroid0,
                                                       count=lambda sel: comm.allreduce(int((sel & own[a]).sum()))))
         a, b, p, q = a[~cut], b[~cut], p[~cut], q[~cut]
     if not g["bonded"]:  # loose blocks: no bonds, no ghosts (the contact rebuilds bring theirs)
         a = b = np.zeros(0, np.int64)
         p = q = np.zeros((0, 2))
-    breaks = g["bonded"] and (_has_strength(case) or bool(case["joints"]))  # bonds, and contacts
+    breaks = g["bonded"] and (has_strength(case) or bool(case["joints"]))  # bonds, and contacts
     ca = cb = np.zeros(0, np.int64)
     if breaks:  # the corner pairs of own blocks (a shared vertex, no bond), from the cells around them
         ck = corner_pairs(v, o, np.sort(a * len(ids) + b))
         ca, cb = ck // len(ids), ck % len(ids)
-        ca, cb = ca[own[ca] | own[cb]], cb[own[ca] | own[cb]]
+        near_own = own[ca] | own[cb]
+        ca, cb = ca[near_own], cb[near_own]
     if deletes:  # the partners' new ids from their ranks (rows stay in id order: it is monotone)
         ids = _partner_ids(comm, ids, old_ids, own, np.concatenate([a, ca]), np.concatenate([b, cb]),
                            np.searchsorted(old_bounds, old_ids, side="right") - 1)
@@ -537,8 +534,12 @@ def build_region_model(case, comm):
         top = comm.allreduce(float(E[own].max()) if own.any() else 0.0, op=MPI.MAX)
         raise CaseError(src, "model.penalty", f"the bond springs overflow (penalty = {case['model']['penalty']:g}, "
                         f"thickness = {t:g}, E up to {top:g} Pa): use physical values")
-    strength = raised_together(comm, lambda: bond_strength(case, names, material, bonds, ids)) \
-        if g["bonded"] and _has_strength(case) else None
+    def worst_bond(local):  # the largest ratio over the ranks, then the lowest (a, b), as the whole build's argmax
+        found = [w for w in comm.allgather(local) if w is not None]
+        return min(found, key=lambda w: (-w[0], w[1], w[2])) if found else None
+
+    strength = bond_strength(case, names, material, bonds, ids, mine=own[a], reduce=worst_bond) \
+        if g["bonded"] and has_strength(case) else None
 
     # global bond ids: the bonds of own blocks a, counted before; those of ghost a from a's rank
     owner = np.searchsorted(bounds, ids, side="right") - 1
@@ -589,5 +590,5 @@ def build_region_model(case, comm):
                          "constrained": bool(comm.allreduce(int(not free[:, own].all()))),
                          "moving": bool(comm.allreduce(int((pgroup[own] >= 0).any()))),
                          "corner_keys": corner_keys})
-    model.__dict__["size"] = float(np.sqrt(global_median(comm, area[own])))
+    model.__dict__["size"] = block_size if block_size is not None else float(np.sqrt(global_median(comm, area[own])))
     return model

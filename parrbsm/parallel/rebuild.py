@@ -35,10 +35,13 @@ from .domain import Domain, bonds_of_blocks
 from .migration import migrate, unmoved
 from .partition import bisection_regions, box_distance, point_box_distance, region_of
 from .state import DOMAIN, RECEIVED, allgather_flat, restore, stage_states
-from .store import (STATICS, Layout, bonds_of_columns, bonds_per_block, corners_of_columns, corners_per_block,
-                    load_columns, loads_per_block, radius_of, retire_in_columns, statics_of, store_model)
+from .store import (STATICS, Layout, bond_rows_of, bonds_of_columns, bonds_of_rows, bonds_per_block, corners_of_columns,
+                    corners_per_block, load_columns, loads_per_block, radius_of, retire_in_columns, statics_of,
+                    store_model)
 
 NEAR_TAG, PAIRS_TAG, AGREE_TAG = 31, 32, 33
+FAR_PARTNERS = "bond or pair partners lie farther from their blocks than the contact margin at a rebuild"
+FAR_ADVICE = "a bond opened that wide, or blocks jumped; a larger [contact] margin or a smaller dt"
 
 
 @dataclass
@@ -61,7 +64,7 @@ class ContactRebuild:
     name = "rebuild"
 
     def __init__(self, model, comm, imbalance=0.2):
-        self.model = model   # the set-up's: the whole scene, or a region's of loose blocks (parallel/store.py)
+        self.model = model   # the set-up's: the whole scene, or a region's (parallel/store.py)
         self.store = model   # the blocks this rank holds now: the whole scene's, or its own and ghosts' store
         self.columns = None  # a store's static columns, its rows' (parallel/store.py)
         self.load_columns = None  # and its own blocks' load columns (a scene with loads)
@@ -86,9 +89,8 @@ class ContactRebuild:
             self.weight = (1 + np.bincount(bonds.a, minlength=model.nblocks)
                            + np.bincount(bonds.b, minlength=model.nblocks)).astype(np.int64)
             self.rmax = float(model.radius.max()) if model.nblocks else 0.0
-            self.all_bonded = np.sort(bonds.a * model.nblocks + bonds.b)
-            self.corner_keys = corner_pairs(model.vertices, model.offsets, self.all_bonded) if bonds.count \
-                else np.zeros(0, np.int64)
+            self.corner_keys = corner_pairs(model.vertices, model.offsets, np.sort(bonds.a * model.nblocks + bonds.b)) \
+                if bonds.count else np.zeros(0, np.int64)
             self.holds = np.ones(bonds.count, dtype=bool)  # bonds that still hold (retirements are shared)
         self.regions = None
         self.count = 0
@@ -142,8 +144,9 @@ class ContactRebuild:
         """The first domain, from the model-wide kinematics q, v of the set-up (the reference
         state, or a checkpoint's, with its pairs (lo, hi), which must go on, and which bonds
         held at its last rebuild): regions by bisection, then the same neighbourhood and broad
-        phase as every rebuild. A region's loose blocks: q, v of its rows, and at a restart
-        carried, the checkpoint's states of them and of the pairs they own (_start_region)."""
+        phase as every rebuild. Built by region: q, v of the set-up model's rows, and at a
+        restart carried, the checkpoint's states of its share's blocks, of the bonds and of the
+        pairs they own (_start_region)."""
         comm, n = self.comm, self.model.nblocks
         if holds is not None:
             self.holds = np.asarray(holds, bool).copy()
@@ -158,11 +161,13 @@ class ContactRebuild:
         return self.domain(own, q[:, own], v[:, own], pairs_from, detached=~self.holds)
 
     def _start_region(self, q, v, carried=None):
-        """start() of a region's loose blocks (its rows: its share of the ids): regions by
-        bisection of them, then each block, with its static columns, to the rank of its region.
-        A restart's carried states (the share's blocks and the pairs they own, values as this
-        rank restores them) go with them, and their pairs go on (domain(): pairs_from); the
-        states that arrived wait in self.carried for the stages (run/simulation.py)."""
+        """start() of a scene built by region (its share of the ids, and in a bonded scene the
+        bond partners around them): regions by bisection of the share, then each of its blocks,
+        with its static columns and the rows of the bonds of which it is block a, to the rank of
+        its region. A restart's carried states (the share's blocks, bonds and the pairs they own,
+        values as this rank restores them; which bonds held go into the columns) go with them,
+        and their pairs go on (domain(): pairs_from); the states that arrived wait in
+        self.carried for the stages (run/simulation.py)."""
         comm, model = self.comm, self.model
         rows = self.share
         if q.shape[1] != rows.size:  # the model's rows: keep the share's (a bonded region has its partners too)
@@ -178,25 +183,34 @@ class ContactRebuild:
         holds = None
         if self.name in states and "holds" in states[self.name].bonds:  # a restart's: of the share's bonds (block a)
             holds = np.ones(model.bonds.count, bool)
-            holds[np.isin(model.bonds.a, rows)] = states[self.name].bonds["holds"]
-        cols = statics_of(model, rows, self.layout, holds, model.scene.get("corner_keys"))
-        states[STATICS] = State(blocks=self._statics(cols, lambda: load_columns(model, rows, self.lmax)))
+            holds[bonds_of_rows(model, rows)] = states[self.name].bonds["holds"]
         held = _Holding(model, rows)
+        cols = statics_of(model, rows, self.layout, holds, model.scene.get("corner_keys"))
+        states[STATICS] = self._statics(cols, lambda: load_columns(model, rows, self.lmax),
+                                        lambda: bond_rows_of(model, held.bond_rows, self.layout))
         # a restart's pairs stay lists (kept whole, then arrived), as at a rebuild: no slot is sorted
-        ids, _, states, nbytes = migrate(comm, model, held, states, dest, merge_pairs=False)
+        ids, bond_ids, states, nbytes = migrate(comm, model, held, states, dest, merge_pairs=False)
         self.received += nbytes
         kin = states[DOMAIN].blocks
-        statics = states.pop(STATICS).blocks
+        statics = states.pop(STATICS)
         pairs = None
         if carried is not None:
             self.carried = states
             pairs = pairs_of(states, model.n_global, own=ids) or (np.zeros(0, np.int64), np.zeros(0, np.int64))
-        return self.domain(ids, kin["q"], kin["v"], pairs_from=pairs, statics=statics)
+        return self.domain(ids, kin["q"], kin["v"], pairs_from=pairs, statics=self._arrived(statics, bond_ids))
 
-    def _statics(self, columns, loads):
-        """The STATICS pseudo-stage's arrays of own blocks: their static columns, and their load
-        columns (loads(): computed only where the scene has loads)."""
-        return {"columns": columns, **({"loads": loads()} if self.lmax else {})}
+    def _statics(self, columns, loads, bonds):
+        """The STATICS pseudo-stage of the own blocks: their static columns, their load columns
+        and the rows of the bonds of which they are block a (loads(), bonds(): computed only
+        where the scene has loads, bonds)."""
+        return State(blocks={"columns": columns, **({"loads": loads()} if self.lmax else {})},
+                     bonds={"rows": bonds()} if self.layout.bmax else {})
+
+    @staticmethod
+    def _arrived(statics, bond_ids):
+        """What domain() takes of the STATICS pseudo-stage that migration brought (its block
+        arrays, and its bonds' rows with their ids)."""
+        return {**statics.blocks, "bonds": (bond_ids, statics.bonds.get("rows"))}
 
     def _rows(self, gids):
         """The store's rows of blocks gids (all of them held here)."""
@@ -275,22 +289,22 @@ class ContactRebuild:
         return ids, owners, qn, vn, cols
 
     def retire(self, dom, stages):
-        """Collective: the bonds that stopped holding since the last rebuild, known to all ranks
-        (their ids only). Returns the bonds retired before it (domain(): detached)."""
+        """The bonds that stopped holding since the last rebuild. Built whole: collective, known to
+        all ranks (their ids only); returns the bonds retired before it (domain(): detached). By
+        region: marked in the columns of their blocks a, which are own here (no message; returns
+        None: the store's columns say which are detached)."""
         before = ~self.holds
         if not self.model.nbonds_global:  # loose blocks: nothing to retire, and no message
             return before
         at = dom.bond_rows if self.regional else dom.bond_gid
         gone = [dom.bond_gid[~st.holding() & self.holds[at]] for st in stages if hasattr(st, "holding")]
         gone = np.concatenate(gone) if gone else np.zeros(0, np.int64)
+        if self.regional:  # in the own blocks' columns, which go on to the ranks that hold them (no message)
+            retire_in_columns(self.columns, self.layout, np.sort(gone))
+            return None
         if self.comm.size > 1:
             gone = allgather_flat(self.comm, gone, np.int64)
-        if gone.size and self.regional:  # the store's bonds, and those the own blocks' columns carry on
-            gone = np.sort(gone)
-            self.holds &= ~np.isin(self.store.bonds.gid, gone)
-            retire_in_columns(self.columns, self.layout, gone)
-            self._bonded = (None, None)
-        elif gone.size:
+        if gone.size:
             self.holds[gone] = False
             self._bonded = (None, None)
         return before
@@ -343,9 +357,10 @@ class ContactRebuild:
         checkpoint's, cut down to the pairs of own blocks. Those were found up to a margin/2 of
         drift and a step before the checkpoint, margin/2 at most, and the regions are new: their
         neighbourhood reaches 3.5 margins. detached: bonds retired before the last rebuild
-        (domain.Domain). statics: the own blocks' static arrays (a region's loose blocks: their
-        columns, and their load columns where the scene has loads; _statics): the
-        store is made anew from them and the ghosts' (parallel/store.py)."""
+        (domain.Domain; built by region, the columns say it). statics: what the own blocks
+        brought (built by region: their columns, their load columns where the scene has loads,
+        and (ids, rows) of the bonds of which they are block a; _statics, _arrived): the store is
+        made anew from them and the ghosts' (parallel/store.py)."""
         rank, margin = self.comm.rank, self.model.contact_margin
         slack = self._slack(3.5 if pairs_from is not None else 1.0)
         ids, owners, qn, vn, cols = self.neighbourhood(own, q, v, slack,
@@ -355,9 +370,9 @@ class ContactRebuild:
         if self.regional:
             self.load_columns = statics.get("loads")
             loads = None if self.load_columns is None else (np.searchsorted(ids, own), self.load_columns)
-            carried = bonds_of_columns(self.model, ids, cols, self.layout)
+            carried = bonds_of_columns(self.model, ids, cols, self.layout, statics["bonds"])
             self.store, self.columns = store_model(self.model, ids, cols, loads, self.layout, carried), cols
-            self.holds, detached = carried.holds, ~carried.holds
+            self.holds, detached = carried.holds, carried.detached
             self.corner_keys = corners_of_columns(ids, cols, self.layout)
             self._bonded = (None, None)
             lost = int(is_own[carried.lost].sum())  # holding bonds of own blocks whose partner is not here
@@ -401,7 +416,11 @@ class ContactRebuild:
         sends each neighbour s the counts of ghost states, bond forces and pair forces it will
         send s and those it expects from s, and a hash of the keys of the pairs it shares with s
         (one block own, the other s's); s checks both directions against its own, so both ranks
-        of a mismatch see it. Seven integers a neighbour, and no collective."""
+        of a mismatch see it. Seven integers a neighbour, then one reduction, so that every rank
+        stops together: where the bond forces' counts differ, a rank holds a bond whose partner's
+        rank does not know it (built by region, only the ranks that hold block a know a bond: its
+        b's rank lacks a when the bond opened wider than the neighbourhood's reach), which is the
+        instability _known reports; any other mismatch is an internal inconsistency."""
         comm, rank = self.comm, self.comm.rank
         if comm.size == 1:
             return
@@ -428,13 +447,20 @@ class ContactRebuild:
         out = {s: np.array(sends(s) + expects(s) + [digest.get(s, 0)], np.int64) for s in nbrs}
         reqs = [comm.Isend(buf, dest=s, tag=AGREE_TAG) for s, buf in out.items()]
         disagree = []
+        flags = np.zeros(2, np.int64)  # bond forces' counts differ; something else differs
         got = np.empty(7, np.int64)
         for s in nbrs:
             comm.Recv(got, source=s, tag=AGREE_TAG)
             if list(got) != expects(s) + sends(s) + [digest.get(s, 0)]:
                 disagree.append(s)
+                flags[0 if (got[1], got[4]) != (expects(s)[1], sends(s)[1]) else 1] = 1
         MPI.Request.Waitall(reqs)
-        if beyond or disagree:
+        flags[1] |= bool(beyond)
+        comm.Allreduce(MPI.IN_PLACE, flags, op=MPI.MAX)
+        if flags[0]:
+            raise InstabilityError(f"{FAR_PARTNERS}{f' (ranks {rank} and {disagree})' if disagree else ''}: "
+                                   f"{FAR_ADVICE}")
+        if flags[1]:
             raise RuntimeError(f"rank {rank}: the halo exchanges of a rebuild would not match: ranks "
                                f"{beyond + disagree} hold other ghosts or pairs of the blocks this rank "
                                "shares with them (an internal inconsistency; please report it)")
@@ -487,9 +513,7 @@ class ContactRebuild:
         if self.comm.size > 1:
             missing = self.comm.allreduce(missing, op=MPI.SUM)
         if missing:
-            raise InstabilityError(f"{missing} bond or pair partners lie farther from their blocks than the "
-                                   "contact margin at a rebuild: a bond opened that wide, or blocks jumped; "
-                                   "a larger [contact] margin or a smaller dt")
+            raise InstabilityError(f"{missing} {FAR_PARTNERS}: {FAR_ADVICE}")
 
     def contact_bounds(self):
         """Collective: the contacts' (omega_max^2, lambda_C) bounds of the last broad phase's pairs
@@ -520,14 +544,14 @@ class ContactRebuild:
         own = dom.gid[:dom.n_own]
         dest = self.destinations(own, np.ascontiguousarray(dom.q[:2, :dom.n_own].T))
         states = stage_states(dom, stages)
-        if self.regional:  # the own blocks' columns of the store (they made it)
-            states[STATICS] = State(blocks=self._statics(self.columns[:, dom.rows[:dom.n_own]],
-                                                         lambda: self.load_columns))
-        ids, _, states, nbytes = (migrate(self.comm, self.store, dom, states, dest, merge_pairs=False,
-                                          neighbours=self.route) if self.moved else unmoved(dom, states))
+        if self.regional:  # the own blocks' columns of the store (they made it), and their bonds' rows
+            states[STATICS] = self._statics(self.columns[:, dom.rows[:dom.n_own]], lambda: self.load_columns,
+                                            lambda: bond_rows_of(self.store, dom.bond_rows, self.layout))
+        ids, bond_ids, states, nbytes = (migrate(self.comm, self.store, dom, states, dest, merge_pairs=False,
+                                                 neighbours=self.route) if self.moved else unmoved(dom, states))
         self.received += nbytes
         kin = states[DOMAIN].blocks
-        statics = states.pop(STATICS).blocks if self.regional else None
+        statics = self._arrived(states.pop(STATICS), bond_ids) if self.regional else None
         new = self.domain(ids, kin["q"], kin["v"], detached=detached, statics=statics)
         if any(len(a) != new.bonds_local for s in states.values() for a in s.bonds.values()):
             raise RuntimeError(f"rank {self.comm.rank}: the bonds that arrived are not those the new domain owns")
@@ -567,7 +591,7 @@ class _Holding:
         self.n_own = self.gid.size
         self.g2l = np.full(model.nblocks, -1, np.int64)
         self.g2l[rows] = np.arange(rows.size)
-        self.bond_rows = np.flatnonzero(np.isin(model.bonds.a, rows))
+        self.bond_rows = bonds_of_rows(model, rows)
         self.bonds_local = self.bond_rows.size
         self.bond_gid = model.bonds.gid[self.bond_rows] if self.bonds_local else np.zeros(0, np.int64)
 

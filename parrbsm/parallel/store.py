@@ -20,14 +20,18 @@ elements their rows (ELEMENT: site (2), kappa, stiffness (9), the masses and inv
 the contacts' inverse inertia), then in a scene with bonds the bonds of which the block is a
 (the lower id: a bond belongs to the rank of its block a) and its corner partners, and last the
 bounding radius.
-  - A bond's columns (BOND): its global id, block b's id, its normal, length, Gauss points' arms
-    from both centroids, weight and springs (model/bonds.Bonds' rows), whether it still holds,
-    and its strength (tensile, cohesion, tan phi; G_I, G_II where bonds soften). A store's bonds
+  - A bond's columns (BOND_KEY): its global id, block b's id and whether it still holds. Its row
+    (its normal, length, Gauss points' arms from both centroids, weight and springs,
+    model/bonds.Bonds' rows, and its strength: tensile, cohesion, tan phi; G_I, G_II where bonds
+    soften) is the pseudo-stage's bond array, which travels with block a by migration alone:
+    only the owner of a bond computes its force, and a rank that holds block a as a ghost needs
+    to know of the bond (its id, its blocks, whether it holds) and no more. A store's bonds
     are those its blocks carry whose b it holds too, and the retired ones of its blocks a
     (bonds_of_columns): every bond of an own block while it holds (its partner lies within the
     contact margin, so within the neighbourhood), in global (a, b) order, as the whole model
-    orders them. When a bond retires, every rank learns its id at the next rebuild and marks it
-    in the columns of its own blocks (retire_in_columns), which are what travels on.
+    orders them. When a bond retires, its owner marks it in its block a's columns at the next
+    rebuild, and detaches it at the one after (retire_in_columns), as the whole scene's rebuilds
+    do; the columns are what travels on, so a ghost's bonds arrive as its owner left them.
   - A block's corner partners: the blocks of higher id that share a reference vertex with it but
     no bond (physics/contact/broadphase.corner_pairs, found by the set-up around the own blocks).
     The broad phase keeps such a pair out of contact while a third block holds both by bonds, as
@@ -51,19 +55,24 @@ _TAIL = 20  # columns after the vertices, a linear element's rows aside
 ELEMENT = (("sites", (2,)), ("kappa", ()), ("stiffness", (3, 3)), ("m4", (4, 4)), ("minv4", (4, 4)),
            ("minv_ee", (3, 3)), ("contact_inv_inertia", ()))  # model/build.LinearElement's rows
 _ELEMENT_WIDTH = sum(int(np.prod(shape)) for _, shape in ELEMENT)
-# a bond's columns: its global id, block b's id, then model/bonds.Bonds' rows, whether it holds,
-# and its strength (tensile, cohesion, tan phi, and for softening bonds G_I, G_II)
-BOND = (("gid", ()), ("b", ()), ("normal", (2,)), ("length", ()), ("arm_a", (2, 2)), ("arm_b", (2, 2)),
-        ("weight", ()), ("kn", ()), ("ks", ()), ("holds", ()))
-_BOND_WIDTH = sum(int(np.prod(shape)) for _, shape in BOND)
+# a bond in its block a's columns: its global id, block b's id, whether it holds (HOLDS, RETIRED
+# at the last rebuild: no longer holding, but its blocks stay those of a bond until the next one,
+# as on one rank, or DETACHED: domain.Domain's detached bond of a with itself); and its own row
+# (bond_rows_of), which travels with block a by migration alone: model/bonds.Bonds' rows, then its
+# strength (tensile, cohesion, tan phi, and for softening bonds G_I, G_II)
+BOND_KEY = ("gid", "b", "holds")
+BOND_ROW = (("normal", (2,)), ("length", ()), ("arm_a", (2, 2)), ("arm_b", (2, 2)), ("weight", ()), ("kn", ()),
+            ("ks", ()))
+_BOND_ROW_WIDTH = sum(int(np.prod(shape)) for _, shape in BOND_ROW)
+HOLDS, RETIRED, DETACHED = 1.0, 0.5, 0.0
 
 
 @dataclasses.dataclass(frozen=True)
 class Layout:
     """The static columns of a scene's blocks: at most vmax vertices; linear elements or not; at
     most bmax bonds of which the block is a (the lower id, the bond's owner side), with `strength`
-    strength columns each (0: bonds never break, 3: brittle, 5: softening); at most cmax corner
-    partners of higher id (blocks that share a reference vertex and no bond)."""
+    strength numbers in each bond's row (0: bonds never break, 3: brittle, 5: softening); at most
+    cmax corner partners of higher id (blocks that share a reference vertex and no bond)."""
     vmax: int
     linear: bool = False
     bmax: int = 0
@@ -72,11 +81,17 @@ class Layout:
 
     @property
     def bond_width(self):
-        return _BOND_WIDTH + self.strength
+        """Columns per bond in block a's columns (BOND_KEY)."""
+        return len(BOND_KEY)
+
+    @property
+    def row_width(self):
+        """A bond's row (bond_rows_of)."""
+        return _BOND_ROW_WIDTH + self.strength
 
     @property
     def bonds_at(self):
-        return 1 + 2 * self.vmax + _TAIL + (_ELEMENT_WIDTH if self.linear else 0)
+        return 2 * self.vmax + _TAIL + (_ELEMENT_WIDTH if self.linear else 0)  # _TAIL counts the radius, last
 
     @property
     def corners_at(self):
@@ -87,10 +102,9 @@ class Layout:
         return self.corners_at + ((1 + self.cmax) if self.cmax else 0) + 1
 
 
-def columns(vmax, linear=False):
-    """The count of static columns of a scene of loose blocks with at most vmax vertices (and
-    linear elements)."""
-    return Layout(vmax, linear).rows
+def bonds_of_rows(model, rows):
+    """The model's bonds (rows, ascending) of which one of `rows` is block a: those they carry."""
+    return np.flatnonzero(np.isin(model.bonds.a, rows))
 
 
 def bonds_per_block(model, rows):
@@ -111,9 +125,9 @@ def corners_per_block(model, rows, corner_keys):
 
 def statics_of(model, rows, layout, holds=None, corner_keys=None):
     """(layout.rows, len(rows)) static columns of the model's rows (a Layout, or vmax for loose
-    rigid blocks). With layout.bmax: each row's bonds of which it is block a, in the model's
-    (a, b) order, and whether they hold (holds: per model bond; default all); with layout.cmax:
-    its corner partners of higher id from corner_keys (global lo * N + hi, sorted)."""
+    rigid blocks). With layout.bmax: the keys of each row's bonds of which it is block a (BOND_KEY),
+    in the model's (a, b) order, and whether they hold (holds: per model bond, True or DETACHED; default all); with
+    layout.cmax: its corner partners of higher id from corner_keys (global lo * N + hi, sorted)."""
     if not isinstance(layout, Layout):
         layout = Layout(int(layout), model.element is not None)
     rows = np.asarray(rows, np.int64)
@@ -164,19 +178,24 @@ def _bond_columns(model, rows, layout, holds, out):
     out[at0] = counts
     take = np.repeat(start, counts) + slot_ranges(counts)
     col, at = np.repeat(np.arange(rows.size), counts), at0 + 1 + layout.bond_width * slot_ranges(counts)
-    gid = take if bd.gid is None else bd.gid[take]
-    fields = {"gid": gid, "b": model.ids_of(bd.b[take]), "normal": bd.normal[take], "length": bd.length[take],
-              "arm_a": bd.arm_a[take], "arm_b": bd.arm_b[take], "weight": bd.weight[take], "kn": bd.kn[take],
-              "ks": bd.ks[take], "holds": np.ones(take.size) if holds is None else holds[take]}
+    out[at, col] = take if bd.gid is None else bd.gid[take]
+    out[at + 1, col] = model.ids_of(bd.b[take])
+    out[at + 2, col] = HOLDS if holds is None else np.where(holds[take], HOLDS, DETACHED)
+
+
+def bond_rows_of(model, bonds, layout):
+    """(len(bonds), layout.row_width) rows of the model's bonds `bonds`: BOND_ROW, then strength."""
+    bd = model.bonds
+    out = np.empty((len(bonds), layout.row_width))
     j = 0
-    for name, shape in BOND:
-        x = np.asarray(fields[name], float).reshape(take.size, -1)
-        for c in range(x.shape[1]):
-            out[at + j, col] = x[:, c]
-            j += 1
-    for s in model.strength[:layout.strength] if layout.strength else ():
-        out[at + j, col] = s[take]
+    for name, shape in BOND_ROW:
+        k = int(np.prod(shape))
+        out[:, j:j + k] = getattr(bd, name)[bonds].reshape(len(bonds), k)
+        j += k
+    for x in model.strength[:layout.strength] if layout.strength else ():
+        out[:, j] = x[bonds]
         j += 1
+    return out
 
 
 def _corner_columns(model, rows, layout, keys, out):
@@ -193,16 +212,23 @@ def _corner_columns(model, rows, layout, keys, out):
     out[at0 + 1 + slot_ranges(counts), np.repeat(np.arange(rows.size), counts)] = keys[take] % n
 
 
-_HOLDS = sum(int(np.prod(shape)) for name, shape in BOND[:[n for n, _ in BOND].index("holds")])
+_HOLDS = BOND_KEY.index("holds")
 
 
 def retire_in_columns(cols, layout, gone):
-    """Mark the bonds `gone` (sorted global ids) as no longer holding in the columns that carry them."""
+    """At a rebuild, in the columns that carry them: the bonds retired at the last rebuild are
+    detached now, and the bonds `gone` (sorted global ids, retired since) retired."""
+    if not layout.bmax:
+        return
     counts = cols[layout.bonds_at].astype(np.int64)
     col = np.repeat(np.arange(cols.shape[1]), counts)
     at = layout.bonds_at + 1 + layout.bond_width * slot_ranges(counts)
-    hit = np.isin(cols[at, col].astype(np.int64), gone)
-    cols[at[hit] + _HOLDS, col[hit]] = 0.0
+    state = cols[at + _HOLDS, col]
+    was = state == RETIRED
+    cols[at[was] + _HOLDS, col[was]] = DETACHED
+    if len(gone):
+        hit = np.isin(cols[at, col].astype(np.int64), gone)
+        cols[at[hit] + _HOLDS, col[hit]] = RETIRED
 
 
 @dataclasses.dataclass
@@ -211,38 +237,45 @@ class StoreBonds:
     bonds: object        # model/bonds.Bonds over the store's rows, gid set
     strength: object     # the strength tuple per bond, or None
     holds: np.ndarray    # (nb,) bool: the bond still holds
-    lost: np.ndarray     # the store rows a of holding bonds whose block b is not in the store
+    detached: np.ndarray  # (nb,) bool: retired before the last rebuild (domain.Domain's detached)
+    lost: np.ndarray     # the store rows a of bonds not detached whose block b is not in the store
 
 
-def bonds_of_columns(scene, ids, cols, layout):
+def bonds_of_columns(scene, ids, cols, layout, own_bonds=None):
     """The bonds carried by the store's blocks `ids` (ascending) in their static columns: every
-    bond whose blocks are both in the store, and every one that no longer holds (its b may have
-    gone: it then reads b = a, as domain.Domain treats a detached bond)."""
+    bond whose blocks are both in the store, and every detached one (its b may have gone: it then
+    reads b = a, as domain.Domain treats a detached bond). own_bonds = (global ids,
+    rows): the rows (bond_rows_of) of the bonds whose block a is own here, which give those
+    bonds their geometry, springs and strength; the others' (which no stage of this rank reads)
+    are NaN."""
     counts = cols[layout.bonds_at].astype(np.int64) if layout.bmax else np.zeros(ids.size, np.int64)
     col, at = np.repeat(np.arange(ids.size), counts), layout.bonds_at + 1 + layout.bond_width * slot_ranges(counts)
-    fields, j = {}, 0
-    for name, shape in BOND:
-        k = int(np.prod(shape))
-        fields[name] = np.stack([cols[at + j + c, col] for c in range(k)], axis=1).reshape((col.size,) + shape) \
-            if shape else cols[at + j, col]
-        j += k
-    strength = [cols[at + j + c, col] for c in range(layout.strength)]
-    b_gid = fields["b"].astype(np.int64)
+    gid, b_gid, state = cols[at, col].astype(np.int64), cols[at + 1, col].astype(np.int64), cols[at + _HOLDS, col]
     pos = np.minimum(np.searchsorted(ids, b_gid), max(ids.size - 1, 0))
     present = ids[pos] == b_gid if ids.size else np.zeros(0, bool)
-    holds = fields["holds"] != 0
-    keep = present | ~holds
-    lost = col[~present & holds]
-    b = np.where(present, pos, col)[keep]
-    bonds = dataclasses.replace(
-        scene.bonds, a=col[keep].astype(np.int64), b=b.astype(np.int64), normal=np.ascontiguousarray(fields["normal"][keep]),
-        length=fields["length"][keep], arm_a=np.ascontiguousarray(fields["arm_a"][keep]),
-        arm_b=np.ascontiguousarray(fields["arm_b"][keep]), weight=fields["weight"][keep], kn=fields["kn"][keep],
-        ks=fields["ks"][keep], gid=fields["gid"][keep].astype(np.int64))
+    detached = state == DETACHED
+    keep = present | detached
+    lost, lost_gid = col[~keep], gid[~keep]
+    gid, a, b = gid[keep], col[keep].astype(np.int64), np.where(present, pos, col)[keep].astype(np.int64)
+    holds, detached = state[keep] == HOLDS, detached[keep]
+    rows = np.full((gid.size, layout.row_width), np.nan)
+    if own_bonds is not None and len(own_bonds[0]):
+        og, orows = own_bonds
+        at = np.minimum(np.searchsorted(gid, og), max(gid.size - 1, 0))
+        hit = gid[at] == og if gid.size else np.zeros(og.size, bool)
+        if not np.isin(og[~hit], lost_gid).all():  # a lost bond's row has no place: the rebuild stops on it
+            raise RuntimeError("an own bond's row arrived without its block a's columns")
+        rows[at[hit]] = orows[hit]
+    fields, j = {}, 0
+    for name, shape in BOND_ROW:
+        k = int(np.prod(shape))
+        fields[name] = np.ascontiguousarray(rows[:, j:j + k].reshape((gid.size,) + shape))
+        j += k
+    bonds = dataclasses.replace(scene.bonds, a=a, b=b, gid=gid, **fields)
     st = None
     if layout.strength:
-        st = tuple(s[keep] for s in strength) + ((None, None) if layout.strength == 3 else ())
-    return StoreBonds(bonds, st, holds[keep], lost)
+        st = tuple(rows[:, j + c].copy() for c in range(layout.strength)) + ((None, None) if layout.strength == 3 else ())
+    return StoreBonds(bonds, st, holds, detached, lost)
 
 
 def corners_of_columns(ids, cols, layout):
@@ -307,7 +340,7 @@ def store_model(scene, ids, cols, loads=None, layout=None, bonds=None):
     n = ids.size
     if layout is None:
         linear = scene.element is not None
-        layout = Layout((cols.shape[0] - 2 - _TAIL - (_ELEMENT_WIDTH if linear else 0)) // 2, linear)
+        layout = Layout((cols.shape[0] - 1 - _TAIL - (_ELEMENT_WIDTH if linear else 0)) // 2, linear)
     vmax = layout.vmax
     counts = cols[0].astype(np.int64)
     offsets = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)

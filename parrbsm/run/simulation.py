@@ -28,6 +28,7 @@ from ..parallel.domain import Domain
 from ..parallel.migration import migrate
 from ..parallel.rebuild import ContactRebuild
 from ..parallel.state import DOMAIN, combined_values, gather_columns, local_states, rank_values, restore, stage_states
+from ..parallel.store import bonds_of_rows
 from ..physics.stage import State, drop_spares, pairs_of
 from .checks import MISSED, StabilityCheck, characteristic_energy, missed_overlap, too_deep, too_fast
 from .dt import TimeStep
@@ -254,7 +255,7 @@ class Simulation:
         m, rank = self.model, self.comm.rank
         share = self.rebuild.share
         whole = share.size == m.nblocks
-        bonds = np.flatnonzero(np.isin(m.bonds.a, share))
+        bonds = bonds_of_rows(m, share)
         gids = m.gid[share]
         out = {}
         for name, s in states.items():
@@ -357,8 +358,8 @@ class Simulation:
         return stages
 
     def _store(self):
-        """The model of the blocks this rank holds now: the rebuild's store where loose blocks
-        carry their rows (parallel/store.py), else the set-up's."""
+        """The model of the blocks this rank holds now: the rebuild's store where blocks carry
+        their rows (a contact scene built by region, parallel/store.py), else the set-up's."""
         return self.rebuild.store if self.rebuild is not None else self.model
 
     def _stateful(self):
