@@ -21,14 +21,29 @@ def _migrations(stdout):
     return int(line.split(" block migrations")[0].rsplit(", ", 1)[-1]) if " block migrations" in line else 0
 
 
-@pytest.mark.parametrize("case, rho", [("region_slump.toml", 2600.0), ("region_loose_wall.toml", 1800.0),
-                                       ("region_loose_linear.toml", 2600.0)])
-def test_loose_blocks_built_by_region_give_the_one_rank_results(tmp_path, case, rho):
+def _runs(tmp_path, case):
+    """The case run on 1, 2 and 3 ranks: their outputs and block migrations, by rank count."""
     outs, moves = {}, {}
     for n in (1, 2, 3):
         r = run_mpi(n, DATA / case, "--out", tmp_path / f"r{n}.h5", "-q", cwd=tmp_path)
         assert r.returncode == 0, r.stderr
         outs[n], moves[n] = tmp_path / f"r{n}.h5", _migrations(r.stdout)
+    return outs, moves
+
+
+def _restarted(tmp_path, case, n):
+    """The run cut.h5 (its checkpoint cut.ckpt.h5) restarted on n ranks into a copy: its datasets."""
+    out = tmp_path / f"cut{n}.h5"
+    shutil.copy(tmp_path / "cut.h5", out)
+    r = run_mpi(n, case, "--out", out, "--restart", tmp_path / "cut.ckpt.h5", "-q", cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    return datasets(out)
+
+
+@pytest.mark.parametrize("case, rho", [("region_slump.toml", 2600.0), ("region_loose_wall.toml", 1800.0),
+                                       ("region_loose_linear.toml", 2600.0)])
+def test_loose_blocks_built_by_region_give_the_one_rank_results(tmp_path, case, rho):
+    outs, moves = _runs(tmp_path, case)
     a, _ = datasets(outs[1])
     moved = np.hypot(*(a["frames/position"][-1] - a["frames/position"][0]).T)
     size = np.sqrt(np.median(a["blocks/mass"][:, 0]) / rho)  # m = rho A t, t = 1 m
@@ -52,11 +67,7 @@ def test_a_loose_region_s_checkpoint_restarts_on_another_rank_count_bit_for_bit(
     assert _migrations(r.stdout) > 0
     a, _ = datasets(tmp_path / "full.h5")
     for n in (3, 2, 1):
-        out = tmp_path / f"cut{n}.h5"
-        shutil.copy(tmp_path / "cut.h5", out)
-        r = run_mpi(n, case, "--out", out, "--restart", tmp_path / "cut.ckpt.h5", "-q", cwd=tmp_path)
-        assert r.returncode == 0, r.stderr
-        b, _ = datasets(out)
+        b, _ = _restarted(tmp_path, case, n)
         for k in ("frames/step", "frames/position", "frames/rotation", "frames/velocity", "frames/block_stress",
                   "contacts/offset", "contacts/blocks", "contacts/point", "contacts/normal_force",
                   "contacts/shear_force"):
@@ -70,11 +81,7 @@ def test_bonded_blocks_that_break_built_by_region_give_the_one_rank_results(tmp_
     joints, built by region: each bond rides with its block a, whether it holds with it, and the
     corner pairs with their lower-id block; a run on 2 and 3 ranks gives the 1-rank output bit
     for bit (frames, damage, breaks, contacts, static data, block stresses and damage)."""
-    outs, moves = {}, {}
-    for n in (1, 2, 3):
-        r = run_mpi(n, DATA / case, "--out", tmp_path / f"r{n}.h5", "-q", cwd=tmp_path)
-        assert r.returncode == 0, r.stderr
-        outs[n], moves[n] = tmp_path / f"r{n}.h5", _migrations(r.stdout)
+    outs, moves = _runs(tmp_path, case)
     a, _ = datasets(outs[1])
     retired = int((a["frames/intact"][-1] == 0).sum())
     assert retired > 50 and a["fracture/bond"].size > retired  # bonds broke and handed over to contacts
@@ -152,11 +159,7 @@ def test_a_region_that_breaks_restarts_on_another_rank_count_bit_for_bit(tmp_pat
         assert r.returncode == 0, r.stderr
     same_states(tmp_path / "next1.ckpt.h5", tmp_path / "next3.ckpt.h5", case)
     for n in (3, 2, 1):
-        out = tmp_path / f"cut{n}.h5"
-        shutil.copy(tmp_path / "cut.h5", out)
-        r = run_mpi(n, case, "--out", out, "--restart", tmp_path / "cut.ckpt.h5", "-q", cwd=tmp_path)
-        assert r.returncode == 0, r.stderr
-        b, built = datasets(out)
+        b, built = _restarted(tmp_path, case, n)
         assert built == ("by region" if n > 1 else "whole on every rank")
         for k in a:
             if k.startswith(("frames/", "contacts/", "fracture/")) and k != "frames/rank":

@@ -83,7 +83,7 @@ class ContactRebuild:
             self.lmax = comm.allreduce(loads_per_block(model), op=MPI.MAX)  # 0: no loads, no load columns
             self.rmax = comm.allreduce(float(model.radius.max()) if model.nblocks else 0.0, op=MPI.MAX)
             self.corner_keys = np.zeros(0, np.int64)  # the store's (its rows), from the columns (domain())
-            self.holds = np.zeros(0, bool)  # per store bond (domain()); retirements are shared
+            self.holds = np.zeros(0, bool)  # per store bond (domain()), from the columns that carry them
         else:
             self.active = model.free.all(axis=0)
             self.weight = (1 + np.bincount(bonds.a, minlength=model.nblocks)
@@ -375,7 +375,7 @@ class ContactRebuild:
             self.holds, detached = carried.holds, carried.detached
             self.corner_keys = corners_of_columns(ids, cols, self.layout)
             self._bonded = (None, None)
-            lost = int(is_own[carried.lost].sum())  # holding bonds of own blocks whose partner is not here
+            lost = int(is_own[carried.lost].sum())  # own blocks' bonds, not detached, whose partner is not here
         store = self.store
         rows = self._rows(ids)
         owner = np.full(store.nblocks, -1, np.int64)

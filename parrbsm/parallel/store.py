@@ -123,6 +123,27 @@ def corners_per_block(model, rows, corner_keys):
     return int((np.searchsorted(lo, gids, side="right") - np.searchsorted(lo, gids, side="left")).max())
 
 
+def _write_lists(out, at0, width, sorted_keys, wanted, most, what):
+    """A list per column of `out` (one per key `wanted`): the entries of `sorted_keys` equal to its
+    key, as a count in row at0, then `width` rows per entry, at most `most` of them (else
+    RuntimeError naming `what`). Returns (the entries' positions in sorted_keys, their columns,
+    their first rows), for the caller to fill in."""
+    start, end = np.searchsorted(sorted_keys, wanted, side="left"), np.searchsorted(sorted_keys, wanted, side="right")
+    counts = end - start
+    if counts.size and counts.max() > most:
+        raise RuntimeError(f"a block has {int(counts.max())} {what}, more than the scene's {most}")
+    out[at0] = counts
+    take = np.repeat(start, counts) + slot_ranges(counts)
+    return take, *_entries(out, at0, width)
+
+
+def _entries(cols, at0, width):
+    """The entries of the per-block lists that start at row at0 of static columns (a count, then
+    `width` rows per entry): each entry's column and first row."""
+    counts = cols[at0].astype(np.int64)
+    return np.repeat(np.arange(cols.shape[1]), counts), at0 + 1 + width * slot_ranges(counts)
+
+
 def statics_of(model, rows, layout, holds=None, corner_keys=None):
     """(layout.rows, len(rows)) static columns of the model's rows (a Layout, or vmax for loose
     rigid blocks). With layout.bmax: the keys of each row's bonds of which it is block a (BOND_KEY),
@@ -170,14 +191,8 @@ def statics_of(model, rows, layout, holds=None, corner_keys=None):
 
 def _bond_columns(model, rows, layout, holds, out):
     bd = model.bonds
-    start, end = np.searchsorted(bd.a, rows, side="left"), np.searchsorted(bd.a, rows, side="right")
-    counts = end - start
-    if counts.size and counts.max() > layout.bmax:
-        raise RuntimeError(f"a block is block a of {int(counts.max())} bonds, more than the scene's {layout.bmax}")
-    at0 = layout.bonds_at
-    out[at0] = counts
-    take = np.repeat(start, counts) + slot_ranges(counts)
-    col, at = np.repeat(np.arange(rows.size), counts), at0 + 1 + layout.bond_width * slot_ranges(counts)
+    take, col, at = _write_lists(out, layout.bonds_at, layout.bond_width, bd.a, rows, layout.bmax,
+                                 "bonds of which it is block a")
     out[at, col] = take if bd.gid is None else bd.gid[take]
     out[at + 1, col] = model.ids_of(bd.b[take])
     out[at + 2, col] = HOLDS if holds is None else np.where(holds[take], HOLDS, DETACHED)
@@ -200,16 +215,9 @@ def bond_rows_of(model, bonds, layout):
 
 def _corner_columns(model, rows, layout, keys, out):
     n = model.n_global
-    gids = model.ids_of(rows)
-    lo = keys // n
-    start, end = np.searchsorted(lo, gids, side="left"), np.searchsorted(lo, gids, side="right")
-    counts = end - start
-    if counts.size and counts.max() > layout.cmax:
-        raise RuntimeError(f"a block has {int(counts.max())} corner partners, more than the scene's {layout.cmax}")
-    at0 = layout.corners_at
-    out[at0] = counts
-    take = np.repeat(start, counts) + slot_ranges(counts)
-    out[at0 + 1 + slot_ranges(counts), np.repeat(np.arange(rows.size), counts)] = keys[take] % n
+    take, col, at = _write_lists(out, layout.corners_at, 1, keys // n, model.ids_of(rows), layout.cmax,
+                                 "corner partners")
+    out[at, col] = keys[take] % n
 
 
 _HOLDS = BOND_KEY.index("holds")
@@ -220,9 +228,7 @@ def retire_in_columns(cols, layout, gone):
     detached now, and the bonds `gone` (sorted global ids, retired since) retired."""
     if not layout.bmax:
         return
-    counts = cols[layout.bonds_at].astype(np.int64)
-    col = np.repeat(np.arange(cols.shape[1]), counts)
-    at = layout.bonds_at + 1 + layout.bond_width * slot_ranges(counts)
+    col, at = _entries(cols, layout.bonds_at, layout.bond_width)
     state = cols[at + _HOLDS, col]
     was = state == RETIRED
     cols[at[was] + _HOLDS, col[was]] = DETACHED
@@ -248,8 +254,7 @@ def bonds_of_columns(scene, ids, cols, layout, own_bonds=None):
     rows): the rows (bond_rows_of) of the bonds whose block a is own here, which give those
     bonds their geometry, springs and strength; the others' (which no stage of this rank reads)
     are NaN."""
-    counts = cols[layout.bonds_at].astype(np.int64) if layout.bmax else np.zeros(ids.size, np.int64)
-    col, at = np.repeat(np.arange(ids.size), counts), layout.bonds_at + 1 + layout.bond_width * slot_ranges(counts)
+    col, at = _entries(cols, layout.bonds_at, layout.bond_width) if layout.bmax else (np.zeros(0, np.int64),) * 2
     gid, b_gid, state = cols[at, col].astype(np.int64), cols[at + 1, col].astype(np.int64), cols[at + _HOLDS, col]
     pos = np.minimum(np.searchsorted(ids, b_gid), max(ids.size - 1, 0))
     present = ids[pos] == b_gid if ids.size else np.zeros(0, bool)
@@ -283,9 +288,8 @@ def corners_of_columns(ids, cols, layout):
     both in the store."""
     if not layout.cmax:
         return np.zeros(0, np.int64)
-    counts = cols[layout.corners_at].astype(np.int64)
-    col = np.repeat(np.arange(ids.size), counts)
-    hi = cols[layout.corners_at + 1 + slot_ranges(counts), col].astype(np.int64)
+    col, at = _entries(cols, layout.corners_at, 1)
+    hi = cols[at, col].astype(np.int64)
     pos = np.minimum(np.searchsorted(ids, hi), max(ids.size - 1, 0))
     hit = ids[pos] == hi
     return col[hit] * ids.size + pos[hit]
@@ -304,14 +308,8 @@ def load_columns(model, rows, lmax):
     force, moment, arm and function, in the model's order (by block, then case order)."""
     rows = np.asarray(rows, np.int64)
     L = model.loads
-    start, end = np.searchsorted(L.block, rows, side="left"), np.searchsorted(L.block, rows, side="right")
-    counts = end - start
-    if counts.size and counts.max() > lmax:
-        raise RuntimeError(f"a block carries {int(counts.max())} loads, more than the scene's {lmax}")
     out = np.zeros((1 + LOAD_WIDTH * lmax, rows.size))
-    out[0] = counts
-    take = np.repeat(start, counts) + slot_ranges(counts)
-    col, at = np.repeat(np.arange(rows.size), counts), 1 + LOAD_WIDTH * slot_ranges(counts)
+    take, col, at = _write_lists(out, 0, LOAD_WIDTH, L.block, rows, lmax, "loads")
     for j, x in enumerate((L.force[take, 0], L.force[take, 1], L.moment[take], L.arm[take, 0], L.arm[take, 1],
                            L.function[take])):
         out[at + j, col] = x
@@ -320,8 +318,7 @@ def load_columns(model, rows, lmax):
 
 def _loads_of(loads, rows, cols):
     """The Loads of the store's rows `rows` (ascending) from their load columns."""
-    counts = cols[0].astype(np.int64)
-    col, at = np.repeat(np.arange(counts.size), counts), 1 + LOAD_WIDTH * slot_ranges(counts)
+    col, at = _entries(cols, 0, LOAD_WIDTH)
     return dataclasses.replace(
         loads, block=np.asarray(rows, np.int64)[col], force=np.stack([cols[at, col], cols[at + 1, col]], axis=1),
         moment=cols[at + 2, col], arm=np.stack([cols[at + 3, col], cols[at + 4, col]], axis=1),
