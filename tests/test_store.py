@@ -21,10 +21,10 @@ def _migrations(stdout):
     return int(line.split(" block migrations")[0].rsplit(", ", 1)[-1]) if " block migrations" in line else 0
 
 
-def _runs(tmp_path, case):
-    """The case run on 1, 2 and 3 ranks: their outputs and block migrations, by rank count."""
+def _runs(tmp_path, case, ranks=(1, 2, 3)):
+    """The case run on `ranks`: their outputs and block migrations, by rank count."""
     outs, moves = {}, {}
-    for n in (1, 2, 3):
+    for n in ranks:
         r = run_mpi(n, DATA / case, "--out", tmp_path / f"r{n}.h5", "-q", cwd=tmp_path)
         assert r.returncode == 0, r.stderr
         outs[n], moves[n] = tmp_path / f"r{n}.h5", _migrations(r.stdout)
@@ -74,22 +74,25 @@ def test_a_loose_region_s_checkpoint_restarts_on_another_rank_count_bit_for_bit(
             assert np.array_equal(a[k], b[k]), (n, k)
 
 
-@pytest.mark.parametrize("case, migrates", [("region_fracture.toml", True), ("region_joint_wall.toml", True),
-                                            ("region_voronoi_fracture.toml", False)])
-def test_bonded_blocks_that_break_built_by_region_give_the_one_rank_results(tmp_path, case, migrates):
+# the 20,000-cell tessellation on 1 and 3 ranks only (the other two scenes cover 2 ranks): it is
+# the suite's longest region run
+@pytest.mark.parametrize("case, migrates, ranks", [("region_fracture.toml", True, (1, 2, 3)),
+                                                   ("region_joint_wall.toml", True, (1, 2, 3)),
+                                                   ("region_voronoi_fracture.toml", False, (1, 3))])
+def test_bonded_blocks_that_break_built_by_region_give_the_one_rank_results(tmp_path, case, migrates, ranks):
     """Bonds that break (softening on a grid and on Voronoi tiles, brittle mortar in a wall) and
     joints, built by region: each bond rides with its block a, whether it holds with it, and the
     corner pairs with their lower-id block; a run on 2 and 3 ranks gives the 1-rank output bit
     for bit (frames, damage, breaks, contacts, static data, block stresses and damage)."""
-    outs, moves = _runs(tmp_path, case)
+    outs, moves = _runs(tmp_path, case, ranks)
     a, _ = datasets(outs[1])
     retired = int((a["frames/intact"][-1] == 0).sum())
     assert retired > 50 and a["fracture/bond"].size > retired  # bonds broke and handed over to contacts
     assert a["contacts/offset"][-1] > 0 and a["frames/block_damage"][-1].max() > 0.5
-    for n in (2, 3):
+    for n in ranks[1:]:
         assert same_output(outs[1], outs[n]) == ("whole on every rank", "by region")
     if migrates:
-        assert moves[2] > 0 and moves[3] > 0, "no block changed rank: the test would show nothing"
+        assert all(moves[n] > 0 for n in ranks[1:]), "no block changed rank: the test would show nothing"
 
 
 def test_a_region_refuses_the_bond_the_whole_build_refuses(tmp_path):

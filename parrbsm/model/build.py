@@ -109,6 +109,15 @@ class Model:
         b = self.scene["block_bounds"]
         return np.flatnonzero((self.gid >= b[rank]) & (self.gid < b[rank + 1]))
 
+    def forget_derived(self):
+        """Let go of the cached arrays derived from the blocks (their relative vertices and edge
+        lengths, the bonds' per-block lists): a region's set-up model, once the store holds the
+        blocks the time loop reads. Asked for again, they are computed again."""
+        for name in ("relative_vertices", "edge_length"):
+            self.__dict__.pop(name, None)
+        if getattr(self.bonds, "by_block", None) is not None:
+            self.bonds.by_block = None
+
     @property
     def ndof(self):
         """DOFs per block: 3 (rigid: x, y, theta) or 6 (linear: and eps_xx, eps_yy, gamma_xy)."""

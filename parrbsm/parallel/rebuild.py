@@ -36,8 +36,8 @@ from .migration import migrate, unmoved
 from .partition import bisection_regions, box_distance, point_box_distance, region_of
 from .state import DOMAIN, RECEIVED, allgather_flat, restore, stage_states
 from .store import (STATICS, Layout, bond_rows_of, bonds_of_columns, bonds_of_rows, bonds_per_block, corners_of_columns,
-                    corners_per_block, load_columns, loads_per_block, radius_of, retire_in_columns, statics_of,
-                    store_model)
+                    corners_per_block, interleave_columns, load_columns, loads_per_block, radius_of, retire_in_columns,
+                    statics_of, store_model)
 
 NEAR_TAG, PAIRS_TAG, AGREE_TAG = 31, 32, 33
 FAR_PARTNERS = "bond or pair partners lie farther from their blocks than the contact margin at a rebuild"
@@ -108,7 +108,7 @@ class ContactRebuild:
         self.radius = None    # (n_own,) their bounding radii
         self.bond_gid = None  # the domain's own bonds
         self.bond_rows = None  # and their rows in the store
-        self.near = None      # (ids, q, own rows, lo, hi, polygons) of the last broad phase
+        self.near = None      # (ids, q, own rows, lo, hi, polygons) of the first broad phase (contact_bounds)
         self.carried = None   # a region's restart: the checkpoint's states that came to this rank
 
     def pack(self):
@@ -279,13 +279,9 @@ class ContactRebuild:
         ids[at_own], ids[at_got] = own, gids
         owners = np.full(n, rank, np.int64)
         owners[at_got] = gown
-        qn, vn = np.empty((ndof, n)), np.empty((ndof, n))
-        qn[:, at_own], qn[:, at_got] = q, g[:, 1:1 + ndof].T
-        vn[:, at_own], vn[:, at_got] = v, g[:, 1 + ndof:1 + 2 * ndof].T
-        cols = None
-        if statics is not None:
-            cols = np.empty((statics.shape[0], n))
-            cols[:, at_own], cols[:, at_got] = statics, g[:, 1 + 2 * ndof:].T
+        qn = interleave_columns(q, at_own, g, at_got, 1)
+        vn = interleave_columns(v, at_own, g, at_got, 1 + ndof)
+        cols = None if statics is None else interleave_columns(statics, at_own, g, at_got, 1 + 2 * ndof)
         return ids, owners, qn, vn, cols
 
     def retire(self, dom, stages):
@@ -516,9 +512,11 @@ class ContactRebuild:
             raise InstabilityError(f"{missing} {FAR_PARTNERS}: {FAR_ADVICE}")
 
     def contact_bounds(self):
-        """Collective: the contacts' (omega_max^2, lambda_C) bounds of the last broad phase's pairs
-        (run/dt.py), the largest own rows over the ranks."""
+        """Collective, once, after the first domain: the contacts' (omega_max^2, lambda_C) bounds
+        of its broad phase's pairs (run/dt.py: the first dt), the largest own rows over the
+        ranks. What it reads is let go then: later dts come from the acting contacts' bound."""
         ids, q, rows, lo, hi, polygons = self.near  # ids, lo, hi: the store's rows
+        self.near = None  # its positions and polygons (73 MB a rank at 10^6 blocks on 2 ranks)
         local = np.array(contact_bounds(self.store, q, lo, hi, ids=ids, rows=rows, polygons=polygons))
         if self.comm.size > 1:
             out = np.empty(2)
@@ -553,6 +551,7 @@ class ContactRebuild:
         kin = states[DOMAIN].blocks
         statics = self._arrived(states.pop(STATICS), bond_ids) if self.regional else None
         new = self.domain(ids, kin["q"], kin["v"], detached=detached, statics=statics)
+        self.near = None  # only the first domain's bound is asked for (contact_bounds)
         if any(len(a) != new.bonds_local for s in states.values() for a in s.bonds.values()):
             raise RuntimeError(f"rank {self.comm.rank}: the bonds that arrived are not those the new domain owns")
         new_stages = build(new)

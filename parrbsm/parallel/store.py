@@ -46,6 +46,7 @@ needs none.
 import dataclasses
 
 import numpy as np
+from numba import njit
 
 from ..physics.stage import slot_ranges
 
@@ -341,12 +342,8 @@ def store_model(scene, ids, cols, loads=None, layout=None, bonds=None):
     vmax = layout.vmax
     counts = cols[0].astype(np.int64)
     offsets = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
-    col = np.repeat(np.arange(n), counts)
-    k = slot_ranges(counts)
-    vertices = np.empty((int(offsets[-1]), 2))
-    vertices[:, 0] = cols[1 + 2 * k, col]
-    vertices[:, 1] = cols[2 + 2 * k, col]
     t = 1 + 2 * vmax
+    vertices, relative, edge_length = polygons_of_columns(cols, offsets, t + 1)
     if bonds is None:
         bonds = bonds_of_columns(scene, ids, cols, layout)
     edges = scene.boundary
@@ -363,6 +360,7 @@ def store_model(scene, ids, cols, loads=None, layout=None, bonds=None):
     for name in ("size", "contact_margin"):  # the scene's (cached on the set-up model), not this store's
         model.__dict__[name] = getattr(scene, name)
     model.__dict__["radius"] = cols[-1].copy()  # the set-up's bounding_radius, bit for bit
+    model.__dict__["relative_vertices"], model.__dict__["edge_length"] = relative, edge_length
     if layout.linear:
         rows, at = {}, t + 19
         for name, shape in ELEMENT:
@@ -371,6 +369,42 @@ def store_model(scene, ids, cols, loads=None, layout=None, bonds=None):
             at += k
         model.element = dataclasses.replace(scene.element, **rows)
     return model
+
+
+@njit(cache=True)
+def polygons_of_columns(cols, offsets, at_centroid):
+    """The vertices of static columns' blocks, block after block (offsets), in one pass: x_k,
+    x_k - c (relative to the centroid c, rows at_centroid and at_centroid + 1) and the length of
+    the edge leaving x_k, |(x_k+1 - c) - (x_k - c)| (wrapping at the polygon's end); the set-up
+    model's vertices, relative_vertices and edge_length bit for bit (model/build.py), without
+    the temporaries numpy's forms make at every rebuild."""
+    nv = offsets[-1]
+    vertices, relative, length = np.empty((nv, 2)), np.empty((nv, 2)), np.empty(nv)
+    for i in range(offsets.size - 1):
+        o, m = offsets[i], offsets[i + 1] - offsets[i]
+        cx, cy = cols[at_centroid, i], cols[at_centroid + 1, i]
+        for k in range(m):
+            x, y = cols[1 + 2 * k, i], cols[2 + 2 * k, i]
+            vertices[o + k, 0], vertices[o + k, 1] = x, y
+            relative[o + k, 0], relative[o + k, 1] = x - cx, y - cy
+        for k in range(m):
+            j = o + k + 1 if k + 1 < m else o
+            length[o + k] = np.hypot(relative[j, 0] - relative[o + k, 0], relative[j, 1] - relative[o + k, 1])
+    return vertices, relative, length
+
+
+@njit(cache=True)
+def interleave_columns(own, at_own, got, at_got, first):
+    """The columns of two disjoint sets of blocks in one array: own's columns at at_own, and the
+    arrived rows got[:, first:first + len(own)] (one row a block, as they travel) as columns at
+    at_got (a rebuild's neighbourhood: own blocks and ghosts, in id order)."""
+    out = np.empty((own.shape[0], at_own.size + at_got.size))
+    for r in range(own.shape[0]):
+        for j in range(at_own.size):
+            out[r, at_own[j]] = own[r, j]
+        for j in range(at_got.size):
+            out[r, at_got[j]] = got[j, first + r]
+    return out
 
 
 def radius_of(cols):

@@ -179,6 +179,8 @@ class Simulation:
         self.energy_floor = 1e-9 * characteristic_energy(self.model, self.comm)  # below it: round-off, not instability
         self.writer = self._writer(restart)
         self.pipeline = Pipeline(self._stages(self.dom))
+        if self.rebuild is not None and self.rebuild.regional:  # the store holds what the steps read
+            self.model.forget_derived()
         self.start = self._restore(restart) if restart is not None else 0
         self.ckpt_path = self._checkpoint_path()
         self.checkpoints = 0  # written by this run (their parts' labels)
