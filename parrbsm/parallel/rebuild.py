@@ -108,7 +108,7 @@ class ContactRebuild:
         self.radius = None    # (n_own,) their bounding radii
         self.bond_gid = None  # the domain's own bonds
         self.bond_rows = None  # and their rows in the store
-        self.near = None      # (ids, q, own rows, lo, hi, polygons) of the first broad phase (contact_bounds)
+        self.near = None      # (ids, q, own rows, lo, hi) of the last broad phase (contact_bounds)
         self.carried = None   # a region's restart: the checkpoint's states that came to this rank
 
     def pack(self):
@@ -376,7 +376,7 @@ class ContactRebuild:
         rows = self._rows(ids)
         owner = np.full(store.nblocks, -1, np.int64)
         owner[rows] = owners
-        polygons = polygons_of(store, rows)  # for the broad phase and the contact bound
+        polygons = polygons_of(store, rows)  # for the broad phase
         t0 = time.perf_counter()
         if pairs_from is None:
             keys, graph = self.bonded()
@@ -398,7 +398,7 @@ class ContactRebuild:
             lo, hi = lo[mine], hi[mine]
         self.time_broad += time.perf_counter() - t0
         self._known(owner, own, lo, hi, detached, lost)
-        self.near = (rows, qn, np.flatnonzero(is_own), lo, hi, polygons)
+        self.near = (rows, qn, np.flatnonzero(is_own), lo, hi)
         dom = Domain(store, rank, self.comm.size, owner=owner, state=(qn, vn), ids=ids, pairs=(lo, hi),
                      detached=detached)
         self._agreed(dom, owner, lo, hi, slack)
@@ -512,11 +512,12 @@ class ContactRebuild:
             raise InstabilityError(f"{missing} {FAR_PARTNERS}: {FAR_ADVICE}")
 
     def contact_bounds(self):
-        """Collective, once, after the first domain: the contacts' (omega_max^2, lambda_C) bounds
-        of its broad phase's pairs (run/dt.py: the first dt), the largest own rows over the
-        ranks. What it reads is let go then: later dts come from the acting contacts' bound."""
-        ids, q, rows, lo, hi, polygons = self.near  # ids, lo, hi: the store's rows
-        self.near = None  # its positions and polygons (73 MB a rank at 10^6 blocks on 2 ranks)
+        """Collective: the contacts' (omega_max^2, lambda_C) bounds of the last broad phase's pairs
+        (run/dt.py), the largest own rows over the ranks. Their polygons are made again from the
+        store (the first dt and the tests ask for it; kept, they held 60 MB a rank at 10^6 blocks
+        on 2 ranks through the run)."""
+        ids, q, rows, lo, hi = self.near  # ids, lo, hi: the store's rows
+        polygons = polygons_of(self.store, ids)
         local = np.array(contact_bounds(self.store, q, lo, hi, ids=ids, rows=rows, polygons=polygons))
         if self.comm.size > 1:
             out = np.empty(2)
@@ -551,7 +552,6 @@ class ContactRebuild:
         kin = states[DOMAIN].blocks
         statics = self._arrived(states.pop(STATICS), bond_ids) if self.regional else None
         new = self.domain(ids, kin["q"], kin["v"], detached=detached, statics=statics)
-        self.near = None  # only the first domain's bound is asked for (contact_bounds)
         if any(len(a) != new.bonds_local for s in states.values() for a in s.bonds.values()):
             raise RuntimeError(f"rank {self.comm.rank}: the bonds that arrived are not those the new domain owns")
         new_stages = build(new)
