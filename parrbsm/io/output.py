@@ -506,9 +506,9 @@ class ResultsWriter:
                         src = h5py.VirtualSource(part_name(r), "frames/" + name, shape=(nf, hi - lo) + shape[1:])
                         layout[:, lo:hi] = src
                 fr.create_virtual_dataset(name, layout, fillvalue=np.nan if layout.dtype.kind == "f" else 0)
-            if nf and _writes_damage(st, m) and m.gid is not None:
+            if nf and written["damage"] and m.gid is not None:
                 self._range_view(fr, "damage", "block_damage", (), nf)
-            elif nf and _writes_damage(st, m):
+            elif nf and written["damage"]:
                 _block_damage(fr, m, nf, [own] + [self.parts / f"rank-{r:04d}.h5" for r in range(1, size)])
             for group in ("energy", "supports"):
                 if group in own:
