@@ -41,8 +41,9 @@ def _slump(every):
 
 
 def test_a_run_on_spare_arrays_is_the_run_on_fresh_ones(monkeypatch):
-    """Spares filled afresh: the same bits as zeros allocated at every rebuild. The fresh run's
-    spare_array hands out new arrays only (no array is ever given back)."""
+    """Spares (filled afresh, or written whole before they are read): the same bits as arrays
+    allocated at every rebuild. The fresh run's spare_array hands out new arrays only (no array
+    is ever given back)."""
     reused, taken, count = _slump(10)
     assert count >= 100 and taken >= 3 * (count - 2)  # histories and contributions, from the third rebuild on
     stage._SPARE.clear()
@@ -54,6 +55,29 @@ def test_a_run_on_spare_arrays_is_the_run_on_fresh_ones(monkeypatch):
     fresh, taken, _ = _slump(10)
     assert taken == 0
     for a, b in zip(reused, fresh):
+        assert a.shape == b.shape and np.array_equal(a.view(np.uint8), b.view(np.uint8))
+
+
+def test_arrays_handed_out_unfilled_are_written_before_they_are_read(monkeypatch):
+    """The spares handed out unfilled (fill=None: the contact contributions and bound terms)
+    poisoned with NaN, fresh ones included: the same bits as the run above. A kernel that read a
+    row before writing it (a contribution not cleared, a bound term of a step that does not
+    evaluate the bound) would carry the NaN into the kinematics or the histories."""
+    take = stage.spare_array
+
+    def poisoned(name, shape, dtype=np.float64, fill=0):
+        out = take(name, shape, dtype, fill)
+        if fill is None:
+            out.fill(np.nan)
+        return out
+
+    stage._SPARE.clear()
+    plain, _, count = _slump(10)
+    stage._SPARE.clear()
+    monkeypatch.setattr(stage, "spare_array", poisoned)
+    dirty, taken, _ = _slump(10)
+    assert count >= 100 and taken >= 3 * (count - 2)
+    for a, b in zip(plain, dirty):
         assert a.shape == b.shape and np.array_equal(a.view(np.uint8), b.view(np.uint8))
 
 

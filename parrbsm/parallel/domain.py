@@ -43,11 +43,14 @@ class InteractionPlan:
         first = 2 * len(mine)
         for s, at, n in zip(*np.unique(oa[inc], return_index=True, return_counts=True)):
             self.recv[int(s)] = (first + int(at), int(n))
-        # force, moment (and strain forces of linear elements); the contacts' time-step bound terms
+        # force, moment (and strain forces of linear elements); the contacts' time-step bound terms.
+        # Spares are not filled: the contact kernel clears its rows before it sums into them, and
+        # the reverse halo writes the arrived ones, before any reader (the bound's at the steps
+        # that evaluate it, the first after a rebuild among them)
         self.spare = spare  # the name its arrays are given back under (release), or None: fresh ones
         rows = first + inc.size
-        self.contrib = spare_array(f"{spare}/contrib", (rows, ndof)) if spare else np.zeros((rows, ndof))
-        self.bound = spare_array(f"{spare}/bound", (rows, bound)) if spare else np.zeros((rows, bound))
+        self.contrib = spare_array(f"{spare}/contrib", (rows, ndof), fill=None) if spare else np.zeros((rows, ndof))
+        self.bound = spare_array(f"{spare}/bound", (rows, bound), fill=None) if spare else np.zeros((rows, bound))
         blk = np.concatenate([g2l[a[mine]], g2l[b[mine]], g2l[b[inc]]])
         key = np.concatenate([order_a[mine], order_b[mine], order_b[inc]])
         slot = np.concatenate([2 * np.arange(len(mine)), 2 * np.arange(len(mine)) + 1,

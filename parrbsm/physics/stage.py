@@ -80,7 +80,9 @@ def spare_array(name, shape, dtype=np.float64, fill=0):
     under `name` where that is large enough, else fresh with a quarter more room. Contact rebuilds
     make their domain and stages anew, and writing pages the process has never touched costs far
     more than filling touched ones: on the machine of docs/performance.md, half a rebuild. Each
-    name holds one array, so a new stage and the old one it restores from never share one."""
+    name holds one array, so a new stage and the old one it restores from never share one.
+    fill=None leaves the values as they are, for an array whose every element its users write
+    before any is read (tests/test_spare.py runs them poisoned with NaN)."""
     n = int(np.prod(shape))
     base = _SPARE.get(name)
     if base is not None and n <= base.size <= 2 * n + 1024 and base.dtype == np.dtype(dtype):
@@ -88,7 +90,8 @@ def spare_array(name, shape, dtype=np.float64, fill=0):
     else:  # none, or not one to pin behind a much smaller view: fresh
         base = np.empty(n + n // 4 + 16, dtype)
     out = base[:n].reshape(shape)
-    out.fill(fill)
+    if fill is not None:
+        out.fill(fill)
     return out
 
 
