@@ -13,8 +13,10 @@ Prints per size and rank count: steps, wall time per step, rebuilds and migratio
 the loop in the rebuilds' broad phase and in their exchange and set-up (retirement, destinations,
 migration, the neighbourhood, the new domain and stages), both together to a hundredth of a point,
 in the contacts and in the output, the bytes a rank received per rebuild, and the parallel
-efficiency t_1 / (P t_P). Each run is its own
-`mpirun -n P` job; set-up and compilation are outside the timed loop.
+efficiency t_1 / (P t_P), and the share of the machine's CPU time its hypervisor took while the
+job ran ("stolen": on a virtual machine whose host is busy, every rank runs that much slower, and
+more so when the job keeps every core busy). Each run is its own `mpirun -n P` job; set-up and
+compilation are outside the timed loop.
 
     python scripts/bench_flow.py                      # 1e4 and 1e5 blocks on 1 and 2 ranks
     python scripts/bench_flow.py --sizes 10000 --ranks 1 2 4
@@ -161,6 +163,11 @@ def rebuild_worker(n, out, every=5, rebuilds=16):
                           "wall": float(got[0, 2])}))
 
 
+def stolen(row):
+    """The share of the machine's CPU time its hypervisor took during the run (mpi_launch)."""
+    return f"{row['steal']:>6.1%}" if "steal" in row else f"{'n/a':>6}"
+
+
 def main():
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--sizes", type=float, nargs="+", default=[1e4, 1e5])
@@ -179,7 +186,7 @@ def main():
         return bytes_worker(a.worker) if a.mode == "bytes" else worker(a.worker, a.out)
     if a.rebuild_time:
         print(f"{'blocks':>8} {'ranks':>5} {'ms/rebuild':>10} {'of which broad':>14} {'ms/step':>8} "
-              f"{'rebuild/step':>12} {'rebuild speed-up':>16} {'step speed-up':>13}")
+              f"{'rebuild/step':>12} {'rebuild speed-up':>16} {'step speed-up':>13} {'stolen':>6}")
         for size in a.sizes:
             base = None
             for r in a.ranks:
@@ -191,7 +198,7 @@ def main():
                 base = (reb, step) if r == 1 else base
                 up = (f"{base[0] / reb:>16.2f} {base[1] / step:>13.2f}" if base and r > 1 else f"{'':>16} {'':>13}")
                 print(f"{row['blocks']:>8} {r:>5} {reb:>10.1f} {1e3 * row['broad'][slow] / row['rebuilds']:>14.1f} "
-                      f"{step:>8.2f} {reb / step:>12.2f} {up}", flush=True)
+                      f"{step:>8.2f} {reb / step:>12.2f} {up} {stolen(row)}", flush=True)
         return None
     if a.rebuild_bytes:
         print(f"{'blocks':>8} {'ranks':>5} {'rebuilds':>8} {'received per rebuild, max / mean over ranks':>45}")
@@ -203,7 +210,7 @@ def main():
         return None
     print(f"{'blocks':>7} {'ranks':>5} {'steps':>6} {'ms/step':>8} {'rebuilds':>8} {'migrated':>8} "
           f"{'broad':>6} {'exchange':>8} {'in all':>8} {'contacts':>8} {'output':>6} {'kB/rebuild':>10} {'travel':>13} "
-          f"{'efficiency':>10}")
+          f"{'efficiency':>10} {'stolen':>6}")
     rows = []
     for size in a.sizes:
         base = None
@@ -221,7 +228,8 @@ def main():
                   f"{share('rebuild: exchange and set-up'):>8.1%} "
                   f"{share('rebuild: broad phase') + share('rebuild: exchange and set-up'):>8.2%} "
                   f"{share('contacts'):>8.1%} {share('output'):>6.1%} "
-                  f"{row['received'] / max(row['rebuilds'], 1) / 1e3:>10.1f} {travel:>13} {eff:>10}", flush=True)
+                  f"{row['received'] / max(row['rebuilds'], 1) / 1e3:>10.1f} {travel:>13} {eff:>10} {stolen(row)}",
+                  flush=True)
             rows.append(row)
     return rows
 

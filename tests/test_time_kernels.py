@@ -202,3 +202,21 @@ def test_bisection_regions_hold_exactly_their_points(parts):
         inside = ((x[:, None] >= regions[:, 0]) & (x[:, None] < regions[:, 2])
                   & (y[:, None] >= regions[:, 1]) & (y[:, None] < regions[:, 3]))
         assert (inside.sum(axis=1) == 1).all()
+
+
+def test_near_box_keeps_the_points_within_their_reach_of_a_region():
+    """The neighbourhood's selection against the distance from a point to a box computed apart
+    (the nearest point of the box, clipped coordinate by coordinate), for boxes with infinite
+    sides as the outer regions have; a point exactly at its reach is kept."""
+    from parrbsm.parallel.partition import near_box
+    rng = np.random.default_rng(3)
+    p = rng.uniform(-2.0, 2.0, (2000, 2))
+    reach = rng.uniform(0.0, 0.5, 2000)
+    for box in ([-0.5, -0.5, 0.5, 0.5], [0.0, -np.inf, np.inf, np.inf], [-np.inf, -np.inf, 0.3, 1.0]):
+        box = np.array(box)
+        nearest = np.clip(p, box[:2], box[2:])
+        dist = np.hypot(*(p - nearest).T)
+        assert np.array_equal(near_box(p, reach, box), np.flatnonzero(dist <= reach))
+    edge = np.array([[1.5, 0.0]])  # 1.0 from the box's right side
+    assert near_box(edge, np.array([1.0]), np.array([-0.5, -0.5, 0.5, 0.5])).tolist() == [0]
+    assert near_box(edge, np.array([np.nextafter(1.0, 0.0)]), np.array([-0.5, -0.5, 0.5, 0.5])).size == 0

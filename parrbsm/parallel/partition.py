@@ -1,6 +1,9 @@
 """Regions for MPI ranks: recursive coordinate bisection of the block centroids."""
 
+import math
+
 import numpy as np
+from numba import njit
 
 
 def recursive_bisection(centroid, weight, parts, boxes=False):
@@ -56,11 +59,21 @@ def box_distance(box, boxes):
     return np.hypot(np.nan_to_num(dx), np.nan_to_num(dy))
 
 
-def point_box_distance(points, box):
-    """Distance from each point (n, 2) to the region box [x0, y0, x1, y1] (0 inside)."""
-    dx = np.maximum(0.0, np.maximum(box[0] - points[:, 0], points[:, 0] - box[2]))
-    dy = np.maximum(0.0, np.maximum(box[1] - points[:, 1], points[:, 1] - box[3]))
-    return np.hypot(dx, dy)
+@njit(cache=True)
+def near_box(points, reach, box):
+    """Indices (ascending) of the points p_i (n, 2) within reach_i of the region box [x0, y0, x1, y1]
+    (its sides may be infinite): hypot(max(0, x0 - x, x - x1), max(0, y0 - y, y - y1)) <= reach_i,
+    in one pass (a rebuild's neighbourhood: the blocks each neighbour needs as ghosts)."""
+    out = np.empty(points.shape[0], np.int64)
+    n = 0
+    for i in range(points.shape[0]):
+        x, y = points[i, 0], points[i, 1]
+        dx = max(0.0, max(box[0] - x, x - box[2]))
+        dy = max(0.0, max(box[1] - y, y - box[3]))
+        if math.hypot(dx, dy) <= reach[i]:
+            out[n] = i
+            n += 1
+    return out[:n]
 
 
 def bisection_regions(comm, centroid, weight, parts, bins=256):

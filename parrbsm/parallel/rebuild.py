@@ -33,7 +33,7 @@ from ..physics.stage import State, give_back, pairs_of, spare_array
 from ..physics.timestep import contact_bounds, polygons_of
 from .domain import Domain, bonds_of_blocks
 from .migration import migrate, unmoved
-from .partition import bisection_regions, box_distance, point_box_distance, region_of
+from .partition import bisection_regions, box_distance, near_box, region_of
 from .state import DOMAIN, RECEIVED, allgather_flat, restore, stage_states
 from .store import (STATICS, Layout, bond_rows_of, bonds_of_columns, bonds_of_rows, bonds_per_block, corners_of_columns,
                     corners_per_block, interleave_columns, load_columns, loads_per_block, radius_of, retire_in_columns,
@@ -253,7 +253,7 @@ class ContactRebuild:
         width = 1 + 2 * ndof + (0 if statics is None else statics.shape[0])
         out = {}
         for s in nbrs:
-            sel = np.flatnonzero(point_box_distance(cen, self.regions[s]) <= rad + reach)
+            sel = near_box(cen, rad + reach, self.regions[s])
             cols = [own[sel][None].astype(float), q[:, sel], v[:, sel]] + ([] if statics is None else [statics[:, sel]])
             out[int(s)] = np.ascontiguousarray(np.concatenate(cols).T)
         # one round: each message's length is read from its envelope (a probe), not sent first
