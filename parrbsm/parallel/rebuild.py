@@ -29,7 +29,7 @@ from mpi4py import MPI
 
 from ..errors import InstabilityError
 from ..physics.contact.broadphase import bond_graph, contact_pairs, corner_pairs, max_drift, max_step
-from ..physics.stage import State, give_back, pairs_of, spare_array
+from ..physics.stage import State, pairs_of
 from ..physics.timestep import contact_bounds, polygons_of
 from .domain import Domain, bonds_of_blocks
 from .migration import migrate, unmoved
@@ -40,7 +40,6 @@ from .store import (STATICS, Layout, bond_rows_of, bonds_of_columns, bonds_of_ro
                     statics_of, store_model)
 
 NEAR_TAG, PAIRS_TAG, AGREE_TAG = 31, 32, 33
-COLUMNS = "store/columns"  # the spare array (physics/stage.spare_array) of a store's static columns
 FAR_PARTNERS = "bond or pair partners lie farther from their blocks than the contact margin at a rebuild"
 FAR_ADVICE = "a bond opened that wide, or blocks jumped; a larger [contact] margin or a smaller dt"
 
@@ -282,11 +281,8 @@ class ContactRebuild:
         owners[at_got] = gown
         qn = interleave_columns(q, at_own, g, at_got, 1, np.empty((ndof, n)))
         vn = interleave_columns(v, at_own, g, at_got, 1 + ndof, np.empty((ndof, n)))
-        if statics is None:
-            return ids, owners, qn, vn, None
-        # the store's columns, in the array the store before last held (domain() gives it back)
-        cols = interleave_columns(statics, at_own, g, at_got, 1 + 2 * ndof,
-                                  spare_array(COLUMNS, (statics.shape[0], n), fill=None))
+        cols = None if statics is None else interleave_columns(statics, at_own, g, at_got, 1 + 2 * ndof,
+                                                               np.empty((statics.shape[0], n)))
         return ids, owners, qn, vn, cols
 
     def retire(self, dom, stages):
@@ -372,7 +368,6 @@ class ContactRebuild:
             self.load_columns = statics.get("loads")
             loads = None if self.load_columns is None else (np.searchsorted(ids, own), self.load_columns)
             carried = bonds_of_columns(self.model, ids, cols, self.layout, statics["bonds"])
-            give_back(COLUMNS, self.columns)  # the store they made goes now: its rows view them
             self.store, self.columns = store_model(self.model, ids, cols, loads, self.layout, carried), cols
             self.holds, detached = carried.holds, carried.detached
             self.corner_keys = corners_of_columns(ids, cols, self.layout)
