@@ -279,10 +279,9 @@ class ContactRebuild:
         ids[at_own], ids[at_got] = own, gids
         owners = np.full(n, rank, np.int64)
         owners[at_got] = gown
-        qn = interleave_columns(q, at_own, g, at_got, 1, np.empty((ndof, n)))
-        vn = interleave_columns(v, at_own, g, at_got, 1 + ndof, np.empty((ndof, n)))
-        cols = None if statics is None else interleave_columns(statics, at_own, g, at_got, 1 + 2 * ndof,
-                                                               np.empty((statics.shape[0], n)))
+        qn = interleave_columns(q, at_own, g, at_got, 1)
+        vn = interleave_columns(v, at_own, g, at_got, 1 + ndof)
+        cols = None if statics is None else interleave_columns(statics, at_own, g, at_got, 1 + 2 * ndof)
         return ids, owners, qn, vn, cols
 
     def retire(self, dom, stages):

@@ -394,11 +394,11 @@ def polygons_of_columns(cols, offsets, at_centroid):
 
 
 @njit(cache=True)
-def interleave_columns(own, at_own, got, at_got, first, out):
-    """The columns of two disjoint sets of blocks in one array, out (every element written):
-    own's columns at at_own, and the arrived rows got[:, first:first + len(own)] (one row a block,
-    as they travel) as columns at at_got (a rebuild's neighbourhood: own blocks and ghosts, in id
-    order)."""
+def interleave_columns(own, at_own, got, at_got, first):
+    """The columns of two disjoint sets of blocks in one array: own's columns at at_own, and the
+    arrived rows got[:, first:first + len(own)] (one row a block, as they travel) as columns at
+    at_got (a rebuild's neighbourhood: own blocks and ghosts, in id order)."""
+    out = np.empty((own.shape[0], at_own.size + at_got.size))
     for r in range(own.shape[0]):
         for j in range(at_own.size):
             out[r, at_own[j]] = own[r, j]
