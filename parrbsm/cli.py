@@ -277,6 +277,8 @@ def _rank_failed(exc, rank):
     print(f"parrbsm: rank {rank} of {comm.size} failed: {type(exc).__name__}: {exc} "
           f"({Path(where.filename).name}:{where.lineno}); ending the job", file=sys.stderr, flush=True)
     if comm.size > 1:
+        import time
+        time.sleep(0.5)  # the launcher forwards the line before Abort tears its proxies down (once lost in CI)
         comm.Abort(1)
     return 1
 
