@@ -61,3 +61,47 @@ def test_rigid_rotation_of_the_whole_assembly_stores_no_spring_energy(tmp_path):
     e = res.energy
     assert e["spring"].max() < 1e-4 * e["kinetic"].max()
     assert abs(e["balance_error"]).max() < 1e-6 * e["kinetic"].max()
+
+
+def _tilted(corners, degrees):
+    c, s = np.cos(np.radians(degrees)), np.sin(np.radians(degrees))
+    return [[round(float(c * x - s * y), 12), round(float(s * x + c * y), 12)] for x, y in corners]
+
+
+@pytest.mark.parametrize("kind", ["sliding_block", "fracture_zones", "splitting_strength"])
+def test_a_reference_s_optional_keys_take_their_defaults(tmp_path, kind):
+    """A [reference] that leaves out its optional keys (rest_tolerance, min_breaks,
+    angle_tolerance) is checked with their documented defaults (an outside trial's cases stopped
+    with a KeyError): a block at rest on a 20 degree slope with friction 30 degrees (its drift
+    against rest_tolerance = 1e-6), a bar pulled apart (at least min_breaks = 1 break in its
+    zone), the shipped Brazilian disc (angle_tolerance = 10 degrees, parsed only)."""
+    from parrbsm.model.case import parse_case
+    if kind == "splitting_strength":
+        text = (CASES / "brazilian.toml").read_text().replace("angle_tolerance = 10.0\n", "")
+        assert parse_case(text, "b.toml")["reference"]["angle_tolerance"] == 10.0
+        return
+    if kind == "sliding_block":
+        base = _tilted([[-4.0, -0.5], [4.0, -0.5], [4.0, 0.0], [-4.0, 0.0]], 20.0)
+        block = _tilted([[1.8, 0.0], [2.2, 0.0], [2.2, 0.2], [1.8, 0.2]], 20.0)
+        text = (f"[[block]]\nvertices = {base}\n[[block]]\nvertices = {block}\n"
+                "[materials.granite]\nE = 5.0e8\nnu = 0.2\nrho = 2500.0\n"
+                "[contact]\nfriction = 30.0\nrestitution = 0.3\n[gravity]\ng = [0.0, -9.81]\n"
+                "[[fixed]]\nselect = { ids = [0] }\n[time]\nend_time = 1.0\n[output]\ninterval = 0.02\n"
+                "[reference]\nkind = \"sliding_block\"\nblock = 1\nslope = 20.0\nfriction = 30.0\ntolerance = 0.01\n")
+        default = ("rest_tolerance", 1e-6)
+    else:
+        text = ("[geometry]\nkind = \"grid\"\nsize = [1.0, 0.2]\ncells = [5, 1]\nmaterial = \"m\"\n"
+                "[materials.m]\nE = 1.0e9\nrho = 2000.0\ntensile_strength = 1.0e5\n"
+                "[[fixed]]\nselect = { box = [0.0, 0.0, 0.2, 0.2] }\n"
+                "[[prescribed_velocity]]\nselect = { box = [0.8, 0.0, 1.0, 0.2] }\nvelocity = [0.5, 0.0]\n"
+                "[time]\nend_time = 0.002\n"
+                "[reference]\nkind = \"fracture_zones\"\nzones = [[0.0, 1.0]]\ntolerance = 0.1\n")
+        default = ("min_breaks", 1)
+    case = parse_case(text, str(tmp_path / f"{kind}.toml"))
+    assert case["reference"][default[0]] == default[1]
+    rows = check_reference(case, open_results(run_case(case, out=tmp_path / f"{kind}.h5").output))
+    assert rows and all(row["ok"] for row in rows), rows
+    if kind == "sliding_block":
+        assert rows[0]["tolerance"] == 1e-6
+    else:
+        assert rows[-1]["expected"] == 1 and rows[-1]["value"] >= 1

@@ -33,6 +33,7 @@ class _Checker:
         self.source = source
         self.table = dict(table)
         self.path = path
+        self.values = {}  # what the accessors returned, defaults included (validate_reference keeps them)
 
     def key(self, name):
         return f"{self.path}.{name}" if self.path else name
@@ -47,7 +48,7 @@ class _Checker:
         if name not in self.table:
             if required:
                 self.fail(name, "is missing: a number is required")
-            return default
+            return self._kept(name, default)
         v = self.table.pop(name)
         if not _is_number(v) or not math.isfinite(v):
             self.fail(name, f"must be a finite number, got {v!r}")
@@ -56,64 +57,64 @@ class _Checker:
             self.fail(name, f"must be {'>' if lo_open else '>='} {lo:g}, got {v:g}")
         if hi is not None and (v > hi or (hi_open and v == hi)):
             self.fail(name, f"must be {'<' if hi_open else '<='} {hi:g}, got {v:g}")
-        return v
+        return self._kept(name, v)
 
     def integer(self, name, default=None, lo=None, required=False):
         if name not in self.table:
             if required:
                 self.fail(name, "is missing: an integer is required")
-            return default
+            return self._kept(name, default)
         v = self.table.pop(name)
         if not isinstance(v, int) or isinstance(v, bool):
             self.fail(name, f"must be an integer, got {v!r}")
         if lo is not None and v < lo:
             self.fail(name, f"must be >= {lo}, got {v}")
-        return v
+        return self._kept(name, v)
 
     def string(self, name, default=None, choices=None, required=False):
         if name not in self.table:
             if required:
                 allowed = f" (one of {', '.join(choices)})" if choices else ""
                 self.fail(name, f"is missing: a string is required{allowed}")
-            return default
+            return self._kept(name, default)
         v = self.table.pop(name)
         if not isinstance(v, str):
             self.fail(name, f"must be a string, got {v!r}")
         if choices is not None and v not in choices:
             self.fail(name, f"must be one of {', '.join(choices)}; got {v!r}")
-        return v
+        return self._kept(name, v)
 
     def boolean(self, name, default):
         if name not in self.table:
-            return default
+            return self._kept(name, default)
         v = self.table.pop(name)
         if not isinstance(v, bool):
             self.fail(name, f"must be true or false, got {v!r}")
-        return v
+        return self._kept(name, v)
 
     def vector(self, name, n=2, default=None, required=False, positive=False):
         if name not in self.table:
             if required:
                 self.fail(name, f"is missing: a list of {n} numbers is required")
-            return default
+            return self._kept(name, default)
         v = self.table.pop(name)
         if (not isinstance(v, list) or len(v) != n
                 or not all(_is_number(x) and math.isfinite(x) for x in v)):
             self.fail(name, f"must be a list of {n} finite numbers, got {v!r}")
         if positive and not all(x > 0 for x in v):
             self.fail(name, f"entries must be > 0, got {v!r}")
-        return [float(x) for x in v]
+        return self._kept(name, [float(x) for x in v])
 
     def int_vector(self, name, n=2, lo=1, required=False, default=None):
         if name not in self.table:
             if required:
                 self.fail(name, f"is missing: a list of {n} integers is required")
-            return default
+            return self._kept(name, default)
         v = self.table.pop(name)
         if (not isinstance(v, list) or len(v) != n
                 or not all(isinstance(x, int) and not isinstance(x, bool) and x >= lo for x in v)):
             self.fail(name, f"must be a list of {n} integers >= {lo}, got {v!r}")
-        return list(v)
+        return self._kept(name, list(v))
 
     def sub(self, name, required=False):
         if name not in self.table:
@@ -134,7 +135,11 @@ class _Checker:
         return [_Checker(self.source, x, f"{self.key(name)}[{i}]") for i, x in enumerate(v)]
 
     def raw(self, name, default=None):
-        return self.table.pop(name, default)
+        return self._kept(name, self.table.pop(name, default))
+
+    def _kept(self, name, value):
+        self.values[name] = value
+        return value
 
     def done(self, allowed_hint=None):
         if self.table:
@@ -639,9 +644,10 @@ def parse_case(text, source="<case>"):
         k.done(["energy_tolerance", "growth_factor", "penetration"])
 
     r = c.sub("reference")
-    case["reference"] = dict(r.table) if r is not None else None
+    case["reference"] = None
     if r is not None:
         validate_reference(r, [e["name"] for e in case["fixed"] + case["prescribed_velocity"]])
+        case["reference"] = r.values  # its keys as validated, with the defaults of those left out
         if case["reference"]["kind"] == "notched_beam":
             m = case["materials"][case["geometry"]["material"]]
             for key in ("tensile_strength", "fracture_energy"):
