@@ -59,6 +59,15 @@ BAD = [
      "materials.rock.fracture_energy", "notched_beam"),
     ("contact_steps below pi", _replace(BASE, "steps = 10", "steps = 10\ncontact_steps = 2.0"), "time.contact_steps",
      ">= 3.14"),
+    # outside trials (2026-12-15): a misspelt key must be named as such, whatever else it leaves missing
+    ("misspelt required key", BASE + "\n[[edge_load]]\nselect = { box = [0.99, 0.0, 1.01, 0.5] }\ntracton = [1.0e6, 0.0]\n",
+     "edge_load[0].traction", "edge_load[0].tracton is not a key parrbsm knows here: a misspelling of traction?"),
+    ("misspelt strength beside a fracture energy",
+     _replace(BASE, "rho = 2500.0", "rho = 2500.0\ntensile_strenght = 1.0e6\nfracture_energy = 100.0"),
+     "materials.rock.tensile_strenght", "unknown key"),
+    ("unknown material of the first block", _replace(BASE, BASE[:BASE.index("[materials.rock]")],
+     "[[block]]\nmaterial = \"granit\"\nvertices = [[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0]]\n\n"),
+     "block[0].material", "got 'granit'"),
 ]
 
 

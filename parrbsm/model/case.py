@@ -41,13 +41,21 @@ class _Checker:
     def fail(self, name, message):
         raise CaseError(self.source, self.key(name) if name else self.path, message)
 
+    def missing(self, name, what):
+        """A required key that is absent; a key of this table that parrbsm has not read and
+        whose name is close to it is named as the likely misspelling."""
+        import difflib
+        near = difflib.get_close_matches(name, list(self.table), n=1, cutoff=0.75)
+        hint = f" ({self.key(near[0])} is not a key parrbsm knows here: a misspelling of {name}?)" if near else ""
+        self.fail(name, f"is missing: {what}{hint}")
+
     def has(self, name):
         return name in self.table
 
     def number(self, name, default=None, lo=None, hi=None, lo_open=False, hi_open=False, required=False):
         if name not in self.table:
             if required:
-                self.fail(name, "is missing: a number is required")
+                self.missing(name, "a number is required")
             return self._kept(name, default)
         v = self.table.pop(name)
         if not _is_number(v) or not math.isfinite(v):
@@ -62,7 +70,7 @@ class _Checker:
     def integer(self, name, default=None, lo=None, required=False):
         if name not in self.table:
             if required:
-                self.fail(name, "is missing: an integer is required")
+                self.missing(name, "an integer is required")
             return self._kept(name, default)
         v = self.table.pop(name)
         if not isinstance(v, int) or isinstance(v, bool):
@@ -75,7 +83,7 @@ class _Checker:
         if name not in self.table:
             if required:
                 allowed = f" (one of {', '.join(choices)})" if choices else ""
-                self.fail(name, f"is missing: a string is required{allowed}")
+                self.missing(name, f"a string is required{allowed}")
             return self._kept(name, default)
         v = self.table.pop(name)
         if not isinstance(v, str):
@@ -95,7 +103,7 @@ class _Checker:
     def vector(self, name, n=2, default=None, required=False, positive=False):
         if name not in self.table:
             if required:
-                self.fail(name, f"is missing: a list of {n} numbers is required")
+                self.missing(name, f"a list of {n} numbers is required")
             return self._kept(name, default)
         v = self.table.pop(name)
         if (not isinstance(v, list) or len(v) != n
@@ -108,7 +116,7 @@ class _Checker:
     def int_vector(self, name, n=2, lo=1, required=False, default=None):
         if name not in self.table:
             if required:
-                self.fail(name, f"is missing: a list of {n} integers is required")
+                self.missing(name, f"a list of {n} integers is required")
             return self._kept(name, default)
         v = self.table.pop(name)
         if (not isinstance(v, list) or len(v) != n
@@ -119,7 +127,7 @@ class _Checker:
     def sub(self, name, required=False):
         if name not in self.table:
             if required:
-                self.fail(name, "is missing: a table is required")
+                self.missing(name, "a table is required")
             return None
         v = self.table.pop(name)
         if not isinstance(v, dict):
@@ -235,13 +243,14 @@ def _material(c, name):
            # softening: energy per unit crack area (J/m^2); absent: bonds break brittlely
            "fracture_energy": c.number("fracture_energy", None, lo=0.0, lo_open=True)}
     out["shear_fracture_energy"] = c.number("shear_fracture_energy", out["fracture_energy"], lo=0.0, lo_open=True)
+    # unknown keys first: a misspelt tensile_strength must be named as such, not as a strength left out
+    c.done(["E", "nu", "rho", "tensile_strength", "cohesion", "friction", "fracture_energy",
+            "shear_fracture_energy"])
     for key in sorted(given):
         if out["tensile_strength"] is None and out["cohesion"] is None:
             c.fail(key, "needs tensile_strength or cohesion (the stress at which the crack starts)")
     if "shear_fracture_energy" in given and out["fracture_energy"] is None:
         c.fail("shear_fracture_energy", "needs fracture_energy (mode I) as well")
-    c.done(["E", "nu", "rho", "tensile_strength", "cohesion", "friction", "fracture_energy",
-            "shear_fracture_energy"])
     return out
 
 
@@ -449,16 +458,16 @@ def parse_case(text, source="<case>"):
         case["materials"][name] = _material(m, name)
     if not case["materials"]:
         mats.fail(None, "needs at least one material: [materials.NAME] with E, nu, rho")
-    default = case["geometry"]["material"]
+    default, where = case["geometry"]["material"], "geometry.material"
     if default is None and case["blocks"] and case["blocks"][0]["material"]:
-        default = case["blocks"][0]["material"]
+        default, where = case["blocks"][0]["material"], "block[0].material"
     if default is None:
         if len(case["materials"]) > 1:
             raise CaseError(source, "geometry.material",
                             f"is missing: name the default material, one of {', '.join(case['materials'])}")
         default = next(iter(case["materials"]))
     if default not in case["materials"]:
-        raise CaseError(source, "geometry.material",
+        raise CaseError(source, where,
                         f"must be one of the materials defined: {', '.join(case['materials'])}; got {default!r}")
     case["geometry"]["material"] = default
     for i, b in enumerate(case["blocks"]):
