@@ -100,7 +100,10 @@ def test_unsafe_dt_holds_across_a_restart(tmp_path):
     restart, which cannot repeat the flag (the checkpoint carries it)."""
     pebble = DATA / "falling_pebble.toml"
     r = run_mpi(1, pebble, "--out", tmp_path / "safe.h5", "--dt", "3e-6", "-q", cwd=tmp_path)
-    assert r.returncode == 3 and "exceeds the stability bound" in r.stderr, r.stderr
+    assert r.returncode == 3 and "exceeds the stability bound of the contacts acting now" in r.stderr, r.stderr
+    # not "use dt <= bound": that bound is of a state the large steps led to (an outside trial's
+    # dt = 0.01 s drop was told 7.7e-6 s, where 1.3e-4 s runs)
+    assert "use dt = \"auto\"" in r.stderr and "use dt <=" not in r.stderr, r.stderr
     full, part = whole_and_restarted(tmp_path, pebble, (1, 1, 1), ("--checkpoint-every", "20000", "--steps", "20100"),
                                      args=("--dt", "3e-6", "--unsafe-dt"))
     assert same_frames(full, part) == "complete"

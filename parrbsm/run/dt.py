@@ -196,7 +196,8 @@ class TimeStep:
         self.bound = bound
         if not self.auto:
             if self.user > bound and not self.unsafe:
-                raise InstabilityError(f"at step {step} (t = {time:.6g} s) {self._too_large(self.user, bound, contacts)}",
+                raise InstabilityError(f"at step {step} (t = {time:.6g} s) "
+                                       f"{self._too_large(self.user, bound, contacts, running=True)}",
                                        step=step)
             return self.dt
         want, why = self._auto(bound, source, contacts)
@@ -211,7 +212,7 @@ class TimeStep:
             self.low, self.high = min(self.low, want), max(self.high, want)
         return self.dt
 
-    def _too_large(self, dt, bound, contacts):
+    def _too_large(self, dt, bound, contacts, running=False):
         w_contacts2 = contacts[0]
         wc = math.sqrt(w_contacts2)
         why = (f"contact stiffness ([contact] kn/ks or the blocks' E) alone limits it to {critical_dt(wc):.6g} s"
@@ -220,5 +221,11 @@ class TimeStep:
         undamped = critical_dt(math.sqrt(self.w_bonds ** 2 + w_contacts2))
         if bound < 0.999 * undamped:
             why += f"; damping ([contact] restitution, [damping]) lowers {undamped:.6g} s to the bound"
+        if running:  # the contacts of a state the large steps led to: deeper than a smaller dt lets them go
+            return (f"dt = {dt:.6g} s exceeds the stability bound of the contacts acting now, {bound:.6g} s ({why}); "
+                    "a fixed dt must stay below the bound of every contact state the run reaches, and contacts "
+                    "that large steps let overlap deeply lower it: use dt = \"auto\", which follows the bound as "
+                    "contacts come and go, or a smaller fixed dt, or soften the contacts ([contact] kn/ks, penalty "
+                    "or the blocks' E)")
         return (f"dt = {dt:.6g} s exceeds the stability bound {bound:.6g} s ({why}); use dt <= {bound:.6g} "
                 "or \"auto\", or soften the contacts ([contact] kn/ks, penalty or the blocks' E)")
