@@ -43,3 +43,23 @@ def test_list_names_every_shipped_case(tmp_path):
 def test_no_case_is_one_line_and_exit_2(tmp_path):
     out = run_cli(cwd=tmp_path)
     assert out.returncode == 2 and len(out.stderr.strip().splitlines()) == 1 and "--list" in out.stderr
+
+
+def test_info_gives_the_set_up_dt_and_the_run_s_range(tmp_path):
+    """`parrbsm info` labels the dt and bound it prints as the set-up's and adds the range the
+    summary line gives (an outside trial read the set-up's bound beside the summary's last one
+    as two figures for one thing): the collapsing wall's dt changes as contacts come and go."""
+    out = tmp_path / "w.h5"
+    r = run_cli(DATA / "mpi_wall.toml", "--steps", "300", "--out", out, "-q", cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    import h5py
+    with h5py.File(out) as h5:
+        a = dict(h5.attrs)
+    assert a["dt_min"] < a["dt_max"]
+    info = run_cli("info", out, cwd=tmp_path)
+    assert info.returncode == 0, info.stderr
+    assert f"at the set-up (stability bound then {a['dt_bound']:.6g} s)" in info.stdout
+    assert (f"dt over the run {a['dt_min']:.6g} .. {a['dt_max']:.6g} s ({a['dt_changes']} changes, "
+            f"last {a['dt_last']:.6g} s)") in info.stdout
+    summary = r.stdout.splitlines()[0]
+    assert f"dt = {a['dt_min']:.4g}..{a['dt_max']:.4g} s" in summary

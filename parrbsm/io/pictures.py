@@ -279,7 +279,10 @@ def info_lines(rf):
     lines = [f"case        {rf.name}: {a.get('status', '?')}"]
     steps = a.get("steps", a.get("last_step", "?"))
     lines.append(f"steps       {steps} (planned {a.get('steps_planned', '?')}), dt = {a.get('dt', float('nan')):.6g} s "
-                 f"from {a.get('dt_source', '?')} (stability bound {a.get('dt_bound', float('nan')):.6g} s)")
+                 f"from {a.get('dt_source', '?')} at the set-up (stability bound then {a.get('dt_bound', float('nan')):.6g} s)")
+    if "dt_min" in a and a["dt_min"] != a["dt_max"]:  # the summary line's range; its bound is the last step's
+        lines.append(f"            dt over the run {a['dt_min']:.6g} .. {a['dt_max']:.6g} s ({a.get('dt_changes', '?')} "
+                     f"changes, last {a.get('dt_last', float('nan')):.6g} s)")
     lines.append(f"ranks       {a.get('ranks', '?')}")
     if "wall_time" in a:
         lines.append(f"wall time   set-up {a.get('setup_time', float('nan')):.3g} s, time loop {a['wall_time']:.3g} s")
