@@ -63,3 +63,14 @@ def test_info_gives_the_set_up_dt_and_the_run_s_range(tmp_path):
             f"last {a['dt_last']:.6g} s)") in info.stdout
     summary = r.stdout.splitlines()[0]
     assert f"dt = {a['dt_min']:.4g}..{a['dt_max']:.4g} s" in summary
+
+
+def test_the_summary_says_when_nothing_bounds_the_last_step():
+    """A run that ends with nothing in contact and no bonds (a block in flight) has no stiffness
+    bound at its last step: the line says so instead of printing 'bound inf s' (outside trial)."""
+    from parrbsm.run.summary import RunSummary
+    common = dict(name="drop", steps=10, dt=1e-4, wall=1.0, blocks=2, bonds=0, ranks=1, balance_error=0.0,
+                  output=None, status="complete")
+    assert "(no bond or contact bounds it at the end)" in RunSummary(dt_bound=float("inf"), **common).line()
+    assert "inf" not in RunSummary(dt_bound=float("inf"), dt_changes=2, dt_range=(1e-5, 1e-4), **common).line()
+    assert "(bound 0.0002 s)" in RunSummary(dt_bound=2e-4, **common).line()

@@ -1,5 +1,6 @@
 """The summary of a run: what the command line prints at the end, and what tests read."""
 
+import math
 from dataclasses import dataclass
 
 
@@ -44,11 +45,13 @@ class RunSummary:
         if self.contacts:  # both as fractions of the smaller block's size, over the run
             moved += (f", deepest contact {self.max_penetration:.3g}, unresisted overlap "
                       f"{self.max_unresisted:.2g}")
+        # the last step's bound; none where no bond or contact acts then (a block in flight)
+        bound = f"bound {self.dt_bound:.4g} s" if math.isfinite(self.dt_bound) else "no bond or contact bounds it at the end"
         if self.dt_changes:
             lo, hi = self.dt_range
-            dt = f"dt = {lo:.4g}..{hi:.4g} s ({self.dt_changes} changes, last {self.dt:.4g} s, bound {self.dt_bound:.4g} s)"
+            dt = f"dt = {lo:.4g}..{hi:.4g} s ({self.dt_changes} changes, last {self.dt:.4g} s, {bound})"
         else:
-            dt = f"dt = {self.dt:.4g} s (bound {self.dt_bound:.4g} s)"
+            dt = f"dt = {self.dt:.4g} s ({bound})"
         return (f"parrbsm {self.name}: {self.status}, {self.steps} steps, {dt}, wall {self.wall:.2f} s, "
                 f"{self.block_steps_per_s:.3g} block-steps/s, {self.blocks} blocks, {self.bonds} bonds, "
                 f"{self.free_edges} free edges, "
