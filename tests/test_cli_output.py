@@ -74,3 +74,18 @@ def test_the_summary_says_when_nothing_bounds_the_last_step():
     assert "(no bond or contact bounds it at the end)" in RunSummary(dt_bound=float("inf"), **common).line()
     assert "inf" not in RunSummary(dt_bound=float("inf"), dt_changes=2, dt_range=(1e-5, 1e-4), **common).line()
     assert "(bound 0.0002 s)" in RunSummary(dt_bound=2e-4, **common).line()
+
+
+def test_info_of_a_run_that_nothing_bounded_at_its_set_up(tmp_path):
+    """A block dropped from above its base: at the set-up only its speed bounds dt (no bond, no
+    contact yet), and info says so rather than 'stability bound then inf s'."""
+    case = tmp_path / "drop.toml"
+    case.write_text("[[block]]\nvertices = [[-1.0, -0.4], [1.0, -0.4], [1.0, 0.0], [-1.0, 0.0]]\n"
+                    "[[block]]\nvertices = [[-0.15, 0.5], [0.15, 0.5], [0.15, 0.8], [-0.15, 0.8]]\n"
+                    "[materials.concrete]\nE = 2.0e9\nnu = 0.15\nrho = 2300.0\n[contact]\nrestitution = 0.5\n"
+                    "[gravity]\ng = [0.0, -9.81]\n[[fixed]]\nselect = { ids = [0] }\n[time]\nend_time = 0.4\n")
+    r = run_cli(case, "--out", tmp_path / "drop.h5", "-q", cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    info = run_cli("info", tmp_path / "drop.h5", cwd=tmp_path)
+    assert "from velocity at the set-up (no bond or contact bounded it then)" in info.stdout, info.stdout
+    assert "inf" not in info.stdout.splitlines()[1]

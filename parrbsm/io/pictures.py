@@ -278,8 +278,10 @@ def info_lines(rf):
     e = rf.energy()
     lines = [f"case        {rf.name}: {a.get('status', '?')}"]
     steps = a.get("steps", a.get("last_step", "?"))
-    lines.append(f"steps       {steps} (planned {a.get('steps_planned', '?')}), dt = {a.get('dt', float('nan')):.6g} s "
-                 f"from {a.get('dt_source', '?')} at the set-up (stability bound then {a.get('dt_bound', float('nan')):.6g} s)")
+    bound = float(a.get("dt_bound", float("nan")))
+    bound = f"stability bound then {bound:.6g} s" if bound != float("inf") else "no bond or contact bounded it then"
+    lines.append(f"steps       {steps} (planned at the set-up's dt: {a.get('steps_planned', '?')}), "
+                 f"dt = {a.get('dt', float('nan')):.6g} s from {a.get('dt_source', '?')} at the set-up ({bound})")
     if "dt_min" in a and a["dt_min"] != a["dt_max"]:  # the summary line's range; its bound is the last step's
         lines.append(f"            dt over the run {a['dt_min']:.6g} .. {a['dt_max']:.6g} s ({a.get('dt_changes', '?')} "
                      f"changes, last {a.get('dt_last', float('nan')):.6g} s)")
