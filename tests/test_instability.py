@@ -56,3 +56,36 @@ def test_the_last_good_state_on_two_ranks_is_the_one_rank_state(tmp_path):
     assert got[1]["step"] == got[2]["step"]
     for k in ("position", "velocity"):
         assert np.array_equal(got[1][k], got[2][k]), k
+
+
+def test_a_run_stopped_unstable_keeps_the_breaks_before_its_last_good_state(tmp_path, monkeypatch):
+    """The falling block breaks the bonded beam; the run is then stopped by an instability (one
+    injected into the checks stage after its own checks, so the last good state is that step's):
+    the output keeps /fracture with the breaks up to the last good state, those of the complete
+    run up to then (an outside trial's unstable run had lost them, 'broken Gauss points 0')."""
+    from parrbsm.errors import InstabilityError
+    from parrbsm.model.case import load_case
+    from parrbsm.run import checks
+    from parrbsm.run.simulation import run_case
+    from conftest import DATA
+    case = load_case(DATA / "beam_impact.toml")
+    full = open_results(run_case(case, out=tmp_path / "full.h5", steps=3000, quiet=True).output)
+    stop = 2500
+    assert 0 < (full.breaks["time"] < full.time[-1] * stop / 3000).sum() < len(full.breaks["time"])
+    checked = checks.StabilityCheck.__call__
+
+    def stopped(self, ctx):
+        checked(self, ctx)
+        if ctx.step == stop:
+            raise InstabilityError("injected at step 2500", step=ctx.step)
+
+    monkeypatch.setattr(checks.StabilityCheck, "__call__", stopped)
+    with pytest.raises(InstabilityError):
+        run_case(case, out=tmp_path / "cut.h5", steps=3000, quiet=True)
+    cut = open_results(tmp_path / "cut.h5")
+    assert cut.status == "unstable" and cut.last_good["step"] == stop + 1
+    upto = cut.last_good["time"]
+    kept = full.breaks["time"] <= upto
+    assert 0 < kept.sum() == len(cut.breaks["time"])
+    for k in full.breaks:
+        assert np.array_equal(np.asarray(full.breaks[k])[kept], np.asarray(cut.breaks[k])), k

@@ -572,6 +572,10 @@ class Simulation:
             v = gather_columns(self.comm, good[3], own, self.model.n_global)
             if self.writer.is_master:
                 self.writer.write_last_good(good[0], good[1], q, v)
+        fracture = self._output().fracture
+        if fracture is not None:  # the breaks up to the last good state (the failing step's may be the blow-up's)
+            upto = good[1] if good is not None else -math.inf
+            self.writer.write_breaks(break_rows(self.comm, self.model, [b for b in fracture.breaks if b[0] <= upto]))
         self.writer.close("unstable", failure=str(exc), last_good_step=good[0] if good else -1)
         exc.output = str(self.writer.path)
         exc.last_good = good is not None
