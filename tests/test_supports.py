@@ -91,3 +91,24 @@ def test_reactions_do_not_depend_on_the_rank_count(tmp_path):
     a, b = open_results(out[1]).supports, open_results(out[3]).supports
     assert np.array_equal(a["time"], b["time"])
     assert np.allclose(a["force"], b["force"], rtol=0.0, atol=1e-12 * np.abs(a["force"]).max())
+
+
+@pytest.mark.parametrize("offset", [0.0, 1e4, 1e6])
+def test_a_point_on_a_shared_edge_selects_both_blocks_far_from_the_origin(offset):
+    """Two 0.1 m squares sharing an edge, turned and moved up to 1e6 m from the origin (UTM-like
+    coordinates; an outside trial found a point on the shared edge selected one block or none
+    there): a point on the edge selects both, one 1e-6 of the block outside selects neither."""
+    import math
+    from parrbsm.model.build import _point_in_block
+    rng = np.random.default_rng(7)
+    h = 0.1
+    for _ in range(200):
+        a = rng.uniform(0.0, 2.0 * math.pi)
+        turn = np.array([[math.cos(a), -math.sin(a)], [math.sin(a), math.cos(a)]])
+        o = offset * rng.uniform(-1.0, 1.0, 2)
+        two = np.array([[0, 0], [h, 0], [h, h], [0, h], [h, 0], [2 * h, 0], [2 * h, h], [h, h]]) @ turn.T + o
+        s = rng.uniform(0.01, 0.09)
+        on = np.array([h, s]) @ turn.T + o
+        assert _point_in_block(two, np.array([0, 4, 8]), on).tolist() == [0, 1]
+        out = np.array([2 * h + 1e-6 * h, s]) @ turn.T + o
+        assert _point_in_block(two, np.array([0, 4, 8]), out).size == 0

@@ -309,14 +309,20 @@ def in_box(box, points):
 
 
 def _point_in_block(vertices, offsets, point):
-    """Blocks whose polygon contains the point (boundary included)."""
+    """Blocks whose polygon contains the point (boundary included): on the inner side of every
+    edge, e x (p - v) >= -tol |e|. tol is 1e-12 of the edge plus 64 rounding units of the
+    coordinates' magnitude, since p - v rounds at the size of p and v, not of the block (a point
+    on a shared edge 1e6 m from the origin would otherwise fall in one block or none)."""
     owner, _, nxt = block_edges(vertices, offsets)
+    point = np.asarray(point, dtype=float)
     e = vertices[nxt] - vertices
-    r = np.asarray(point) - vertices
+    r = point - vertices
     cross = e[:, 0] * r[:, 1] - e[:, 1] * r[:, 0]
-    scale = np.hypot(e[:, 0], e[:, 1])
+    length = np.hypot(e[:, 0], e[:, 1])
+    size = np.abs(point).max() + np.abs(vertices).max(axis=1)
+    tol = 1e-12 * length + 64.0 * np.finfo(float).eps * size
     outside = np.zeros(len(offsets) - 1, dtype=bool)
-    np.logical_or.at(outside, owner, cross < -1e-12 * scale * scale)
+    np.logical_or.at(outside, owner, cross < -tol * length)
     return np.flatnonzero(~outside)
 
 
