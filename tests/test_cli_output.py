@@ -89,3 +89,20 @@ def test_info_of_a_run_that_nothing_bounded_at_its_set_up(tmp_path):
     info = run_cli("info", tmp_path / "drop.h5", cwd=tmp_path)
     assert "from velocity at the set-up (no bond or contact bounded it then)" in info.stdout, info.stdout
     assert "inf" not in info.stdout.splitlines()[1]
+
+
+def test_a_scene_far_from_the_origin_is_warned_about(tmp_path):
+    """Positions are float64 in absolute coordinates: 1e6 m from the origin they round at 2e-10 m,
+    a noise every spring feels (an outside trial's crack took another path there). Such a scene
+    runs, with one warning line naming the distance and the remedy; near the origin, none."""
+    text = "[geometry]\nkind = \"grid\"\nsize = [1.0, 0.2]\ncells = [10, 2]\n{origin}[materials.rock]\n" \
+           "E = 1.0e9\nnu = 0.0\nrho = 2500.0\n[time]\nsteps = 5\n"
+    for origin, warned in (("", False), ("origin = [1.0e6, 2.0e5]\n", True)):
+        case = tmp_path / "far.toml"
+        case.write_text(text.format(origin=origin))
+        r = run_cli(case, "--no-output", "-q", cwd=tmp_path)
+        assert r.returncode == 0, r.stderr
+        lines = [ln for ln in r.stderr.splitlines() if "warning" in ln]
+        assert len(lines) == (1 if warned else 0), r.stderr
+        if warned:
+            assert "blocks lie up to 1e+06 m from the origin" in lines[0] and "move the scene near the origin" in lines[0]

@@ -56,6 +56,11 @@ def world():
     return comm
 
 
+# beyond this many median block sizes from the origin, float64 positions are a noise the
+# springs feel (Simulation._warn_far_from_origin)
+FAR_FROM_ORIGIN = 1e5
+
+
 @dataclass
 class Context:
     """What the stages of one step share: time, the energy ledger, and the run's flags."""
@@ -151,6 +156,7 @@ class Simulation:
             if regional(case, self.comm.size) else None
         if self.model is None:
             self.model = build_model(case)
+        self._warn_far_from_origin()
         restart = self._read_restart() if self.opts.restart is not None else None
         # this run's id (its parts folder), and the chain of restarts it belongs to
         self.run_id = self.comm.bcast(uuid.uuid4().hex[:16] if self.comm.rank == 0 else None, root=0) \
@@ -513,6 +519,23 @@ class Simulation:
 
     def _output(self):
         return self.pipeline.stage("output")
+
+    def _warn_far_from_origin(self):
+        """Collective: a warning (rank 0, stderr) where the scene lies more than FAR_FROM_ORIGIN
+        median block sizes from the origin. Positions are float64 in absolute coordinates, so there
+        they round at 2.2e-16 |x|, and the bonds' and contacts' relative displacements carry that
+        as noise (an outside trial 1e6 m away: bond tractions 2.6e-4 and rotations 3% off, another
+        crack path)."""
+        m = self.model
+        far = float(np.abs(m.centroid).max()) if m.nblocks else 0.0
+        if self.comm.size > 1:
+            far = self.comm.allreduce(far, op=MPI.MAX)
+        if far > FAR_FROM_ORIGIN * m.size and self.comm.rank == 0:
+            print(f"parrbsm: warning: {self.case['source']}: blocks lie up to {far:.3g} m from the origin, "
+                  f"{far / m.size:.2g} times the median block size {m.size:.3g} m: positions round at "
+                  f"{np.finfo(float).eps * far:.2g} m there, noise of {np.finfo(float).eps * far / m.size:.1g} "
+                  "of a block in every relative displacement; move the scene near the origin ([geometry] "
+                  "origin, or the coordinates of its blocks or mesh)", file=sys.stderr, flush=True)
 
     def _timed(self, phase, fn):
         t0 = _time.perf_counter()
