@@ -89,3 +89,23 @@ def test_a_run_stopped_unstable_keeps_the_breaks_before_its_last_good_state(tmp_
     assert 0 < kept.sum() == len(cut.breaks["time"])
     for k in full.breaks:
         assert np.array_equal(np.asarray(full.breaks[k])[kept], np.asarray(cut.breaks[k])), k
+
+
+@pytest.mark.parametrize("unsafe", [False, True])
+def test_an_unloaded_scene_at_rest_runs_and_its_blow_up_is_still_caught(tmp_path, unsafe):
+    """A Voronoi plate that nothing loads (no gravity, loads, supports or motion: checking a model
+    before loading it) holds only round-off in its springs; the balance check's floor is then the
+    energy of the scene at a strain of 1e-8, not zero (an outside trial's such scene was stopped
+    as unstable at step 1, 'energy balance error 0.337'). At 1.45 times its bound it still blows
+    up from that round-off, and is stopped within 60 steps."""
+    case = tmp_path / "rest.toml"
+    case.write_text("[geometry]\nkind = \"voronoi\"\nsize = [1.0, 1.0]\nblocks = 10\n"
+                    "[materials.rock]\nE = 1.0e9\nrho = 1000.0\n[time]\nsteps = 3000\n")
+    r = run_cli(case, "--no-output", *(("--dt", "1.0e-4", "--unsafe-dt") if unsafe else ()), cwd=tmp_path)
+    if not unsafe:
+        assert r.returncode == 0, r.stderr
+        assert float(r.stdout.split("energy balance error ")[1].split()[0]) < 1e-9
+        return
+    assert r.returncode == 3, r.stderr
+    assert int(r.stderr.split("instability at step ")[1].split()[0]) < 60
+    assert "round-off floor of a scene nothing loads" in r.stderr

@@ -102,9 +102,10 @@ class StabilityCheck(Stage):
         if rel > self.tolerance:
             return self._fail(ctx, f"energy balance error {rel:.3g} of the largest energy exceeds the "
                                    f"tolerance {self.tolerance:g}")
-        if ekp + es > self.growth * self.supplied + 1e-300:
-            return self._fail(ctx, f"energy grew to {ekp + es:.4g} J, {self.growth:g} times more than was "
-                                   f"put in ({self.supplied:.4g} J)")
+        if ekp + es > self.growth * max(self.supplied, self.floor) + 1e-300:  # round-off is not put in
+            put = (f"put in ({self.supplied:.4g} J)" if self.supplied >= self.floor else
+                   f"put in or the round-off floor of a scene nothing loads ({self.floor:.4g} J)")
+            return self._fail(ctx, f"energy grew to {ekp + es:.4g} J, {self.growth:g} times more than was {put}")
         self.max_error = max(self.max_error, rel)
         self.max_abs_error = max(self.max_abs_error, abs(err))
         if ctx.step % self.snapshot_every == 0:
@@ -155,6 +156,28 @@ def characteristic_energy(model, comm=None):
     span = float((hi - lo).max())
     g = float(np.linalg.norm(model.gravity)) if model.gravity is not None else 0.0
     return sums[0] + sums[1] * g * span + sums[2] * span + sums[3]
+
+
+# a strain no load is meant to give: the round-off floor of a scene that nothing loads
+ROUND_OFF_STRAIN = 1e-8
+
+
+def round_off_energy(model, comm=None):
+    """The elastic energy of the whole scene at ROUND_OFF_STRAIN, 1/2 E eps^2 V (the stiffest
+    material's E, the blocks' volume A t): the balance check's floor where nothing loads the
+    scene (characteristic_energy = 0). There the springs hold only round-off (a Voronoi plate at
+    rest: tractions of 5e-8 Pa, energies of 1e-22 J), whose ratio to the largest energy is
+    meaningless; any instability outgrows this floor within a few steps."""
+    own = slice(None)
+    if model.gid is not None:
+        b = model.scene["block_bounds"]
+        own = (model.gid >= b[comm.rank]) & (model.gid < b[comm.rank + 1])
+    vol = float(model.area[own].sum()) * model.case["model"]["thickness"]
+    stiff = float(model.E.max()) if model.nblocks else 0.0
+    if model.gid is not None:
+        from mpi4py import MPI
+        vol, stiff = comm.allreduce(vol), comm.allreduce(stiff, op=MPI.MAX)
+    return 0.5 * stiff * ROUND_OFF_STRAIN ** 2 * vol
 
 
 def too_fast(step, margin, ctx):

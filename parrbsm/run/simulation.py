@@ -30,7 +30,7 @@ from ..parallel.rebuild import ContactRebuild
 from ..parallel.state import DOMAIN, combined_values, gather_columns, local_states, rank_values, restore, stage_states
 from ..parallel.store import bonds_of_rows
 from ..physics.stage import State, drop_spares, pairs_of
-from .checks import MISSED, StabilityCheck, characteristic_energy, missed_overlap, too_deep, too_fast
+from .checks import MISSED, StabilityCheck, characteristic_energy, missed_overlap, round_off_energy, too_deep, too_fast
 from .dt import TimeStep
 from .output_stage import OutputStage
 from .pipeline import Pipeline, build_pipeline
@@ -182,7 +182,9 @@ class Simulation:
         self.ctx = Context(dt=self.dt, dt_prev=self.dt_last, reactions=np.zeros((len(self.model.support_names), 3)))
         self.signals = StopSignals()
         self.timer = PhaseTimer() if self.opts.timing else None
-        self.energy_floor = 1e-9 * characteristic_energy(self.model, self.comm)  # below it: round-off, not instability
+        # below it: round-off, not instability
+        self.energy_floor = max(1e-9 * characteristic_energy(self.model, self.comm),
+                                round_off_energy(self.model, self.comm))
         self.writer = self._writer(restart)
         self.pipeline = Pipeline(self._stages(self.dom))
         if self.rebuild is not None and self.rebuild.regional:  # the store holds what the steps read
