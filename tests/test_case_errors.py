@@ -119,6 +119,20 @@ def test_missing_mesh_file(tmp_path):
     assert r.returncode == 2 and "nope.msh" in r.stderr and "Traceback" not in r.stderr
 
 
+@pytest.mark.parametrize("name, content", [("bad.msh", "garbage\n"), ("bad.vtu", "<VTKFile garbage"), ("bad.vtk", "")])
+def test_an_unreadable_mesh_file_is_one_line_and_exit_2(tmp_path, name, content):
+    """meshio refuses some files by printing a line and calling sys.exit (an outside trial got its
+    bare 'Error: ...' and exit 1): parrbsm's one line names the file and the key, exit 2."""
+    (tmp_path / name).write_text(content)
+    case = tmp_path / "mesh.toml"
+    case.write_text(BASE.replace('kind = "grid"\nsize = [1.0, 0.5]\ncells = [4, 2]', f'kind = "mesh"\nfile = "{name}"'))
+    r = run_cli(case, "--no-output", cwd=tmp_path)
+    assert r.returncode == 2, r.stderr
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and "[geometry.file]" in lines[0] and name in lines[0] and "cannot be read" in lines[0], r.stderr
+    assert r.stdout == ""
+
+
 @pytest.mark.parametrize("args,fragment", [
     (["--steps", "-3"], "--steps"),
     (["--dt", "0"], "--dt"),

@@ -4,6 +4,9 @@ Selections by group: Gmsh physical names (field_data), or an integer cell-data a
 "ARRAY=VALUE" for any format (e.g. "gmsh:physical=3", "material=2").
 """
 
+import contextlib
+import io
+
 import numpy as np
 
 from ..errors import CaseError
@@ -17,12 +20,15 @@ def read_mesh_blocks(path, scale=1.0, source=None, key="geometry.file"):
     import meshio
 
     source = source or path
-    try:
-        mesh = meshio.read(path)
+    said = io.StringIO()
+    try:  # meshio prints some of its refusals and then calls sys.exit: both become the one line
+        with contextlib.redirect_stdout(said), contextlib.redirect_stderr(said):
+            mesh = meshio.read(path)
     except FileNotFoundError:
         raise CaseError(source, key, f"mesh file {path} does not exist") from None
-    except Exception as exc:  # meshio raises many types for unreadable files
-        raise CaseError(source, key, f"mesh file {path} cannot be read by meshio: {exc}") from None
+    except (Exception, SystemExit) as exc:  # meshio raises many types for unreadable files
+        why = " ".join(said.getvalue().split()) or str(exc) or type(exc).__name__
+        raise CaseError(source, key, f"mesh file {path} cannot be read by meshio: {why}") from None
     pts = np.asarray(mesh.points, dtype=float)
     if not np.isfinite(pts).all():
         raise CaseError(source, key, f"mesh file {path} has non-finite node coordinates (nan or inf)")
