@@ -79,3 +79,15 @@ def test_killed_run_leaves_no_file_that_looks_whole(tmp_path):
     p.send_signal(signal.SIGKILL)
     p.wait()
     assert list(parts.glob("*/rank-0000.h5.part")) and not out.exists() and not out.with_suffix(".xdmf").exists()
+
+
+def test_a_result_without_fracture_has_empty_breaks(tmp_path):
+    """res.breaks has the fracture group's keys, empty, where the scene cannot break (the docs'
+    `res.breaks["time"]` raised a KeyError there, an outside trial found)."""
+    from parrbsm import open_results
+    from parrbsm.model.case import parse_case
+    from parrbsm.run.simulation import run_case
+    from conftest import BASE
+    res = open_results(run_case(parse_case(BASE, str(tmp_path / "b.toml")), out=tmp_path / "b.h5", quiet=True).output)
+    assert sorted(res.breaks) == ["bond", "gauss_point", "mode", "point", "time"]
+    assert res.breaks["time"].shape == (0,) and res.breaks["point"].shape == (0, 2)

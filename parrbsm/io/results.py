@@ -86,7 +86,10 @@ class Results:
                 sg = h5["supports"]
                 self.supports = {k: sg[k][()] for k in sg}
                 self.supports["names"] = json.loads(sg.attrs.get("names", "[]"))
-            self.breaks = {k: h5["fracture"][k][()] for k in h5["fracture"]} if "fracture" in h5 else {}
+            # the same keys, empty, in a scene without fracture: res.breaks["time"] works on any result
+            self.breaks = ({k: h5["fracture"][k][()] for k in h5["fracture"]} if "fracture" in h5 else
+                           {"time": np.zeros(0), "bond": np.zeros(0, np.int64), "gauss_point": np.zeros(0, np.int64),
+                            "mode": np.zeros(0, np.int8), "point": np.zeros((0, 2))})
             self._contacts = {k: h5["contacts"][k][()] for k in h5["contacts"]} if "contacts" in h5 else None
             self.last_good = None
             if "last_good" in h5:
