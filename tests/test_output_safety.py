@@ -267,3 +267,15 @@ def test_a_disk_that_fills_mid_run_is_one_line_and_the_earlier_result_stays(smal
                 cwd=small_disk)
     check_failed_write(r, out, "no space left on device")
     assert not list(small_disk.glob("*.part")) and not list(small_disk.glob("*.room"))
+
+
+def test_an_output_file_the_case_names_is_refused_under_the_case_s_key(tmp_path):
+    """[output] file in a folder that does not exist: the line names the case file and
+    [output.file], not the command line's --out (outside trial); given with --out, --out."""
+    from conftest import BASE
+    case = tmp_path / "o.toml"
+    case.write_text(BASE + '\n[output]\nfile = "sub/x.h5"\n')
+    r = run_cli(case, cwd=tmp_path)
+    assert r.returncode == 2 and f"{case}: [output.file] folder" in r.stderr and "does not exist" in r.stderr, r.stderr
+    r = run_cli(case, "--out", tmp_path / "nowhere" / "y.h5", cwd=tmp_path)
+    assert r.returncode == 2 and "command line: [--out] folder" in r.stderr, r.stderr

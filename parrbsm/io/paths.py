@@ -27,25 +27,26 @@ def companion(out, suffix):
 RESTART_HINT = "give --overwrite to replace it (or --restart to continue the run that wrote it)"
 
 
-def check_target(path, key, case_file=None, other=None, must_be_new=False, hint=RESTART_HINT):
+def check_target(path, key, case_file=None, other=None, must_be_new=False, hint=RESTART_HINT, source="command line"):
     """Refuse (CaseError, exit 2) a path that is not a regular file, that is the case file or the
     other target, that lies in a missing or read-only folder, or that exists when must_be_new
-    (the message then ends with hint)."""
+    (the message then ends with hint). source, key: where the path was given (the command line's
+    option, or the case file's key)."""
     path = Path(path)
     if path.exists() and not path.is_file():
-        raise CaseError("command line", key, f"{path} exists and is not a regular file")
+        raise CaseError(source, key, f"{path} exists and is not a regular file")
     if case_file is not None and Path(case_file).exists() and path.exists() and path.samefile(case_file):
-        raise CaseError("command line", key, f"{path} is the case file")
+        raise CaseError(source, key, f"{path} is the case file")
     if other is not None and path.resolve() == Path(other).resolve():
-        raise CaseError("command line", key, f"{path} is also the {'checkpoint' if key == '--out' else 'output'}: "
+        raise CaseError(source, key, f"{path} is also the {'checkpoint' if key in ('--out', 'output.file') else 'output'}: "
                         "give the output and the checkpoint different names")
     folder = path.resolve().parent
     if not folder.is_dir():
-        raise CaseError("command line", key, f"folder {folder} does not exist")
+        raise CaseError(source, key, f"folder {folder} does not exist")
     if not os.access(folder, os.W_OK | os.X_OK):
-        raise CaseError("command line", key, f"folder {folder} is not writable")
+        raise CaseError(source, key, f"folder {folder} is not writable")
     if must_be_new and path.exists():
-        raise CaseError("command line", key, f"{path} exists: {hint}")
+        raise CaseError(source, key, f"{path} exists: {hint}")
     return path
 
 

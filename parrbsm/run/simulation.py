@@ -222,7 +222,9 @@ class Simulation:
                 ckpt = self._checkpoint_path()
                 if self.opts.out is not False:
                     out = self._out_path()
-                    check_target(out, "--out", case_file, other=ckpt,
+                    by_case = not self.opts.out and case_file is not None and self.case["output"]["file"]
+                    given = (case_file, "output.file") if by_case else ("command line", "--out")
+                    check_target(out, given[1], case_file, other=ckpt, source=given[0],
                                  must_be_new=not self.opts.overwrite and self.opts.restart is None)
                     if self.opts.restart is not None and not self.opts.overwrite:
                         same_chain(out, self.opts.restart)
