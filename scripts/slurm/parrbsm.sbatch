@@ -20,7 +20,7 @@ set -uo pipefail
 CASE=${CASE:?set CASE to a case file}
 OUT=${OUT:-$PWD/$(basename "${CASE%.toml}").h5}
 CKPT=${CKPT:-${OUT%.h5}.ckpt.h5}
-EVERY=${EVERY:-1800s}          # also write a checkpoint every EVERY (steps, or simulated seconds with s)
+EVERY=${EVERY:-100000}        # also a checkpoint every EVERY steps (or simulated seconds, with s), against node failures
 LAUNCH=${LAUNCH:-srun}         # srun (Slurm's own launcher) or mpirun (the MPI's; same MPI as mpi4py)
 NTASKS=${SLURM_NTASKS:-${NTASKS:-2}}
 PARRBSM=${PARRBSM:-parrbsm}    # e.g. $HOME/parrbsm/.venv/bin/parrbsm
