@@ -252,7 +252,13 @@ def test_a_checkpoint_restarts_only_its_own_case(tmp_path):
     assert run_cli(DATA / "mpi_plate.toml", "--steps", "20", "--checkpoint-every", "10", "--out",
                    tmp_path / "p.h5", "-q", cwd=tmp_path).returncode == 0
     r = run_cli(CASES / "cantilever.toml", "--restart", tmp_path / "p.ckpt.h5", "--no-output", cwd=tmp_path)
-    assert r.returncode == 2 and "different case" in r.stderr
+    assert r.returncode == 2 and "written by another case text (case mpi_plate)" in r.stderr, r.stderr
+    # one value edited: the line names where the texts part (an outside trial's edited friction
+    # was told 'a different case (rock_slope)', its own case's name)
+    edited = tmp_path / "mpi_plate.toml"
+    edited.write_text((DATA / "mpi_plate.toml").read_text().replace("E = 1.0e9", "E = 1.1e9"))
+    r = run_cli(edited, "--restart", tmp_path / "p.ckpt.h5", "--no-output", cwd=tmp_path)
+    assert r.returncode == 2 and "is 'E = 1.0e9', this case file's is 'E = 1.1e9'" in r.stderr, r.stderr
 
 
 def test_each_rank_writes_its_part_and_the_master_joins_them(tmp_path):

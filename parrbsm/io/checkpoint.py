@@ -228,8 +228,12 @@ def read_checkpoint(path, case, nblocks, nbonds, ids=None, bond_ids=None):
             text = h5.attrs["case_text"]
             text = text.decode() if isinstance(text, bytes) else text
             if text != case["text"]:
-                raise CaseError("command line", "--restart", f"{path} was written by a different case "
-                                f"({h5.attrs['case_name']}); restart it with the case file it ran")
+                there, here = text.splitlines(), case["text"].splitlines()
+                at = next((i for i, (a, b) in enumerate(zip(there, here)) if a != b), min(len(there), len(here)))
+                line = lambda ls: repr(ls[at].strip()) if at < len(ls) else "the end of the file"  # noqa: E731
+                raise CaseError("command line", "--restart", f"{path} was written by another case text (case "
+                                f"{_text(h5.attrs['case_name'])}): its line {at + 1} is {line(there)}, this case "
+                                f"file's is {line(here)}; restart it with the case file it ran")
             shell = _read_states(h5["states"])
             scalars = {k: h5.attrs[k] for k in SCALARS if k in h5.attrs}
             chain = _text(h5.attrs.get("chain", ""))
