@@ -106,3 +106,16 @@ def test_a_scene_far_from_the_origin_is_warned_about(tmp_path):
         assert len(lines) == (1 if warned else 0), r.stderr
         if warned:
             assert "blocks lie up to 1e+06 m from the origin" in lines[0] and "move the scene near the origin" in lines[0]
+
+
+def test_the_timing_table_keeps_the_output_s_close_out_of_the_loop_s_shares(tmp_path):
+    """--timing with output: closing the output (joining the parts, the XDMF) happens after the
+    time loop, so it is listed below the loop's phases without a share; the loop's shares add up
+    to 100% with no negative "other" (an outside trial saw output 609%, other -562%)."""
+    r = run_cli(CASES / "block_on_slope.toml", "--steps", "200", "--out", tmp_path / "s.h5", "--timing", "-q",
+                cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    rows = [ln for ln in r.stdout.splitlines() if ln.startswith("  ") and not ln.startswith("  reference:")]
+    shares = [float(ln.rsplit(None, 1)[1].rstrip("%")) for ln in rows if ln.endswith("%")]
+    assert min(shares) >= 0.0 and sum(shares) == pytest.approx(100.0, abs=0.5)
+    assert rows[-1].startswith("  after the loop: output") and not rows[-1].endswith("%")

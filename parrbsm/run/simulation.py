@@ -36,7 +36,7 @@ from .output_stage import OutputStage
 from .pipeline import Pipeline, build_pipeline
 from .signals import Interrupted, StopSignals, agreed_signal
 from .summary import RunSummary
-from .timing import PhaseTimer, timing_table
+from .timing import AFTER_LOOP, PhaseTimer, timing_table
 
 # set per process by a launcher (Open MPI's, Hydra/PMI, PMIx); SLURM_NTASKS is not one of them,
 # since a serial step inside a multi-task allocation is legitimate
@@ -418,7 +418,7 @@ class Simulation:
                     bar.n = self.nsteps
                 bar.close()
         wall = _time.perf_counter() - wall0
-        self._timed("output", lambda: self._close_complete(wall))
+        self._timed(AFTER_LOOP + "output", lambda: self._close_complete(wall))  # joins the parts: not in the loop's wall
         return self._summary(wall, status)
 
     def step(self, n):
