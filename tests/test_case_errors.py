@@ -59,6 +59,9 @@ BAD = [
      "materials.rock.fracture_energy", "notched_beam"),
     ("contact_steps below pi", _replace(BASE, "steps = 10", "steps = 10\ncontact_steps = 2.0"), "time.contact_steps",
      ">= 3.14"),
+    ("xdmf without vertices", BASE + "\n[output]\nvertices = false\nxdmf = true\n", "output.xdmf", "needs vertices = true"),
+    ("stresses without blocks", BASE + "\n[output]\nblocks = false\nstresses = true\n", "output.stresses",
+     "needs blocks = true"),
     # outside trials (2026-12-15): a misspelt key must be named as such, whatever else it leaves missing
     ("misspelt required key", BASE + "\n[[edge_load]]\nselect = { box = [0.99, 0.0, 1.01, 0.5] }\ntracton = [1.0e6, 0.0]\n",
      "edge_load[0].traction", "edge_load[0].tracton is not a key parrbsm knows here: a misspelling of traction?"),

@@ -631,8 +631,15 @@ def parse_case(text, source="<case>"):
         out["interval"] = o.number("interval", None, lo=0.0, lo_open=True)
         if out["every"] is not None and out["interval"] is not None:
             o.fail("every", "give every (steps) or interval (seconds), not both")
+        given = {k for k in ("xdmf", "stresses") if o.has(k)}
         for k in ("blocks", "interfaces", "energies", "vertices", "xdmf", "stresses"):
             out[k] = o.boolean(k, out[k])
+        # a switch asked for explicitly that another one turns off would be dropped without a word
+        if "xdmf" in given and out["xdmf"] and not out["vertices"]:
+            o.fail("xdmf", "needs vertices = true: ParaView draws the blocks from them (leave xdmf out, or keep "
+                           "the vertices)")
+        if "stresses" in given and out["stresses"] and not out["blocks"]:
+            o.fail("stresses", "needs blocks = true: the block stresses are written with the blocks' frames")
         out["energy_every"] = o.integer("energy_every", None, lo=1)
         o.done(["file", "every", "interval", "blocks", "interfaces", "energies", "energy_every",
                 "vertices", "xdmf", "stresses"])
