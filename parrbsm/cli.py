@@ -11,9 +11,8 @@ from .errors import CaseError, InstabilityError, OutputError
 
 
 class _Parser(argparse.ArgumentParser):
-    def error(self, message):
-        self.print_usage(sys.stderr)
-        print(f"parrbsm: error: command line: {message}", file=sys.stderr)
+    def error(self, message):  # one line, as for every other bad input (argparse would print its usage first)
+        print(f"parrbsm: error: command line: {message} (see {self.prog} --help)", file=sys.stderr)
         sys.exit(2)
 
 

@@ -197,3 +197,15 @@ def test_extreme_values_are_one_line_not_a_traceback(tmp_path, write_case):
         r = run_cli(write_case(BASE.replace(old, new), "x.toml"), "--no-output", cwd=tmp_path)
         assert r.returncode == 2, (new, r.stderr[-400:])
         assert len(r.stderr.strip().splitlines()) == 1 and f"[{key}]" in r.stderr, (new, r.stderr)
+
+
+@pytest.mark.parametrize("args, fragment", [(["--steps"], "--steps: expected one argument"),
+                                            (["plot", "x.h5", "--color", "foo"], "invalid choice: 'foo'"),
+                                            (["info"], "the following arguments are required")])
+def test_a_bad_command_line_is_one_line(tmp_path, args, fragment):
+    """argparse's refusals too are one line and exit 2 (it printed its usage first; outside trial)."""
+    r = run_cli(*args, cwd=tmp_path)
+    assert r.returncode == 2, r.stderr
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("parrbsm: error: command line:") and fragment in lines[0], r.stderr
+    assert "--help)" in lines[0]
