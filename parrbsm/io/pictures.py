@@ -60,14 +60,14 @@ def block_values(rf, f, color):
         if s is None:
             raise CaseError("command line", "--color", f"{rf.path.name} has no block stresses (written unless "
                             "[output] stresses = false, and only with the blocks and, in a bonded scene, the "
-                            "interfaces); choose one of velocity, displacement, rotation, material, rank")
+                            "interfaces); choose one of velocity, displacement, rotation, damage, material, rank")
         sxx, syy, sxy = s[:, 0], s[:, 1], s[:, 2]
         return np.sqrt(sxx * sxx - sxx * syy + syy * syy + 3.0 * sxy * sxy)
     if color == "damage":
         d = rf.frame("block_damage", f)
         if d is None:
             raise CaseError("command line", "--color", f"{rf.path.name} has no damage (it comes with bonds that "
-                            "break); choose one of velocity, displacement, rotation, material, rank")
+                            "break); choose one of velocity, displacement, rotation, stress, material, rank")
         return d
     name = {"velocity": "velocity", "displacement": "position", "rotation": "rotation", "rank": "rank"}[color]
     data = rf.frame(name, f)
@@ -341,7 +341,7 @@ def fitting_size(rf, zoom, energy=False, width=1200):
 def image_target(path, key, overwrite):
     """An image path the user may write: a regular file in an existing folder, replaced only with
     --overwrite (io/paths.check_target, the rule every output follows)."""
-    return check_target(path, key, must_be_new=not overwrite, hint="give --overwrite to replace it, or another -o")
+    return check_target(path, key, must_be_new=not overwrite, hint=f"give --overwrite to replace it, or another {key}")
 
 
 def check_zoom(z):

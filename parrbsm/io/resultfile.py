@@ -73,7 +73,7 @@ class ResultFile:
             raise CaseError(self.path, None, "holds no frames")
         if frame is not None:
             if not -n <= frame < n:
-                raise CaseError("command line", "--frame", f"must be in 0 .. {n - 1} (the result has {n} frames), "
+                raise CaseError("command line", "--frame", f"must be in 0 .. {n - 1}, or -{n} .. -1 from the end (the result has {n} frames), "
                                 f"got {frame}")
             return frame % n
         if time is not None:
