@@ -132,15 +132,21 @@ class StabilityCheck(Stage):
                        f"block(s) {', '.join(str(g) for g in gids)} (largest kinetic energy){at}", gids)
 
 
+def _own_rows(model, comm):
+    """The rows of the blocks this rank sums for the scene: all of a whole model's, and of a
+    region's model (which holds partners and ghosts too) those of its own id range."""
+    if model.gid is None:
+        return slice(None)
+    b = model.scene["block_bounds"]
+    return (model.gid >= b[comm.rank]) & (model.gid < b[comm.rank + 1])
+
+
 def characteristic_energy(model, comm=None):
     """Energy scale of a scene known before it runs: initial kinetic energy, plus gravity and
     loads acting over the scene's size, plus prescribed motion (a billionth of it is the
     round-off floor of the balance check). A region's model (model/region.py) sums its own
     blocks and the ranks' sums are added (equal to the whole scene's to round-off)."""
-    own = slice(None)
-    if model.gid is not None:
-        b = model.scene["block_bounds"]
-        own = (model.gid >= b[comm.rank]) & (model.gid < b[comm.rank + 1])
+    own = _own_rows(model, comm)
     m = model.mass[:, own]
     sums = np.array([0.5 * float((m * model.velocity0[:, own] ** 2).sum()), float(m[0].sum()),
                      float(np.abs(model.loads.force).sum()) if model.loads.count else 0.0,
@@ -168,10 +174,7 @@ def round_off_energy(model, comm=None):
     scene (characteristic_energy = 0). There the springs hold only round-off (a Voronoi plate at
     rest: tractions of 5e-8 Pa, energies of 1e-22 J), whose ratio to the largest energy is
     meaningless; any instability outgrows this floor within a few steps."""
-    own = slice(None)
-    if model.gid is not None:
-        b = model.scene["block_bounds"]
-        own = (model.gid >= b[comm.rank]) & (model.gid < b[comm.rank + 1])
+    own = _own_rows(model, comm)
     vol = float(model.area[own].sum()) * model.case["model"]["thickness"]
     stiff = float(model.E.max()) if model.nblocks else 0.0
     if model.gid is not None:
