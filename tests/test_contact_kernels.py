@@ -424,6 +424,104 @@ def test_a_crown_corner_deep_across_the_joint_is_pushed_out_through_the_joint():
     assert polygon_overlap(vcur, tcur, 0, 4, 4, 4) == pytest.approx(0.015, abs=1e-12)
 
 
+def _mirror_hinge(alpha=0.004, g=0.001):
+    """A = the quad (-1, 0), (0, 0), (0, 1), (-1, 0.9) turned by -alpha about (0, 0) and moved g/2
+    left, B its mirror image in x = 0: the tops of a symmetric joint closing. Their top corners
+    (84 degrees, as in a jittered mesh) are 0.007 past each other, each 6.7e-4 above the other's top
+    edge, which slopes down away from the axis."""
+    c, s = math.cos(alpha), math.sin(alpha)
+    A = np.array([[-1.0, 0.0], [0.0, 0.0], [0.0, 1.0], [-1.0, 0.9]]) @ np.array([[c, -s], [s, c]]) - [g / 2, 0.0]
+    return A, (A * [-1.0, 1.0])[[1, 0, 3, 2]]  # mirrored, still CCW: [bl, br, tr, tl]
+
+
+def _centroid(P):
+    """Area centroid of a CCW polygon (shoelace)."""
+    x, y = P[:, 0], P[:, 1]
+    cr = x * np.roll(y, -1) - np.roll(x, -1) * y
+    return np.array([((x + np.roll(x, -1)) * cr).sum(), ((y + np.roll(y, -1)) * cr).sum()]) / (3.0 * cr.sum())
+
+
+def test_mirror_image_corners_passing_beside_each_other_push_across_the_joint():
+    """Neither top corner is inside the other block, yet the polygons overlap (the edges cross by
+    the corners): a vertex-inside test sees no contact. Each corner takes the face it has crossed
+    (A's top-right B's left face, B's top-left A's right face), at the depth the polygons overlap."""
+    A, B = _mirror_hinge()
+    _, _, voff, elen, vcur, tcur = scene([A, B])
+    kA, kB = 2, 4 + 3  # A's top-right, B's top-left
+    for k, oY in ((kA, 4), (kB, 0)):
+        assert min(depth(vcur, tcur, j, *vcur[k]) for j in range(oY, oY + 4)) < -EPS  # outside
+    sat = polygon_overlap(vcur, tcur, 0, 4, 4, 4)
+    assert sat > 0.0069
+    assert find_edge(vcur, tcur, elen, 0, 4, kA, 4, 4, -1, *vcur[kA], EPS, CORNER) == 4 + 3  # B's left face
+    assert find_edge(vcur, tcur, elen, 4, 4, kB, 0, 4, -1, *vcur[kB], EPS, CORNER) == 1  # A's right face
+    assert depth(vcur, tcur, 4 + 3, *vcur[kA]) == pytest.approx(sat, rel=1e-9)
+    assert keeps_edge(vcur, tcur, elen, 4 + 3, *vcur[kA], EPS, CORNER)
+
+
+def test_mirror_image_corners_are_carried_by_the_contact_stage():
+    """The same hinge through the contact stage, detected afresh: no overlap is left unresisted,
+    the force on A is along -x (its y part round-off: the pair is symmetric) and turns A back."""
+    alpha = 0.004
+    A, B = _mirror_hinge(alpha)
+    A0, B0 = _mirror_hinge(0.0)  # built apart, then turned through q
+    text = "".join(f"[[block]]\nvertices = {P.tolist()!r}\n" for P in (A0, B0)) + TWO[TWO.index("[materials"):]
+    model = build_model(parse_case(text, "hinge.toml"))
+    dom = Domain(model, 0, 1, pairs=(np.array([0], np.int64), np.array([1], np.int64)))
+    dom.q[:2, 0], dom.q[2, 0] = _centroid(A), -alpha
+    dom.q[:2, 1], dom.q[2, 1] = _centroid(B), alpha
+    stage = ContactStage(model, dom)
+    ctx = types.SimpleNamespace(dt=1e-5, dt_prev=1e-5, step=0, vertex_step=0.0, bound_due=True, ledger=np.zeros(3),
+                                work=np.zeros(5), penetration=0.0, deepest=0.0, unresisted=0.0, max_unresisted=0.0)
+    stage(ctx)
+    assert stage.count == 2
+    assert ctx.unresisted <= 1e-12
+    f = stage.contrib[0]
+    assert f[0] < 0.0 and abs(f[1]) <= 1e-12 * abs(f[0]) and f[2] > 0.0
+
+
+def _corner_code(A, B, k):
+    """find_edge for A's vertex k against B (both 4- or 5-gons, A first), with no history."""
+    _, _, voff, elen, vcur, tcur = scene([A, B])
+    nA, nB = len(A), len(B)
+    return find_edge(vcur, tcur, elen, 0, nA, k, nA, nB, -1, *vcur[k], EPS, CORNER), vcur, tcur
+
+
+def test_a_corner_beside_another_forms_no_contact_where_the_blocks_only_touch_or_another_carries_them():
+    """Four near misses of the corner-on-corner rule, each within CORNER of B's corner and just
+    outside one of B's edges, where a contact across the neighbouring face would be spurious:
+    0. a block 1e-5 above B, overhanging B's top-left corner by 0.004: apart, though its corner is
+       inside B's left face (no edge of A at the corner enters B);
+    1. a block rocking on its base, its right side flush with B's: the lifted corner is inside B's
+       right face by 1e-5 but the blocks meet only at the far end of the base (no edge of A at the
+       corner enters B near it);
+    2. a corner just outside B's right face, 7e-4 below B's top: it is below the top edge's line,
+       not across it (the blocks overlap along the top's normal by the whole height);
+    3. a corner 1e-5 above B's top, 0.004 right of B's top-left corner, A's base sloping into B:
+       B's corner is inside A, and its own contact carries the overlap."""
+    B = np.array([[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0]])
+    m = np.array([0.004, 1.0 + 1e-5])
+    over = np.array([m - [1.0, 0.0], m, m + [0.0, 1.0], m + [-1.0, 1.0]])
+    code, vcur, tcur = _corner_code(over, B, 1)
+    assert code < 0 and polygon_overlap(vcur, tcur, 0, 4, 4, 4) < 0.0
+    th = 0.005
+    c, s = math.cos(th), math.sin(th)
+    rock = np.array([[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0]]) @ np.array([[c, s], [-s, c]]) + [0.0, 1.0 - 1e-6]
+    code, vcur, tcur = _corner_code(rock, B, 1)
+    assert code < 0 and depth(vcur, tcur, 4 + 1, *vcur[1]) > 0.0  # inside B's right face, no contact
+    Bl = B - [1.0, 0.0]  # right face x = 0, top-right corner (0, 1)
+    m = np.array([1e-5, 1.0 - 7e-4])
+    wedge = np.array([m, m + [-0.005, -0.005], m + [-0.005, -1.0], m + [1.0, -1.0], m + [1.0, 0.0]])
+    code, vcur, tcur = _corner_code(wedge, Bl, 0)
+    assert code < 0 and polygon_overlap(vcur, tcur, 0, 5, 5, 4) > 0.004
+    beta = math.atan(0.05)
+    cb, sb = math.cos(beta), math.sin(beta)
+    m = np.array([0.004, 1.0 + 1e-5])
+    slab = np.array([m - [cb, sb], m, m + [-sb, cb], m - [cb, sb] + [-sb, cb]])
+    code, vcur, tcur = _corner_code(slab, B, 1)
+    assert code < 0
+    assert min(depth(vcur, tcur, j, *vcur[4 + 3]) for j in range(4)) > 0.0  # B's corner is inside A
+
+
 def test_a_vertex_takes_an_edge_its_foot_lies_on():
     """A brick course's bottom face split at a head joint into collinear edges (x from -1 to 0,
     then 0 to 1): a vertex at x = -0.3 under it takes the edge above it, not the one its
@@ -560,7 +658,56 @@ def test_random_convex_pairs_in_shallow_overlap_find_contacts_that_carry_it(seed
                 assert keeps_edge(vcur, tcur, elen, e, *vcur[k], 1e-12, 0.01 * size)
                 deepest = max(deepest, depth(vcur, tcur, e, *vcur[k]))
     if not inside:
-        # two corners whose edges cross with neither vertex inside (1 case in 2000 here): beyond
-        # any vertex-to-edge method (UDEC rounds corners for it); the overlap check reports it
+        # two corners whose edges cross with neither vertex inside (1 case in 2000 here): where
+        # they cross as they meet, corner beside corner, corner_entry takes them (the mirror-image
+        # test below); reached deeper at once, the overlap check reports them
         return
     assert deepest >= ov * (1 - 1e-9) - 1e-12, (deepest, ov)
+
+
+def test_random_mirror_image_pairs_in_shallow_overlap_find_contacts_that_carry_it():
+    """Random convex polygons (as above), turned at random, touching the axis x = 0 from the left,
+    against their mirror image, the two pushed dd of the smaller width into each other: the
+    configuration of a symmetric joint closing, where corners meet corner on corner on the axis.
+    Detected afresh (find_edge for every vertex), the contacts carry the overlap: measured,
+    exactly in 961 of the 972 pairs (seeds 0 to 999, 28 with slivers skipped), and never less
+    than 0.940 of it (the rest: the entry edge's choice within the corner tolerance of the
+    shallowest), with 600 contacts formed beside a corner (corner_entry). Without that rule, 311
+    pairs kept overlap no contact resisted, most with no contact at all."""
+    exact = carried = beside = 0
+    worst = 1.0
+    for seed in range(1000):
+        rng = np.random.default_rng(seed)
+        P = _convex(rng.uniform(-1, 1, (rng.integers(3, 10), 2)))
+        if _width(P) < 0.1:
+            continue
+        th = rng.uniform(0, 2 * math.pi)
+        c, s = math.cos(th), math.sin(th)
+        P = P @ np.array([[c, s], [-s, c]])
+        P = P - [P[:, 0].max(), 0.0]
+        size = _width(P)
+        dd = rng.uniform(1e-4, 0.005) * size
+        A = P + [dd / 2, 0.0]
+        B = (A * [-1.0, 1.0])[::-1]  # mirrored, still CCW
+        if dd > 0.2 * min(np.hypot(*(np.roll(Q, -1, axis=0) - Q).T).min() for Q in (A, B)):
+            continue
+        _, _, voff, elen, vcur, tcur = scene([A, B])
+        nA = len(A)
+        ov = polygon_overlap(vcur, tcur, 0, nA, nA, nA)
+        if ov <= 1e-9 * size:
+            continue
+        deepest = 0.0
+        for oX, oY in ((0, nA), (nA, 0)):
+            for k in range(oX, oX + nA):
+                e = find_edge(vcur, tcur, elen, oX, nA, k, oY, nA, -1, *vcur[k], 1e-12, 0.01 * size)
+                if e >= 0:
+                    assert keeps_edge(vcur, tcur, elen, e, *vcur[k], 1e-12, 0.01 * size)
+                    beside += min(depth(vcur, tcur, j, *vcur[k]) for j in range(oY, oY + nA)) <= 0.0
+                    deepest = max(deepest, depth(vcur, tcur, e, *vcur[k]))
+        carried += 1
+        exact += deepest >= ov * (1 - 1e-9)
+        worst = min(worst, deepest / ov)
+    print(f"{exact} of {carried} exactly, worst {worst:.3f}, {beside} contacts beside a corner")
+    assert carried > 900 and beside > 0.4 * carried
+    assert exact >= 0.98 * carried
+    assert worst >= 0.9

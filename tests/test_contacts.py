@@ -183,6 +183,89 @@ def test_corner_to_corner_impact(tmp_path):
     assert e["damping_work"][-1] == 0.0
 
 
+def test_mirror_image_blocks_closing_a_joint_rebound_as_a_rigid_impulse_at_their_corners(tmp_path):
+    """Two mirror-image quads (84 degree top corners, as in a jittered mesh) 1 mm apart, turning
+    into each other at 1 rad/s: their top corners meet on the axis and pass beside each other,
+    neither inside the other block (physics/contact/geometry.corner_entry). The rebound is the
+    rigid elastic impulse J = 2 w r_y / (1/m + r_y^2/I) along x at the corners (r_y the corners'
+    height above the centroid): v_x = -J/m, w' = -w + J r_y / I. Measured: v_x 0.07% and the
+    turn's change 0.10% off (the corners meet turned by 1e-3 rad and turn 3e-3 rad more while in
+    contact), the kinetic energy back to 0.06%, mirror symmetric to 1.6e-13 m/s (v_y 2.6e-14). Before the corners could meet this way,
+    the run was stopped as a missed overlap."""
+    w, g = 1.0, 1e-3
+    quad = [[-1.0, 0.0], [0.0, 0.0], [0.0, 1.0], [-1.0, 0.9]]
+    A = [[x - g / 2, y] for x, y in quad]
+    B = [[-x, y] for x, y in (A[1], A[0], A[3], A[2])]
+    text = (f"[[block]]\nvertices = {A!r}\n[[block]]\nvertices = {B!r}\n" + ROCK
+            + "[contact]\nfriction = 30.0\n"
+            + "".join(f"[[initial_velocity]]\nselect = {{ ids = [{i}] }}\nvelocity = [0.0, 0.0]\nangular = {a!r}\n"
+                      for i, a in ((0, -w), (1, w)))
+            + f"[time]\nend_time = {g / w + 0.01!r}\nsafety = 0.1\n[output]\nevery = 100\n")
+    case, res = run(text, tmp_path)
+    m, inertia = res.mass[0, 0], res.mass[2, 0]
+    ry = 1.0 - res.centroid0[0, 1]
+    J = 2.0 * w * ry / (1.0 / m + ry * ry / inertia)
+    v = res.velocity[-1]
+    assert v[0, 0] == pytest.approx(-J / m, rel=0.005)
+    assert v[0, 2] - (-w) == pytest.approx(J * ry / inertia, rel=0.005)
+    assert abs(v[0, 1]) <= 3e-13 and np.abs(v[1] - v[0] * [-1.0, 1.0, -1.0]).max() <= 1e-12
+    e = res.energy
+    assert e["kinetic"][-1] == pytest.approx(e["kinetic"][0], rel=0.005) and e["spring"][-1] == 0.0
+
+
+def test_a_symmetric_brittle_beam_struck_at_its_middle_stays_symmetric(tmp_path):
+    """An outside trial's scene: a fixed-ended beam of 24 x 4 jittered quads, mirror-symmetric
+    about x = 0 (the mesh's nodes and the impactor mirrored exactly, cells in random order),
+    brittle, struck on the axis at 30 m/s. Its cracks close corner on corner on the axis and
+    beside it; before corners could pass beside each other (corner_entry) the run stopped at
+    step 561 as a missed overlap. Now it runs to its end with no overlap unresisted, its motion
+    mirror-symmetric to round-off (measured 3.5e-13 of the largest displacement) and every break
+    matched by its mirror image (115 on each side, 8 on the axis)."""
+    import meshio
+    rng = np.random.default_rng(11)
+    n, ny, W, H = 12, 4, 1.2, 0.4
+    xs, ys = np.linspace(-W, W, 2 * n + 1), np.linspace(0.0, H, ny + 1)
+    J = 0.3 * (rng.random((ny + 1, n + 1, 2)) - 0.5) * [W / n, H / ny]
+    J[[0, -1], :, 1] = 0.0
+    J[:, [0, -1], 0] = 0.0
+    P = np.zeros((ny + 1, 2 * n + 1, 2))
+    for j in range(ny + 1):
+        for k in range(2 * n + 1):
+            P[j, k] = [xs[k] + np.sign(k - n) * J[j, abs(k - n), 0], ys[j] + J[j, abs(k - n), 1]]
+    P[:, n, 0] = 0.0
+    P[:, :n, 0] = -P[:, 2 * n:n:-1, 0]
+    P[:, :n, 1] = P[:, 2 * n:n:-1, 1]
+    node = lambda j, k: j * (2 * n + 1) + k
+    cells = np.array([[node(j, k), node(j, k + 1), node(j + 1, k + 1), node(j + 1, k)]
+                      for j in range(ny) for k in range(2 * n)])[rng.permutation(2 * n * ny)]
+    pts = P.reshape(-1, 2)
+    meshio.Mesh(np.c_[pts, np.zeros(len(pts))], [("quad", cells)]).write(tmp_path / "beam.vtu")
+    ends = [i for i, c in enumerate(cells) if abs(pts[c].mean(axis=0)[0]) > W - W / n]
+    impactor = [[-0.1, 0.45], [0.1, 0.45], [0.12, 0.6], [0.0, 0.7], [-0.12, 0.6]]
+    text = (f'[geometry]\nkind = "mesh"\nfile = "beam.vtu"\nmaterial = "m"\n'
+            f'[[block]]\nvertices = {impactor!r}\nmaterial = "m"\n'
+            "[materials.m]\nE = 1e9\nnu = 0.2\nrho = 2000.0\ntensile_strength = 1.0e6\ncohesion = 2.0e6\n"
+            "[contact]\nfriction = 30.0\nrestitution = 0.5\n"
+            f"[[initial_velocity]]\nselect = {{ ids = [{len(cells)}] }}\nvelocity = [0.0, -30.0]\n"
+            "[gravity]\ng = [0.0, -9.81]\n"
+            f"[[fixed]]\nselect = {{ ids = {ends!r} }}\n[time]\nend_time = 0.012\n[output]\ninterval = 0.001\n")
+    case = parse_case(text, str(tmp_path / "beam.toml"))
+    summary = run_case(case, out=tmp_path / "beam.h5")
+    res = open_results(summary.output)
+    assert summary.status == "complete" and summary.max_unresisted <= 1e-12
+    c0 = res.centroid0
+    mirror = np.linalg.norm(c0[:, None] - (c0 * [-1.0, 1.0])[None], axis=-1).argmin(axis=1)
+    u, th = res.displacement, res.rotation
+    scale = np.abs(u).max()
+    assert np.abs(u[:, :, 0] + u[:, mirror, 0]).max() <= 1e-11 * scale
+    assert np.abs(u[:, :, 1] - u[:, mirror, 1]).max() <= 1e-11 * scale
+    assert np.abs(th + th[:, mirror]).max() <= 1e-9 * np.abs(th).max()
+    p, t = np.asarray(res.breaks["point"]), np.asarray(res.breaks["time"])
+    assert len(t) > 100
+    for i in range(len(t)):  # every break has its mirror image: same time, mirrored point
+        assert (np.linalg.norm(p - p[i] * [-1.0, 1.0], axis=1) + np.abs(t - t[i]) <= 1e-9).any()
+
+
 def test_bond_breaks_in_tension_at_the_tensile_strength(tmp_path):
     text = """
 [geometry]

@@ -21,7 +21,9 @@ the shallowest of the edges its foot lies on and along whose normal the two poly
 least (so that pushing it out there frees the blocks), except that near a corner of B (several edges within 1%
 of the block size of the shallowest) the edge most antiparallel to one of A's edges at the vertex
 wins, so faces meet faces: two aligned blocks touching corner on corner press on their common face
-and are never pushed apart through the edge they only graze.
+and are never pushed apart through the edge they only graze. Two corners that pass beside each
+other, neither inside the other block (mirror-image blocks closing a joint), each take the face
+they have crossed (corner_entry).
 """
 
 import math
@@ -215,16 +217,102 @@ def find_edge(vcur, tcur, elen, oA, nA, k, oB, nB, e, mx, my, eps, corner):
     """The edge of B (first vertex oB, nB edges) that vertex k of A (first vertex oA, nA) enters,
     for a vertex within reach of B and not in contact (e: -1, or -2 - the edge that separated them
     last time, which is tested first). Returns that edge (>= 0: a new contact), or -2 - the local
-    index of an edge the vertex is outside of (no contact), or -1."""
+    index of an edge the vertex is outside of (no contact), or -1. A vertex just outside one face
+    may still take a contact, where it passes beside B's corner (corner_entry)."""
     first = -e - 2 if e <= -2 else 0
     if first >= nB:
         first = 0
     for jj in range(nB):
         j = oB + (first + jj) % nB
-        if depth(vcur, tcur, j, mx, my) <= -eps:
+        d = depth(vcur, tcur, j, mx, my)
+        if d <= -eps:
+            if d > -corner and beside_a_corner(vcur, tcur, elen, oB, nB, j, mx, my, eps, corner):
+                c = corner_entry(vcur, tcur, elen, oA, nA, k, oB, nB, j, mx, my, eps, corner)
+                if c >= 0:
+                    return c
             return -2 - (j - oB)
     e = entry_edge(vcur, tcur, elen, oA, nA, k, oB, nB, corner)
     return e if e >= 0 else -1
+
+
+@njit(cache=True, inline="always")
+def _crosses_near(vcur, tcur, elen, j, mx, my, ox, oy, cx, cy, reach, eps):
+    """Whether the segment from m (outside edge j's line) to o enters B across edge j itself, at a
+    point within `reach` of the corner c."""
+    do = depth(vcur, tcur, j, ox, oy)
+    if do <= eps:
+        return False
+    dm = depth(vcur, tcur, j, mx, my)
+    s = dm / (dm - do)
+    px, py = mx + s * (ox - mx), my + s * (oy - my)
+    u = (px - vcur[j, 0]) * tcur[j, 0] + (py - vcur[j, 1]) * tcur[j, 1]
+    return 0.0 <= u <= elen[j] and (px - cx) ** 2 + (py - cy) ** 2 <= reach * reach
+
+
+@njit(cache=True, inline="always")  # per vertex slot outside a face: inlined into find_edge
+def beside_a_corner(vcur, tcur, elen, oB, nB, j, mx, my, eps, corner):
+    """corner_entry's first two tests, cheap enough for every vertex just outside B's edge j:
+    within `corner` of an end c of j, and inside the other edge at c."""
+    j1 = j + 1 if j + 1 < oB + nB else oB
+    jp = j - 1 if j > oB else oB + nB - 1
+    r2 = corner * corner
+    return (((mx - vcur[j, 0]) ** 2 + (my - vcur[j, 1]) ** 2 <= r2 and depth(vcur, tcur, jp, mx, my) > eps) or
+            ((mx - vcur[j1, 0]) ** 2 + (my - vcur[j1, 1]) ** 2 <= r2 and depth(vcur, tcur, j1, mx, my) > eps))
+
+
+@njit(cache=True)
+def corner_entry(vcur, tcur, elen, oA, nA, k, oB, nB, j, mx, my, eps, corner):
+    """The edge of B for vertex k of A where the two blocks meet corner on corner and pass beside
+    each other: m is outside B across edge j alone, within `corner` of a corner c of j, inside the
+    edge e that meets j at c by d; an edge of A at m enters B across j within 2 `corner` of c; c
+    is not inside A; and the polygons overlap along e's normal by no more than d + `corner`
+    (pushing m out across e frees the blocks). Then the polygons overlap (their edges cross by the
+    corners) while neither corner is inside the other, which a vertex-inside test never sees: two
+    mirror-image blocks turning into a hinge (a symmetric crack closing at its top, an arch's
+    crown joint on its axis) pass their corners over each other's faces exactly. The contact
+    takes e, the face m has crossed (so it pushes the blocks apart across the joint), and
+    keeps_edge keeps it while its foot stays within `corner` of e's end. Returns e, or -1.
+    Tested cheapest first: in a settling tessellation most vertices not in contact sit at a
+    neighbour's corner, just outside a face (rock_slope at step 30000: 266 of 410 searched;
+    beside_a_corner lets 99 through to here, where their corner is inside A for 42)."""
+    best, bestd = -1, np.inf
+    for end in range(2):
+        # the corner at j's start is where the previous edge ends; at its end the next one starts
+        if end == 0:
+            c = j
+            e = j - 1 if j > oB else oB + nB - 1
+        else:
+            c = j + 1 if j + 1 < oB + nB else oB
+            e = c
+        cx, cy = vcur[c, 0], vcur[c, 1]
+        if (mx - cx) ** 2 + (my - cy) ** 2 > corner * corner:
+            continue
+        d = depth(vcur, tcur, e, mx, my)
+        if d <= eps or d >= bestd:
+            continue  # not across e
+        kp = k - 1 if k > oA else oA + nA - 1
+        kn = k + 1 if k + 1 < oA + nA else oA
+        if not (_crosses_near(vcur, tcur, elen, j, mx, my, vcur[kn, 0], vcur[kn, 1], cx, cy, 2.0 * corner, eps) or
+                _crosses_near(vcur, tcur, elen, j, mx, my, vcur[kp, 0], vcur[kp, 1], cx, cy, 2.0 * corner, eps)):
+            continue
+        outside = False  # outside B across another edge too: beyond B's corner, not beside it
+        for i in range(oB, oB + nB):
+            if i != j and depth(vcur, tcur, i, mx, my) <= -eps:
+                outside = True
+                break
+        if outside:
+            return -1
+        c_inside = True  # c inside A: c's own contact will carry the overlap
+        for i in range(oA, oA + nA):
+            if depth(vcur, tcur, i, cx, cy) <= -eps:
+                c_inside = False
+                break
+        if c_inside:
+            continue
+        if _axis_overlap(vcur, tcur, e, oA, nA, oB, nB) > d + corner:
+            continue  # m is not what overlaps along e's normal: it is only beside e's end, not across e
+        best, bestd = e, d
+    return best
 
 
 @njit(cache=True, inline="always")  # per vertex slot: inlined into the contact kernel
