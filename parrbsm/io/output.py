@@ -847,10 +847,13 @@ def break_rows(comm, model, breaks):
     return rows[np.lexsort(rows[:, ::-1].T)] if len(rows) else rows
 
 
+def break_columns(rows):
+    """The /fracture datasets of break rows (time, bond, Gauss point, mode, x, y; break_rows)."""
+    return {"time": rows[:, 0], "bond": rows[:, 1].astype(np.int64), "gauss_point": rows[:, 2].astype(np.int64),
+            "mode": rows[:, 3].astype(np.int8), "point": np.ascontiguousarray(rows[:, 4:6])}
+
+
 def _breaks(h5, rows):
     g = h5.require_group("fracture")
-    g["time"] = rows[:, 0]
-    g["bond"] = rows[:, 1].astype(np.int64)
-    g["gauss_point"] = rows[:, 2].astype(np.int64)
-    g["mode"] = rows[:, 3].astype(np.int8)
-    g["point"] = np.ascontiguousarray(rows[:, 4:6])
+    for name, column in break_columns(rows).items():
+        g[name] = column

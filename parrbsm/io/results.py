@@ -6,6 +6,8 @@ from pathlib import Path
 import h5py
 import numpy as np
 
+from .output import break_columns
+
 
 WORK_FIELDS = ("external_work", "damping_work", "boundary_work", "friction_work", "fracture_work", "step_work")
 
@@ -88,8 +90,7 @@ class Results:
                 self.supports["names"] = json.loads(sg.attrs.get("names", "[]"))
             # the same keys, empty, in a scene without fracture: res.breaks["time"] works on any result
             self.breaks = ({k: h5["fracture"][k][()] for k in h5["fracture"]} if "fracture" in h5 else
-                           {"time": np.zeros(0), "bond": np.zeros(0, np.int64), "gauss_point": np.zeros(0, np.int64),
-                            "mode": np.zeros(0, np.int8), "point": np.zeros((0, 2))})
+                           break_columns(np.zeros((0, 6))))
             self._contacts = {k: h5["contacts"][k][()] for k in h5["contacts"]} if "contacts" in h5 else None
             self.last_good = None
             if "last_good" in h5:

@@ -249,6 +249,16 @@ def _crosses_near(vcur, tcur, elen, j, mx, my, ox, oy, cx, cy, reach, eps):
     return 0.0 <= u <= elen[j] and (px - cx) ** 2 + (py - cy) ** 2 <= reach * reach
 
 
+@njit(cache=True, inline="always")
+def _outside_an_edge(vcur, tcur, o, n, x, y, eps, skip):
+    """Whether the point lies eps or more outside any edge of the polygon (first vertex o, n
+    edges) other than `skip`."""
+    for i in range(o, o + n):
+        if i != skip and depth(vcur, tcur, i, x, y) <= -eps:
+            return True
+    return False
+
+
 @njit(cache=True, inline="always")  # per vertex slot outside a face: inlined into find_edge
 def beside_a_corner(vcur, tcur, elen, oB, nB, j, mx, my, eps, corner):
     """corner_entry's first two tests, cheap enough for every vertex just outside B's edge j:
@@ -295,20 +305,10 @@ def corner_entry(vcur, tcur, elen, oA, nA, k, oB, nB, j, mx, my, eps, corner):
         if not (_crosses_near(vcur, tcur, elen, j, mx, my, vcur[kn, 0], vcur[kn, 1], cx, cy, 2.0 * corner, eps) or
                 _crosses_near(vcur, tcur, elen, j, mx, my, vcur[kp, 0], vcur[kp, 1], cx, cy, 2.0 * corner, eps)):
             continue
-        outside = False  # outside B across another edge too: beyond B's corner, not beside it
-        for i in range(oB, oB + nB):
-            if i != j and depth(vcur, tcur, i, mx, my) <= -eps:
-                outside = True
-                break
-        if outside:
-            return -1
-        c_inside = True  # c inside A: c's own contact will carry the overlap
-        for i in range(oA, oA + nA):
-            if depth(vcur, tcur, i, cx, cy) <= -eps:
-                c_inside = False
-                break
-        if c_inside:
-            continue
+        if _outside_an_edge(vcur, tcur, oB, nB, mx, my, eps, j):
+            return -1  # outside B across another edge too: beyond B's corner, not beside it
+        if not _outside_an_edge(vcur, tcur, oA, nA, cx, cy, eps, -1):
+            continue  # c inside A: c's own contact will carry the overlap
         if _axis_overlap(vcur, tcur, e, oA, nA, oB, nB) > d + corner:
             continue  # m is not what overlaps along e's normal: it is only beside e's end, not across e
         best, bestd = e, d
