@@ -47,6 +47,7 @@ from .. import __version__
 from ..errors import OutputError
 from .frames import block_ranges, bond_ranges, contact_order
 from .paths import companion, ensure_space, write_failure
+from .results import break_columns
 from .xdmf import xdmf_text
 
 ENERGY_FIELDS = ("kinetic", "spring", "external_work", "damping_work", "boundary_work", "friction_work",
@@ -845,12 +846,6 @@ def break_rows(comm, model, breaks):
             return None
         rows = np.concatenate(parts)
     return rows[np.lexsort(rows[:, ::-1].T)] if len(rows) else rows
-
-
-def break_columns(rows):
-    """The /fracture datasets of break rows (time, bond, Gauss point, mode, x, y; break_rows)."""
-    return {"time": rows[:, 0], "bond": rows[:, 1].astype(np.int64), "gauss_point": rows[:, 2].astype(np.int64),
-            "mode": rows[:, 3].astype(np.int8), "point": np.ascontiguousarray(rows[:, 4:6])}
 
 
 def _breaks(h5, rows):

@@ -6,7 +6,12 @@ from pathlib import Path
 import h5py
 import numpy as np
 
-from .output import break_columns
+
+def break_columns(rows):
+    """The /fracture datasets of break rows (time, bond, Gauss point, mode, x, y; io/output.break_rows),
+    as the output writes them and Results reads them."""
+    return {"time": rows[:, 0], "bond": rows[:, 1].astype(np.int64), "gauss_point": rows[:, 2].astype(np.int64),
+            "mode": rows[:, 3].astype(np.int8), "point": np.ascontiguousarray(rows[:, 4:6])}
 
 
 WORK_FIELDS = ("external_work", "damping_work", "boundary_work", "friction_work", "fracture_work", "step_work")
