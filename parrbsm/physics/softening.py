@@ -81,7 +81,7 @@ def brittle_crack(dn, ds, kn, ks, ft, coh, tan_phi):
     return False, 0
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)  # no reference counts (as contact/stage.contact_forces): 8% of its time
 def bond_forces_softening(q, la, lb, normal, arm_a, arm_b, weight, kn, ks, length, ft, coh, dn0, ds0, lc_n, lc_s,
                           tan_phi, damage, broken, slip, hgap, hstress, henergy, contrib, traction, events):
     """Forces, tractions and ledger of softening bonds (the module's law); a bond with no fracture

@@ -324,19 +324,20 @@ def gap(vcur, e, anchor, tx, ty, mx, my):
 
 
 @njit(cache=True)
-def polygon_overlap(vcur, tcur, oA, nA, oB, nB):
+def polygon_overlap(vcur, tcur, oA, nA, oB, nB, floor=0.0):
     """Depth of overlap of two convex polygons from their vertices alone (separating axis theorem):
     the smallest overlap of their projections on any edge normal of either, the distance one must
     move to free the other. <= 0: they are apart. Independent of the contacts' edge choices and
-    histories: the check that a contact was not missed."""
+    histories: the check that a contact was not missed. The scan stops at the first axis whose
+    overlap is <= floor (>= 0), returning that overlap: the depth is known to be no more."""
     d = np.inf
     for j in range(oA, oA + nA):
         d = min(d, _axis_overlap(vcur, tcur, j, oA, nA, oB, nB))
-        if d <= 0.0:
+        if d <= floor:
             return d
     for j in range(oB, oB + nB):
         d = min(d, _axis_overlap(vcur, tcur, j, oA, nA, oB, nB))
-        if d <= 0.0:
+        if d <= floor:
             return d
     return d
 

@@ -23,7 +23,9 @@ from .law import coulomb_law, stored_energy
 from .parameters import pair_springs
 
 
-@njit(cache=True)
+# no reference counts (numba's _nrt=False; the kernel allocates nothing): they are atomic, and on its
+# helpers' array arguments they took 30% of the 10^4-block heap's steps (docs/performance.md)
+@njit(cache=True, _nrt=False)
 def contact_forces(q, v, vcur, tcur, elen, voff, radius, pa, pb, pslot, hedge, hanchor, hforce, hshear,
                    hdn, hds, htan, henergy, mat, pkn, pks, pmeff, tan_phi, coh, xi, thickness, dt_prev, eps, corner,
                    contrib, bound, work, pdepth, sq, reach_step, couple, nmax, bound_step):
@@ -295,11 +297,18 @@ def _add_contact(bound, couple, p, side, Kn, Ks, c, tx, ty, A, B, mx, my, q, sq)
         j = (0, 1, 2, 1, 2, 2)[k]
         bound[ra, k] += Kn * un[i] * un[j] + Ks * ut[i] * ut[j]
         bound[rb, k] += Kn * wn[i] * wn[j] + Ks * wt[i] * wt[j]
+    for i in range(3):
+        for j in range(3):
+            couple[0, i, j] += Kn * un[i] * wn[j] + Ks * ut[i] * wt[j]
+    if c == 0.0:  # a contact that carries no force now has no dashpot of its own (_add_unloaded)
+        return
+    for k in range(6):
+        i = (0, 1, 2, 0, 0, 1)[k]
+        j = (0, 1, 2, 1, 2, 2)[k]
         bound[ra, 9 + k] += c * un[i] * un[j]
         bound[rb, 9 + k] += c * wn[i] * wn[j]
     for i in range(3):
         for j in range(3):
-            couple[0, i, j] += Kn * un[i] * wn[j] + Ks * ut[i] * wt[j]
             couple[1, i, j] += c * un[i] * wn[j]
 
 
@@ -359,8 +368,9 @@ def _near_rows(bound, p, side, A, B, mx, my, q, sq, K, nmax, tx, ty):
         da, db = db, da
     ra, rb = 2 * p, 2 * p + 1
     for i in range(3):
-        bound[ra, 6 + i] += K * ua[i]
-        bound[rb, 6 + i] += K * ub[i]
+        if K != 0.0:  # 0 from _add_unloaded, whose springs are in the exact form
+            bound[ra, 6 + i] += K * ua[i]
+            bound[rb, 6 + i] += K * ub[i]
         nmax[i] = max(nmax[i], da[i])
         nmax[3 + i] = max(nmax[3 + i], db[i])
 
@@ -443,7 +453,7 @@ def relative_edges(hedge, pslot, pa, pb, voff):
 OVERLAP_EVERY = 10  # steps between checks of the contacts against the polygons (each costs ~1.5 steps)
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)  # no reference counts, as contact_forces
 def unresisted_overlap(vcur, tcur, voff, radius, pa, pb, pdepth):
     """The check of the contacts against the polygons themselves: per candidate pair, the overlap
     of the two polygons (polygon_overlap, from the vertices alone) less the deepest delta_n its
@@ -454,9 +464,13 @@ def unresisted_overlap(vcur, tcur, voff, radius, pa, pb, pdepth):
     worst, pair = 0.0, -1
     for p in range(pa.size):
         a, b = pa[p], pb[p]
-        d = polygon_overlap(vcur, tcur, voff[a], voff[a + 1] - voff[a], voff[b], voff[b + 1] - voff[b])
+        scale = 2.0 * min(radius[a], radius[b])
+        # an overlap within pdepth + worst scale cannot be the worst, so its scan stops there (the
+        # 10^4-block heap's check: 4.5 ms -> 3.3 ms)
+        d = polygon_overlap(vcur, tcur, voff[a], voff[a + 1] - voff[a], voff[b], voff[b + 1] - voff[b],
+                            max(pdepth[p], 0.0) + worst * scale)
         if d > pdepth[p]:
-            rel = (d - pdepth[p]) / (2.0 * min(radius[a], radius[b]))
+            rel = (d - pdepth[p]) / scale
             if rel > worst:
                 worst, pair = rel, p
     return worst, pair
