@@ -464,14 +464,18 @@ def unresisted_overlap(vcur, tcur, voff, radius, pa, pb, pdepth):
     worst, pair = 0.0, -1
     for p in range(pa.size):
         a, b = pa[p], pb[p]
+        oa, na, ob, nb = voff[a], voff[a + 1] - voff[a], voff[b], voff[b + 1] - voff[b]
         scale = 2.0 * min(radius[a], radius[b])
         # an overlap within pdepth + worst scale cannot be the worst, so its scan stops there (the
-        # 10^4-block heap's check: 4.5 ms -> 3.3 ms)
-        d = polygon_overlap(vcur, tcur, voff[a], voff[a + 1] - voff[a], voff[b], voff[b + 1] - voff[b],
-                            max(pdepth[p], 0.0) + worst * scale)
-        if d > pdepth[p]:
+        # 10^4-block heap's check: 4.5 ms -> 3.3 ms); one that rounding would still rank is
+        # scanned whole, so the result is the full scan's to the bit
+        floor = pdepth[p] + worst * scale
+        d = polygon_overlap(vcur, tcur, oa, na, ob, nb, floor)
+        if d > pdepth[p] and (d - pdepth[p]) / scale > worst:
+            if d <= floor:
+                d = polygon_overlap(vcur, tcur, oa, na, ob, nb)
             rel = (d - pdepth[p]) / scale
-            if rel > worst:
+            if d > pdepth[p] and rel > worst:
                 worst, pair = rel, p
     return worst, pair
 
