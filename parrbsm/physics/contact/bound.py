@@ -18,23 +18,25 @@ from .stage import bound_due
 
 @njit(cache=True)
 def acting_rows(bound, ptr, slot, out):
-    """out = the largest Gershgorin row over own blocks, of K (out[0]) and of C (out[1])."""
-    d = np.empty(9)
-    for m in range(2):
-        base = 9 * m
-        best = 0.0
-        for i in range(ptr.size - 1):
-            d[:] = 0.0
-            for k in range(ptr[i], ptr[i + 1]):
-                s = slot[k]
-                for c in range(9):
-                    d[c] += bound[s, base + c]
+    """out = the largest Gershgorin row over own blocks, of K (out[0]) and of C (out[1]).
+    One pass over each block's rows for both (each row is read once), and no slice per block
+    (a slice's reference count is atomic)."""
+    d = np.empty(bound.shape[1])  # K's nine columns, then C's
+    out[0] = out[1] = 0.0
+    for i in range(ptr.size - 1):
+        for c in range(d.size):
+            d[c] = 0.0
+        for k in range(ptr[i], ptr[i + 1]):
+            s = slot[k]
+            for c in range(d.size):
+                d[c] += bound[s, c]
+        for m in range(2):
+            b = 9 * m
             # diagonal block (xx, yy, tt, xy, xt, yt), then the off-diagonal row sums (x, y, t)
-            rx = abs(d[0]) + abs(d[3]) + abs(d[4]) + d[6]
-            ry = abs(d[3]) + abs(d[1]) + abs(d[5]) + d[7]
-            rt = abs(d[4]) + abs(d[5]) + abs(d[2]) + d[8]
-            best = max(best, rx, ry, rt)
-        out[m] = best
+            rx = abs(d[b]) + abs(d[b + 3]) + abs(d[b + 4]) + d[b + 6]
+            ry = abs(d[b + 3]) + abs(d[b + 1]) + abs(d[b + 5]) + d[b + 7]
+            rt = abs(d[b + 4]) + abs(d[b + 5]) + abs(d[b + 2]) + d[b + 8]
+            out[m] = max(out[m], rx, ry, rt)
 
 
 class ContactBoundStage(Stage):
