@@ -205,37 +205,49 @@ def test_an_error_on_one_rank_ends_the_job_with_its_rank_and_cause(tmp_path):
 def test_a_killed_rank_ends_the_job_within_seconds(tmp_path):
     cmd = [str(MPIRUN), "-n", "2", *PARRBSM, str(DATA / "mpi_plate.toml"), "--out", str(tmp_path / "k.h5"),
            "--steps", "1000000", "--checkpoint-every", "2000"]
-    job = subprocess.Popen(cmd, cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    wait_for(tmp_path / "k.ckpt.h5", job)
-    victim = None
-    for pid in os.listdir("/proc"):
-        if not pid.isdigit():
-            continue
+    # its own session, so that a launcher that hangs can be ended with its ranks (below)
+    job = subprocess.Popen(cmd, cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                           start_new_session=True)
+    try:
+        wait_for(tmp_path / "k.ckpt.h5", job)
+        victim = None
+        for pid in os.listdir("/proc"):
+            if not pid.isdigit():
+                continue
+            try:
+                with open(f"/proc/{pid}/environ", "rb") as f:
+                    env = f.read().split(b"\0")
+                with open(f"/proc/{pid}/cmdline", "rb") as f:
+                    cmdline = f.read()
+            except OSError:
+                continue
+            if b"PMI_RANK=1" in env and str(tmp_path / "k.h5").encode() in cmdline:
+                victim = int(pid)
+        assert victim is not None
+        os.kill(victim, signal.SIGKILL)  # a node failure, as the rank sees it
+        t0 = time.monotonic()
         try:
-            with open(f"/proc/{pid}/environ", "rb") as f:
-                env = f.read().split(b"\0")
-            with open(f"/proc/{pid}/cmdline", "rb") as f:
-                cmdline = f.read()
-        except OSError:
-            continue
-        if b"PMI_RANK=1" in env and str(tmp_path / "k.h5").encode() in cmdline:
-            victim = int(pid)
-    assert victim is not None
-    os.kill(victim, signal.SIGKILL)  # a node failure, as the rank sees it
-    t0 = time.monotonic()
-    out, err = job.communicate(timeout=60)
-    assert time.monotonic() - t0 < 20
-    assert job.returncode != 0
-    # the launcher names the first process it saw end badly: the one killed, or one it ended on
-    # the way out (seen once in CI); either way parrbsm's start-up line maps each to its rank
-    start_up = next(line for line in err.splitlines() if "(rank:pid@host)" in line)
-    named = re.findall(r"PID (\d+)", out)
-    assert named and "signal 9" in out, out
-    assert all(re.search(rf" \d+:{pid}@", start_up) for pid in named), (out, start_up)
-    assert f" 1:{victim}@" in start_up
-    assert not (tmp_path / "k.h5").exists()  # nothing that looks like whole results
-    with h5py.File(tmp_path / "k.ckpt.h5") as ck:  # and the last checkpoint is whole
-        assert ck.attrs["step"] > 0
+            out, err = job.communicate(timeout=60)
+        except subprocess.TimeoutExpired:  # fail here, not by leaving the job to run beside the other tests
+            os.killpg(job.pid, signal.SIGKILL)
+            out, err = job.communicate()
+            pytest.fail(f"the job did not end within 60 s of rank 1's SIGKILL:\n{out[-2000:]}\n{err[-2000:]}")
+        assert time.monotonic() - t0 < 20
+        assert job.returncode != 0
+        # the launcher names the first process it saw end badly: the one killed, or one it ended on
+        # the way out (seen once in CI); either way parrbsm's start-up line maps each to its rank
+        start_up = next(line for line in err.splitlines() if "(rank:pid@host)" in line)
+        named = re.findall(r"PID (\d+)", out)
+        assert named and "signal 9" in out, out
+        assert all(re.search(rf" \d+:{pid}@", start_up) for pid in named), (out, start_up)
+        assert f" 1:{victim}@" in start_up
+        assert not (tmp_path / "k.h5").exists()  # nothing that looks like whole results
+        with h5py.File(tmp_path / "k.ckpt.h5") as ck:  # and the last checkpoint is whole
+            assert ck.attrs["step"] > 0
+    finally:  # whatever failed, the job does not run on beside the other tests
+        if job.poll() is None:
+            os.killpg(job.pid, signal.SIGKILL)
+            job.communicate()
 
 
 @pytest.mark.parametrize("args,key", [(["--checkpoint-every", "soon"], "--checkpoint-every"),
