@@ -7,7 +7,9 @@ references.
 
 runs CASE (a case file or a shipped case's name) for --warm steps, writes /tmp/perf-PID.map (the
 address and size of every compiled parrbsm kernel, which `perf report` reads to name the samples
-in JIT code), then runs --steps more. Samples that stay unnamed fall outside every kernel: a
+in JIT code), then runs --steps more. A kernel's entry runs up to the next one's, so a named sample
+may lie in code linked between them (a callee's copy, a wrapper). Samples that stay unnamed fall
+outside every kernel: a
 disassembly of their page (`--dump-pages DIR` writes this process's small executable anonymous
 pages there, named by address, for `objdump -D -b binary -m i386:x86-64`) tells what they are;
 numba's NRT_incref / NRT_decref are a `lock incq` / `lock decq` each.
@@ -24,6 +26,7 @@ import ctypes
 import importlib
 import os
 import pkgutil
+import shutil
 import sys
 import tempfile
 from pathlib import Path
@@ -96,7 +99,8 @@ def main(argv=None):
     p.add_argument("--refcounts", action="store_true")
     a = p.parse_args(argv)
     if a.refcounts:  # before numba is imported: fresh compilation, whose LLVM can be inspected
-        os.environ["NUMBA_CACHE_DIR"] = tempfile.mkdtemp(prefix="parrbsm-numba-")
+        cache = tempfile.mkdtemp(prefix="parrbsm-numba-")
+        os.environ["NUMBA_CACHE_DIR"] = cache
     from parrbsm.model.case import load_case
     from parrbsm.model.cases import find_case
     from parrbsm.run.simulation import RunOptions, Simulation
@@ -108,6 +112,7 @@ def main(argv=None):
     if a.refcounts:
         for count, name in refcounts():
             print(f"{count:5d}  {name}")
+        shutil.rmtree(cache, ignore_errors=True)
         return
     write_perf_map()
     for n in range(warm, warm + a.steps):

@@ -205,9 +205,12 @@ def test_an_error_on_one_rank_ends_the_job_with_its_rank_and_cause(tmp_path):
 def test_a_killed_rank_ends_the_job_within_seconds(tmp_path):
     cmd = [str(MPIRUN), "-n", "2", *PARRBSM, str(DATA / "mpi_plate.toml"), "--out", str(tmp_path / "k.h5"),
            "--steps", "1000000", "--checkpoint-every", "2000"]
-    # its own session, so that a launcher that hangs can be ended with its ranks (below)
+    # a mark in the environment (the launcher passes it on to the ranks, each in its own session)
+    # finds the job's processes, so that a launcher that hangs is ended with its ranks (below)
+    tag = f"{os.getpid()}-{tmp_path.name}"
+    mark = f"PARRBSM_TEST_JOB={tag}"
     job = subprocess.Popen(cmd, cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                           start_new_session=True)
+                           env=dict(os.environ, PARRBSM_TEST_JOB=tag))
     try:
         wait_for(tmp_path / "k.ckpt.h5", job)
         victim = None
@@ -229,7 +232,7 @@ def test_a_killed_rank_ends_the_job_within_seconds(tmp_path):
         try:
             out, err = job.communicate(timeout=60)
         except subprocess.TimeoutExpired:  # fail here, not by leaving the job to run beside the other tests
-            os.killpg(job.pid, signal.SIGKILL)
+            _kill_marked(mark)
             out, err = job.communicate()
             pytest.fail(f"the job did not end within 60 s of rank 1's SIGKILL:\n{out[-2000:]}\n{err[-2000:]}")
         assert time.monotonic() - t0 < 20
@@ -244,10 +247,25 @@ def test_a_killed_rank_ends_the_job_within_seconds(tmp_path):
         assert not (tmp_path / "k.h5").exists()  # nothing that looks like whole results
         with h5py.File(tmp_path / "k.ckpt.h5") as ck:  # and the last checkpoint is whole
             assert ck.attrs["step"] > 0
-    finally:  # whatever failed, the job does not run on beside the other tests
+    finally:  # whatever failed, neither the launcher nor a rank runs on beside the other tests
+        _kill_marked(mark)
         if job.poll() is None:
-            os.killpg(job.pid, signal.SIGKILL)
+            job.kill()
             job.communicate()
+
+
+def _kill_marked(mark):
+    """SIGKILL every process whose environment holds `mark` (NAME=VALUE)."""
+    want = mark.encode()
+    for pid in os.listdir("/proc"):
+        if not pid.isdigit() or int(pid) == os.getpid():
+            continue
+        try:
+            with open(f"/proc/{pid}/environ", "rb") as f:
+                if want in f.read().split(b"\0"):
+                    os.kill(int(pid), signal.SIGKILL)
+        except (OSError, ProcessLookupError):
+            continue
 
 
 @pytest.mark.parametrize("args,key", [(["--checkpoint-every", "soon"], "--checkpoint-every"),

@@ -22,7 +22,7 @@ from .element import strain_forces, stretched_arm
 from .stage import Stage
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)  # no reference counts, as its caller softening.bond_forces_softening: allocates nothing
 def interface_frame(q, a, b, n0):
     """Normal n = R(phi) n_0 and tangent t of the interface, phi = (theta_a + theta_b) / 2, and the
     rotations of both blocks (cos, sin)."""
@@ -35,7 +35,7 @@ def interface_frame(q, a, b, n0):
     return nx, ny, -ny, nx, ca, sa, cb, sb
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)  # no reference counts, as its caller softening.bond_forces_softening: allocates nothing
 def gauss_gap(q, a, b, arm_a, arm_b, ca, sa, cb, sb, nx, ny, tx, ty):
     """Current arms of the Gauss point on both blocks and the relative displacement of its two
     material points, delta = (x_b + R_b r_b0) - (x_a + R_a r_a0), as (delta_n, delta_s), for
@@ -50,7 +50,7 @@ def gauss_gap(q, a, b, arm_a, arm_b, ca, sa, cb, sb, nx, ny, tx, ty):
     return rax, ray, rbx, rby, dx * nx + dy * ny, dx * tx + dy * ty
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)  # no reference counts, as its caller softening.bond_forces_softening: allocates nothing
 def gauss_gap_linear(q, a, b, arm_a, arm_b, ca, sa, cb, sb, nx, ny, tx, ty):
     """gauss_gap of linear elements: the arms R (I + E) r_0."""
     sax, say = stretched_arm(q, a, arm_a[0], arm_a[1])
@@ -78,7 +78,7 @@ def pair_strain_forces(contrib, k, g, lx, ly, ca, sa, cb, sb, arm_a, arm_b):
     strain_forces(contrib, 2 * k + 1, -lx, -ly, cb, sb, arm_b[k, g, 0], arm_b[k, g, 1])
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)  # no reference counts, as its caller softening.bond_forces_softening: allocates nothing
 def store_pair(contrib, k, fax, fay, ma, mb):
     """Force and moment on a in contrib[2k], the opposite force and b's moment in contrib[2k+1]."""
     contrib[2 * k, 0] = fax

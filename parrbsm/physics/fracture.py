@@ -8,7 +8,7 @@ from .ledger import spring_dissipation
 from .stage import Stage, State
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)  # no reference counts, as its caller softening.bond_forces_softening: allocates nothing
 def retire_released(q, a, b, normal, arm_a, arm_b, w, hgap, hstress, henergy, contrib, traction, k):
     """A retired bond k: no force. In the step after its retirement its points' forces fell to zero
     while the gaps moved on (the trapezoid to the gaps now); what the springs held is lost.

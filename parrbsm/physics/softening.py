@@ -42,7 +42,7 @@ from .bonds import gauss_gap, gauss_gap_linear, interface_frame, pair_strain_for
 from .fracture import FractureBondStage, book_point, point_forces, record_break, retire_released, retire_when_free
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)  # no reference counts, as its caller bond_forces_softening: allocates nothing
 def crack_damage(dn, ds, dn0, ds0, lc_n, lc_s, q, d_old):
     """D of a Gauss point from its gaps (delta_n, delta_s), the gaps at the strength delta_n0,
     delta_s0, the pure modes' final openings over them (lambda_c of mode I and II), the
@@ -68,7 +68,7 @@ def crack_damage(dn, ds, dn0, ds0, lc_n, lc_s, q, d_old):
     return max(d, d_old), mode
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)  # no reference counts, as its caller bond_forces_softening: allocates nothing
 def brittle_crack(dn, ds, kn, ks, ft, coh, tan_phi):
     """The brittle law's criterion (physics/fracture.py) for a bond without fracture energy:
     (cracked, mode) by tension cut-off sigma >= f_t (mode 1) or Mohr-Coulomb

@@ -275,7 +275,7 @@ BOUND_EVERY = 5
 NEAR_STEPS = 8.0
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)  # no reference counts, as its caller contact_forces: allocates nothing
 def _add_contact(bound, couple, p, side, Kn, Ks, c, tx, ty, A, B, mx, my, q, sq):
     """An acting contact's K_n b_n b_n^T + K_s b_t b_t^T and dashpot c b_n b_n^T (normal
     n = (t_y, -t_x), A the vertex's block, B the edge's) into the bound's columns of pair p: the
@@ -300,7 +300,7 @@ def _add_contact(bound, couple, p, side, Kn, Ks, c, tx, ty, A, B, mx, my, q, sq)
     for i in range(3):
         for j in range(3):
             couple[0, i, j] += Kn * un[i] * wn[j] + Ks * ut[i] * wt[j]
-    if c == 0.0:  # a contact that carries no force now has no dashpot of its own (_add_unloaded)
+    if c == 0.0:  # no dashpot: a contact that carries no force now (_add_unloaded), or an undamped pair
         return
     for k in range(6):
         i = (0, 1, 2, 0, 0, 1)[k]
@@ -337,7 +337,7 @@ def _keep_near(work, nnear, elen, voff, B, k, oA, nA, longest, thickness, mx, my
     return nnear + 1, longest
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)  # no reference counts, as its caller contact_forces: allocates nothing
 def _near_rows(bound, p, side, A, B, mx, my, q, sq, K, nmax, tx, ty):
     """A vertex at m that can touch during the next step: its springs, at most K (b_x b_x^T +
     b_y b_y^T) in any direction (K = max(k_n, k_s) t L_c at its longest), added as absolute row
