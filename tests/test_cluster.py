@@ -213,19 +213,7 @@ def test_a_killed_rank_ends_the_job_within_seconds(tmp_path):
                            env=dict(os.environ, PARRBSM_TEST_JOB=tag))
     try:
         wait_for(tmp_path / "k.ckpt.h5", job)
-        victim = None
-        for pid in os.listdir("/proc"):
-            if not pid.isdigit():
-                continue
-            try:
-                with open(f"/proc/{pid}/environ", "rb") as f:
-                    env = f.read().split(b"\0")
-                with open(f"/proc/{pid}/cmdline", "rb") as f:
-                    cmdline = f.read()
-            except OSError:
-                continue
-            if b"PMI_RANK=1" in env and str(tmp_path / "k.h5").encode() in cmdline:
-                victim = int(pid)
+        victim = next((pid for pid, env in _marked(mark) if b"PMI_RANK=1" in env), None)
         assert victim is not None
         os.kill(victim, signal.SIGKILL)  # a node failure, as the rank sees it
         t0 = time.monotonic()
@@ -254,17 +242,27 @@ def test_a_killed_rank_ends_the_job_within_seconds(tmp_path):
             job.communicate()
 
 
-def _kill_marked(mark):
-    """SIGKILL every process whose environment holds `mark` (NAME=VALUE)."""
+def _marked(mark):
+    """(pid, environment entries) of the other processes whose environment holds `mark` (NAME=VALUE)."""
     want = mark.encode()
     for pid in os.listdir("/proc"):
         if not pid.isdigit() or int(pid) == os.getpid():
             continue
         try:
             with open(f"/proc/{pid}/environ", "rb") as f:
-                if want in f.read().split(b"\0"):
-                    os.kill(int(pid), signal.SIGKILL)
-        except (OSError, ProcessLookupError):
+                env = f.read().split(b"\0")
+        except OSError:
+            continue
+        if want in env:
+            yield int(pid), env
+
+
+def _kill_marked(mark):
+    """SIGKILL every process whose environment holds `mark`."""
+    for pid, _ in _marked(mark):
+        try:
+            os.kill(pid, signal.SIGKILL)
+        except ProcessLookupError:
             continue
 
 

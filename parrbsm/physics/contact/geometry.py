@@ -142,7 +142,7 @@ def _sieve2(vcur, tcur, elen, j, mx, my, corner, on_any, bound, omin, oA, nA, oB
             and _axis_overlap(vcur, tcur, j, oA, nA, oB, nB) <= omin + corner)
 
 
-@njit(cache=True, _nrt=False)  # called by contact/stage.contact_forces, which counts no references: allocates nothing
+@njit(cache=True, _nrt=False)  # no reference counts, as its caller contact/stage.contact_forces: allocates nothing
 def entry_edge(vcur, tcur, elen, oA, nA, k, oB, nB, corner):
     """Edge of B for a new contact of vertex k of A (inside B), in three sieves:
     1. the edges the vertex's foot lies on (else keeps_edge would let go at once, and no force
@@ -212,7 +212,7 @@ def keeps_edge(vcur, tcur, elen, e, mx, my, eps, corner):
     return not (d <= -eps or u < -corner or u > elen[e] + corner)
 
 
-@njit(cache=True, _nrt=False)  # called by contact/stage.contact_forces, which counts no references: allocates nothing
+@njit(cache=True, _nrt=False)  # no reference counts, as its caller contact/stage.contact_forces: allocates nothing
 def find_edge(vcur, tcur, elen, oA, nA, k, oB, nB, e, mx, my, eps, corner):
     """The edge of B (first vertex oB, nB edges) that vertex k of A (first vertex oA, nA) enters,
     for a vertex within reach of B and not in contact (e: -1, or -2 - the edge that separated them
@@ -270,7 +270,7 @@ def beside_a_corner(vcur, tcur, elen, oB, nB, j, mx, my, eps, corner):
             ((mx - vcur[j1, 0]) ** 2 + (my - vcur[j1, 1]) ** 2 <= r2 and depth(vcur, tcur, j1, mx, my) > eps))
 
 
-@njit(cache=True, _nrt=False)  # called by contact/stage.contact_forces, which counts no references: allocates nothing
+@njit(cache=True, _nrt=False)  # no reference counts, as its caller contact/stage.contact_forces: allocates nothing
 def corner_entry(vcur, tcur, elen, oA, nA, k, oB, nB, j, mx, my, eps, corner):
     """The edge of B for vertex k of A where the two blocks meet corner on corner and pass beside
     each other: m is outside B across edge j alone, within `corner` of a corner c of j, inside the
@@ -323,7 +323,7 @@ def gap(vcur, e, anchor, tx, ty, mx, my):
 
 
 
-@njit(cache=True, _nrt=False)  # called by contact/stage.contact_forces, which counts no references: allocates nothing
+@njit(cache=True, _nrt=False)  # no reference counts, as its caller contact/stage.contact_forces: allocates nothing
 def polygon_overlap(vcur, tcur, oA, nA, oB, nB, floor=0.0):
     """Depth of overlap of two convex polygons from their vertices alone (separating axis theorem):
     the smallest overlap of their projections on any edge normal of either, the distance one must
@@ -343,7 +343,7 @@ def polygon_overlap(vcur, tcur, oA, nA, oB, nB, floor=0.0):
 
 
 
-@njit(cache=True, _nrt=False)  # called by contact/stage.contact_forces, which counts no references: allocates nothing
+@njit(cache=True, _nrt=False)  # no reference counts, as its caller contact/stage.contact_forces: allocates nothing
 def within(vcur, tcur, elen, oB, nB, mx, my, reach):
     """Whether the point m lies inside the convex polygon B (CCW edges oB .. oB + nB - 1) or
     within `reach` of it."""
