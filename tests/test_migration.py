@@ -29,6 +29,29 @@ def test_merged_columns_are_the_sorted_union(leave, arrive):
     assert np.array_equal(got, expected)  # bit for bit: values are moved, never computed
 
 
+@pytest.mark.parametrize("leave, arrive", [(0, 0), (2, 0), (0, 5), (9, 4), (3 * RUNS_AT_MOST, 2 * RUNS_AT_MOST)])
+@pytest.mark.parametrize("shape", [(), (2, 2)])
+def test_merged_bond_rows_are_the_sorted_union(leave, arrive, shape):
+    """The same merge along axis 0, as a bond state's rows travel (a bond's arms are (2, 2) a
+    row): against concatenating kept and arrived rows and sorting them by bond id, which is what
+    it replaced."""
+    rng = np.random.default_rng(7 * leave + arrive + len(shape))
+    n_own = 3000
+    own = np.sort(rng.choice(10 * n_own, n_own, replace=False))
+    a = rng.standard_normal((n_own,) + shape)
+    keep = np.sort(rng.choice(n_own, n_own - leave, replace=False))
+    new_ids = rng.choice(np.setdiff1d(np.arange(10 * n_own), own), arrive, replace=False)
+    rows = rng.standard_normal((arrive,) + shape)
+    ids = np.concatenate([own[keep], new_ids])
+    order = np.argsort(ids, kind="stable")
+    where = np.empty(ids.size, np.int64)
+    where[order] = np.arange(ids.size)
+    got = _merged_columns(a, keep, rows, ids.size, where[:keep.size], where[keep.size:], axis=0)
+    expected = np.concatenate([a[keep], rows])[order]
+    assert got.dtype == a.dtype and got.flags.c_contiguous
+    assert np.array_equal(got, expected)
+
+
 def _matching(keys, part):
     from types import SimpleNamespace
 

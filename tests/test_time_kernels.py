@@ -204,6 +204,33 @@ def test_bisection_regions_hold_exactly_their_points(parts):
         assert (inside.sum(axis=1) == 1).all()
 
 
+@pytest.mark.parametrize("aspect, cut_across_y", [(1.0, True), (1.08, True), (1.5, False)])
+def test_bisection_regions_keep_blocks_home_where_either_axis_will_do(aspect, cut_across_y):
+    """home: the rank each point is on. A scene built by region starts on id shares, strips of
+    its rows (the lower half on rank 0 here). Within `square` (1.1) of a square, either cut makes
+    the same interface, and the one across y keeps every point home, where the longer x would
+    move half of them; a scene 1.5 times wider is cut across x all the same (a shorter interface
+    beats a migration at the set-up). The regions still tile the plane and hold half the points."""
+    from mpi4py import MPI
+
+    from parrbsm.parallel.partition import bisection_regions
+    rng = np.random.default_rng(11)
+    c = rng.random((4000, 2))
+    c = (c - c.min(axis=0)) / np.ptp(c, axis=0) * [aspect * 1.0001, 1.0]  # x is the longer extent, just
+    home = (c[:, 1] >= np.median(c[:, 1])).astype(np.int64)
+    w = np.ones(len(c), np.int64)
+    plain = bisection_regions(MPI.COMM_SELF, c, w, 2)
+    assert np.isfinite(plain[0, 2]) and np.isinf(plain[0, 3])  # without home: across the longer x
+    regions = bisection_regions(MPI.COMM_SELF, c, w, 2, home=home)
+    own = region_of(c, regions)
+    assert (own >= 0).all() and abs(int((own == 0).sum()) - 2000) <= 40  # halves, to a histogram bin
+    if cut_across_y:
+        assert np.isinf(regions[0, 2]) and np.isfinite(regions[0, 3])
+        assert (own != home).sum() <= 40
+    else:
+        assert np.array_equal(regions, plain)
+
+
 def test_near_box_keeps_the_points_within_their_reach_of_a_region():
     """The neighbourhood's selection against the distance from a point to a box computed apart
     (the nearest point of the box, clipped coordinate by coordinate), for boxes with infinite

@@ -25,13 +25,13 @@ def _pair_names(states):
 
 
 def _arrays(states, nglobal, blocks, bonds, pairs):
-    """The per-item arrays of the given own blocks (columns; None: a None in place of each block
-    array, for the kept part, which _merge takes from the states), bonds (rows) and, per stage
-    with pairs, pairs (indices), in the fixed order both sides use."""
+    """The per-item arrays of the given own blocks (columns), bonds (rows) and, per stage with
+    pairs, pairs (indices), in the fixed order both sides use. blocks=None: the kept part, a None
+    in place of each block and bond array, which _merge takes from the states."""
     out = []
     for name, s in states.items():
         out += [None if blocks is None else np.ascontiguousarray(a[:, blocks]) for a in s.blocks.values()]
-        out += [np.ascontiguousarray(a[bonds]) for a in s.bonds.values()]
+        out += [None if blocks is None else np.ascontiguousarray(a[bonds]) for a in s.bonds.values()]
         if s.pairs is not None:
             sub = s.pairs.subset(pairs[name])
             out += [sub.keys, sub.nslot] + list(sub.slots.values())
@@ -63,12 +63,15 @@ def _decode(buf, layout):
 RUNS_AT_MOST = 256  # kept runs copied as slices; more (a re-balancing): one gather
 
 
-def _merged_columns(a, keep, arrived, n_new, pos_keep, pos_arrived):
-    """The (rows, n_new) array whose columns pos_keep (ascending) are a's columns keep (ascending)
-    and whose columns pos_arrived are those of `arrived`. When a few blocks move,
-    the kept columns are a few long runs, copied as slices: one pass over the state, where
-    selecting, concatenating and sorting took three."""
-    out = np.empty((a.shape[0], n_new), a.dtype)
+def _merged_columns(a, keep, arrived, n_new, pos_keep, pos_arrived, axis=1):
+    """The array of n_new items along `axis` (1: a block state's columns; 0: a bond state's rows)
+    whose items pos_keep (ascending) are a's items keep (ascending) and whose items pos_arrived
+    are those of `arrived`. When a few blocks move, the kept items are a few long runs, copied as
+    slices: one pass over the state, where selecting, concatenating and sorting took three."""
+    shape = list(a.shape)
+    shape[axis] = n_new
+    out = np.empty(shape, a.dtype)
+    o, src = np.moveaxis(out, axis, 0), np.moveaxis(a, axis, 0)  # views: items first
     if keep.size:
         cut = np.flatnonzero((np.diff(keep) != 1) | (np.diff(pos_keep) != 1)) + 1
         if cut.size < RUNS_AT_MOST:
@@ -76,19 +79,19 @@ def _merged_columns(a, keep, arrived, n_new, pos_keep, pos_arrived):
             ends = np.concatenate([cut, [keep.size]])
             for s0, s1 in zip(starts.tolist(), ends.tolist()):
                 n = s1 - s0
-                out[:, pos_keep[s0]:pos_keep[s0] + n] = a[:, keep[s0]:keep[s0] + n]
+                o[pos_keep[s0]:pos_keep[s0] + n] = src[keep[s0]:keep[s0] + n]
         else:
-            out[:, pos_keep] = a[:, keep]
+            o[pos_keep] = src[keep]
     if pos_arrived.size:
-        out[:, pos_arrived] = arrived
+        o[pos_arrived] = np.moveaxis(arrived, axis, 0)
     return out
 
 
-def _merge(states, parts, own_ids, bond_ids, keep, kept_pairs=None):
+def _merge(states, parts, own_ids, bond_ids, keep, keep_bonds, kept_pairs=None):
     """The states made of the kept part and the arrived ones (each a list in _arrays' order),
-    sorted as a domain wants them: blocks and bonds by global id, pairs by key. keep: the kept
-    own blocks (their columns in the states), whose arrays the kept part leaves out
-    (_arrays(blocks=None)); they are merged in place (_merged_columns). With kept_pairs (the
+    sorted as a domain wants them: blocks and bonds by global id, pairs by key. keep, keep_bonds:
+    the kept own blocks and bonds (their columns and rows in the states), whose arrays the kept
+    part leaves out (_arrays(blocks=None)); they are merged in place (_merged_columns). With kept_pairs (the
     rank's own PairStates before the move, by stage), a stage's pairs are a list: those, whole (a
     superset: unpack takes its pairs by key), then each arrived part's; nothing is sorted or
     copied slot by slot."""
@@ -100,6 +103,10 @@ def _merge(states, parts, own_ids, bond_ids, keep, kept_pairs=None):
     pos_keep, pos_arrived = where[:nkeep], where[nkeep:]
     bids = np.concatenate(bond_ids)
     korder = np.argsort(bids, kind="stable")
+    bwhere = np.empty(bids.size, np.int64)
+    bwhere[korder] = np.arange(bids.size)  # each bond's row in the merged state
+    nkeep_b = bond_ids[0].size
+    bpos_keep, bpos_arrived = bwhere[:nkeep_b], bwhere[nkeep_b:]
     merged = {}
     at = 0
     for name, s in states.items():
@@ -109,8 +116,10 @@ def _merge(states, parts, own_ids, bond_ids, keep, kept_pairs=None):
             cols = np.concatenate(arrived, axis=1) if arrived else np.zeros((a.shape[0], 0), a.dtype)
             m.blocks[f] = _merged_columns(a, keep, cols, ids.size, pos_keep, pos_arrived)
             at += 1
-        for f in s.bonds:
-            m.bonds[f] = np.concatenate([p[at] for p in parts])[korder]
+        for f, a in s.bonds.items():  # the kept part's rows straight from the state, as the columns
+            arrived = [p[at] for p in parts[1:]]
+            rows = np.concatenate(arrived) if arrived else np.zeros((0,) + a.shape[1:], a.dtype)
+            m.bonds[f] = _merged_columns(a, keep_bonds, rows, bids.size, bpos_keep, bpos_arrived, axis=0)
             at += 1
         if s.pairs is not None and kept_pairs is not None:
             n = 2 + len(s.pairs.slots)
@@ -170,8 +179,8 @@ def migrate(comm, model, dom, states, dest, merge_pairs=True, neighbours=None):
     b, k, p = select(rank)
     if not merge_pairs:  # the kept pairs go whole: select none of them here
         p = {name: np.zeros(0, np.int64) for name in names}
-    kept = _arrays(states, nglobal, None, k, p)  # the kept blocks' columns: merged from the states in place
-    keep = b  # b is reused for each destination below
+    kept = _arrays(states, nglobal, None, k, p)  # the kept blocks' columns and bonds' rows: merged from the states
+    keep, keep_bonds = b, k  # b, k are reused for each destination below
     parts, own_ids, bond_ids = [kept], [own[b]], [dom.bond_gid[k]]
 
     # headers: block, bond, then per stage with pairs its pair and slot counts
@@ -215,4 +224,4 @@ def migrate(comm, model, dom, states, dest, merge_pairs=True, neighbours=None):
         parts.append(arrays[2:])
         received += bufs[int(r)].size + headers[int(r)].nbytes
     kept_pairs = None if merge_pairs else {name: states[name].pairs for name in names}
-    return (*_merge(states, parts, own_ids, bond_ids, keep, kept_pairs), received)
+    return (*_merge(states, parts, own_ids, bond_ids, keep, keep_bonds, kept_pairs), received)

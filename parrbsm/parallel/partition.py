@@ -76,7 +76,7 @@ def near_box(points, reach, box):
     return out[:n]
 
 
-def bisection_regions(comm, centroid, weight, parts, bins=256):
+def bisection_regions(comm, centroid, weight, parts, bins=256, home=None, square=1.1):
     """Regions [x0, y0, x1, y1] of `parts` ranks by weighted recursive coordinate bisection of
     blocks spread over the ranks (each passes its own centroids and integer weights), from global
     reductions of small arrays only: per level, the extents of each group's points (one MIN), then
@@ -84,7 +84,14 @@ def bisection_regions(comm, centroid, weight, parts, bins=256):
     where the running weight passes the group's share (one SUM). A cut is a histogram edge, so it
     is placed to 1 / bins^2 of the group's extent; ties cannot be split (results do not depend
     on the decomposition, only the balance does). The same on every rank: integer sums and
-    exact extrema."""
+    exact extrema.
+    home: the rank each point is on now (the blocks a re-cut would move). Where a group's two
+    extents are within `square` of each other, either cut costs about the same interface, so it
+    is cut across the axis that sends fewer points away from the half of the ranks their home is
+    in (both cuts made, and the points each would send away counted: one SUM more a level); a
+    longer group is always cut across its longer extent. A scene built by region starts on ranks
+    that hold id ranges, strips of its generator's rows: across a square scene the other axis
+    would move half of every rank's blocks."""
     from mpi4py import MPI
     regions = np.tile(np.array([-np.inf, -np.inf, np.inf, np.inf]), (parts, 1))
     centroid = np.asarray(centroid, float).reshape(-1, 2)
@@ -106,30 +113,53 @@ def bisection_regions(comm, centroid, weight, parts, bins=256):
             ext = _allreduce(comm, ext, MPI.MIN)
         lo = ext[:, :2]
         hi = -ext[:, 2:]
-        width = np.where(np.isfinite(hi - lo), hi - lo, 0.0)
-        axis = np.argmax(width, axis=1)
+        sides = np.where(np.isfinite(hi - lo), hi - lo, 0.0)
+        longer = np.argmax(sides, axis=1)
         g = np.arange(G)
-        a0, a1 = lo[g, axis], hi[g, axis]
-        a0 = np.where(np.isfinite(a0), a0, 0.0)
-        a1 = np.where(np.isfinite(a1), a1, 0.0)
         share = np.array([(c // 2) / c for _, c in todo])   # the left part's share of the weight
-        t = np.where(pts, centroid[np.arange(len(centroid)), axis[np.maximum(at, 0)]], 0.0)
-        extent = a1 - a0
-        span0, span1 = a0.copy(), a1.copy()
-        for _ in range(2):   # a coarse histogram, then a fine one inside the bin that holds the cut
-            h = np.zeros((G, bins + 2), np.int64)  # below, bins, at or above the window's end
-            width = np.where(span1 > span0, span1 - span0, 1.0)
-            b = np.floor((t - span0[np.maximum(at, 0)]) / width[np.maximum(at, 0)] * bins)
-            b = np.clip(b, -1, bins).astype(np.int64) + 1
-            np.add.at(h, (at[pts], b[pts]), weight[pts])
-            h = _allreduce(comm, h, MPI.SUM) if comm.size > 1 else h
-            target = h.sum(axis=1) * share
-            cum = np.cumsum(h, axis=1)
-            k = np.array([int(np.searchsorted(cum[i], target[i], side="left")) for i in range(G)])
-            k = np.clip(k, 1, bins)  # the bin (1..bins) where the running weight reaches the target
-            edge0 = span0 + (k - 1) * width / bins
-            span0, span1 = edge0, edge0 + width / bins
-        cuts = span1   # the cut: the end of the fine bin where the running weight reached the share
+
+        def cut_along(axis):
+            """(cuts, a0, extent, t) of each group cut across `axis` (per group), t each point's
+            coordinate along its group's axis."""
+            a0, a1 = lo[g, axis], hi[g, axis]
+            a0 = np.where(np.isfinite(a0), a0, 0.0)
+            a1 = np.where(np.isfinite(a1), a1, 0.0)
+            t = np.where(pts, centroid[np.arange(len(centroid)), axis[np.maximum(at, 0)]], 0.0)
+            span0, span1 = a0.copy(), a1.copy()
+            for _ in range(2):   # a coarse histogram, then a fine one inside the bin that holds the cut
+                h = np.zeros((G, bins + 2), np.int64)  # below, bins, at or above the window's end
+                width = np.where(span1 > span0, span1 - span0, 1.0)
+                b = np.floor((t - span0[np.maximum(at, 0)]) / width[np.maximum(at, 0)] * bins)
+                b = np.clip(b, -1, bins).astype(np.int64) + 1
+                np.add.at(h, (at[pts], b[pts]), weight[pts])
+                h = _allreduce(comm, h, MPI.SUM) if comm.size > 1 else h
+                target = h.sum(axis=1) * share
+                cum = np.cumsum(h, axis=1)
+                k = np.array([int(np.searchsorted(cum[i], target[i], side="left")) for i in range(G)])
+                k = np.clip(k, 1, bins)  # the bin (1..bins) where the running weight reaches the target
+                edge0 = span0 + (k - 1) * width / bins
+                span0, span1 = edge0, edge0 + width / bins
+            return span1, a0, a1 - a0, t   # the cut: the end of the fine bin where the running weight reached the share
+
+        cuts, a0, extent, t = cut_along(longer)
+        axis = longer
+        if home is not None:
+            other = 1 - longer
+            squarish = (sides.min(axis=1) > 0) & (sides.max(axis=1) <= square * sides.min(axis=1))
+            if squarish.any():
+                alt = cut_along(other)
+                rightward = np.array([first + count // 2 for first, count in todo])[np.maximum(at, 0)]
+                away = np.zeros((G, 2), np.int64)  # points each cut sends to the other half than their home's
+                for j, (c, tt) in enumerate(((cuts, t), (alt[0], alt[3]))):
+                    moved = pts & ((tt >= c[np.maximum(at, 0)]) != (np.asarray(home) >= rightward))
+                    np.add.at(away[:, j], at[moved], 1)
+                away = _allreduce(comm, away, MPI.SUM) if comm.size > 1 else away
+                take = squarish & (away[:, 1] < away[:, 0])
+                axis = np.where(take, other, longer)
+                cuts = np.where(take, alt[0], cuts)
+                a0 = np.where(take, alt[1], a0)
+                extent = np.where(take, alt[2], extent)
+                t = np.where(take[np.maximum(at, 0)], alt[3], t)
         # a group with no points, or all on one line across the axis, cannot be split: cut at its
         # points (or its box), never outside the parent box, so the regions still tile the plane
         flat = ~(extent > 0) | ~np.isfinite(extent) | ~np.isfinite(cuts)

@@ -173,7 +173,9 @@ class ContactRebuild:
         if q.shape[1] != rows.size:  # the model's rows: keep the share's (a bonded region has its partners too)
             q, v = q[:, rows], v[:, rows]
         cen = np.ascontiguousarray(q[:2].T)
-        self.regions = bisection_regions(comm, cen, np.ones(rows.size, np.int64), comm.size)
+        # cut where the id shares already lie, where either axis would do (home): few blocks move
+        self.regions = bisection_regions(comm, cen, np.ones(rows.size, np.int64), comm.size,
+                                         home=np.full(rows.size, comm.rank))
         dest = region_of(cen, self.regions)
         bad = comm.allreduce(int((dest < 0).sum()), op=MPI.SUM)  # every rank stops together
         if bad:
@@ -339,7 +341,7 @@ class ContactRebuild:
         load = total[:size]
         if load.max() > (1.0 + self.imbalance) * load.mean():
             self.rebalances += 1
-            self.regions = bisection_regions(comm, cen, self._weights(own), size)
+            self.regions = bisection_regions(comm, cen, self._weights(own), size, home=np.full(own.size, comm.rank))
             dest = region_of(cen, self.regions)
             total[size] = comm.allreduce(int((dest != comm.rank).sum()), op=MPI.SUM)
             self.route = None  # the new regions send blocks anywhere
