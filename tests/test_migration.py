@@ -4,7 +4,8 @@ columns must land where the sorted ids put them, whatever the runs."""
 import numpy as np
 import pytest
 
-from parrbsm.parallel.migration import RUNS_AT_MOST, _merged_columns
+from parrbsm.parallel.migration import RUNS_AT_MOST, _arrays, _merge, _merged_columns
+from parrbsm.physics.stage import State
 
 
 @pytest.mark.parametrize("leave, arrive", [(0, 0), (1, 0), (0, 3), (5, 7), (3 * RUNS_AT_MOST, 2 * RUNS_AT_MOST)])
@@ -50,6 +51,47 @@ def test_merged_bond_rows_are_the_sorted_union(leave, arrive, shape):
     expected = np.concatenate([a[keep], rows])[order]
     assert got.dtype == a.dtype and got.flags.c_contiguous
     assert np.array_equal(got, expected)
+
+
+@pytest.mark.parametrize("leave, arrive", [(0, 0), (3, 2), (40, 25)])
+def test_merge_puts_kept_and_arrived_bonds_in_id_order(leave, arrive):
+    """_merge's wiring, in one process: two stages' block columns and bond rows (the bonds' kept
+    rows come from the states, not from the kept part, _arrays(blocks=None)) against the
+    definition, kept then arrived sorted by id; the bonds leave and arrive apart from the
+    blocks, as a bond goes with its block a."""
+    rng = np.random.default_rng(leave + 3 * arrive)
+    n_own, nb = 500, 1200
+    own = np.sort(rng.choice(5000, n_own, replace=False))
+    bgid = np.sort(rng.choice(20000, nb, replace=False))
+    states = {"a": State(blocks={"x": rng.standard_normal((2, n_own))},
+                         bonds={"r": rng.standard_normal((nb, 2, 2)), "d": rng.integers(0, 9, nb).astype(np.int8)}),
+              "b": State(blocks={"y": rng.standard_normal((3, n_own)), "z": rng.integers(0, 5, (1, n_own))},
+                         bonds={"e": rng.standard_normal(nb)})}
+    keep = np.sort(rng.choice(n_own, n_own - leave, replace=False))
+    keep_bonds = np.sort(rng.choice(nb, nb - 2 * leave, replace=False))
+    new_ids = rng.choice(np.setdiff1d(np.arange(5000), own), arrive, replace=False)
+    new_bonds = rng.choice(np.setdiff1d(np.arange(20000), bgid), 2 * arrive, replace=False)
+    arrived = [rng.standard_normal((2, arrive)), rng.standard_normal((2 * arrive, 2, 2)),
+               rng.integers(0, 9, 2 * arrive).astype(np.int8),
+               rng.standard_normal((3, arrive)), rng.integers(0, 5, (1, arrive)), rng.standard_normal(2 * arrive)]
+    kept = _arrays(states, 5000, None, keep_bonds, {})
+    assert all(x is None for x in kept)
+    ids, bids, merged = _merge(states, [kept, arrived], [own[keep], new_ids], [bgid[keep_bonds], new_bonds],
+                               keep, keep_bonds)
+    order = np.argsort(np.concatenate([own[keep], new_ids]), kind="stable")
+    korder = np.argsort(np.concatenate([bgid[keep_bonds], new_bonds]), kind="stable")
+    assert np.array_equal(ids, np.sort(np.concatenate([own[keep], new_ids])))
+    assert np.array_equal(bids, np.sort(np.concatenate([bgid[keep_bonds], new_bonds])))
+    at = 0
+    for name, st in states.items():
+        for f, a in st.blocks.items():
+            assert np.array_equal(merged[name].blocks[f], np.concatenate([a[:, keep], arrived[at]], axis=1)[:, order])
+            at += 1
+        for f, a in st.bonds.items():
+            got = merged[name].bonds[f]
+            assert got.dtype == a.dtype
+            assert np.array_equal(got, np.concatenate([a[keep_bonds], arrived[at]])[korder])
+            at += 1
 
 
 def _matching(keys, part):

@@ -231,6 +231,28 @@ def test_bisection_regions_keep_blocks_home_where_either_axis_will_do(aspect, cu
         assert np.array_equal(regions, plain)
 
 
+@pytest.mark.parametrize("parts", [3, 4])
+def test_bisection_regions_with_home_stay_balanced_below_the_first_cut(parts):
+    """Deeper groups of a bisection with home: a square of points homed in strips of y (rank r
+    the r-th strip) is cut across y first, where that moves none; the groups below it are
+    longer than square and cut across x, each region holding its share of the points."""
+    from mpi4py import MPI
+
+    from parrbsm.parallel.partition import bisection_regions
+    rng = np.random.default_rng(parts)
+    c = rng.random((6000, 2))
+    c = (c - c.min(axis=0)) / np.ptp(c, axis=0)
+    home = np.minimum((np.argsort(np.argsort(c[:, 1])) * parts) // len(c), parts - 1)
+    regions = bisection_regions(MPI.COMM_SELF, c, np.ones(len(c), np.int64), parts, home=home)
+    own = region_of(c, regions)
+    assert (own >= 0).all()
+    counts = np.bincount(own, minlength=parts)
+    assert np.abs(counts - len(c) / parts).max() <= 0.02 * len(c)  # each its share, to the histogram's bins
+    half = parts // 2  # the first cut: across y, the lower ranks' regions below it
+    assert np.isfinite(regions[:half, 3]).all() and np.isfinite(regions[half:, 1]).all()
+    assert ((own < half) == (home < half)).mean() > 0.98
+
+
 def test_near_box_keeps_the_points_within_their_reach_of_a_region():
     """The neighbourhood's selection against the distance from a point to a box computed apart
     (the nearest point of the box, clipped coordinate by coordinate), for boxes with infinite

@@ -82,14 +82,15 @@ def bisection_regions(comm, centroid, weight, parts, bins=256, home=None, square
     reductions of small arrays only: per level, the extents of each group's points (one MIN), then
     a weight histogram along the longer extent (one SUM) and a second, finer one inside the bin
     where the running weight passes the group's share (one SUM). A cut is a histogram edge, so it
-    is placed to 1 / bins^2 of the group's extent; ties cannot be split (results do not depend
-    on the decomposition, only the balance does). The same on every rank: integer sums and
-    exact extrema.
+    is placed to 1 / bins^2 of the group's extent; ties cannot be split (without home, the
+    regions do not depend on how the points are spread over the ranks, only the balance does).
+    The same on every rank: integer sums and exact extrema.
     home: the rank each point is on now (the blocks a re-cut would move). Where a group's two
     extents are within `square` of each other, either cut costs about the same interface, so it
-    is cut across the axis that sends fewer points away from the half of the ranks their home is
-    in (both cuts made, and the points each would send away counted: one SUM more a level); a
-    longer group is always cut across its longer extent. A scene built by region starts on ranks
+    is cut across the axis that sends fewer points away from the half of the group's ranks their
+    home is in (both cuts made, and the points each would send away counted, of those whose home
+    is one of the group's ranks: three SUMs more a level); a longer group is always cut across
+    its longer extent. A scene built by region starts on ranks
     that hold id ranges, strips of its generator's rows: across a square scene the other axis
     would move half of every rank's blocks."""
     from mpi4py import MPI
@@ -148,10 +149,13 @@ def bisection_regions(comm, centroid, weight, parts, bins=256, home=None, square
             squarish = (sides.min(axis=1) > 0) & (sides.max(axis=1) <= square * sides.min(axis=1))
             if squarish.any():
                 alt = cut_along(other)
-                rightward = np.array([first + count // 2 for first, count in todo])[np.maximum(at, 0)]
+                ranges = np.array([(first, first + count // 2, first + count) for first, count in todo])
+                first_, rightward, end = ranges[np.maximum(at, 0)].T
+                home = np.asarray(home)
+                ours = pts & (home >= first_) & (home < end)  # a point homed elsewhere moves either way
                 away = np.zeros((G, 2), np.int64)  # points each cut sends to the other half than their home's
                 for j, (c, tt) in enumerate(((cuts, t), (alt[0], alt[3]))):
-                    moved = pts & ((tt >= c[np.maximum(at, 0)]) != (np.asarray(home) >= rightward))
+                    moved = ours & ((tt >= c[np.maximum(at, 0)]) != (home >= rightward))
                     np.add.at(away[:, j], at[moved], 1)
                 away = _allreduce(comm, away, MPI.SUM) if comm.size > 1 else away
                 take = squarish & (away[:, 1] < away[:, 0])
