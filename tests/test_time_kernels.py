@@ -231,6 +231,16 @@ def test_bisection_regions_keep_blocks_home_where_either_axis_will_do(aspect, cu
         assert np.array_equal(regions, plain)
 
 
+def test_bisection_regions_of_one_part_are_the_whole_plane():
+    """No cut for one part (a cut there left a lower bound, and the points below it in no region)."""
+    from mpi4py import MPI
+
+    from parrbsm.parallel.partition import bisection_regions
+    c = np.random.default_rng(2).random((100, 2))
+    regions = bisection_regions(MPI.COMM_SELF, c, np.ones(100, np.int64), 1)
+    assert np.isinf(regions).all() and (region_of(c, regions) == 0).all()
+
+
 @pytest.mark.parametrize("parts", [3, 4])
 def test_bisection_regions_with_home_stay_balanced_below_the_first_cut(parts):
     """Deeper groups of a bisection with home: a square of points homed in strips of y (rank r

@@ -98,7 +98,7 @@ def bisection_regions(comm, centroid, weight, parts, bins=256, home=None, square
     centroid = np.asarray(centroid, float).reshape(-1, 2)
     weight = np.asarray(weight, np.int64)
     group = np.zeros(len(centroid), np.int64)   # the group (first rank of its range) of each point
-    todo = [(0, parts)]
+    todo = [(0, parts)] if parts > 1 else []  # one part: the whole plane
     while todo:
         G = len(todo)
         slot = np.full(parts, -1, np.int64)
