@@ -90,13 +90,14 @@ def bisection_regions(comm, centroid, weight, parts, bins=256, home=None, square
     is cut across the axis that sends fewer points away from the half of the group's ranks their
     home is in (both cuts made, and the points each would send away counted, of those whose home
     is one of the group's ranks: three SUMs more a level); a longer group is always cut across
-    its longer extent. A scene built by region starts on ranks
-    that hold id ranges, strips of its generator's rows: across a square scene the other axis
-    would move half of every rank's blocks."""
+    its longer extent. A scene built by region starts on ranks that hold id ranges, strips of its
+    generator's rows: across a square scene the other axis would move half of every rank's
+    blocks."""
     from mpi4py import MPI
     regions = np.tile(np.array([-np.inf, -np.inf, np.inf, np.inf]), (parts, 1))
     centroid = np.asarray(centroid, float).reshape(-1, 2)
     weight = np.asarray(weight, np.int64)
+    home = None if home is None else np.asarray(home, np.int64)
     group = np.zeros(len(centroid), np.int64)   # the group (first rank of its range) of each point
     todo = [(0, parts)] if parts > 1 else []  # one part: the whole plane
     while todo:
@@ -151,7 +152,6 @@ def bisection_regions(comm, centroid, weight, parts, bins=256, home=None, square
                 alt = cut_along(other)
                 ranges = np.array([(first, first + count // 2, first + count) for first, count in todo])
                 first_, rightward, end = ranges[np.maximum(at, 0)].T
-                home = np.asarray(home)
                 ours = pts & (home >= first_) & (home < end)  # a point homed elsewhere moves either way
                 away = np.zeros((G, 2), np.int64)  # points each cut sends to the other half than their home's
                 for j, (c, tt) in enumerate(((cuts, t), (alt[0], alt[3]))):

@@ -341,7 +341,8 @@ class ContactRebuild:
         load = total[:size]
         if load.max() > (1.0 + self.imbalance) * load.mean():
             self.rebalances += 1
-            self.regions = bisection_regions(comm, cen, self._weights(own), size, home=np.full(own.size, comm.rank))
+            self.regions = bisection_regions(comm, cen, self._weights(own), size,
+                                             home=np.full(own.size, comm.rank))
             dest = region_of(cen, self.regions)
             total[size] = comm.allreduce(int((dest != comm.rank).sum()), op=MPI.SUM)
             self.route = None  # the new regions send blocks anywhere
