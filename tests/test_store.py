@@ -149,6 +149,8 @@ def test_a_region_that_breaks_restarts_on_another_rank_count_bit_for_bit(tmp_pat
     r = run_mpi(2, case, "--out", tmp_path / "cut.h5", "--checkpoint-every", "2000", "--steps", "2100", "-q",
                 cwd=tmp_path)
     assert r.returncode == 0, r.stderr
+    parts = list((tmp_path / "cut.h5.parts").iterdir())  # the set-up models on disk (model/on_disk.py) are gone
+    assert len(parts) == 1 and (parts[0] / "rank-0001.h5").exists() and not list(parts[0].glob("model-rank-*"))
     a, _ = datasets(tmp_path / "full.h5")
     cut = int(np.searchsorted(a["frames/step"], 2000))
     assert (a["frames/intact"][cut - 1] == 0).sum() > 20  # retired before the cut
@@ -321,3 +323,41 @@ def test_a_store_s_bonds_and_corners_are_the_models_bit_for_bit():
     lo, hi = got // rows.size, got % rows.size
     expect = corners[np.isin(corners // n, rows) & np.isin(corners % n, rows)]
     assert np.array_equal(rows[lo] * n + rows[hi], expect) and expect.size > 10
+
+
+def test_own_columns_made_again_from_the_store():
+    """Between rebuilds no rank keeps the static columns: columns_of_store makes the own blocks'
+    columns again from the store (its rows came from them) and their lists (OwnLists: the bonds'
+    keys and states, the corner partners), and gets every column bit for bit, in any order of the
+    rows, detached and retired bonds included (a bonded fracture scene with corner partners)."""
+    from parrbsm.model.build import build_model
+    from parrbsm.model.case import parse_case
+    from parrbsm.physics.contact.broadphase import corner_pairs
+    from parrbsm.parallel.store import (Layout, bond_rows_of, bonds_of_columns, bonds_per_block, columns_of_store,
+                                        corners_per_block, lists_of_columns, retire_in_columns, statics_of,
+                                        store_model)
+    m = build_model(parse_case((DATA / "region_fracture.toml").read_text()))
+    n = m.nblocks
+    corners = corner_pairs(m.vertices, m.offsets, np.sort(m.bonds.a * n + m.bonds.b))
+    rows = np.concatenate([np.arange(0, 40), np.arange(57, 130), [n - 1]])
+    holds = np.ones(m.bonds.count, bool)
+    holds[::7] = False
+    layout = Layout(int(np.diff(m.offsets).max()), False, bonds_per_block(m, np.arange(n)), 5,
+                    corners_per_block(m, np.arange(n), corners))
+    cols = statics_of(m, rows, layout, holds, corners)
+    retire_in_columns(cols, layout, np.flatnonzero(np.isin(m.bonds.a, rows) & holds)[1::5])  # all three states
+    own = rows % 3 > 0
+    mine = np.flatnonzero(np.isin(m.bonds.a, rows[own]))
+    s = store_model(m, rows, cols, layout=layout, bonds=bonds_of_columns(m, rows, cols, layout,
+                                                                         (mine, bond_rows_of(m, mine, layout))))
+    lists = lists_of_columns(rows, cols, layout, own)
+    kept = cols.copy()
+    cols[:] = np.nan  # nothing of the store is a view of them: they are let go after a rebuild
+    same = lambda x, y: np.array_equal(np.ascontiguousarray(x).view(np.uint8), np.ascontiguousarray(y).view(np.uint8))  # noqa: E731,E501
+    at = np.flatnonzero(own)
+    assert set(np.unique(lists.bond_keys[:, 2])) == {0.0, 0.5, 1.0} and lists.corner_keys.size > 10
+    assert same(columns_of_store(s, at, layout, lists), kept[:, at])
+    perm = np.random.default_rng(3).permutation(at)
+    assert same(columns_of_store(s, perm, layout, lists), kept[:, perm])
+    with pytest.raises(RuntimeError, match="no lists"):
+        columns_of_store(s, np.flatnonzero(~own)[:1], layout, lists)

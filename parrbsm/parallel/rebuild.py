@@ -35,7 +35,8 @@ from .domain import Domain, bonds_of_blocks
 from .migration import migrate, unmoved
 from .partition import bisection_regions, box_distance, near_box, region_of
 from .state import DOMAIN, RECEIVED, allgather_flat, restore, stage_states
-from .store import (STATICS, Layout, bond_rows_of, bonds_of_columns, bonds_of_rows, bonds_per_block, corners_of_columns,
+from .store import (STATICS, Layout, bond_rows_of, bonds_of_columns, bonds_of_rows, bonds_per_block, columns_of_store,
+                    corners_of_columns, lists_of_columns,
                     corners_per_block, interleave_columns, load_columns, loads_per_block, radius_of, retire_in_columns,
                     statics_of, store_model)
 
@@ -66,7 +67,7 @@ class ContactRebuild:
     def __init__(self, model, comm, imbalance=0.2):
         self.model = model   # the set-up's: the whole scene, or a region's (parallel/store.py)
         self.store = model   # the blocks this rank holds now: the whole scene's, or its own and ghosts' store
-        self.columns = None  # a store's static columns, its rows' (parallel/store.py)
+        self.lists = None    # the own blocks' lists of their static columns (parallel/store.OwnLists)
         self.load_columns = None  # and its own blocks' load columns (a scene with loads)
         self.comm = comm
         self.imbalance = imbalance
@@ -187,19 +188,19 @@ class ContactRebuild:
             holds = np.ones(model.bonds.count, bool)
             holds[bonds_of_rows(model, rows)] = states[self.name].bonds["holds"]
         held = _Holding(model, rows)
-        cols = statics_of(model, rows, self.layout, holds, model.scene.get("corner_keys"))
-        states[STATICS] = self._statics(cols, lambda: load_columns(model, rows, self.lmax),
+        states[STATICS] = self._statics(statics_of(model, rows, self.layout, holds, model.scene.get("corner_keys")),
+                                        lambda: load_columns(model, rows, self.lmax),
                                         lambda: bond_rows_of(model, held.bond_rows, self.layout))
         # a restart's pairs stay lists (kept whole, then arrived), as at a rebuild: no slot is sorted
         ids, bond_ids, states, nbytes = migrate(comm, model, held, states, dest, merge_pairs=False)
         self.received += nbytes
         kin = states[DOMAIN].blocks
-        statics = states.pop(STATICS)
+        statics = self._arrived(states.pop(STATICS), bond_ids)  # domain() lets go of each part once read
         pairs = None
         if carried is not None:
             self.carried = states
             pairs = pairs_of(states, model.n_global, own=ids) or (np.zeros(0, np.int64), np.zeros(0, np.int64))
-        return self.domain(ids, kin["q"], kin["v"], pairs_from=pairs, statics=self._arrived(statics, bond_ids))
+        return self.domain(ids, kin["q"], kin["v"], pairs_from=pairs, statics=statics)
 
     def _statics(self, columns, loads, bonds):
         """The STATICS pseudo-stage of the own blocks: their static columns, their load columns
@@ -286,11 +287,11 @@ class ContactRebuild:
         cols = None if statics is None else interleave_columns(statics, at_own, g, at_got, 1 + 2 * ndof)
         return ids, owners, qn, vn, cols
 
-    def retire(self, dom, stages):
+    def retire(self, dom, stages, columns=None):
         """The bonds that stopped holding since the last rebuild. Built whole: collective, known to
         all ranks (their ids only); returns the bonds retired before it (domain(): detached). By
-        region: marked in the columns of their blocks a, which are own here (no message; returns
-        None: the store's columns say which are detached)."""
+        region: marked in `columns`, the own blocks' static columns, which are block a of them (no
+        message; returns None: the columns say which are detached)."""
         before = ~self.holds
         if not self.model.nbonds_global:  # loose blocks: nothing to retire, and no message
             return before
@@ -298,7 +299,7 @@ class ContactRebuild:
         gone = [dom.bond_gid[~st.holding() & self.holds[at]] for st in stages if hasattr(st, "holding")]
         gone = np.concatenate(gone) if gone else np.zeros(0, np.int64)
         if self.regional:  # in the own blocks' columns, which go on to the ranks that hold them (no message)
-            retire_in_columns(self.columns, self.layout, np.sort(gone))
+            retire_in_columns(columns, self.layout, np.sort(gone))
             return None
         if self.comm.size > 1:
             gone = allgather_flat(self.comm, gone, np.int64)
@@ -362,19 +363,22 @@ class ContactRebuild:
         made anew from them and the ghosts' (parallel/store.py)."""
         rank, margin = self.comm.rank, self.model.contact_margin
         slack = self._slack(3.5 if pairs_from is not None else 1.0)
+        # the arrived parts are let go of as soon as they are read: a rebuild's peak memory is here
         ids, owners, qn, vn, cols = self.neighbourhood(own, q, v, slack,
-                                                       None if statics is None else statics["columns"])
+                                                       None if statics is None else statics.pop("columns"))
         lost = 0
         is_own = owners == rank
         if self.regional:
             self.load_columns = statics.get("loads")
             loads = None if self.load_columns is None else (np.searchsorted(ids, own), self.load_columns)
-            carried = bonds_of_columns(self.model, ids, cols, self.layout, statics["bonds"])
-            self.store, self.columns = store_model(self.model, ids, cols, loads, self.layout, carried), cols
+            carried = bonds_of_columns(self.model, ids, cols, self.layout, statics.pop("bonds"))
+            self.store = store_model(self.model, ids, cols, loads, self.layout, carried)
+            self.lists = lists_of_columns(ids, cols, self.layout, is_own)  # the columns themselves go
             self.holds, detached = carried.holds, carried.detached
             self.corner_keys = corners_of_columns(ids, cols, self.layout)
             self._bonded = (None, None)
             lost = int(is_own[carried.lost].sum())  # own blocks' bonds, not detached, whose partner is not here
+            del cols, carried
         store = self.store
         rows = self._rows(ids)
         owner = np.full(store.nblocks, -1, np.int64)
@@ -542,13 +546,16 @@ class ContactRebuild:
         says so), migration sends nothing and is skipped."""
         t0 = time.perf_counter()
         received0 = RECEIVED[0]
-        detached = self.retire(dom, stages)
+        # the own blocks' columns, made again from the store (none are kept between rebuilds)
+        cols = columns_of_store(self.store, dom.rows[:dom.n_own], self.layout, self.lists) if self.regional else None
+        detached = self.retire(dom, stages, cols)
         own = dom.gid[:dom.n_own]
         dest = self.destinations(own, np.ascontiguousarray(dom.q[:2, :dom.n_own].T))
         states = stage_states(dom, stages)
         if self.regional:  # the own blocks' columns of the store (they made it), and their bonds' rows
-            states[STATICS] = self._statics(self.columns[:, dom.rows[:dom.n_own]], lambda: self.load_columns,
+            states[STATICS] = self._statics(cols, lambda: self.load_columns,
                                             lambda: bond_rows_of(self.store, dom.bond_rows, self.layout))
+            del cols  # the states hold them, until migration has sent them
         ids, bond_ids, states, nbytes = (migrate(self.comm, self.store, dom, states, dest, merge_pairs=False,
                                                  neighbours=self.route) if self.moved else unmoved(dom, states))
         self.received += nbytes

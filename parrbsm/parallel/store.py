@@ -11,7 +11,10 @@ anew from the columns of the blocks it now holds, own and ghosts, in global id o
 (store_model): the same rows, bit for bit, as the whole scene's model holds for them, so every
 stage computes what it computes on one rank. What is the scene's and not a block's (materials,
 contact table, gravity, time functions, the median block size, the counts and output ranges)
-stays the set-up model's.
+stays the set-up model's. Between rebuilds no rank keeps the columns: the store holds each block's
+rows and OwnLists the own blocks' lists (their bonds' keys and states, their corner partners), and
+at a rebuild columns_of_store makes the own blocks' columns again from both, the same numbers as
+they arrived with (the store's rows are copies of them, exact).
 
 Columns, per block (Layout): the vertex count n_v, then 2 v_max coordinates (x_0, y_0, x_1, ...,
 padded with zeros; v_max the scene's largest vertex count), area, centroid (2), mass (m, m, I),
@@ -153,6 +156,17 @@ def statics_of(model, rows, layout, holds=None, corner_keys=None):
     if not isinstance(layout, Layout):
         layout = Layout(int(layout), model.element is not None)
     rows = np.asarray(rows, np.int64)
+    out = _block_columns(model, rows, layout)
+    if layout.bmax:
+        _bond_columns(model, rows, layout, holds, out)
+    if layout.cmax:
+        _corner_columns(model, rows, layout, corner_keys, out)
+    return out
+
+
+def _block_columns(model, rows, layout):
+    """The static columns of the model's rows without their lists (bonds, corner partners: zero
+    counts): the polygon, the rows of the block and its element, the bounding radius."""
     n = rows.size
     vmax = layout.vmax
     out = np.zeros((layout.rows, n))
@@ -182,11 +196,60 @@ def statics_of(model, rows, layout, holds=None, corner_keys=None):
             k = int(np.prod(shape))
             out[at:at + k] = getattr(model.element, name)[rows].reshape(n, k).T
             at += k
-    if layout.bmax:
-        _bond_columns(model, rows, layout, holds, out)
-    if layout.cmax:
-        _corner_columns(model, rows, layout, corner_keys, out)
     out[-1] = model.radius[rows]
+    return out
+
+
+@dataclasses.dataclass
+class OwnLists:
+    """The lists in the own blocks' static columns (the bonds of which each is block a, BOND_KEY
+    per entry, and its corner partners), kept between rebuilds in place of the columns: the rest
+    of a block's columns is in the store, bit for bit (columns_of_store). Per list, the count of
+    each own block (in gid order) and the entries, one row each, block after block in slot order."""
+    gid: np.ndarray        # (n_own,) the own blocks' ids, ascending
+    bond_counts: np.ndarray
+    bond_keys: np.ndarray  # (entries, len(BOND_KEY))
+    corner_counts: np.ndarray
+    corner_keys: np.ndarray  # (entries, 1): the partner's id
+
+
+def lists_of_columns(ids, cols, layout, own):
+    """The OwnLists of the columns `own` (a mask) of a store's columns (blocks `ids`, ascending)."""
+    lists = [ids[own]]
+    for at0, width, most in ((layout.bonds_at, layout.bond_width, layout.bmax), (layout.corners_at, 1, layout.cmax)):
+        if not most:
+            lists += [np.zeros(int(own.sum()), np.int64), np.zeros((0, width))]
+            continue
+        col, at = _entries(cols, at0, width)
+        sel = own[col]
+        col, at = col[sel], at[sel]
+        lists += [cols[at0, own].astype(np.int64), np.stack([cols[at + j, col] for j in range(width)], axis=1)]
+    return OwnLists(*lists)
+
+
+def columns_of_store(store, rows, layout, lists):
+    """(layout.rows, len(rows)) static columns of the store's own rows `rows`: the block's from the
+    store (store_model made them from such columns, exactly), the lists from `lists` (OwnLists):
+    the columns the blocks brought at the last rebuild, with the bond states they have now."""
+    rows = np.asarray(rows, np.int64)
+    out = _block_columns(store, rows, layout)
+    gid = store.gid[rows]
+    pos = np.minimum(np.searchsorted(lists.gid, gid), max(lists.gid.size - 1, 0))
+    if gid.size and not np.array_equal(lists.gid[pos], gid):
+        raise RuntimeError("an own block of the store has no lists of its own")
+    for at0, width, most, counts, entries in ((layout.bonds_at, layout.bond_width, layout.bmax, lists.bond_counts,
+                                               lists.bond_keys),
+                                              (layout.corners_at, 1, layout.cmax, lists.corner_counts,
+                                               lists.corner_keys)):
+        if not most:
+            continue
+        start = np.concatenate([[0], np.cumsum(counts)[:-1]]).astype(np.int64)
+        c = counts[pos]
+        out[at0] = c
+        take = np.repeat(start[pos], c) + slot_ranges(c)
+        col, at = _entries(out, at0, width)
+        for j in range(width):
+            out[at + j, col] = entries[take, j]
     return out
 
 
@@ -264,23 +327,29 @@ def bonds_of_columns(scene, ids, cols, layout, own_bonds=None):
     lost, lost_gid = col[~keep], gid[~keep]
     gid, a, b = gid[keep], col[keep].astype(np.int64), np.where(present, pos, col)[keep].astype(np.int64)
     holds, detached = state[keep] == HOLDS, detached[keep]
-    rows = np.full((gid.size, layout.row_width), np.nan)
+    at, hit, orows = np.zeros(0, np.int64), np.zeros(0, bool), np.zeros((0, layout.row_width))
     if own_bonds is not None and len(own_bonds[0]):
         og, orows = own_bonds
         at = np.minimum(np.searchsorted(gid, og), max(gid.size - 1, 0))
         hit = gid[at] == og if gid.size else np.zeros(og.size, bool)
         if not np.isin(og[~hit], lost_gid).all():  # a lost bond's row has no place: the rebuild stops on it
             raise RuntimeError("an own bond's row arrived without its block a's columns")
-        rows[at[hit]] = orows[hit]
+    to, src = at[hit], np.flatnonzero(hit)
+
+    def column(j, k):  # the rows' columns j..j+k, one field (no whole copy of the rows: memory)
+        out = np.full((gid.size, k), np.nan)
+        out[to] = orows[src, j:j + k]
+        return out
+
     fields, j = {}, 0
     for name, shape in BOND_ROW:
         k = int(np.prod(shape))
-        fields[name] = np.ascontiguousarray(rows[:, j:j + k].reshape((gid.size,) + shape))
+        fields[name] = column(j, k).reshape((gid.size,) + shape)
         j += k
     bonds = dataclasses.replace(scene.bonds, a=a, b=b, gid=gid, **fields)
     st = None
     if layout.strength:
-        st = tuple(rows[:, j + c].copy() for c in range(layout.strength)) + ((None, None) if layout.strength == 3 else ())
+        st = tuple(column(j + c, 1)[:, 0] for c in range(layout.strength)) + ((None, None) if layout.strength == 3 else ())
     return StoreBonds(bonds, st, holds, detached, lost)
 
 
@@ -349,10 +418,10 @@ def store_model(scene, ids, cols, loads=None, layout=None, bonds=None):
     edges = scene.boundary
     model = dataclasses.replace(
         scene, vertices=vertices, offsets=offsets, area=cols[t].copy(),
-        centroid=np.ascontiguousarray(cols[t + 1:t + 3].T), mass=np.ascontiguousarray(cols[t + 3:t + 6]),
+        centroid=np.ascontiguousarray(cols[t + 1:t + 3].T), mass=cols[t + 3:t + 6].copy(),
         material=cols[t + 6].astype(np.int64), E=cols[t + 7].copy(), nu=cols[t + 8].copy(),
         free=cols[t + 9:t + 12] != 0, prescribed_group=cols[t + 12].astype(np.int64),
-        prescribed_velocity=np.ascontiguousarray(cols[t + 13:t + 16]), support=cols[t + 16:t + 19].astype(np.int64),
+        prescribed_velocity=cols[t + 13:t + 16].copy(), support=cols[t + 16:t + 19].astype(np.int64),
         velocity0=np.zeros((3, n)), part=np.zeros(n, np.int64), groups={}, bonds=bonds.bonds,
         strength=bonds.strength, boundary=type(edges)(edges.block[:0], edges.p[:0], edges.q[:0]),
         loads=_loads_of(scene.loads, *loads) if loads is not None else _loads_of(scene.loads, [], np.zeros((1, 0))),
