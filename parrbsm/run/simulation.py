@@ -17,12 +17,13 @@ from pathlib import Path
 import numpy as np
 from mpi4py import MPI
 
-from ..errors import CaseError, InstabilityError, raised_together
+from ..errors import CaseError, InstabilityError, OutputError, raised_together
 from ..io.checkpoint import read_checkpoint, write_checkpoint
 from ..io.output import ResultsWriter, break_rows
-from ..io.paths import OutputLock, check_target, companion, same_chain
+from ..io.paths import OutputLock, check_target, companion, same_chain, write_failure
 from ..io.schedule import passes_multiple
 from ..model.build import build_model
+from ..model.on_disk import map_to_disk
 from ..model.region import build_region_model, regional
 from ..parallel.domain import Domain
 from ..parallel.migration import migrate
@@ -189,6 +190,8 @@ class Simulation:
         self.pipeline = Pipeline(self._stages(self.dom))
         if self.rebuild is not None and self.rebuild.regional:  # the store holds what the steps read
             self.model.forget_derived()
+            if self.writer is not None:  # only the output reads the set-up model's blocks and bonds now
+                self._map_to_disk()
         self.start = self._restore(restart) if restart is not None else 0
         self.ckpt_path = self._checkpoint_path()
         self.checkpoints = 0  # written by this run (their parts' labels)
@@ -199,6 +202,20 @@ class Simulation:
         self.setup_time = _time.perf_counter() - t0
 
     # -- set-up ------------------------------------------------------------------------------------
+
+    def _map_to_disk(self):
+        """Collective: the set-up model's arrays to its folder in the run's parts (model/on_disk.py);
+        where a rank cannot write them, every rank stops with that rank's OutputError."""
+        folder = self.writer.model_folder
+        try:
+            map_to_disk(self.model, folder)
+            failed = None
+        except OSError as exc:
+            failed = (str(folder), write_failure(exc))
+        failures = self.comm.allgather(failed) if self.comm.size > 1 else [failed]
+        first = next((f for f in failures if f is not None), None)
+        if first is not None:
+            raise OutputError(*first)
 
     def _read_restart(self):
         """The checkpoint's states: of all blocks, or of the region's (which reads only the parts
