@@ -325,25 +325,34 @@ def test_a_store_s_bonds_and_corners_are_the_models_bit_for_bit():
     assert np.array_equal(rows[lo] * n + rows[hi], expect) and expect.size > 10
 
 
-def test_own_columns_made_again_from_the_store():
+@pytest.mark.parametrize("scene", ["region_fracture.toml", "region_linear.toml", "region_loose_linear.toml"])
+def test_own_columns_made_again_from_the_store(scene):
     """Between rebuilds no rank keeps the static columns: columns_of_store makes the own blocks'
     columns again from the store (its rows came from them) and their lists (OwnLists: the bonds'
     keys and states, the corner partners), and gets every column bit for bit, in any order of the
-    rows, detached and retired bonds included (a bonded fracture scene with corner partners)."""
+    rows: a bonded fracture scene with corner partners (detached and retired bonds included), a
+    bonded plate and loose blocks of linear elements (their element rows). Nothing of the store
+    is a view of the columns, which a rebuild lets go of."""
     from parrbsm.model.build import build_model
     from parrbsm.model.case import parse_case
     from parrbsm.physics.contact.broadphase import corner_pairs
     from parrbsm.parallel.store import (Layout, bond_rows_of, bonds_of_columns, bonds_per_block, columns_of_store,
                                         corners_per_block, lists_of_columns, retire_in_columns, statics_of,
                                         store_model)
-    m = build_model(parse_case((DATA / "region_fracture.toml").read_text()))
+    m = build_model(parse_case((DATA / scene).read_text()))
     n = m.nblocks
-    corners = corner_pairs(m.vertices, m.offsets, np.sort(m.bonds.a * n + m.bonds.b))
-    rows = np.concatenate([np.arange(0, 40), np.arange(57, 130), [n - 1]])
+    bonded = m.bonds.count > 0
+    corners = corner_pairs(m.vertices, m.offsets, np.sort(m.bonds.a * n + m.bonds.b)) if bonded \
+        else np.zeros(0, np.int64)
+    rows = np.concatenate([np.arange(0, 40), np.arange(57, min(130, n - 1)), [n - 1]])
     holds = np.ones(m.bonds.count, bool)
     holds[::7] = False
-    layout = Layout(int(np.diff(m.offsets).max()), False, bonds_per_block(m, np.arange(n)), 5,
+    strength = 0 if m.strength is None else (3 if m.strength[3] is None else 5)
+    layout = Layout(int(np.diff(m.offsets).max()), m.element is not None, bonds_per_block(m, np.arange(n)), strength,
                     corners_per_block(m, np.arange(n), corners))
+    assert (layout.linear, bool(layout.bmax), bool(layout.cmax)) == {
+        "region_fracture.toml": (False, True, True), "region_linear.toml": (True, True, True),
+        "region_loose_linear.toml": (True, False, False)}[scene]
     cols = statics_of(m, rows, layout, holds, corners)
     retire_in_columns(cols, layout, np.flatnonzero(np.isin(m.bonds.a, rows) & holds)[1::5])  # all three states
     own = rows % 3 > 0
@@ -355,7 +364,9 @@ def test_own_columns_made_again_from_the_store():
     cols[:] = np.nan  # nothing of the store is a view of them: they are let go after a rebuild
     same = lambda x, y: np.array_equal(np.ascontiguousarray(x).view(np.uint8), np.ascontiguousarray(y).view(np.uint8))  # noqa: E731,E501
     at = np.flatnonzero(own)
-    assert set(np.unique(lists.bond_keys[:, 2])) == {0.0, 0.5, 1.0} and lists.corner_keys.size > 10
+    if layout.bmax:
+        assert set(np.unique(lists.bond_keys[:, 2])) == {0.0, 0.5, 1.0}
+    assert (lists.corner_keys.size > 10) == bool(layout.cmax)
     assert same(columns_of_store(s, at, layout, lists), kept[:, at])
     perm = np.random.default_rng(3).permutation(at)
     assert same(columns_of_store(s, perm, layout, lists), kept[:, perm])

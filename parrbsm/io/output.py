@@ -37,7 +37,6 @@ are those of the last force evaluation before the frame.
 
 import json
 import os
-import shutil
 import sys
 from pathlib import Path
 
@@ -136,7 +135,7 @@ class ResultsWriter:
         self.vlo, self.vhi = int(self.vb[r]), int(self.vb[r + 1])
         self.mine = self.parts / f"rank-{r:04d}.h5"
         self.mine_part = self.mine.with_name(self.mine.name + ".part")
-        # a region's set-up model, memory-mapped (model/on_disk.py): read by the frames and the close
+        # where a region's set-up model is memory-mapped from (model/on_disk.py; unlinked at once)
         self.model_folder = self.parts / f"model-rank-{r:04d}"
         self.ignored = IgnoredWriteErrors()
         if self.is_master:
@@ -319,16 +318,9 @@ class ResultsWriter:
         self._last_good = (step, time, q, v)
 
     def close(self, status, **attrs):
-        """Collective: every rank closes and renames its part, then rank 0 writes the master; last,
-        every rank removes its set-up model's files (model_folder), which no result reads."""
+        """Collective: every rank closes and renames its part, then rank 0 writes the master."""
         if self.h5 is None:
             return
-        try:
-            self._close(status, attrs)
-        finally:
-            shutil.rmtree(self.model_folder, ignore_errors=True)
-
-    def _close(self, status, attrs):
         self._flush_frames()
         if "energy" in self.h5:
             self._flush_energy()

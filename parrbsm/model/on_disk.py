@@ -8,7 +8,7 @@ numbers, paged in from the page cache where a reader needs them, and not in the 
 memory in between (at 10^6 blocks on 2 ranks, about 400 MB a rank; docs/performance.md).
 """
 
-import dataclasses
+import shutil
 from pathlib import Path
 
 import numpy as np
@@ -21,7 +21,9 @@ def map_to_disk(model, folder, least=LEAST):
     values, and those of its bonds, strength, element, loads, boundary, groups and scene) to
     folder/NAME.npy, and put its memory map in its place: copy on write, so the arrays keep
     their type and flags for every reader and kernel (numba's signatures included), and the file
-    is never changed. The folder must be new. Returns the count of bytes moved."""
+    is never changed. Each file is unlinked once mapped and the folder goes last (the maps keep
+    their pages, in the page cache or on the disk), so nothing is left behind however the run
+    ends. The folder must be new. Returns the count of bytes moved."""
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=False)
     moved = [0]
@@ -31,8 +33,10 @@ def map_to_disk(model, folder, least=LEAST):
             return a
         path = folder / f"{name}.npy"
         np.save(path, a, allow_pickle=False)
+        out = np.asarray(np.load(path, mmap_mode="c", allow_pickle=False))  # a plain ndarray, as before
+        path.unlink()
         moved[0] += a.nbytes
-        return np.asarray(np.load(path, mmap_mode="c", allow_pickle=False))  # a plain ndarray, as before
+        return out
 
     def held(name, value):
         if isinstance(value, np.ndarray):
@@ -47,7 +51,10 @@ def map_to_disk(model, folder, least=LEAST):
                 value.__dict__[k] = held(f"{name}.{k}", x)
         return value
 
-    for k, x in list(vars(model).items()):
-        if k != "case":
-            model.__dict__[k] = held(k, x)
+    try:
+        for k, x in list(vars(model).items()):
+            if k != "case":
+                model.__dict__[k] = held(k, x)
+    finally:
+        shutil.rmtree(folder, ignore_errors=True)
     return moved[0]

@@ -418,12 +418,12 @@ def store_model(scene, ids, cols, loads=None, layout=None, bonds=None):
     edges = scene.boundary
     model = dataclasses.replace(
         scene, vertices=vertices, offsets=offsets, area=cols[t].copy(),
-        centroid=np.ascontiguousarray(cols[t + 1:t + 3].T), mass=cols[t + 3:t + 6].copy(),
+        centroid=cols[t + 1:t + 3].T.copy(), mass=cols[t + 3:t + 6].copy(),
         material=cols[t + 6].astype(np.int64), E=cols[t + 7].copy(), nu=cols[t + 8].copy(),
         free=cols[t + 9:t + 12] != 0, prescribed_group=cols[t + 12].astype(np.int64),
         prescribed_velocity=cols[t + 13:t + 16].copy(), support=cols[t + 16:t + 19].astype(np.int64),
         velocity0=np.zeros((3, n)), part=np.zeros(n, np.int64), groups={}, bonds=bonds.bonds,
-        strength=bonds.strength, boundary=type(edges)(edges.block[:0], edges.p[:0], edges.q[:0]),
+        strength=bonds.strength, boundary=type(edges)(edges.block[:0].copy(), edges.p[:0].copy(), edges.q[:0].copy()),
         loads=_loads_of(scene.loads, *loads) if loads is not None else _loads_of(scene.loads, [], np.zeros((1, 0))),
         gid=ids)
     for name in ("size", "contact_margin"):  # the scene's (cached on the set-up model), not this store's
@@ -434,7 +434,7 @@ def store_model(scene, ids, cols, loads=None, layout=None, bonds=None):
         rows, at = {}, t + 19
         for name, shape in ELEMENT:
             k = int(np.prod(shape))
-            rows[name] = np.ascontiguousarray(cols[at:at + k].T).reshape((n,) + shape)
+            rows[name] = cols[at:at + k].T.copy().reshape((n,) + shape)  # copies: the columns go
             at += k
         model.element = dataclasses.replace(scene.element, **rows)
     return model
