@@ -173,31 +173,50 @@ def _block_columns(model, rows, layout):
     counts = np.diff(model.offsets)[rows]
     if counts.size and counts.max() > vmax:
         raise RuntimeError(f"a block has {int(counts.max())} vertices, more than the scene's {vmax}")
-    out[0] = counts
-    take = np.repeat(model.offsets[rows], counts) + slot_ranges(counts)
-    col = np.repeat(np.arange(n), counts)
-    k = slot_ranges(counts)
-    out[1 + 2 * k, col] = model.vertices[take, 0]
-    out[2 + 2 * k, col] = model.vertices[take, 1]
+    fill_block_columns(rows, model.offsets.astype(np.int64, copy=False), np.ascontiguousarray(model.vertices),
+                       model.area, np.ascontiguousarray(model.centroid), np.ascontiguousarray(model.mass),
+                       model.material.astype(np.int64, copy=False), model.E, model.nu,
+                       np.ascontiguousarray(model.free, dtype=bool), model.prescribed_group.astype(np.int64, copy=False),
+                       np.ascontiguousarray(model.prescribed_velocity), np.ascontiguousarray(model.support, dtype=np.int64),
+                       np.ascontiguousarray(model.radius), vmax, out)
     t = 1 + 2 * vmax
-    out[t] = model.area[rows]
-    out[t + 1:t + 3] = model.centroid[rows].T
-    out[t + 3:t + 6] = model.mass[:, rows]
-    out[t + 6] = model.material[rows]
-    out[t + 7] = model.E[rows]
-    out[t + 8] = model.nu[rows]
-    out[t + 9:t + 12] = model.free[:, rows]
-    out[t + 12] = model.prescribed_group[rows]
-    out[t + 13:t + 16] = model.prescribed_velocity[:, rows]
-    out[t + 16:t + 19] = model.support[:, rows]
     if layout.linear:
         at = t + 19
         for name, shape in ELEMENT:
             k = int(np.prod(shape))
             out[at:at + k] = getattr(model.element, name)[rows].reshape(n, k).T
             at += k
-    out[-1] = model.radius[rows]
     return out
+
+
+@njit(cache=True)
+def fill_block_columns(rows, offsets, vertices, area, centroid, mass, material, E, nu, free, pgroup, pvel, support,
+                       radius, vmax, out):
+    """The block's part of the static columns of rows `rows` into `out` (zeros), one column a
+    row in one pass (a rebuild makes them for every own block): n_v, the vertices padded to vmax,
+    area, centroid, mass, material, E, nu, free, prescribed group and velocity, support; the
+    bounding radius last. Integers and flags are exact in float64."""
+    t = 1 + 2 * vmax
+    last = out.shape[0] - 1
+    for i in range(rows.size):
+        r = rows[i]
+        o, m = offsets[r], offsets[r + 1] - offsets[r]
+        out[0, i] = m
+        for k in range(m):
+            out[1 + 2 * k, i] = vertices[o + k, 0]
+            out[2 + 2 * k, i] = vertices[o + k, 1]
+        out[t, i] = area[r]
+        out[t + 1, i], out[t + 2, i] = centroid[r, 0], centroid[r, 1]
+        for d in range(3):
+            out[t + 3 + d, i] = mass[d, r]
+            out[t + 9 + d, i] = 1.0 if free[d, r] else 0.0
+            out[t + 13 + d, i] = pvel[d, r]
+            out[t + 16 + d, i] = support[d, r]
+        out[t + 6, i] = material[r]
+        out[t + 7, i] = E[r]
+        out[t + 8, i] = nu[r]
+        out[t + 12, i] = pgroup[r]
+        out[last, i] = radius[r]
 
 
 @dataclasses.dataclass
