@@ -63,9 +63,14 @@ def test_an_existing_result_is_replaced_only_when_asked(write_case, tmp_path):
     refused(run_cli(case, "-q", cwd=tmp_path), "--overwrite")
     assert (tmp_path / "res.h5").read_bytes() == first
     heavier = write_case(PLATE.replace("-9.81", "-30.0"), "b.toml")
+    old, = (tmp_path / "res.h5.parts").iterdir()
+    (old / "model-rank-0001").mkdir()  # a set-up model's folder that NFS kept (model/on_disk.py)
+    (old / "model-rank-0001" / ".nfs0000000001").write_bytes(b"")
     assert run_cli(heavier, "-q", "--overwrite", cwd=tmp_path).returncode == 0
     with h5py.File(tmp_path / "res.h5") as h5:
         assert "-30.0" in h5.attrs["case_text"]
+    new, = (tmp_path / "res.h5.parts").iterdir()  # the replaced result's parts went, scratch and all
+    assert new != old
 
 
 def test_a_name_cannot_leave_the_folder_and_outputs_never_share_companions(write_case, tmp_path):

@@ -585,7 +585,9 @@ class ResultsWriter:
         for d in self.parts_root.iterdir():
             if d == self.parts or not d.is_dir():
                 continue
-            files = list(d.iterdir())
+            # a set-up model's folder (model/on_disk.py) is left only where the file system kept
+            # its unlinked, still mapped files (NFS's .nfs* names): scratch, not a result's part
+            files = [f for f in d.iterdir() if not (f.name.startswith("model-rank-") and f.is_dir())]
             whole = files and all(f.name.startswith(("rank-", "stress-rank-", "damage-rank-")) and f.suffix == ".h5" for f in files)
             if whole or self._of_chain(d):
                 shutil.rmtree(d)
