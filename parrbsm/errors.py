@@ -18,18 +18,20 @@ class CaseError(Exception):
 
 
 def raised_together(comm, fn):
-    """fn() on every rank of comm; a CaseError on any rank is raised on all of them (the lowest
-    rank's), so that no rank waits for ever in a collective the others have left."""
+    """fn() on every rank of comm; a CaseError or OutputError on any rank is raised on all of them
+    (the lowest rank's), so that no rank waits for ever in a collective the others have left."""
     if comm.size == 1:
         return fn()
     err, out = None, None
     try:
         out = fn()
     except CaseError as exc:
-        err = (exc.source, exc.key, exc.message)
+        err = (CaseError, (exc.source, exc.key, exc.message))
+    except OutputError as exc:
+        err = (OutputError, (exc.path, exc.reason))
     first = next((e for e in comm.allgather(err) if e is not None), None)
     if first is not None:
-        raise CaseError(*first)
+        raise first[0](*first[1])
     return out
 
 
@@ -49,5 +51,5 @@ class OutputError(Exception):
     The previous result set and checkpoint are untouched (they are replaced only when whole)."""
 
     def __init__(self, path, reason):
-        self.path = str(path)
+        self.path, self.reason = str(path), reason
         super().__init__(f"cannot write {path}: {reason}; the previous result and checkpoint are intact")

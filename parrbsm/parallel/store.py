@@ -223,12 +223,12 @@ def fill_block_columns(rows, offsets, vertices, area, centroid, mass, material, 
 class OwnLists:
     """The lists in the own blocks' static columns (the bonds of which each is block a, BOND_KEY
     per entry, and its corner partners), kept between rebuilds in place of the columns: the rest
-    of a block's columns is in the store, bit for bit (columns_of_store). Per list, the count of
-    each own block (in gid order) and the entries, one row each, block after block in slot order."""
+    of a block's columns is in the store, bit for bit (columns_of_store). Per list, the entries,
+    one row each, block after block in slot order, and each entry's block (ascending)."""
     gid: np.ndarray        # (n_own,) the own blocks' ids, ascending
-    bond_counts: np.ndarray
+    bond_owner: np.ndarray
     bond_keys: np.ndarray  # (entries, len(BOND_KEY))
-    corner_counts: np.ndarray
+    corner_owner: np.ndarray
     corner_keys: np.ndarray  # (entries, 1): the partner's id
 
 
@@ -236,13 +236,10 @@ def lists_of_columns(ids, cols, layout, own):
     """The OwnLists of the columns `own` (a mask) of a store's columns (blocks `ids`, ascending)."""
     lists = [ids[own]]
     for at0, width, most in ((layout.bonds_at, layout.bond_width, layout.bmax), (layout.corners_at, 1, layout.cmax)):
-        if not most:
-            lists += [np.zeros(int(own.sum()), np.int64), np.zeros((0, width))]
-            continue
-        col, at = _entries(cols, at0, width)
+        col, at = _entries(cols, at0, width) if most else (np.zeros(0, np.int64),) * 2
         sel = own[col]
         col, at = col[sel], at[sel]
-        lists += [cols[at0, own].astype(np.int64), np.stack([cols[at + j, col] for j in range(width)], axis=1)]
+        lists += [ids[col], np.stack([cols[at + j, col] for j in range(width)], axis=1).reshape(-1, width)]
     return OwnLists(*lists)
 
 
@@ -256,19 +253,14 @@ def columns_of_store(store, rows, layout, lists):
     pos = np.minimum(np.searchsorted(lists.gid, gid), max(lists.gid.size - 1, 0))
     if gid.size and not np.array_equal(lists.gid[pos], gid):
         raise RuntimeError("an own block of the store has no lists of its own")
-    for at0, width, most, counts, entries in ((layout.bonds_at, layout.bond_width, layout.bmax, lists.bond_counts,
-                                               lists.bond_keys),
-                                              (layout.corners_at, 1, layout.cmax, lists.corner_counts,
-                                               lists.corner_keys)):
-        if not most:
-            continue
-        start = np.concatenate([[0], np.cumsum(counts)[:-1]]).astype(np.int64)
-        c = counts[pos]
-        out[at0] = c
-        take = np.repeat(start[pos], c) + slot_ranges(c)
-        col, at = _entries(out, at0, width)
-        for j in range(width):
-            out[at + j, col] = entries[take, j]
+    for at0, width, most, owner, entries, what in (
+            (layout.bonds_at, layout.bond_width, layout.bmax, lists.bond_owner, lists.bond_keys,
+             "bonds of which it is block a"),
+            (layout.corners_at, 1, layout.cmax, lists.corner_owner, lists.corner_keys, "corner partners")):
+        if most:
+            take, col, at = _write_lists(out, at0, width, owner, gid, most, what)
+            for j in range(width):
+                out[at + j, col] = entries[take, j]
     return out
 
 

@@ -207,15 +207,14 @@ class Simulation:
         """Collective: the set-up model's arrays to its folder in the run's parts (model/on_disk.py);
         where a rank cannot write them, every rank stops with that rank's OutputError."""
         folder = self.writer.model_folder
-        try:
-            map_to_disk(self.model, folder)
-            failed = None
-        except OSError as exc:
-            failed = (str(folder), write_failure(exc))
-        failures = self.comm.allgather(failed) if self.comm.size > 1 else [failed]
-        first = next((f for f in failures if f is not None), None)
-        if first is not None:
-            raise OutputError(*first)
+
+        def mapped():
+            try:
+                map_to_disk(self.model, folder)
+            except OSError as exc:
+                raise OutputError(folder, write_failure(exc)) from None
+
+        raised_together(self.comm, mapped)
 
     def _read_restart(self):
         """The checkpoint's states: of all blocks, or of the region's (which reads only the parts
